@@ -1,0 +1,30 @@
+"""Input validation helpers: turn bad arrays into an InputError that names the input."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from uagrasp.errors import InputError
+from uagrasp.types import FloatArray
+
+
+def as_finite_array(value: object, name: str, shape: tuple[int | None, ...] | None = None) -> FloatArray:
+    """Return ``value`` as a float64 array, checking shape (None = any size) and finiteness.
+
+    Raises:
+        InputError: naming ``name`` when the value is not numeric, has the wrong shape, or holds
+            NaN or infinity.
+    """
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: expected a numeric array, got {type(value).__name__}") from exc
+    if shape is not None:
+        ok = arr.ndim == len(shape) and all(s is None or s == a for s, a in zip(shape, arr.shape))
+        if not ok:
+            want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+            raise InputError(f"{name}: expected shape {want}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
+        raise InputError(f"{name}: {bad} non-finite value(s) (NaN or inf)")
+    return arr
