@@ -1,0 +1,91 @@
+"""Kinematic state at one configuration: computed once, read by every task variable."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from robot.model import Robot
+from uagrasp.errors import InputError
+from uagrasp.types import FloatArray
+
+
+@dataclass(frozen=True)
+class KinematicState:
+    """Frames and Jacobians of a robot at one configuration q.
+
+    All quantities are in the world frame; frame Jacobians are 6 x nv with rows
+    [linear; angular] in LOCAL_WORLD_ALIGNED convention (the linear rows are the velocity of the
+    frame origin).
+
+    Attributes:
+        q: the configuration, (nq,), radians.
+        frame_names: the task frames, in robot.hand.task_frames order.
+        positions: frame origins, (F, 3), metres.
+        rotations: frame orientations R_world_frame, (F, 3, 3).
+        jacobians: frame Jacobians, (F, 6, nv).
+        dof_columns: WORLD-frame twist of every joint (6, nvExtended + 1): Pinocchio's joint
+            Jacobian buffer (one column per joint, mimic joints included; linear rows are the
+            velocity of the point at the world origin) and a zero column. Body Jacobians index
+            into it (``Robot.body_columns``): one array read instead of a call per body.
+    """
+
+    q: FloatArray
+    frame_names: tuple[str, ...]
+    positions: FloatArray
+    rotations: FloatArray
+    jacobians: FloatArray
+    dof_columns: FloatArray
+
+    def index(self, name: str) -> int:
+        """Row of a task frame in positions/rotations/jacobians."""
+        try:
+            return self.frame_names.index(name)
+        except ValueError:
+            raise InputError(f"{name!r} is not a task frame; task frames: "
+                             f"{list(self.frame_names)}") from None
+
+    def point_jacobians(self, robot: Robot, bodies: FloatArray, points: FloatArray) -> FloatArray:
+        """Linear Jacobians (P, 3, nv) of world points (P, 3) rigidly attached to bodies (P,).
+
+        v_p = v_0 + w x p with (v_0, w) the WORLD twist, so J_p = J_lin - [p]x J_ang,
+        vectorised over the points.
+        """
+        cols = robot.body_columns[np.asarray(bodies, dtype=int)]  # (P, nv)
+        J = np.moveaxis(self.dof_columns[:, cols], 0, 1)  # (P, 6, nv)
+        lin, ang = J[:, :3, :], J[:, 3:, :]
+        return lin + np.cross(ang, points[:, :, None], axisa=1, axisb=1, axisc=1)
+
+
+class Kinematics:
+    """Computes KinematicState for a robot; holds the Pinocchio data buffer (one per thread)."""
+
+    def __init__(self, robot: Robot):
+        self.robot = robot
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self._frame_ids = list(robot.task_frame_ids)
+        self._n_ext = int(robot.model.nvExtended)
+
+    def state(self, q: FloatArray, check: bool = True) -> KinematicState:
+        """Forward kinematics, task frame placements and Jacobians, coordinate twists.
+
+        Args:
+            q: configuration (nq,), radians; validated (finite, in limits) unless check=False.
+        """
+        if check:
+            q = self.robot.check_q(q)
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        # Lists then one conversion: per-element numpy assignment costs more than the calls.
+        H = np.array([data.oMf[f].homogeneous for f in self._frame_ids])
+        jacobians = np.array([pin.getFrameJacobian(model, data, f, lwa) for f in self._frame_ids])
+        cols = np.zeros((6, self._n_ext + 1))
+        cols[:, :self._n_ext] = data.J
+        return KinematicState(np.array(q, dtype=float), self.robot.hand.task_frames,
+                              H[:, :3, 3].copy(), H[:, :3, :3].copy(), jacobians,
+                              cols)

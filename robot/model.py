@@ -1,0 +1,378 @@
+"""The robot: URDF -> Pinocchio model + coal capsule collision bodies, hand frame names, limits.
+
+The default robot is our Schunk PRL 7-DOF arm with the Schunk Dexterous Hand (``urdf/``, 14 DOF:
+7 arm joints, the coupled knuckle and six finger flexion joints). Any other URDF can be loaded by
+path, together with a :class:`HandSpec` naming its hand frames and finger joints.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from uagrasp.checks import as_finite_array
+from uagrasp.errors import InputError
+from uagrasp.types import FloatArray
+
+
+@dataclass(frozen=True)
+class HandSpec:
+    """Names of the hand frames and finger joints: the one place where frame names live.
+
+    Attributes:
+        fingertips: frames at the fingertip contact points (inner pad); their z axis is the pad
+            normal, pointing out of the pad toward a grasped object. Order = finger order.
+        proximal_pads: frames at the proximal phalanx contact points (same convention).
+        palm_center: a frame in front of the palm on the hand axis; its z axis is the hand axis,
+            pointing out of the palm toward the fingers.
+        wrist: the hand root frame (where the hand is mounted on the arm).
+        finger_joints: per finger, the flexion joints that ``close`` drives toward their upper
+            limits (positive flexion closes a finger).
+    """
+
+    fingertips: tuple[str, ...] = ("f1_tip", "f2_tip", "thumb_tip")
+    proximal_pads: tuple[str, ...] = ("f1_proximal_pad", "f2_proximal_pad", "thumb_proximal_pad")
+    palm_center: str = "palm_center"
+    wrist: str = "wrist"
+    finger_joints: tuple[tuple[str, ...], ...] = (
+        ("sdh_f1_proximal", "sdh_f1_distal"),
+        ("sdh_f2_proximal", "sdh_f2_distal"),
+        ("sdh_thumb_proximal", "sdh_thumb_distal"),
+    )
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any]) -> HandSpec:
+        """Build from a config mapping (e.g. a TOML table); unknown keys raise InputError."""
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise InputError(f"hand config: unknown key(s) {unknown}; known keys: {sorted(known)}")
+        kwargs: dict[str, Any] = {}
+        for key, value in data.items():
+            if key == "finger_joints":
+                kwargs[key] = tuple(tuple(str(j) for j in finger) for finger in value)
+            elif key in ("fingertips", "proximal_pads"):
+                kwargs[key] = tuple(str(v) for v in value)
+            else:
+                kwargs[key] = str(value)
+        return cls(**kwargs)
+
+    @property
+    def task_frames(self) -> tuple[str, ...]:
+        """All frames task variables may read, in a fixed order."""
+        return (*self.fingertips, *self.proximal_pads, self.palm_center, self.wrist)
+
+
+@dataclass(frozen=True)
+class Body:
+    """One collision body of the robot, rigidly attached to a joint.
+
+    Attributes:
+        name: unique body name (``<link>_<k>``).
+        link: the URDF link it belongs to.
+        joint_id: Pinocchio joint the body moves with (0 = fixed to the world).
+        placement: pose of the body's geometry in the joint frame (4 x 4).
+        geometry: the coal geometry (capsules along local z for every URDF cylinder).
+        segment: for capsules, the axis end points (2, 3) in the joint frame, metres; else None.
+        radius: capsule radius in metres (0 for other shapes).
+        reach: upper bound of the distance from the joint origin to any point of the body, m.
+        finger: index of the finger the body belongs to in HandSpec.finger_joints, or -1.
+    """
+
+    name: str
+    link: str
+    joint_id: int
+    placement: FloatArray
+    geometry: Any
+    segment: FloatArray | None
+    radius: float
+    reach: float
+    finger: int = -1
+
+
+class Robot:
+    """A kinematic tree with capsule collision bodies and named hand frames.
+
+    Units: metres, radians. ``q`` always means a configuration of shape (nq,); for this robot
+    nq = nv (revolute joints only; mimic joints carry no coordinate).
+
+    Attributes:
+        model: the Pinocchio model (mimic joints loaded as such).
+        geometry: the Pinocchio geometry model of the robot's collision bodies (capsules).
+        bodies: the collision bodies, in ``geometry`` order.
+        hand: the hand frame names.
+        lower, upper: joint position limits, shape (nq,).
+        home: the home configuration q_1 of every trajectory (zeros clipped into the limits).
+        urdf_path: where the model came from.
+    """
+
+    def __init__(self, urdf_path: str | Path | None = None, hand: HandSpec | None = None,
+                 home: FloatArray | None = None):
+        self.urdf_path = Path(urdf_path) if urdf_path is not None else default_urdf_path()
+        self.hand = hand if hand is not None else HandSpec()
+        self.model, self.geometry = _load(self.urdf_path)
+        self.nq, self.nv = int(self.model.nq), int(self.model.nv)
+        self.lower = np.array(self.model.lowerPositionLimit, dtype=float)
+        self.upper = np.array(self.model.upperPositionLimit, dtype=float)
+        if self.nq != self.nv:
+            raise InputError(f"{self.urdf_path}: only revolute/prismatic joints are supported "
+                             f"(nq = {self.nq} != nv = {self.nv})")
+        self.task_frame_ids = self._frame_ids(self.hand.task_frames)
+        self.finger_dofs = self._finger_dofs()
+        self.bodies = self._bodies()
+        self.home = self.check_q(np.clip(np.zeros(self.nq), self.lower, self.upper) if home is None
+                                 else home, "home")
+        self.body_columns = self._body_columns()
+        self.self_pairs = self._self_pairs()
+        self._dof_reach = self._reach_table()
+
+    # --- names ---------------------------------------------------------------------------
+    def frame_id(self, name: str) -> int:
+        """Pinocchio frame id of a named frame; InputError naming the frame if it is unknown."""
+        return self._frame_ids((name,))[0]
+
+    def joint_dof(self, name: str) -> int:
+        """Index into q of a named (non-mimic) joint."""
+        if not self.model.existJointName(name):
+            raise InputError(f"unknown joint {name!r} in {self.urdf_path.name}; joints: "
+                             f"{list(self.model.names)[1:]}")
+        joint = self.model.joints[self.model.getJointId(name)]
+        if joint.nq != 1:
+            raise InputError(f"joint {name!r} has no coordinate of its own (mimic or fixed)")
+        return int(joint.idx_q)
+
+    def _frame_ids(self, names: tuple[str, ...]) -> tuple[int, ...]:
+        ids = []
+        for name in names:
+            if not self.model.existFrame(name):
+                known = sorted({f.name for f in self.model.frames})
+                raise InputError(f"unknown frame {name!r} in {self.urdf_path.name}; "
+                                 f"frames: {known}")
+            ids.append(int(self.model.getFrameId(name)))
+        return tuple(ids)
+
+    def _finger_dofs(self) -> tuple[tuple[int, ...], ...]:
+        return tuple(tuple(self.joint_dof(j) for j in finger) for finger in self.hand.finger_joints)
+
+    # --- configurations ------------------------------------------------------------------
+    def check_q(self, q: object, name: str = "q", tol: float = 1e-9) -> FloatArray:
+        """Validate a configuration: shape (nq,), finite, inside the joint limits (+- tol)."""
+        q = as_finite_array(q, name, (self.nq,))
+        low = q < self.lower - tol
+        high = q > self.upper + tol
+        if low.any() or high.any():
+            k = int(np.flatnonzero(low | high)[0])
+            raise InputError(f"{name}: joint {self.dof_names[k]!r} = {q[k]:.6g} rad is outside its "
+                             f"limits [{self.lower[k]:.6g}, {self.upper[k]:.6g}]")
+        return q
+
+    @property
+    def dof_names(self) -> list[str]:
+        """Joint name of each coordinate of q, in q order."""
+        names = [""] * self.nq
+        for jid in range(1, self.model.njoints):
+            joint = self.model.joints[jid]
+            if joint.nq == 1:
+                names[joint.idx_q] = self.model.names[jid]
+        return names
+
+    def random_q(self, rng: np.random.Generator, margin: float = 0.0) -> FloatArray:
+        """A configuration uniform inside the limits shrunk by ``margin`` (fraction of range)."""
+        span = self.upper - self.lower
+        return rng.uniform(self.lower + margin * span, self.upper - margin * span)
+
+    # --- collision bodies ----------------------------------------------------------------
+    def _bodies(self) -> list[Body]:
+        finger_of_joint: dict[int, int] = {}
+        for f, dofs in enumerate(self.finger_dofs):
+            for jid in range(1, self.model.njoints):
+                joint = self.model.joints[jid]
+                if joint.nq == 1 and joint.idx_q in dofs:
+                    finger_of_joint[jid] = f
+        bodies = []
+        for obj in self.geometry.geometryObjects:
+            placement = obj.placement.homogeneous.copy()
+            geom = obj.geometry
+            segment = None
+            radius = 0.0
+            if isinstance(geom, coal.Capsule):
+                radius = float(geom.radius)
+                half = float(geom.halfLength)
+                ends = np.array([[0, 0, -half], [0, 0, half]])
+                segment = ends @ placement[:3, :3].T + placement[:3, 3]
+                reach = float(np.max(np.linalg.norm(segment, axis=1))) + radius
+            else:
+                geom.computeLocalAABB()
+                corners = np.array(np.meshgrid(*zip(geom.aabb_local.min_, geom.aabb_local.max_),
+                                               indexing="ij")).reshape(3, -1).T
+                reach = float(np.max(np.linalg.norm(corners @ placement[:3, :3].T
+                                                    + placement[:3, 3], axis=1)))
+            link = obj.name.rsplit("_", 1)[0]
+            # A finger body belongs to the finger whose flexion joint carries it (directly or
+            # through the distal joint).
+            finger = -1
+            jid = int(obj.parentJoint)
+            while jid > 0:
+                if jid in finger_of_joint:
+                    finger = finger_of_joint[jid]
+                    break
+                jid = int(self.model.parents[jid])
+            bodies.append(Body(obj.name, link, int(obj.parentJoint), placement, geom, segment,
+                               radius, reach, finger))
+        return bodies
+
+    def body_index(self, name: str) -> int:
+        for k, body in enumerate(self.bodies):
+            if body.name == name:
+                return k
+        raise InputError(f"unknown body {name!r}; bodies: {[b.name for b in self.bodies]}")
+
+    def _ancestors(self, jid: int) -> list[int]:
+        out = []
+        while jid > 0:
+            out.append(jid)
+            jid = int(self.model.parents[jid])
+        return out
+
+    def _self_pairs(self) -> list[tuple[int, int]]:
+        """Body pairs checked for self-collision.
+
+        Only pairs with a hand body (a finger phalanx, or a body on the hand's joint) are
+        kept: the arm's own modules cannot reach each other within the joint limits. Excluded:
+        bodies on the same joint or on parent/child joints (they touch by construction at the
+        joint), and pairs already within 1 mm at the home configuration (overlapping capsules at
+        a shared module).
+        """
+        hand_joint = self.model.frames[self.frame_id(self.hand.wrist)].parentJoint
+        data = self.model.createData()
+        pin.forwardKinematics(self.model, data, self.home)
+        pairs = []
+        for a in range(len(self.bodies)):
+            for b in range(a + 1, len(self.bodies)):
+                ja, jb = self.bodies[a].joint_id, self.bodies[b].joint_id
+                if ja == jb or ja == 0 and jb == 0:
+                    continue
+                is_hand = [self.bodies[k].finger >= 0 or self.bodies[k].joint_id == hand_joint
+                           for k in (a, b)]
+                if not any(is_hand):
+                    continue
+                if int(self.model.parents[ja]) == jb or int(self.model.parents[jb]) == ja:
+                    continue
+                d = _body_distance(self.bodies[a], self.bodies[b], data)
+                if d > 1e-3:
+                    pairs.append((a, b))
+        return pairs
+
+    def _body_columns(self) -> np.ndarray:
+        """Which column of KinematicState.dof_columns is each body's Jacobian column.
+
+        Pinocchio's joint Jacobian buffer has one column per joint including mimic joints
+        (the "extended" velocity space). Returns an int array (B, nv): for body b and
+        coordinate k, the extended column of the joint through which k moves the body, or the
+        trailing zero column (index nvExtended) when k does not move it.
+        """
+        zero = int(self.model.nvExtended)
+        columns = np.full((len(self.bodies), self.nv), zero, dtype=int)
+        for b, body in enumerate(self.bodies):
+            for jid in self._ancestors(body.joint_id):
+                joint = self.model.joints[jid]
+                if joint.nvExtended == 1:
+                    columns[b, joint.idx_v] = joint.idx_vExtended
+        return columns
+
+    def _reach_table(self) -> FloatArray:
+        """R[b, k]: upper bound of how far any point of body b moves per radian of dof k.
+
+        The bound is the chain length from the joint of dof k to body b's joint (sum of the
+        constant distances between consecutive joint origins, so it holds at every
+        configuration) plus the body's reach from its own joint. Displacement of body b along a
+        straight segment dq in configuration space is then at most sum_k R[b, k] |dq_k|.
+        Used by play() and close() to step safely (no contact is skipped).
+        """
+        data = self.model.createData()
+        pin.forwardKinematics(self.model, data, self.home)
+        origin = {j: data.oMi[j].translation.copy() for j in range(self.model.njoints)}
+        dof_of_joint = {}
+        for jid in range(1, self.model.njoints):
+            joint = self.model.joints[jid]
+            if joint.nq == 1:
+                dof_of_joint[jid] = int(joint.idx_q)
+            elif joint.shortname() == "JointModelMimic":
+                dof_of_joint[jid] = int(joint.idx_v)  # the mimicked coordinate
+        table = np.zeros((len(self.bodies), self.nv))
+        for b, body in enumerate(self.bodies):
+            chain = self._ancestors(body.joint_id)  # body joint first, root last
+            length = 0.0
+            prev = body.joint_id
+            for jid in chain:
+                length += float(np.linalg.norm(origin[prev] - origin[jid]))
+                prev = jid
+                if jid in dof_of_joint:
+                    k = dof_of_joint[jid]
+                    # Mimic multipliers in our URDF are +-1; a larger one would scale the bound.
+                    table[b, k] = max(table[b, k], length + body.reach)
+        return table
+
+    def motion_bound(self, dq: FloatArray) -> FloatArray:
+        """Upper bound (B,) of each body's point displacement, metres, for a joint step dq (nv,)."""
+        return self._dof_reach @ np.abs(dq)
+
+    def __repr__(self) -> str:
+        return (f"Robot({self.urdf_path.name!r}, nq={self.nq}, bodies={len(self.bodies)}, "
+                f"fingertips={list(self.hand.fingertips)})")
+
+
+def default_urdf_path() -> Path:
+    """Path of the bundled Schunk arm + SDH URDF (package data, independent of the cwd)."""
+    return Path(str(resources.files("urdf").joinpath("schunk_sdh.urdf")))
+
+
+def _load(path: Path) -> tuple[Any, Any]:
+    if not path.is_file():
+        raise InputError(f"URDF file not found: {path}")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise InputError(f"malformed URDF {path}: {exc}") from exc
+    if root.tag != "robot":
+        raise InputError(f"malformed URDF {path}: root element is <{root.tag}>, not <robot>")
+    for link in root.iter("link"):
+        for elem in link.iter("geometry"):
+            for shape in elem:
+                if shape.tag not in ("box", "cylinder", "sphere", "mesh"):
+                    # Pinocchio would silently drop every collision element of this link.
+                    raise InputError(f"URDF {path}: link {link.get('name')!r} has an unsupported "
+                                     f"geometry <{shape.tag}> (use cylinder, sphere, box or mesh)")
+    try:
+        model = pin.buildModelFromUrdf(str(path), mimic=True)
+        geometry = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.COLLISION,
+                                         package_dirs=[str(path.parent)])
+    except (ValueError, RuntimeError) as exc:
+        raise InputError(f"malformed URDF {path}: Pinocchio says: {exc}") from exc
+    for obj in geometry.geometryObjects:
+        # URDF has no capsule: every cylinder becomes the capsule over the same segment, whose
+        # distance is smooth (cylinder rims give non-smooth distance gradients).
+        if isinstance(obj.geometry, coal.Cylinder):
+            obj.geometry = coal.Capsule(float(obj.geometry.radius), 2.0 * float(obj.geometry.halfLength))
+    return model, geometry
+
+
+def _body_distance(a: Body, b: Body, data: Any) -> float:
+    ta = data.oMi[a.joint_id].homogeneous @ a.placement
+    tb = data.oMi[b.joint_id].homogeneous @ b.placement
+    req, res = coal.DistanceRequest(), coal.DistanceResult()
+    return float(coal.distance(a.geometry, _transform(ta), b.geometry, _transform(tb), req, res))
+
+
+def _transform(T: FloatArray) -> Any:
+    return coal.Transform3s(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
+
+
+__all__ = ["Robot", "HandSpec", "Body", "default_urdf_path"]

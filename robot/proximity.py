@@ -1,0 +1,133 @@
+"""Collision proximities: signed distance, witness points, normal and dd/dq, over pairs.
+
+Conventions (coal's): for a pair (robot body a, other b) the normal n points from a to b and
+p_b = p_a + d n, separated (d > 0) and penetrating (d < 0). Then dd/dq = n^T (J_pb - J_pa),
+with J_pb = 0 for a static obstacle. The normal comes from coal, never from (p_b - p_a) / d,
+which is undefined at contact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from robot.kinematics import KinematicState
+from robot.model import Robot
+from robot.world import WorldObject
+from uagrasp.types import FloatArray
+
+
+@dataclass(frozen=True)
+class Proximities:
+    """Proximities of P pairs at one configuration (world frame, metres).
+
+    Attributes:
+        names: "<body>|<other>" per pair, (P,).
+        body: robot body index of the first member, (P,).
+        other_body: robot body index of the second member, or -1 for a world object, (P,).
+        distance: signed distance, (P,), negative when penetrating.
+        point_robot: witness point on the first member, (P, 3).
+        point_other: witness point on the second member, (P, 3).
+        normal: unit normal from the first member to the second, (P, 3).
+        gradient: dd/dq, (P, nv); None when not requested.
+    """
+
+    names: tuple[str, ...]
+    body: FloatArray
+    other_body: FloatArray
+    distance: FloatArray
+    point_robot: FloatArray
+    point_other: FloatArray
+    normal: FloatArray
+    gradient: FloatArray | None
+
+
+class ProximityModel:
+    """A fixed set of pairs (robot body vs world object, or robot body vs robot body).
+
+    Args:
+        robot: the robot.
+        objects: world objects (static obstacles); each moving robot body is paired with each.
+        self_pairs: robot body index pairs to include as well (self-collision).
+        bodies: restrict the robot side to these body indices (default: every moving body).
+    """
+
+    def __init__(self, robot: Robot, objects: Sequence[WorldObject] = (),
+                 self_pairs: Sequence[tuple[int, int]] = (), bodies: Sequence[int] | None = None):
+        self.robot = robot
+        self.objects = list(objects)
+        if bodies is None:
+            bodies = [k for k, b in enumerate(robot.bodies) if b.joint_id != 0]
+        self.geometry = pin.GeometryModel()
+        for obj in robot.geometry.geometryObjects:
+            self.geometry.addGeometryObject(pin.GeometryObject(obj))
+        nb = len(robot.bodies)
+        for k, wo in enumerate(self.objects):
+            self.geometry.addGeometryObject(pin.GeometryObject(
+                wo.name, 0, 0, pin.SE3(wo.pose), wo.shape.coal_geometry()))
+        pairs: list[tuple[int, int]] = []
+        for k in range(len(self.objects)):
+            pairs += [(b, nb + k) for b in bodies]
+        pairs += [tuple(p) for p in self_pairs]  # type: ignore[misc]
+        for a, b in pairs:
+            self.geometry.addCollisionPair(pin.CollisionPair(a, b))
+        self.pairs = np.array(pairs, dtype=int).reshape(-1, 2)
+        self.body = self.pairs[:, 0].copy()
+        self.other_body = np.where(self.pairs[:, 1] < nb, self.pairs[:, 1], -1)
+        self.other_object = np.where(self.pairs[:, 1] >= nb, self.pairs[:, 1] - nb, -1)
+        names = [o.name for o in self.geometry.geometryObjects]
+        self.names = tuple(f"{names[a]}|{names[b]}" for a, b in pairs)
+        self.data = self.geometry.createData()
+        self._pdata = robot.model.createData()
+        self._model = robot.model
+
+    @property
+    def size(self) -> int:
+        return len(self.pairs)
+
+    def _run(self, q: FloatArray) -> None:
+        pin.forwardKinematics(self._model, self._pdata, q)
+        pin.updateGeometryPlacements(self._model, self._pdata, self.geometry, self.data)
+        pin.computeDistances(self.geometry, self.data)
+
+    def distances(self, q: FloatArray) -> FloatArray:
+        """Signed distances (P,) only: the cheap call used while stepping a motion."""
+        self._run(q)
+        return np.array([r.min_distance for r in self.data.distanceResults])
+
+    def compute(self, state: KinematicState, gradients: bool = True) -> Proximities:
+        """All pairs' proximities at state.q, with dd/dq (P, nv) unless gradients=False."""
+        return self._collect(state.q, state if gradients else None)
+
+    def witnesses(self, q: FloatArray) -> Proximities:
+        """Proximities at q without gradients (no kinematic state needed)."""
+        return self._collect(q, None)
+
+    def _collect(self, q: FloatArray, state: KinematicState | None) -> Proximities:
+        self._run(q)
+        results = self.data.distanceResults
+        P = len(results)
+        d = np.empty(P)
+        p1 = np.empty((P, 3))
+        p2 = np.empty((P, 3))
+        n = np.empty((P, 3))
+        for k, r in enumerate(results):
+            d[k] = r.min_distance
+            p1[k] = r.getNearestPoint1()
+            p2[k] = r.getNearestPoint2()
+            n[k] = r.normal
+        grad = None
+        if state is not None and P:
+            J1 = state.point_jacobians(self.robot, self.body, p1)
+            grad = -np.einsum("pi,pij->pj", n, J1)
+            moving = self.other_body >= 0
+            if moving.any():
+                J2 = state.point_jacobians(self.robot, self.other_body[moving], p2[moving])
+                grad[moving] += np.einsum("pi,pij->pj", n[moving], J2)
+        return Proximities(self.names, self.body, self.other_body, d, p1, p2, n, grad)
+
+    def __repr__(self) -> str:
+        return f"ProximityModel(pairs={self.size}, objects={[o.name for o in self.objects]})"

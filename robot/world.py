@@ -1,0 +1,335 @@
+"""The simulated world: shapes, placed objects, the table and the hidden true object.
+
+Shapes are described in their own frame (metres) and placed by a pose T_world_object (4 x 4).
+Analytic primitives (box, sphere, cylinder, capsule) have exact outward normals; any closed
+triangle mesh (STL/OBJ/PLY, read with trimesh) can be an object too, with face normals, and
+exact (per-triangle) contact detection through a coal BVH, so non-convex meshes are handled.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import coal
+import numpy as np
+import trimesh
+
+from uagrasp.checks import as_finite_array
+from uagrasp.errors import InputError
+from uagrasp.types import FloatArray
+
+
+class Shape(ABC):
+    """A solid in its own frame: collision geometry, a closed mesh and outward normals."""
+
+    kind: str = "shape"
+
+    @abstractmethod
+    def coal_geometry(self) -> Any:
+        """The coal collision geometry in the shape frame."""
+
+    @abstractmethod
+    def mesh(self) -> trimesh.Trimesh:
+        """A closed triangle mesh of the surface in the shape frame (for metrics and viewing)."""
+
+    @abstractmethod
+    def normals(self, points: FloatArray) -> FloatArray:
+        """Outward unit normals (n, 3) at surface points (n, 3) given in the shape frame."""
+
+    @property
+    @abstractmethod
+    def volume(self) -> float:
+        """Volume in m^3 (exact for primitives)."""
+
+    @property
+    @abstractmethod
+    def half_extents(self) -> FloatArray:
+        """Half sizes (3,) of the axis-aligned bounding box in the shape frame, metres."""
+
+
+def _positive(value: float, name: str) -> float:
+    value = float(value)
+    if not np.isfinite(value) or value <= 0:
+        raise InputError(f"{name} must be a positive finite length in metres, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class Box(Shape):
+    """Axis-aligned box centred at the origin; ``size`` = full edge lengths (3,), metres."""
+
+    size: tuple[float, float, float]
+    kind: str = field(default="box", init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "size", tuple(_positive(s, "box size") for s in self.size))
+
+    def coal_geometry(self) -> Any:
+        return coal.Box(*self.size)
+
+    def mesh(self) -> trimesh.Trimesh:
+        return trimesh.creation.box(extents=self.size)
+
+    def normals(self, points: FloatArray) -> FloatArray:
+        h = np.asarray(self.size) / 2
+        # The face whose plane is nearest (largest signed excess) owns the point.
+        axis = np.argmax(np.abs(points) - h, axis=1)
+        n = np.zeros_like(points)
+        rows = np.arange(len(points))
+        n[rows, axis] = np.sign(points[rows, axis])
+        n[n.sum(axis=1) == 0, 2] = 1.0
+        return n
+
+    @property
+    def volume(self) -> float:
+        return float(np.prod(self.size))
+
+    @property
+    def half_extents(self) -> FloatArray:
+        return np.asarray(self.size) / 2
+
+
+@dataclass(frozen=True)
+class Sphere(Shape):
+    """Sphere of ``radius`` (m) centred at the origin."""
+
+    radius: float
+    kind: str = field(default="sphere", init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "radius", _positive(self.radius, "sphere radius"))
+
+    def coal_geometry(self) -> Any:
+        return coal.Sphere(self.radius)
+
+    def mesh(self) -> trimesh.Trimesh:
+        return trimesh.creation.icosphere(subdivisions=4, radius=self.radius)
+
+    def normals(self, points: FloatArray) -> FloatArray:
+        return _unit(points, fallback=np.array([0.0, 0.0, 1.0]))
+
+    @property
+    def volume(self) -> float:
+        return 4.0 / 3.0 * np.pi * self.radius**3
+
+    @property
+    def half_extents(self) -> FloatArray:
+        return np.full(3, self.radius)
+
+
+@dataclass(frozen=True)
+class Cylinder(Shape):
+    """Cylinder along z centred at the origin: ``radius`` and full ``height`` in metres."""
+
+    radius: float
+    height: float
+    kind: str = field(default="cylinder", init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "radius", _positive(self.radius, "cylinder radius"))
+        object.__setattr__(self, "height", _positive(self.height, "cylinder height"))
+
+    def coal_geometry(self) -> Any:
+        return coal.Cylinder(self.radius, self.height)
+
+    def mesh(self) -> trimesh.Trimesh:
+        return trimesh.creation.cylinder(radius=self.radius, height=self.height, sections=64)
+
+    def normals(self, points: FloatArray) -> FloatArray:
+        rho = np.hypot(points[:, 0], points[:, 1])
+        side = rho - self.radius >= np.abs(points[:, 2]) - self.height / 2
+        n = np.zeros_like(points)
+        n[side, :2] = points[side, :2] / np.maximum(rho[side], 1e-12)[:, None]
+        n[~side, 2] = np.where(points[~side, 2] >= 0, 1.0, -1.0)
+        return n
+
+    @property
+    def volume(self) -> float:
+        return float(np.pi * self.radius**2 * self.height)
+
+    @property
+    def half_extents(self) -> FloatArray:
+        return np.array([self.radius, self.radius, self.height / 2])
+
+
+@dataclass(frozen=True)
+class Capsule(Shape):
+    """Capsule along z centred at the origin: ``radius`` and axis segment ``length`` (m)."""
+
+    radius: float
+    length: float
+    kind: str = field(default="capsule", init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "radius", _positive(self.radius, "capsule radius"))
+        object.__setattr__(self, "length", _positive(self.length, "capsule length"))
+
+    def coal_geometry(self) -> Any:
+        return coal.Capsule(self.radius, self.length)
+
+    def mesh(self) -> trimesh.Trimesh:
+        return trimesh.creation.capsule(height=self.length, radius=self.radius, count=[32, 32])
+
+    def normals(self, points: FloatArray) -> FloatArray:
+        axis = np.zeros_like(points)
+        axis[:, 2] = np.clip(points[:, 2], -self.length / 2, self.length / 2)
+        return _unit(points - axis, fallback=np.array([1.0, 0.0, 0.0]))
+
+    @property
+    def volume(self) -> float:
+        r = self.radius
+        return float(np.pi * r**2 * self.length + 4.0 / 3.0 * np.pi * r**3)
+
+    @property
+    def half_extents(self) -> FloatArray:
+        return np.array([self.radius, self.radius, self.length / 2 + self.radius])
+
+
+class MeshShape(Shape):
+    """A closed triangle mesh (any STL/OBJ/PLY trimesh reads), in metres, in its own frame.
+
+    Contact detection is exact for non-convex meshes: coal computes per-triangle distances on a
+    BVH. The outward normal at a surface point is the normal of the nearest face.
+    """
+
+    kind = "mesh"
+
+    def __init__(self, mesh: trimesh.Trimesh, source: str = "<mesh>"):
+        self.source = source
+        self._mesh = check_closed_mesh(mesh, source)
+        self._bvh: Any = None
+
+    @classmethod
+    def from_file(cls, path: str | Path, scale: float = 1.0) -> MeshShape:
+        """Read a mesh file; ``scale`` converts its units to metres."""
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(f"mesh file not found: {path}")
+        try:
+            mesh = trimesh.load(str(path), force="mesh")
+        except Exception as exc:  # trimesh raises many kinds on a bad file
+            raise InputError(f"could not read mesh {path}: {exc}") from exc
+        if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+            raise InputError(f"mesh {path} holds no triangles")
+        if scale != 1.0:
+            mesh.apply_scale(_positive(scale, "mesh scale"))
+        return cls(mesh, str(path))
+
+    def coal_geometry(self) -> Any:
+        if self._bvh is None:
+            bvh = coal.BVHModelOBBRSS()
+            bvh.beginModel(len(self._mesh.faces), len(self._mesh.vertices))
+            bvh.addVertices(np.ascontiguousarray(self._mesh.vertices, dtype=float))
+            bvh.addTriangles(np.ascontiguousarray(self._mesh.faces, dtype=np.int64))
+            bvh.endModel()
+            self._bvh = bvh
+        return self._bvh
+
+    def mesh(self) -> trimesh.Trimesh:
+        return self._mesh.copy()
+
+    def normals(self, points: FloatArray) -> FloatArray:
+        _, _, tri = trimesh.proximity.closest_point(self._mesh, points)
+        return np.asarray(self._mesh.face_normals[tri], dtype=float)
+
+    @property
+    def volume(self) -> float:
+        return float(self._mesh.volume)
+
+    @property
+    def half_extents(self) -> FloatArray:
+        return np.max(np.abs(self._mesh.bounds), axis=0)
+
+    def __repr__(self) -> str:
+        return f"MeshShape({self.source!r}, faces={len(self._mesh.faces)})"
+
+
+def check_closed_mesh(mesh: trimesh.Trimesh, source: str) -> trimesh.Trimesh:
+    """Return a copy of ``mesh`` with outward normals; InputError if it is not a closed surface."""
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise InputError(f"mesh {source}: no triangles")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise InputError(f"mesh {source}: non-finite vertex coordinates")
+    mesh = mesh.copy()
+    mesh.merge_vertices()
+    if not mesh.is_watertight:
+        raise InputError(f"mesh {source} is not a closed surface (it has boundary or "
+                         f"non-manifold edges); objects must be watertight solids")
+    if not mesh.is_winding_consistent:
+        raise InputError(f"mesh {source}: inconsistent face winding")
+    if mesh.volume < 0:
+        mesh.invert()
+    if mesh.volume <= 1e-12:
+        raise InputError(f"mesh {source} encloses no volume")
+    return mesh
+
+
+def _unit(v: FloatArray, fallback: FloatArray) -> FloatArray:
+    norm = np.linalg.norm(v, axis=1, keepdims=True)
+    out = np.where(norm > 1e-12, v / np.maximum(norm, 1e-300), fallback)
+    return out
+
+
+def pose(position: object = (0.0, 0.0, 0.0), yaw: float = 0.0) -> FloatArray:
+    """T_world_object (4, 4) from a position (3,) in metres and a yaw about world z in radians."""
+    p = as_finite_array(position, "position", (3,))
+    c, s = np.cos(float(yaw)), np.sin(float(yaw))
+    T = np.eye(4)
+    T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    T[:3, 3] = p
+    return T
+
+
+class WorldObject:
+    """A shape placed in the world by T_world_object.
+
+    Args:
+        name: a unique name ("table", "object", ...).
+        shape: the solid.
+        T_world_object: pose (4, 4); rotation must be orthonormal.
+    """
+
+    def __init__(self, name: str, shape: Shape, T_world_object: object):
+        self.name = name
+        self.shape = shape
+        T = as_finite_array(T_world_object, f"{name} pose", (4, 4))
+        R = T[:3, :3]
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise InputError(f"{name} pose: rotation is not orthonormal/right-handed")
+        self.pose = T
+
+    def to_local(self, points: FloatArray) -> FloatArray:
+        return (points - self.pose[:3, 3]) @ self.pose[:3, :3]
+
+    def normals(self, points: FloatArray) -> FloatArray:
+        """Outward unit normals (n, 3), world frame, at surface points (n, 3) in the world."""
+        return self.shape.normals(self.to_local(np.atleast_2d(points))) @ self.pose[:3, :3].T
+
+    def mesh(self) -> trimesh.Trimesh:
+        """The closed surface mesh in the world frame."""
+        return self.shape.mesh().apply_transform(self.pose)
+
+    def sample_surface(self, n: int, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
+        """Area-uniform surface points (n, 3) and their outward normals (n, 3), world frame."""
+        mesh = self.shape.mesh()
+        points, _ = trimesh.sample.sample_surface(mesh, n, seed=rng)
+        points = np.asarray(points, dtype=float)
+        normals = self.shape.normals(points)
+        return points @ self.pose[:3, :3].T + self.pose[:3, 3], normals @ self.pose[:3, :3].T
+
+    def bounds(self) -> FloatArray:
+        """World axis-aligned bounds (2, 3) of the object, metres."""
+        return np.asarray(self.mesh().bounds, dtype=float)
+
+    def __repr__(self) -> str:
+        return f"WorldObject({self.name!r}, {self.shape!r}, at {np.round(self.pose[:3, 3], 4).tolist()})"
+
+
+def default_table(top: float = 0.69, center: tuple[float, float] = (0.0, -0.8),
+                  size: tuple[float, float] = (1.2, 0.7), thickness: float = 0.05) -> WorldObject:
+    """The lab's table in front of the arm (negative y): top surface at z = ``top`` metres."""
+    box = Box((size[0], size[1], thickness))
+    return WorldObject("table", box, pose((center[0], center[1], top - thickness / 2)))
