@@ -35,6 +35,8 @@ class HandSpec:
         wrist: the hand root frame (where the hand is mounted on the arm).
         finger_joints: per finger, the flexion joints that ``close`` drives toward their upper
             limits (positive flexion closes a finger).
+        knuckle_joints: the hand's other joints (the SDH's base rotation), which the planner
+            moves but ``close`` does not.
     """
 
     fingertips: tuple[str, ...] = ("f1_tip", "f2_tip", "thumb_tip")
@@ -46,6 +48,7 @@ class HandSpec:
         ("sdh_f2_proximal", "sdh_f2_distal"),
         ("sdh_thumb_proximal", "sdh_thumb_distal"),
     )
+    knuckle_joints: tuple[str, ...] = ("sdh_f1_knuckle",)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> HandSpec:
@@ -58,7 +61,7 @@ class HandSpec:
         for key, value in data.items():
             if key == "finger_joints":
                 kwargs[key] = tuple(tuple(str(j) for j in finger) for finger in value)
-            elif key in ("fingertips", "proximal_pads"):
+            elif key in ("fingertips", "proximal_pads", "knuckle_joints"):
                 kwargs[key] = tuple(str(v) for v in value)
             else:
                 kwargs[key] = str(value)
@@ -160,6 +163,12 @@ class Robot:
 
     def _finger_dofs(self) -> tuple[tuple[int, ...], ...]:
         return tuple(tuple(self.joint_dof(j) for j in finger) for finger in self.hand.finger_joints)
+
+    @property
+    def hand_dofs(self) -> list[int]:
+        """Coordinates of the hand: finger flexion and knuckle joints."""
+        return [d for f in self.finger_dofs for d in f] + [self.joint_dof(j) for j in
+                                                          self.hand.knuckle_joints]
 
     # --- configurations ------------------------------------------------------------------
     def check_q(self, q: object, name: str = "q", tol: float = 1e-9) -> FloatArray:

@@ -1,0 +1,126 @@
+"""The paper's grasp problem (IV-D-2/3): the TV catalogue composed over a trajectory.
+
+Every knot: collision avoidance against the table/obstacles, the arm and palm kept out of the
+belief, joint-limit avoidance, a mild posture term, and the transition metric. The last
+``grasp_knots`` knots, ramping up: the palm centre onto the belief surface with the palm's
+inner side toward the object, the fingertips onto the surface with their pads aligned to it,
+and (uncertainty-aware controllers only) the fingertip variance TV with the tangential Jacobian.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from robot.model import Robot
+from robot.proximity import ProximityModel
+from taskspace.problem import TrajectoryProblem
+from taskspace.surface import SurfaceModel
+from taskspace.tasks import (BeliefCollision, CollisionAvoidance, FingertipVariance, JointLimits,
+                             Posture, SurfaceAlignment, SurfacePotential)
+from uagrasp.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class GraspSettings:
+    """Weights and shapes of the grasp problem. Precisions rho are per unit residual^2.
+
+    Distances are metres, angles radians; the potential psi ~ signed distance near contacts.
+    """
+
+    n_knots: int = 20
+    grasp_knots: int = 5
+    c_w: float = 1.0
+    arm_metric: float = 1.0
+    hand_metric: float = 0.2
+    table_margin: float = 0.03
+    table_precision: float = 1e4
+    limit_margin: float = 0.03
+    limit_precision: float = 1e3
+    posture_precision: float = 1e-2
+    belief_margin: float = 0.04
+    belief_precision: float = 3e3
+    palm_target: float = 0.02
+    palm_precision: float = 3e2
+    palm_alignment_precision: float = 3e1
+    tips_precision: float = 1e3
+    tips_alignment_precision: float = 1e1
+    variance_precision: float = 3e1
+    ramp_power: float = 2.0
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any]) -> GraspSettings:
+        """Build from a settings mapping; unknown keys and bad values raise ConfigError."""
+        known = {f.name: f for f in fields(cls)}
+        unknown = sorted(set(data) - set(known))
+        if unknown:
+            raise ConfigError(f"planner settings: unknown key(s) {unknown}; known: {sorted(known)}")
+        kwargs = {}
+        for key, value in data.items():
+            default = getattr(cls, key)
+            try:
+                v = type(default)(value)
+            except (TypeError, ValueError):
+                raise ConfigError(f"planner.{key}: expected {type(default).__name__}, got {value!r}") from None
+            if not np.isfinite(v) or v < 0:
+                raise ConfigError(f"planner.{key}: must be finite and >= 0, got {value!r}")
+            kwargs[key] = v
+        s = cls(**kwargs)
+        if s.n_knots < 2 or not 1 <= s.grasp_knots <= s.n_knots:
+            raise ConfigError("planner: need n_knots >= 2 and 1 <= grasp_knots <= n_knots")
+        return s
+
+
+# Points kept out of the belief: on the hand axis behind and inside the palm (wrist frame; the
+# palm housing spans z = 0 .. 0.074 with a ~0.06 m half width), margins ~ the housing's radius.
+_BELIEF_POINTS = (((0.0, 0.0, -0.08), 0.045), ((0.0, 0.0, 0.0), 0.06), ((0.0, 0.0, 0.04), 0.06))
+
+
+def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
+                  settings: GraspSettings | None = None,
+                  variance_target: Sequence[float] | None = None,
+                  start: np.ndarray | None = None, tangential: bool = True) -> TrajectoryProblem:
+    """The paper's grasp trajectory problem on a belief.
+
+    Args:
+        robot: the robot.
+        belief: the surface model (a GPISP); the planner never sees the true object.
+        obstacles: proximities of the robot's bodies to the table and other obstacles.
+        settings: weights (default GraspSettings()).
+        variance_target: None for the naive controller (no variance TV); else one target per
+            fingertip: belief.max_variance to explore, 0 to exploit (paper IV-C).
+        start: first configuration (default robot.home).
+        tangential: the variance TV's Jacobian variant (paper IV-B-2) or the plain eq. 2.
+    """
+    s = settings or GraspSettings()
+    hand = robot.hand
+    metric = np.full(robot.nv, s.arm_metric)
+    metric[robot.hand_dofs] = s.hand_metric
+    prob = TrajectoryProblem(robot, robot.home if start is None else start, s.n_knots, metric,
+                             s.c_w, belief)
+    prob.add(CollisionAvoidance("table", precision=s.table_precision, proximity=obstacles,
+                                margin=s.table_margin))
+    prob.add(JointLimits("limits", precision=s.limit_precision, lower=tuple(robot.lower),
+                         upper=tuple(robot.upper), margin=s.limit_margin))
+    prob.add(Posture("posture", precision=s.posture_precision, reference=tuple(robot.home),
+                     weights=tuple(np.ones(robot.nv))))
+    prob.add(BeliefCollision("belief_collision", precision=s.belief_precision,
+                             point_frames=tuple(hand.wrist for _ in _BELIEF_POINTS),
+                             offsets=tuple(p for p, _ in _BELIEF_POINTS),
+                             margins=tuple(m for _, m in _BELIEF_POINTS)))
+    knots, ramp = prob.ramp(s.grasp_knots, s.ramp_power)
+    prob.add(SurfacePotential("palm", target=s.palm_target, precision=s.palm_precision,
+                              points=(hand.palm_center,)), knots, ramp)
+    prob.add(SurfaceAlignment("palm_alignment", precision=s.palm_alignment_precision,
+                              points=(hand.palm_center,)), knots, ramp)
+    prob.add(SurfacePotential("fingertips", precision=s.tips_precision, points=hand.fingertips),
+             knots, ramp)
+    prob.add(SurfaceAlignment("finger_alignment", precision=s.tips_alignment_precision,
+                              points=hand.fingertips), knots, ramp)
+    if variance_target is not None:
+        prob.add(FingertipVariance("variance", target=tuple(float(v) for v in variance_target),
+                                   precision=s.variance_precision / max(belief.max_variance, 1e-12) ** 2,
+                                   points=hand.fingertips, tangential=tangential), knots, ramp)
+    return prob

@@ -1,0 +1,157 @@
+"""The trajectory problem: knots, which task variable acts at which knot, and the metric W.
+
+Knot 0 is the fixed start q_1 (paper: the home position); knots 1..T are free. The cost is
+
+    C(Q) = sum_terms sum_{t in knots(term)} s_t rho |phi(q_t) - y*|^2
+           + c_w sum_{t=1..T} (q_t - q_{t-1})^T W (q_t - q_{t-1}),
+
+with a per-knot schedule s_t (e.g. grasp terms ramp up toward the last knot). W is a diagonal
+metric (nv,): larger entries make a joint less agile (paper IV-D-2: "c_w W with c_w > 1 makes
+the degrees of freedom less likely to move between time steps").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from robot.kinematics import Kinematics
+from robot.model import Robot
+from taskspace.surface import SurfaceModel, read_surface
+from taskspace.tasks.base import KnotStates, TaskVariable
+from uagrasp.checks import as_finite_array
+from uagrasp.errors import InputError
+from uagrasp.types import FloatArray
+
+
+@dataclass(frozen=True)
+class Term:
+    """A task variable acting at some knots (indices 1..T) with a precision scale per knot."""
+
+    tv: TaskVariable
+    knots: FloatArray
+    scale: FloatArray
+
+    @property
+    def name(self) -> str:
+        return self.tv.name
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """All residuals and Jacobians at one trajectory.
+
+    Attributes:
+        trajectory: (T + 1, nv), knot 0 = start.
+        residuals: per term, r (K, d); jacobians: per term, J (K, d, nv).
+        transition: the transition residual sqrt(c_w W) (q_t - q_{t-1}), (T, nv).
+        cost_terms: per term sum of r^2, plus "transition".
+        cost: total.
+    """
+
+    trajectory: FloatArray
+    residuals: dict[str, FloatArray]
+    jacobians: dict[str, FloatArray]
+    transition: FloatArray
+    cost_terms: dict[str, float]
+    cost: float
+
+
+class TrajectoryProblem:
+    """T free knots from a fixed start, a set of named terms, and the transition metric.
+
+    Args:
+        robot: the robot (its limits bound the QP).
+        start: the fixed first configuration (nv,).
+        n_knots: T, the number of free knots after the start.
+        metric: diagonal W (nv,), > 0; default ones.
+        c_w: the scale of W, > 0.
+        surface: the belief the object-centric TVs read (may be None if no TV reads it).
+    """
+
+    def __init__(self, robot: Robot, start: object, n_knots: int, metric: object | None = None,
+                 c_w: float = 1.0, surface: SurfaceModel | None = None):
+        if int(n_knots) != n_knots or n_knots < 1:
+            raise InputError(f"n_knots must be a positive integer, got {n_knots!r}")
+        self.robot = robot
+        self.start = robot.check_q(start, "start configuration", tol=1e-6)
+        self.T = int(n_knots)
+        W = np.ones(robot.nv) if metric is None else as_finite_array(metric, "metric W", (robot.nv,))
+        if np.any(W <= 0):
+            raise InputError("metric W: every diagonal entry must be > 0")
+        if not np.isfinite(c_w) or c_w <= 0:
+            raise InputError(f"c_w must be finite and > 0, got {c_w!r}")
+        self.metric = W
+        self.c_w = float(c_w)
+        self.surface = surface
+        self.terms: list[Term] = []
+        self.kinematics = Kinematics(robot)
+
+    def add(self, tv: TaskVariable, knots: Sequence[int] | slice | None = None,
+            scale: Sequence[float] | FloatArray | None = None) -> TrajectoryProblem:
+        """Add a task variable at ``knots`` (indices in 1..T; default all) with a precision
+        scale per knot (default 1). Returns self, so calls chain."""
+        if not isinstance(tv, TaskVariable):
+            raise InputError(f"add(): expected a TaskVariable, got {type(tv).__name__}")
+        if any(t.name == tv.name for t in self.terms):
+            raise InputError(f"a term named {tv.name!r} is already in the problem")
+        all_knots = np.arange(1, self.T + 1)
+        if knots is None:
+            idx = all_knots
+        elif isinstance(knots, slice):
+            idx = np.arange(self.T + 1)[knots]
+        else:
+            idx = np.asarray(knots, dtype=int).ravel()
+        if idx.size == 0 or np.any(idx < 1) or np.any(idx > self.T) or len(set(idx.tolist())) != idx.size:
+            raise InputError(f"term {tv.name!r}: knots must be distinct indices in 1..{self.T} "
+                             f"(knot 0 is the fixed start), got {np.asarray(idx).tolist()}")
+        s = np.ones(idx.size) if scale is None else np.asarray(scale, dtype=float).ravel()
+        if s.shape != idx.shape or not np.all(np.isfinite(s)) or np.any(s < 0):
+            raise InputError(f"term {tv.name!r}: scale must be finite, >= 0, one per knot")
+        known = set(self.robot.hand.task_frames)
+        unknown = [f for f in tv.frames if f not in known]
+        if unknown:
+            raise InputError(f"term {tv.name!r}: unknown frame(s) {unknown}; task frames are "
+                             f"{sorted(known)}")
+        if tv.request.__func__ is not TaskVariable.request and self.surface is None:  # type: ignore[attr-defined]
+            raise InputError(f"term {tv.name!r} reads the belief but the problem has no surface")
+        self.terms.append(Term(tv, idx, s))
+        return self
+
+    def ramp(self, n_last: int, power: float = 2.0) -> tuple[list[int], FloatArray]:
+        """Knots and scales of a ramp over the last ``n_last`` knots: ((i/n)^power), ending at 1."""
+        n_last = int(min(max(n_last, 1), self.T))
+        knots = list(range(self.T - n_last + 1, self.T + 1))
+        scale = (np.arange(1, n_last + 1) / n_last) ** power
+        return knots, scale
+
+    def initial_trajectory(self) -> FloatArray:
+        """Every knot at the start: (T + 1, nv)."""
+        return np.tile(self.start, (self.T + 1, 1))
+
+    def evaluate(self, trajectory: FloatArray) -> Evaluation:
+        """Residuals, Jacobians and cost at a trajectory (T + 1, nv); belief read in one batch."""
+        X = np.asarray(trajectory, dtype=float)
+        if X.shape != (self.T + 1, self.robot.nv):
+            raise InputError(f"trajectory: expected shape {(self.T + 1, self.robot.nv)}, got {X.shape}")
+        states = KnotStates.stack([self.kinematics.state(X[t], check=False)
+                                   for t in range(1, self.T + 1)])
+        subs = [states.take(term.knots - 1) for term in self.terms]
+        requests = [term.tv.request(sub) for term, sub in zip(self.terms, subs)]
+        readings = (read_surface(self.surface, requests) if any(r is not None for r in requests)
+                    else [None] * len(requests))
+        residuals, jacobians, cost_terms = {}, {}, {}
+        for term, sub, reading in zip(self.terms, subs, readings):
+            r, J = term.tv.residual(sub, reading, term.scale)
+            residuals[term.name], jacobians[term.name] = r, J
+            cost_terms[term.name] = float(np.sum(r * r))
+        transition = np.sqrt(self.c_w * self.metric) * np.diff(X, axis=0)
+        cost_terms["transition"] = float(np.sum(transition * transition))
+        return Evaluation(X.copy(), residuals, jacobians, transition, cost_terms,
+                          float(sum(cost_terms.values())))
+
+    def __repr__(self) -> str:
+        return (f"TrajectoryProblem(T={self.T}, c_w={self.c_w}, terms="
+                f"{[(t.name, type(t.tv).__name__, len(t.knots)) for t in self.terms]})")

@@ -1,0 +1,137 @@
+"""Gauss-Newton (Levenberg-Marquardt damped) over all knots, one stacked QP per step."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from taskspace.problem import Evaluation, TrajectoryProblem
+from taskspace.qp import QPSolver, assemble
+from uagrasp.errors import InputError
+from uagrasp.types import FloatArray
+
+
+@dataclass(frozen=True)
+class IterationLog:
+    """One Gauss-Newton iteration: cost before/after, step, QP status and times (seconds)."""
+
+    iteration: int
+    cost: float
+    trial_cost: float
+    cost_terms: dict[str, float]
+    step: float
+    damping: float
+    accepted: bool
+    qp_status: str
+    qp_iterations: int
+    qp_time: float
+    eval_time: float
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """A planned trajectory and how it was found.
+
+    Attributes:
+        trajectory: (T + 1, nv), knot 0 = start, radians.
+        cost: final total cost; cost_terms: per term (and "transition").
+        residuals: per term, the final residuals r (K, d) at the term's knots.
+        term_knots: per term, its knots.
+        status: "converged", "max_iterations" or "stalled" (damping exhausted).
+        iterations: the per-iteration log.
+        seconds: wall time of the whole plan.
+    """
+
+    trajectory: FloatArray
+    cost: float
+    cost_terms: dict[str, float]
+    residuals: dict[str, FloatArray]
+    term_knots: dict[str, FloatArray]
+    status: str
+    iterations: list[IterationLog] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def n_iterations(self) -> int:
+        return len(self.iterations)
+
+
+@dataclass(frozen=True)
+class GaussNewton:
+    """Levenberg-Marquardt damped Gauss-Newton on a TrajectoryProblem.
+
+    Each iteration linearises every TV at every knot (belief read in one batch), stacks one QP
+    over the whole trajectory and solves it. A step is accepted when it lowers the true cost;
+    then damping shrinks, else it grows and the QP is solved again at the same linearisation.
+
+    Converged when the relative cost decrease of an accepted step is below ``rtol`` or the
+    largest joint step is below ``step_tol`` radians.
+    """
+
+    max_iterations: int = 30
+    rtol: float = 1e-3
+    step_tol: float = 1e-4
+    damping: float = 1e-2
+    damping_min: float = 1e-6
+    damping_max: float = 1e6
+    backend: str = "proxsuite"
+    eps_abs: float = 1e-7
+    unconstrained_first: bool = True
+
+    def __post_init__(self) -> None:
+        if self.max_iterations < 1:
+            raise InputError("max_iterations must be >= 1")
+
+    def solve(self, problem: TrajectoryProblem, initial: FloatArray | None = None) -> PlanResult:
+        """Plan from ``initial`` (T + 1, nv; default: every knot at the start)."""
+        t_start = time.perf_counter()
+        X = problem.initial_trajectory() if initial is None else np.array(initial, dtype=float)
+        if X.shape != (problem.T + 1, problem.robot.nv):
+            raise InputError(f"initial trajectory: expected shape {(problem.T + 1, problem.robot.nv)}, "
+                             f"got {X.shape}")
+        X[0] = problem.start
+        X = np.clip(X, problem.robot.lower, problem.robot.upper)
+        qp_solver = QPSolver(self.backend, eps_abs=self.eps_abs,
+                             unconstrained_first=self.unconstrained_first)
+        t0 = time.perf_counter()
+        ev = problem.evaluate(X)
+        eval_time = time.perf_counter() - t0
+        lam = self.damping
+        logs: list[IterationLog] = []
+        status = "max_iterations"
+        for it in range(self.max_iterations):
+            qp = assemble(problem, ev, lam)
+            sol = qp_solver.solve(qp)
+            dq = sol.x.reshape(problem.T, problem.robot.nv)
+            X_new = ev.trajectory.copy()
+            X_new[1:] = np.clip(X_new[1:] + dq, problem.robot.lower, problem.robot.upper)
+            t0 = time.perf_counter()
+            trial = problem.evaluate(X_new)
+            t_eval = time.perf_counter() - t0
+            step = float(np.max(np.abs(dq))) if dq.size else 0.0
+            accepted = trial.cost < ev.cost
+            logs.append(IterationLog(it, ev.cost, trial.cost, dict(trial.cost_terms), step, lam,
+                                     accepted, sol.status, sol.iterations, sol.seconds,
+                                     eval_time + t_eval))
+            eval_time = 0.0
+            if accepted:
+                decrease = (ev.cost - trial.cost) / max(ev.cost, 1e-300)
+                ev = trial
+                lam = max(lam / 3.0, self.damping_min)
+                if decrease < self.rtol or step < self.step_tol:
+                    status = "converged"
+                    break
+            else:
+                lam *= 5.0
+                if lam > self.damping_max or step < self.step_tol:
+                    status = "converged" if step < self.step_tol else "stalled"
+                    break
+        return _result(problem, ev, status, logs, time.perf_counter() - t_start)
+
+
+def _result(problem: TrajectoryProblem, ev: Evaluation, status: str, logs: list[IterationLog],
+            seconds: float) -> PlanResult:
+    return PlanResult(ev.trajectory, ev.cost, dict(ev.cost_terms), dict(ev.residuals),
+                      {t.name: t.knots for t in problem.terms}, status, logs, seconds)

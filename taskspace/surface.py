@@ -1,0 +1,120 @@
+"""The surface-model protocol the planner reads, and one batched reading for all knots.
+
+``taskspace`` does not import ``gpisp``: any object with ``query(points)`` returning ``.mean``
+(m,), ``.gradient`` (m, 3), ``.variance`` (m,) and ``.variance_gradient`` (m, 3), and a property
+``max_variance`` serves (a GPISP does; so does an analytic shape in the tests). A cheaper
+``query_mean_gradient(points)`` with ``.mean`` and ``.gradient`` is used when present.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol, Sequence
+
+import numpy as np
+
+from uagrasp.types import FloatArray
+
+# Central-difference step (m) for the Hessian of the potential from its analytic gradient; the
+# potential varies on the kernel length scale (~0.1 m), so h^2 truncation error is ~1e-6 relative.
+HESSIAN_STEP = 1e-4
+_STENCIL = np.vstack([np.eye(3), -np.eye(3)]) * HESSIAN_STEP
+
+
+class SurfaceModel(Protocol):
+    """What the planner needs of a belief: psi, grad psi, V, grad V at a batch of points."""
+
+    @property
+    def max_variance(self) -> float: ...
+
+    def query(self, points: FloatArray) -> Any: ...
+
+
+@dataclass(frozen=True)
+class SurfaceReading:
+    """Belief readings at query points laid out (K knots, m points) for one term.
+
+    Attributes:
+        mean: potential psi, (K, m).
+        gradient: grad psi, (K, m, 3), 1/m.
+        variance: V, (K, m); None unless requested.
+        variance_gradient: grad V, (K, m, 3); None unless requested.
+        hessian: Hessian of psi, (K, m, 3, 3), by central differences of grad psi; None unless
+            requested.
+    """
+
+    mean: FloatArray
+    gradient: FloatArray
+    variance: FloatArray | None = None
+    variance_gradient: FloatArray | None = None
+    hessian: FloatArray | None = None
+
+
+@dataclass(frozen=True)
+class SurfaceRequest:
+    """Points (K, m, 3) a term wants read, and what it needs besides psi and grad psi."""
+
+    points: FloatArray
+    variance: bool = False
+    hessian: bool = False
+
+
+def read_surface(model: SurfaceModel, requests: Sequence[SurfaceRequest | None]
+                 ) -> list[SurfaceReading | None]:
+    """Answer all requests with at most two batched model calls (the hot path of planning).
+
+    One mean-and-gradient call covers every point and Hessian stencil; one full call covers
+    the points whose variance is needed.
+    """
+    cheap: list[FloatArray] = []
+    full: list[FloatArray] = []
+    for req in requests:
+        if req is None:
+            continue
+        pts = req.points.reshape(-1, 3)
+        cheap.append(pts)
+        if req.hessian:
+            cheap.append((pts[:, None, :] + _STENCIL[None]).reshape(-1, 3))
+        if req.variance:
+            full.append(pts)
+    mean_grad = getattr(model, "query_mean_gradient", None) or model.query
+    if cheap:
+        res = mean_grad(np.concatenate(cheap))
+        c_mean, c_grad = np.asarray(res.mean), np.asarray(res.gradient)
+    if full:
+        res_full = model.query(np.concatenate(full))
+        f_var, f_vgrad = np.asarray(res_full.variance), np.asarray(res_full.variance_gradient)
+    out: list[SurfaceReading | None] = []
+    i = j = 0
+    for req in requests:
+        if req is None:
+            out.append(None)
+            continue
+        K, m = req.points.shape[:2]
+        n = K * m
+        mean = c_mean[i:i + n].reshape(K, m)
+        grad = c_grad[i:i + n].reshape(K, m, 3)
+        i += n
+        hess = None
+        if req.hessian:
+            g = c_grad[i:i + 6 * n].reshape(n, 2, 3, 3)  # (point, +/-, axis, component)
+            i += 6 * n
+            H = (g[:, 0] - g[:, 1]) / (2 * HESSIAN_STEP)  # H[a, c] = d grad_c / d x_a
+            hess = (0.5 * (H + np.swapaxes(H, 1, 2))).reshape(K, m, 3, 3)
+        var = vgrad = None
+        if req.variance:
+            var = f_var[j:j + n].reshape(K, m)
+            vgrad = f_vgrad[j:j + n].reshape(K, m, 3)
+            j += n
+        out.append(SurfaceReading(mean, grad, var, vgrad, hess))
+    return out
+
+
+def tangential(v: FloatArray, n: FloatArray) -> FloatArray:
+    """Component of v tangential to the level set with normal n: v - (n.v / |n|^2) n (paper IV-B-2).
+
+    Shapes (..., 3). Where n vanishes the projection is undefined; v is returned unchanged.
+    """
+    nn = np.sum(n * n, axis=-1, keepdims=True)
+    coef = np.where(nn > 1e-24, np.sum(n * v, axis=-1, keepdims=True) / np.maximum(nn, 1e-300), 0.0)
+    return v - coef * n

@@ -1,0 +1,139 @@
+"""Task variables: the base class and the knot batch every task variable reads.
+
+A task variable (TV, paper IV-D-2) has an update rule phi(q) in R^d, a target y* and a
+precision rho. Its residual is r = sqrt(rho) (phi(q) - y*) and J = dr/dq (d x nv). TVs are
+immutable: the same instance is evaluated at every knot; re-target with dataclasses.replace.
+Every method is vectorised over the K knots it acts on.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from robot.kinematics import KinematicState
+from taskspace.surface import SurfaceReading, SurfaceRequest
+from uagrasp.errors import InputError
+from uagrasp.types import FloatArray
+
+
+@dataclass(frozen=True)
+class KnotStates:
+    """Kinematic states of K knots, stacked (world frame, metres, radians).
+
+    Attributes:
+        q: configurations (K, nv).
+        positions: task frame origins (K, F, 3).
+        rotations: task frame orientations (K, F, 3, 3).
+        jacobians: task frame Jacobians (K, F, 6, nv), rows [linear; angular], LOCAL_WORLD_ALIGNED.
+        states: the per-knot KinematicState objects (for proximities and point Jacobians).
+        frame_names: names of the F task frames.
+    """
+
+    q: FloatArray
+    positions: FloatArray
+    rotations: FloatArray
+    jacobians: FloatArray
+    states: tuple[KinematicState, ...]
+    frame_names: tuple[str, ...]
+
+    @classmethod
+    def stack(cls, states: Sequence[KinematicState]) -> KnotStates:
+        return cls(np.stack([s.q for s in states]), np.stack([s.positions for s in states]),
+                   np.stack([s.rotations for s in states]), np.stack([s.jacobians for s in states]),
+                   tuple(states), states[0].frame_names)
+
+    def take(self, knots: FloatArray) -> KnotStates:
+        """The sub-batch of the given knot indices."""
+        idx = np.asarray(knots, dtype=int)
+        return KnotStates(self.q[idx], self.positions[idx], self.rotations[idx],
+                          self.jacobians[idx], tuple(self.states[i] for i in idx), self.frame_names)
+
+    def frame(self, names: Sequence[str]) -> list[int]:
+        try:
+            return [self.frame_names.index(n) for n in names]
+        except ValueError:
+            raise InputError(f"frames {list(names)} are not all task frames "
+                             f"{list(self.frame_names)}") from None
+
+    @property
+    def nv(self) -> int:
+        return int(self.q.shape[1])
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+
+def check_precision(value: float, name: str) -> float:
+    value = float(value)
+    if not np.isfinite(value) or value < 0:
+        raise InputError(f"{name}: precision must be finite and >= 0, got {value!r}")
+    return value
+
+
+def check_target(value: object, name: str) -> FloatArray:
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name}: target must be finite, got {value!r}")
+    return arr
+
+
+@dataclass(frozen=True)
+class TaskVariable(ABC):
+    """Base of every task variable.
+
+    Subclasses are frozen dataclasses that define ``dim``, ``value`` and, when they read the
+    belief, ``request``. ``target`` is a scalar or a (dim,) vector; ``precision`` is rho >= 0.
+
+    Attributes:
+        name: the term's name in logs and results.
+        target: y*, broadcast to (dim,).
+        precision: rho.
+    """
+
+    name: str
+    target: float | tuple[float, ...] = 0.0
+    precision: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_precision(self.precision, f"task variable {self.name!r}")
+        check_target(self.target, f"task variable {self.name!r}")
+
+    @property
+    def exact_jacobian(self) -> bool:
+        """False for TVs whose Jacobian is deliberately not d(phi)/dq (the tangential variance
+        TV); the finite-difference tests check those differently."""
+        return True
+
+    @property
+    def frames(self) -> tuple[str, ...]:
+        """Task frames this TV reads (checked against the robot when added to a problem)."""
+        return ()
+
+    @abstractmethod
+    def dim(self, nv: int) -> int:
+        """Dimension d of phi."""
+
+    def request(self, knots: KnotStates) -> SurfaceRequest | None:
+        """Belief points (K, m, 3) this TV needs read, or None if it does not read the belief."""
+        return None
+
+    @abstractmethod
+    def value(self, knots: KnotStates, reading: SurfaceReading | None
+              ) -> tuple[FloatArray, FloatArray]:
+        """phi (K, d) and its Jacobian (K, d, nv) at every knot of the batch."""
+
+    def residual(self, knots: KnotStates, reading: SurfaceReading | None,
+                 scale: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+        """r = sqrt(rho s_k) (phi - y*) (K, d) and J = dr/dq (K, d, nv); s_k = per-knot scale."""
+        phi, J = self.value(knots, reading)
+        w = np.full(len(knots), self.precision) if scale is None else self.precision * scale
+        sw = np.sqrt(w)[:, None]
+        y = np.broadcast_to(np.asarray(self.target, dtype=float), phi.shape[1:])
+        return sw * (phi - y), sw[:, :, None] * J
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, target={self.target}, precision={self.precision})"

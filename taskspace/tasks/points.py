@@ -1,0 +1,27 @@
+"""Points rigidly attached to task frames, and their Jacobians, vectorised over knots."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from taskspace.tasks.base import KnotStates
+from uagrasp.types import FloatArray
+
+
+def frame_points(knots: KnotStates, frames: list[int], offsets: FloatArray
+                 ) -> tuple[FloatArray, FloatArray]:
+    """World points x = p_f + R_f o and their Jacobians for each (frame, offset) pair.
+
+    Args:
+        frames: frame row per point, (m,).
+        offsets: offsets in the frame, (m, 3), metres.
+
+    Returns:
+        x (K, m, 3) and J_x (K, m, 3, nv), with J_x = J_lin - [R o]x J_ang.
+    """
+    R = knots.rotations[:, frames]  # (K, m, 3, 3)
+    arm = np.einsum("kmij,mj->kmi", R, offsets)
+    x = knots.positions[:, frames] + arm
+    J = knots.jacobians[:, frames]  # (K, m, 6, nv)
+    Jx = J[:, :, :3, :] + np.cross(J[:, :, 3:, :], arm[..., None], axisa=2, axisb=2, axisc=2)
+    return x, Jx

@@ -1,0 +1,94 @@
+"""Object-centric task variables read from the belief's potential psi (paper III-B, IV-D-3)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from taskspace.surface import SurfaceReading, SurfaceRequest
+from taskspace.tasks.base import KnotStates, TaskVariable
+from uagrasp.errors import InputError
+from uagrasp.types import FloatArray
+
+
+def _check_frames(name: str, frames: tuple[str, ...]) -> None:
+    if len(frames) == 0:
+        raise InputError(f"{name}: at least one frame is required")
+
+
+@dataclass(frozen=True, repr=False)
+class SurfacePotential(TaskVariable):
+    """The belief potential at frame origins: phi_i = psi(x_i), dimension = len(frames).
+
+    With the fingertip frames and target 0 this is "bring fingertips to the surface"; with the
+    palm centre it moves the hand toward the object. J_i = grad psi(x_i)^T J_lin,i.
+    Units: psi is dimensionless, ~ signed distance in metres near the surface.
+    """
+
+    points: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _check_frames(self.name, self.points)
+
+    @property
+    def frames(self) -> tuple[str, ...]:
+        return tuple(self.points)
+
+    def dim(self, nv: int) -> int:
+        return len(self.points)
+
+    def request(self, knots: KnotStates) -> SurfaceRequest:
+        return SurfaceRequest(knots.positions[:, knots.frame(self.points)])
+
+    def value(self, knots: KnotStates, reading: SurfaceReading | None
+              ) -> tuple[FloatArray, FloatArray]:
+        assert reading is not None
+        Jlin = knots.jacobians[:, knots.frame(self.points), :3, :]
+        return reading.mean, np.einsum("kmi,kmij->kmj", reading.gradient, Jlin)
+
+
+@dataclass(frozen=True, repr=False)
+class SurfaceAlignment(TaskVariable):
+    """Align a frame axis with the belief's unit normal: phi_i = a_i . n_i, n = grad psi / |grad psi|.
+
+    a_i is the frame's z axis (world). With the fingertip frames (z = pad normal) and target -1
+    the pads face the surface ("orient each finger to align with the surface locally"); with the
+    palm centre (z = hand axis) and target -1 the palm's inner side faces the object.
+    J_i = (a x n)^T J_ang + a^T (dn/dx) J_lin with dn/dx = (I - n n^T) Hess(psi) / |grad psi|.
+    """
+
+    points: tuple[str, ...] = ()
+    target: float | tuple[float, ...] = -1.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _check_frames(self.name, self.points)
+
+    @property
+    def frames(self) -> tuple[str, ...]:
+        return tuple(self.points)
+
+    def dim(self, nv: int) -> int:
+        return len(self.points)
+
+    def request(self, knots: KnotStates) -> SurfaceRequest:
+        return SurfaceRequest(knots.positions[:, knots.frame(self.points)], hessian=True)
+
+    def value(self, knots: KnotStates, reading: SurfaceReading | None
+              ) -> tuple[FloatArray, FloatArray]:
+        assert reading is not None and reading.hessian is not None
+        idx = knots.frame(self.points)
+        a = knots.rotations[:, idx][..., 2]  # (K, m, 3): the frame z axes
+        g = reading.gradient
+        gn = np.maximum(np.linalg.norm(g, axis=-1, keepdims=True), 1e-9)
+        n = g / gn
+        phi = np.sum(a * n, axis=-1)
+        J = knots.jacobians[:, idx]
+        # d a / dq = J_ang x a  ->  n . (w x a) = w . (a x n)
+        row_ang = np.einsum("kmi,kmij->kmj", np.cross(a, n), J[:, :, 3:, :])
+        P = np.eye(3) - n[..., :, None] * n[..., None, :]
+        dn_dx = P @ reading.hessian / gn[..., None]  # (K, m, 3, 3)
+        row_lin = np.einsum("kmi,kmij,kmjl->kml", a, dn_dx, J[:, :, :3, :])
+        return phi, row_ang + row_lin

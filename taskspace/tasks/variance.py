@@ -1,0 +1,59 @@
+"""The variance task variable (paper IV-B): the belief's variance at the fingertips."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import numpy as np
+
+from taskspace.surface import SurfaceReading, SurfaceRequest, tangential
+from taskspace.tasks.base import KnotStates, TaskVariable
+from uagrasp.errors import InputError
+from uagrasp.types import FloatArray
+
+
+@dataclass(frozen=True, repr=False)
+class FingertipVariance(TaskVariable):
+    """phi_i = V(x_i), the belief variance at each fingertip x_i = phi_i(q); dimension = fingers.
+
+    Jacobian (``tangential=False``, paper eq. 2): grad V(x_i)^T J_i. With ``tangential=True``
+    (paper IV-B-2, the default) grad V is replaced by its component along the surface,
+    v_t = v - (n.v / |n|^2) n with n = grad psi(x_i): "maximise variance, keeping constant
+    distance to surface". That row is deliberately not d(phi)/dq.
+
+    Target per finger: V_max (explore-grasp) or 0 (exploit-grasp); mixing them gives the mixed
+    grasps of paper IV-C. Units: V is in psi^2 (dimensionless).
+    """
+
+    points: tuple[str, ...] = ()
+    tangential: bool = True
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if len(self.points) == 0:
+            raise InputError(f"{self.name}: at least one fingertip frame is required")
+        t = np.atleast_1d(np.asarray(self.target, dtype=float))
+        if t.size not in (1, len(self.points)) or np.any(t < 0):
+            raise InputError(f"{self.name}: target must be one value or one per finger, >= 0")
+
+    @property
+    def exact_jacobian(self) -> bool:
+        return not self.tangential
+
+    @property
+    def frames(self) -> tuple[str, ...]:
+        return tuple(self.points)
+
+    def dim(self, nv: int) -> int:
+        return len(self.points)
+
+    def request(self, knots: KnotStates) -> SurfaceRequest:
+        return SurfaceRequest(knots.positions[:, knots.frame(self.points)], variance=True)
+
+    def value(self, knots: KnotStates, reading: SurfaceReading | None
+              ) -> tuple[FloatArray, FloatArray]:
+        assert reading is not None and reading.variance is not None
+        v = reading.variance_gradient
+        if self.tangential:
+            v = tangential(v, reading.gradient)
+        Jlin = knots.jacobians[:, knots.frame(self.points), :3, :]
+        return reading.variance, np.einsum("kmi,kmij->kmj", v, Jlin)
