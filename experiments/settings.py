@@ -1,0 +1,235 @@
+"""Experiment settings: one dataclass per section, loaded from TOML and ``--set key=value``.
+
+Unknown keys and bad values raise ConfigError naming them. Every number has a unit in its
+section's docstring.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+from taskspace.grasp import GraspSettings
+from uagrasp.errors import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+
+@dataclass(frozen=True)
+class SceneSettings:
+    """Where objects go. Metres and radians, world frame.
+
+    objects: built-in kinds ("small", "long", "big") and/or closed mesh file paths; each sample
+        draws one uniformly.
+    x_range, y_range: the uniform region of the object's centre on the table top.
+    yaw_range: uniform yaw about world z.
+    mesh_scale: factor converting mesh file units to metres.
+    table_top: height of the table surface.
+    """
+
+    objects: tuple[str, ...] = ("small", "long", "big")
+    x_range: tuple[float, float] = (-0.10, 0.10)
+    y_range: tuple[float, float] = (-0.72, -0.60)
+    yaw_range: tuple[float, float] = (0.0, 3.141592653589793)
+    mesh_scale: float = 1.0
+    table_top: float = 0.69
+
+
+@dataclass(frozen=True)
+class BeliefSettings:
+    """The GPISP's hyperparameters (see gpisp.GPISP): metres and psi units."""
+
+    length_scale: float = 0.1
+    signal_std: float = 1.0
+    prior_mean: float = 1.0
+    value_noise_std: float = 1e-3
+    gradient_noise_std: float = 0.05
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """The grasp loop (paper Algorithm 1).
+
+    grasps: grasps per run. contact_tolerance: play/close resolution (m).
+    point_noise_std (m) / normal_noise_std: tactile sensor noise. repeat_tolerance: a plan whose
+    final configuration is within this (rad, max abs) of the previous one "repeats" and gets the
+    random approach bias of std repeat_bias (rad, arm joints) (paper IV-C).
+    stop_on_flat_variance: stop a run early when omega-hat (the belief's variance on its own
+    surface) decreased by less than this fraction over the last 3 grasps; 0 disables.
+    max_iterations: Gauss-Newton iterations per plan. backend: the QP backend.
+    """
+
+    grasps: int = 20
+    contact_tolerance: float = 1e-3
+    point_noise_std: float = 0.0
+    normal_noise_std: float = 0.0
+    repeat_tolerance: float = 0.05
+    repeat_bias: float = 0.15
+    stop_on_flat_variance: float = 0.0
+    max_iterations: int = 30
+    backend: str = "proxsuite"
+
+
+@dataclass(frozen=True)
+class MetricSettings:
+    """Shape metrics after every grasp: grid resolution of the belief mesh (cells per axis),
+    padding of the metric box around the true object (m), surface samples for omega/Chamfer."""
+
+    resolution: int = 32
+    padding: float = 0.05
+    surface_samples: int = 1000
+
+
+@dataclass(frozen=True)
+class Settings:
+    """All settings of an experiment."""
+
+    scene: SceneSettings = field(default_factory=SceneSettings)
+    belief: BeliefSettings = field(default_factory=BeliefSettings)
+    loop: LoopSettings = field(default_factory=LoopSettings)
+    metrics: MetricSettings = field(default_factory=MetricSettings)
+    planner: GraspSettings = field(default_factory=GraspSettings)
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        return {f.name: _plain(dataclasses.asdict(getattr(self, f.name))) for f in fields(self)}
+
+    def to_toml(self) -> str:
+        lines = []
+        for section, values in self.to_dict().items():
+            lines.append(f"[{section}]")
+            for key, value in values.items():
+                lines.append(f"{key} = {_toml_value(value)}")
+            lines.append("")
+        return "\n".join(lines)
+
+
+def _plain(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise ConfigError(f"cannot write {value!r} to TOML")
+
+
+def _coerce(section: str, key: str, default: Any, value: Any) -> Any:
+    where = f"{section}.{key}"
+    try:
+        if isinstance(default, bool):
+            if isinstance(value, str):
+                if value.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError
+                return value.lower() in ("true", "1")
+            return bool(value)
+        if isinstance(default, tuple):
+            if isinstance(value, str):
+                value = [v.strip() for v in value.strip("[]()").split(",") if v.strip()]
+            items = list(value)
+            if default and isinstance(default[0], (int, float)) and not isinstance(default[0], bool):
+                items = [float(v) for v in items]
+                if len(items) != len(default):
+                    raise ConfigError(f"{where}: expected {len(default)} numbers, got {len(items)}")
+                if any(v != v for v in items):
+                    raise ValueError
+            else:
+                items = [str(v).strip().strip('"').strip("'") for v in items]
+                if not items:
+                    raise ConfigError(f"{where}: must not be empty")
+            return tuple(items)
+        if isinstance(default, int):
+            f = float(value)
+            if f != int(f):
+                raise ValueError
+            return int(f)
+        if isinstance(default, float):
+            f = float(value)
+            if f != f or f in (float("inf"), float("-inf")):
+                raise ValueError
+            return f
+        return str(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: bad value {value!r} (expected {type(default).__name__})") from None
+
+
+def _section(cls: Any, name: str, data: Mapping[str, Any], base: Any) -> Any:
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"unknown setting(s) {[f'{name}.{k}' for k in unknown]}; "
+                          f"known keys of [{name}]: {sorted(known)}")
+    values = {k: _coerce(name, k, getattr(base, k), v) for k, v in data.items()}
+    out = dataclasses.replace(base, **values)
+    if cls is GraspSettings:
+        out = GraspSettings.from_mapping(dataclasses.asdict(out))
+    _validate(name, out)
+    return out
+
+
+def _validate(name: str, s: Any) -> None:
+    for f in fields(s):
+        v = getattr(s, f.name)
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and v < 0:
+            raise ConfigError(f"{name}.{f.name}: must be >= 0, got {v!r}")
+    if isinstance(s, SceneSettings):
+        for key in ("x_range", "y_range", "yaw_range"):
+            lo, hi = getattr(s, key)
+            if lo > hi:
+                raise ConfigError(f"scene.{key}: lower bound {lo} exceeds upper bound {hi}")
+    if isinstance(s, LoopSettings):
+        if s.grasps < 1:
+            raise ConfigError("loop.grasps: must be >= 1")
+        if not 0 < s.contact_tolerance < 0.05:
+            raise ConfigError("loop.contact_tolerance: must be in (0, 0.05) m")
+    if isinstance(s, MetricSettings) and (s.resolution < 8 or s.surface_samples < 10):
+        raise ConfigError("metrics: resolution must be >= 8 and surface_samples >= 10")
+
+
+def build_settings(data: Mapping[str, Any] | None = None, base: Settings | None = None) -> Settings:
+    """Settings from a nested mapping {section: {key: value}} over ``base`` (default Settings())."""
+    base = base or Settings()
+    data = data or {}
+    sections = {f.name: f for f in fields(Settings)}
+    unknown = sorted(set(data) - set(sections))
+    if unknown:
+        raise ConfigError(f"unknown settings section(s) {unknown}; known: {sorted(sections)}")
+    updates = {}
+    for name, value in data.items():
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"settings section [{name}] must be a table of key = value")
+        current = getattr(base, name)
+        updates[name] = _section(type(current), name, value, current)
+    return dataclasses.replace(base, **updates)
+
+
+def load_settings(path: str | Path | None = None, overrides: list[str] | None = None) -> Settings:
+    """Settings from a TOML file (optional) and ``section.key=value`` overrides, in that order."""
+    settings = Settings()
+    if path is not None:
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"config file not found: {path}")
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"config file {path}: invalid TOML: {exc}") from None
+        settings = build_settings(data, settings)
+    for item in overrides or []:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. loop.grasps=10")
+        key, value = item.split("=", 1)
+        section, name = key.strip().split(".", 1)
+        settings = build_settings({section: {name: value.strip()}}, settings)
+    return settings
