@@ -11,7 +11,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 import coal
 import numpy as np
@@ -60,9 +60,12 @@ class HandSpec:
         kwargs: dict[str, Any] = {}
         for key, value in data.items():
             if key == "finger_joints":
-                kwargs[key] = tuple(tuple(str(j) for j in finger) for finger in value)
+                what = "a list of joint-name lists (one per finger)"
+                if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+                    raise InputError(f"hand config: {key} must be {what}, got {value!r}")
+                kwargs[key] = tuple(_names(finger, key, what) for finger in value)
             elif key in ("fingertips", "proximal_pads", "knuckle_joints"):
-                kwargs[key] = tuple(str(v) for v in value)
+                kwargs[key] = _names(value, key, "a list of names")
             else:
                 kwargs[key] = str(value)
         return cls(**kwargs)
@@ -129,6 +132,7 @@ class Robot:
                              f"(nq = {self.nq} != nv = {self.nv})")
         self.task_frame_ids = self._frame_ids(self.hand.task_frames)
         self.finger_dofs = self._finger_dofs()
+        self.hand_dofs  # noqa: B018 - validates knuckle_joints now, not at first use
         self.bodies = self._bodies()
         self.home = self.check_q(np.clip(np.zeros(self.nq), self.lower, self.upper) if home is None
                                  else home, "home")
@@ -336,6 +340,14 @@ class Robot:
     def __repr__(self) -> str:
         return (f"Robot({self.urdf_path.name!r}, nq={self.nq}, bodies={len(self.bodies)}, "
                 f"fingertips={list(self.hand.fingertips)})")
+
+
+def _names(value: Any, key: str, what: str) -> tuple[str, ...]:
+    """A config list of names; a bare string would otherwise split into one-letter names."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, Iterable) or not all(
+            isinstance(v, str) for v in value):
+        raise InputError(f"hand config: {key} must be {what}, got {value!r}")
+    return tuple(value)
 
 
 def default_urdf_path() -> Path:

@@ -19,6 +19,8 @@ from robot.model import Robot
 from robot.world import WorldObject
 from uagrasp.types import FloatArray
 
+_GJK_TOLERANCE = 1e-9  # coal GJK/EPA convergence tolerance (relative); see ProximityModel
+
 
 @dataclass(frozen=True)
 class Proximities:
@@ -81,6 +83,14 @@ class ProximityModel:
         names = [o.name for o in self.geometry.geometryObjects]
         self.names = tuple(f"{names[a]}|{names[b]}" for a, b in pairs)
         self.data = self.geometry.createData()
+        # coal's default GJK/EPA tolerance (1e-6) with its warm start makes GJK pairs (box or
+        # cylinder vs capsule) return distances that depend on the previous query (~3e-7 m
+        # apart at the same q) and witness points that jump by up to 0.2 mm: finite differences
+        # of d then disagree with n^T (J_pb - J_pa). A tight tolerance removes that at no
+        # measurable cost; analytic pairs (capsule-capsule, sphere) ignore it.
+        for request in self.data.distanceRequests:
+            request.gjk_tolerance = _GJK_TOLERANCE
+            request.epa_tolerance = _GJK_TOLERANCE
         self._pdata = robot.model.createData()
         self._model = robot.model
 

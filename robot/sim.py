@@ -179,6 +179,9 @@ class World:
         Table/obstacle contacts stop the motion too; they are reported with observation=False.
         """
         Q = as_finite_array(knots, "trajectory", (None, self.robot.nq))
+        if len(Q) == 0:
+            raise InputError(f"trajectory: needs at least one knot, got shape {Q.shape}")
+        _check_sensor(sensor, rng)
         for k in range(len(Q)):
             self.robot.check_q(Q[k], f"trajectory knot {k}", tol=1e-6)
         model = self.contact_model
@@ -186,6 +189,12 @@ class World:
         reach = self.robot._dof_reach[self._moving]
         path = [Q[0]]
         steps = 0
+        if len(Q) == 1:  # no segment to follow: the robot only stands at knots[0]
+            d = model.distances(Q[0])
+            if d.min(initial=np.inf) <= self.tol:
+                return Motion(np.array([Q[0], Q[0]]), Q[0].copy(),
+                              self._contacts(model, Q[0], "play", 0.0, sensor, rng), 0.0, 1)
+            return Motion(Q.copy(), Q[0].copy(), (), 0.0, 1)
         for k in range(len(Q) - 1):
             dq = Q[k + 1] - Q[k]
             rate = reach @ np.abs(dq)  # metres per unit path parameter, per moving body
@@ -194,13 +203,13 @@ class World:
                 q = Q[k] + s * dq
                 d = model.distances(q)
                 steps += 1
-                if d.min() <= self.tol:
+                if d.min(initial=np.inf) <= self.tol:
                     path.append(q)
                     return Motion(np.array(path), q, self._contacts(model, q, "play", k + s,
                                                                     sensor, rng), k + s, steps)
                 if s >= 1.0:
                     break
-                gap = d.reshape(n_obj, -1).min(axis=0)
+                gap = d.reshape(n_obj, len(self._moving)).min(axis=0, initial=np.inf)
                 with np.errstate(divide="ignore"):
                     ds = np.min(np.where(rate > 0, (gap - 0.5 * self.tol) / rate, np.inf))
                 s = min(1.0, s + ds)
@@ -216,6 +225,7 @@ class World:
         another robot body (self-collision), or when its joints reach their limits.
         """
         q0 = self.robot.check_q(q, "close start configuration", tol=1e-6)
+        _check_sensor(sensor, rng)
         robot = self.robot
         n_f = len(robot.finger_dofs)
         direction = np.zeros((n_f, robot.nq))
@@ -239,7 +249,7 @@ class World:
         path = [q0]
         while active.any():
             qc = q0 + progress @ direction
-            d_env = self.close_model.distances(qc).reshape(n_obj, -1)  # (objects, finger bodies)
+            d_env = self.close_model.distances(qc).reshape(n_obj, len(self._finger_bodies))
             d_self = self.close_self.distances(qc) if len(pairs) else np.zeros(0)
             steps += 1
             hit_env = d_env <= self.tol
@@ -274,7 +284,7 @@ class World:
                 break
             # Safe step for the fingers still moving.
             moving_body = active[finger_of_body]
-            gap = d_env.min(axis=0)
+            gap = d_env.min(axis=0, initial=np.inf)  # (finger bodies,); inf: nothing touchable
             cand = [(gap[moving_body] - 0.5 * self.tol) / np.maximum(body_rate[moving_body], 1e-12)]
             if len(pairs):
                 pm = np.array([(f0 >= 0 and active[f0]) or (f1 >= 0 and active[f1])
@@ -321,6 +331,13 @@ class World:
     def __repr__(self) -> str:
         return (f"World(robot={self.robot!r}, object={self.true_object!r}, "
                 f"obstacles={[o.name for o in self.obstacles]})")
+
+
+def _check_sensor(sensor: ContactSensor | None, rng: np.random.Generator | None) -> None:
+    """Reject a noisy sensor without a Generator up front, not at the first object contact."""
+    if sensor is not None and (sensor.point_noise_std > 0 or sensor.normal_noise_std > 0) \
+            and rng is None:
+        raise InputError("a noisy ContactSensor needs a numpy.random.Generator (rng)")
 
 
 def _tf(T: FloatArray):  # noqa: ANN202 - coal type

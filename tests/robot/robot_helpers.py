@@ -1,0 +1,158 @@
+"""Helpers for the robot tests: a small IK, independent geometry, brute-force path sampling.
+
+The helpers here are deliberately independent of the code under test where they serve as a
+reference: distances from a point to a robot body are computed analytically (segment / box),
+not through coal.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from robot import Box, Capsule, Cylinder, Kinematics, Robot, Sphere
+
+TOL = 1e-3  # World's default contact tolerance, metres
+
+
+def arm_dofs(robot: Robot) -> np.ndarray:
+    """Coordinates that are not the hand's (the arm joints)."""
+    return np.setdiff1d(np.arange(robot.nv), robot.hand_dofs)
+
+
+def ik(kin: Kinematics, target: np.ndarray, q0: np.ndarray, rotation: np.ndarray | None = None,
+       frame: str = "palm_center", iters: int = 300, damping: float = 1e-4) -> np.ndarray:
+    """Damped least squares on a task frame's position (and orientation), arm joints only.
+
+    Returns the configuration (clipped to the limits at every step); the caller checks the error
+    when it matters.
+    """
+    robot = kin.robot
+    q = np.array(q0, dtype=float)
+    i = robot.hand.task_frames.index(frame)
+    rows = 3 if rotation is None else 6
+    arm = arm_dofs(robot)
+    for _ in range(iters):
+        s = kin.state(q, check=False)
+        e = target - s.positions[i]
+        if rotation is not None:
+            e = np.r_[e, pin.log3(rotation @ s.rotations[i].T)]
+        if np.linalg.norm(e) < 1e-10:
+            break
+        J = np.zeros((rows, robot.nv))
+        J[:, arm] = s.jacobians[i, :rows][:, arm]
+        dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(rows), e)
+        q = np.clip(q + dq, robot.lower, robot.upper)
+    return q
+
+
+def in_palm(robot: Robot, q: np.ndarray, names: list[str]) -> dict[str, np.ndarray]:
+    """Poses (4, 4) of named Pinocchio frames in the hand's wrist (palm) frame at q."""
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    T_world_palm = data.oMf[robot.model.getFrameId(robot.hand.wrist)]
+    return {n: (T_world_palm.inverse() * data.oMf[robot.model.getFrameId(n)]).homogeneous
+            for n in names}
+
+
+def frame_pose(kin: Kinematics, q: np.ndarray, frame: str) -> tuple[np.ndarray, np.ndarray]:
+    s = kin.state(q, check=False)
+    i = s.index(frame)
+    return s.positions[i].copy(), s.rotations[i].copy()
+
+
+def body_transforms(robot: Robot, q: np.ndarray) -> list[np.ndarray]:
+    """World pose (4, 4) of every body's geometry frame at q (independent FK call)."""
+    data = robot.model.createData()
+    pin.forwardKinematics(robot.model, data, q)
+    return [data.oMi[b.joint_id].homogeneous @ b.placement for b in robot.bodies]
+
+
+def point_body_distance(robot: Robot, q: np.ndarray, body_name: str,
+                        point: np.ndarray) -> tuple[float, np.ndarray]:
+    """Distance (m) from a world point to a robot body's surface and the nearest body point.
+
+    Analytic: capsules (segment + radius) and boxes; positive outside.
+    """
+    k = robot.body_index(body_name)
+    body = robot.bodies[k]
+    T = body_transforms(robot, q)[k]
+    local = T[:3, :3].T @ (point - T[:3, 3])
+    geom = body.geometry
+    if body.segment is not None:
+        half = float(geom.halfLength)
+        axis_point = np.array([0.0, 0.0, np.clip(local[2], -half, half)])
+        v = local - axis_point
+        r = np.linalg.norm(v)
+        nearest = axis_point + body.radius * v / r
+        return float(r - body.radius), T[:3, :3] @ nearest + T[:3, 3]
+    h = np.asarray(geom.halfSide, dtype=float)
+    clamped = np.clip(local, -h, h)
+    outside = np.linalg.norm(local - clamped)
+    if outside > 0:
+        return float(outside), T[:3, :3] @ clamped + T[:3, 3]
+    raise AssertionError(f"point inside box body {body_name}")
+
+
+def path_distances(model, Q: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Brute force: min distance of ``model`` at n + 1 evenly spaced parameters per segment.
+
+    Returns (parameters in knots, min distances), both (n * (K - 1) + 1,).
+    """
+    times, dists = [], []
+    for k in range(len(Q) - 1):
+        for s in np.linspace(0.0, 1.0, n + 1)[(0 if k == 0 else 1):]:
+            q = Q[k] + s * (Q[k + 1] - Q[k])
+            times.append(k + s)
+            dists.append(model.distances(q).min())
+    return np.array(times), np.array(dists)
+
+
+def rotation_with_z(z: np.ndarray) -> np.ndarray:
+    """A rotation matrix whose third column is the unit vector z."""
+    z = z / np.linalg.norm(z)
+    a = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(a, z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def pose_matrix(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = p
+    return T
+
+
+def _box_sdf(p: np.ndarray, h: np.ndarray) -> np.ndarray:
+    q = np.abs(p) - h
+    return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+
+
+def analytic(shape, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance (n,) and outward normal (n, 3) of a primitive at points p (n, 3) given
+    in the shape frame: an independent reference for the shapes' own normals."""
+    if isinstance(shape, Sphere):
+        r = np.linalg.norm(p, axis=1)
+        return r - shape.radius, p / r[:, None]
+    if isinstance(shape, Capsule):
+        axis = np.zeros_like(p)
+        axis[:, 2] = np.clip(p[:, 2], -shape.length / 2, shape.length / 2)
+        v = p - axis
+        r = np.linalg.norm(v, axis=1)
+        return r - shape.radius, v / r[:, None]
+    if isinstance(shape, Box):
+        h = np.asarray(shape.size) / 2
+        k = np.argmax(np.abs(p) - h, axis=1)
+        n = np.zeros_like(p)
+        n[np.arange(len(p)), k] = np.sign(p[np.arange(len(p)), k])
+        return _box_sdf(p, h), n
+    if isinstance(shape, Cylinder):
+        rho = np.hypot(p[:, 0], p[:, 1])
+        side = rho - shape.radius > np.abs(p[:, 2]) - shape.height / 2
+        n = np.zeros_like(p)
+        n[side, :2] = p[side, :2] / rho[side, None]
+        n[~side, 2] = np.sign(p[~side, 2])
+        d = np.maximum(rho - shape.radius, np.abs(p[:, 2]) - shape.height / 2)
+        return d, n
+    raise TypeError(shape)

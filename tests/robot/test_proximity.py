@@ -1,0 +1,134 @@
+"""ProximityModel: signed distances, witness points, normals and dd/dq.
+
+Gradients are checked against central differences of ``ProximityModel.distances`` for
+robot-vs-table pairs and every self pair (finger-finger pairs go through the mimic knuckle).
+Distances are checked against an analytic reference (capsule / box vs a half-space).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from robot import Kinematics, ProximityModel, Robot, default_table
+from robot_helpers import body_transforms
+
+H = 1e-6
+# A witness point moving faster than this (m per rad) between q - h and q + h has switched
+# feature (a non-smooth point of d(q)); smooth pairs stay below ~3 m/rad on this robot.
+STABLE_WITNESS_RATE = 20.0
+
+
+def _hand_config(robot: Robot, rng: np.random.Generator) -> np.ndarray:
+    """Random arm, knuckle near pi/2 and fingers flexed: finger-finger pairs come close."""
+    q = robot.random_q(rng, margin=0.02)
+    q[robot.joint_dof("sdh_f1_knuckle")] = rng.uniform(1.2, 1.55)
+    for finger in robot.finger_dofs:
+        q[list(finger)] = rng.uniform(0.2, 0.9, len(finger))
+    return q
+
+
+@pytest.fixture(scope="module")
+def model(robot: Robot) -> ProximityModel:
+    return ProximityModel(robot, [default_table()], self_pairs=robot.self_pairs)
+
+
+@pytest.mark.parametrize("seed,kind", [(31, "random"), (32, "random"), (33, "random"),
+                                       (34, "hand"), (35, "hand"), (36, "hand")])
+def test_distance_gradients_match_central_differences(robot: Robot, kin: Kinematics,
+                                                      model: ProximityModel, seed: int,
+                                                      kind: str) -> None:
+    rng = np.random.default_rng(seed)
+    q = robot.random_q(rng, margin=0.02) if kind == "random" else _hand_config(robot, rng)
+    prox = model.compute(kin.state(q))
+    assert prox.gradient.shape == (model.size, robot.nv)
+    n_table = sum(name.endswith("|table") for name in prox.names)
+    assert n_table == sum(b.joint_id != 0 for b in robot.bodies)
+    assert model.size == n_table + len(robot.self_pairs)
+
+    G = np.zeros((model.size, robot.nv))
+    witness_rate = np.zeros(model.size)
+    for k in range(robot.nv):
+        e = np.zeros(robot.nv)
+        e[k] = H
+        plus = model.witnesses(pin.integrate(robot.model, q, e))
+        minus = model.witnesses(pin.integrate(robot.model, q, -e))
+        G[:, k] = (plus.distance - minus.distance) / (2 * H)
+        for a, b in ((plus.point_robot, minus.point_robot), (plus.point_other, minus.point_other)):
+            witness_rate = np.maximum(witness_rate, np.linalg.norm(a - b, axis=1) / (2 * H))
+    stable = witness_rate < STABLE_WITNESS_RATE
+    assert stable.mean() >= 0.95, [n for n, s in zip(prox.names, stable) if not s]
+    err = np.abs(G - prox.gradient).max(axis=1)
+    bad = [(prox.names[i], float(err[i])) for i in np.flatnonzero(stable & (err > 1e-6))]
+    assert not bad
+    if kind == "hand":  # the mimic finger's self pairs were among those compared
+        compared = {prox.names[i] for i in np.flatnonzero(stable)}
+        assert "sdh_f1_distal_link_0|sdh_f2_distal_link_0" in compared
+        assert "sdh_f2_distal_link_0|sdh_thumb_distal_link_0" in compared
+
+
+@pytest.mark.parametrize("seed", [37, 38])
+def test_witness_points_and_normals_are_consistent(robot: Robot, kin: Kinematics,
+                                                   model: ProximityModel, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for _ in range(3):
+        q = _hand_config(robot, rng) if seed % 2 else robot.random_q(rng)
+        prox = model.compute(kin.state(q))
+        assert np.allclose(np.linalg.norm(prox.normal, axis=1), 1.0)
+        # p_other = p_robot + d n, separated and penetrating alike.
+        assert np.allclose(prox.point_other, prox.point_robot + prox.distance[:, None]
+                           * prox.normal, atol=1e-9)
+        # The same numbers from the cheap call (GJK converges to ~1e-10 m, not bit-exactly).
+        assert np.allclose(model.distances(q), prox.distance, rtol=0, atol=1e-9)
+        assert model.compute(kin.state(q), gradients=False).gradient is None
+
+
+def test_distances_do_not_depend_on_the_previous_query(robot: Robot,
+                                                        model: ProximityModel) -> None:
+    """Same q, same numbers, whatever was asked before (GJK warm starts must not leak)."""
+    rng = np.random.default_rng(39)
+    qs = [robot.random_q(rng) for _ in range(8)]
+    reference = [ProximityModel(robot, [default_table()], self_pairs=robot.self_pairs)
+                 .distances(q) for q in qs]
+    for _ in range(3):
+        for i in rng.permutation(len(qs)):
+            assert np.allclose(model.distances(qs[i]), reference[i], rtol=0, atol=1e-9)
+
+
+def _lowest_point(robot: Robot, q: np.ndarray, k: int) -> tuple[float, np.ndarray]:
+    """Lowest z of body k (analytic: capsule segment - radius, box corners) and its xy."""
+    body = robot.bodies[k]
+    T = body_transforms(robot, q)[k]
+    if body.segment is not None:
+        h = float(body.geometry.halfLength)
+        pts = np.array([[0, 0, -h], [0, 0, h]]) @ T[:3, :3].T + T[:3, 3]
+        return float(pts[:, 2].min() - body.radius), pts
+    hs = np.asarray(body.geometry.halfSide)
+    pts = np.array([hs * (2 * np.array(s) - 1) for s in np.ndindex(2, 2, 2)]) @ T[:3, :3].T \
+        + T[:3, 3]
+    return float(pts[:, 2].min()), pts
+
+
+def test_table_distance_is_signed_height_above_the_top(robot: Robot) -> None:
+    """Against a wide table, a body near its top is at (lowest z - top), also when it dips in."""
+    rng = np.random.default_rng(40)
+    moving = [k for k, b in enumerate(robot.bodies) if b.joint_id != 0]
+    checked = penetrating = 0
+    for _ in range(12):
+        q = robot.random_q(rng)
+        k = int(rng.choice(moving))
+        z, _ = _lowest_point(robot, q, k)
+        top = z + rng.uniform(-0.008, 0.02)  # the table top cuts or nearly touches body k
+        table = default_table(top=top, center=(0.0, -0.3), size=(4.0, 4.0), thickness=0.4)
+        prox = ProximityModel(robot, [table]).witnesses(q)
+        for p, b in enumerate(prox.body):
+            zb, pts = _lowest_point(robot, q, int(b))
+            if not (top - 0.01 < zb < top + 0.2):  # shallow: the top face is the nearest feature
+                continue
+            assert np.all(np.abs(pts[:, :2] - [0.0, -0.3]) < 1.9)
+            assert prox.distance[p] == pytest.approx(zb - top, abs=1e-7), prox.names[p]
+            assert np.allclose(prox.normal[p], [0, 0, -1], atol=1e-6)  # body -> table: down
+            checked += 1
+            penetrating += zb < top
+    assert checked >= 12 and penetrating >= 3
