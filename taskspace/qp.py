@@ -12,6 +12,7 @@ set up once and warm-started.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -94,6 +95,38 @@ def dense_reference(problem: TrajectoryProblem, ev: Evaluation, damping: float) 
     A = np.vstack(rows)
     b = np.concatenate(rhs)
     return A.T @ A + damping * np.eye(T * nv), A.T @ b
+
+
+@functools.lru_cache(maxsize=8)
+def _pattern(n_knots: int, nv: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The fixed CSC pattern of H: full nv x nv diagonal blocks and diagonal off-diagonal
+    blocks (the transition metric is diagonal). Returns (flat indices into the C-ordered dense
+    H, row indices, column pointers), columns in order and rows sorted within each column."""
+    n = n_knots * nv
+    block = np.arange(n) // nv
+    offset = np.arange(n) % nv
+    mask = (block[:, None] == block[None, :]) | (
+        (np.abs(block[:, None] - block[None, :]) == 1) & (offset[:, None] == offset[None, :]))
+    cols, rows = np.nonzero(mask.T)  # column-major: for each column, its rows ascending
+    indptr = np.concatenate([[0], np.cumsum(mask.sum(axis=0))])
+    return rows * n + cols, rows, indptr
+
+
+def sparse_hessian(qp: QP) -> sp.csc_matrix:
+    """H as CSC with the same pattern at every iteration, explicit zeros included.
+
+    ProxSuite's sparse ``update`` silently keeps the previous H when the pattern of the new
+    one differs, and ``csc_matrix(dense)`` drops entries that happen to be exactly zero (a
+    hinge row that is inactive at this iteration), so the pattern must not depend on values.
+    """
+    flat, rows, indptr = _pattern(qp.n_knots, qp.nv)
+    n = qp.H.shape[0]
+    if n != qp.n_knots * qp.nv:
+        raise InputError(f"QP: H is {qp.H.shape}, expected n_knots * nv = {qp.n_knots * qp.nv}")
+    data = np.ascontiguousarray(qp.H).ravel()[flat]
+    if np.count_nonzero(data) != np.count_nonzero(qp.H):
+        raise InputError("QP: H has entries outside the block-tridiagonal pattern of assemble()")
+    return sp.csc_matrix((data, rows, indptr), shape=(n, n))
 
 
 def banded_solve(qp: QP) -> FloatArray | None:
@@ -187,7 +220,7 @@ class QPSolver:
         import proxsuite
 
         n = qp.H.shape[0]
-        H = sp.csc_matrix(qp.H)
+        H = sparse_hessian(qp)
         C = sp.identity(n, format="csc")
         if self._qp is None or self._n != n:
             self._qp = proxsuite.proxqp.sparse.QP(n, 0, n)
@@ -219,15 +252,24 @@ class QPSolver:
     def _qpsolvers(self, qp: QP) -> tuple[FloatArray | None, str, int]:
         import qpsolvers
 
-        P = sp.csc_matrix(qp.H)
-        P.sum_duplicates()
-        P.sort_indices()  # PIQP silently fails on unsorted indices
+        P = sparse_hessian(qp)  # sorted, duplicate-free indices (PIQP silently fails otherwise)
         problem = qpsolvers.Problem(P, qp.g, lb=qp.lb, ub=qp.ub)
         kwargs: dict[str, Any] = {}
         if self.backend == "osqp":
+            import osqp
+
+            # OSQP 1.x renamed "polish" (the old name still works but warns).
+            polish = "polish" if int(osqp.__version__.split(".")[0]) < 1 else "polishing"
             kwargs = {"eps_abs": self.eps_abs, "eps_rel": 0.0, "max_iter": self.max_iter * 10,
-                      "polish": True}
+                      polish: True}
+        elif self.backend == "piqp":
+            # Same tolerance as the other backends (PIQP's defaults are 1e-8 abs / 1e-9 rel).
+            kwargs = {"eps_abs": self.eps_abs, "eps_rel": 0.0, "max_iter": self.max_iter}
         sol = qpsolvers.solve_problem(problem, solver=self.backend, **kwargs)
+        extras = getattr(sol, "extras", None) or {}
+        info = extras.get("info")
+        status = str(getattr(info, "status", extras.get("status", ""))).split(".")[-1]
+        iterations = int(getattr(info, "iter", 0) or 0)
         if not sol.found:
-            return None, "not found", 0
-        return np.asarray(sol.x), "solved", int(getattr(sol, "extras", {}).get("iter", 0) or 0)
+            return None, f"not found ({status})" if status else "not found", iterations
+        return np.asarray(sol.x), status or "solved", iterations

@@ -1,0 +1,267 @@
+"""Finite-difference Jacobian checks: a registry of cases, one or more per task-variable class,
+and a test that fails when a concrete TaskVariable subclass has no case.
+
+FD = central differences in the tangent space (pin.integrate), at seeded random configurations
+near home (the hand stays near the belief so psi, grad psi and V are non-trivial), with the
+belief re-read at every perturbed configuration through request() -> read_surface().
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import pkgutil
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pytest
+
+import taskspace
+from robot import HandSpec
+from taskspace.surface import read_surface, tangential
+from taskspace.tasks import (BeliefCollision, CollisionAvoidance, FingertipVariance, JointLimits,
+                             KnotStates, Posture, SurfaceAlignment, SurfacePotential, TaskVariable)
+
+HAND = HandSpec()
+TESTS_DIR = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Case:
+    """One FD case: how to build the TV (from the fixtures) and where to evaluate it.
+
+    Attributes:
+        id: the pytest id.
+        cls: the TaskVariable class covered.
+        make: (robot, proximity) -> TV.
+        configs: (robot, rng) -> list of configurations.
+        surface: "gp" (the real GPISP on the sphere), "analytic" or None.
+        eps: FD step, radians.
+        rtol, atol: tolerances on |J - J_fd| (atol in units of phi per radian).
+        min_active: hinge TVs: at least this many non-zero rows over the configurations (so the
+            case actually checks something).
+    """
+
+    id: str
+    cls: type
+    make: Callable
+    configs: Callable
+    surface: str | None = "gp"
+    eps: float = 1e-6
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    min_active: int = 0
+
+
+def _near_home(n: int, spread: float = 0.15):
+    def configs(robot, rng):
+        span = robot.upper - robot.lower
+        lo, up = robot.lower + 0.06 * span, robot.upper - 0.06 * span
+        return [np.clip(robot.home + rng.uniform(-spread, spread, robot.nv), lo, up)
+                for _ in range(n)]
+    return configs
+
+
+def _near_limits(robot, rng):
+    """Half the coordinates inside the 5 % limit band (alternating sides), the rest mid-range:
+    JointLimits has active rows on both sides, none near its switch."""
+    span = robot.upper - robot.lower
+    out = []
+    for _ in range(3):
+        q = robot.lower + rng.uniform(0.3, 0.7, robot.nv) * span
+        k = rng.permutation(robot.nv)[: robot.nv // 2]
+        low = k[::2]
+        high = k[1::2]
+        q[low] = robot.lower[low] + rng.uniform(0.005, 0.03, low.size) * span[low]
+        q[high] = robot.upper[high] - rng.uniform(0.005, 0.03, high.size) * span[high]
+        out.append(q)
+    return out
+
+
+def _lower_arm(robot, rng):
+    """Configurations that bring the arm down toward the table (j2, j4 bent) so several
+    body-table pairs are inside the margin, with a random perturbation."""
+    out = []
+    for _ in range(3):
+        q = robot.home.copy()
+        q[1], q[3] = 0.3, -0.9
+        q += rng.uniform(-0.1, 0.1, robot.nv)
+        span = robot.upper - robot.lower
+        out.append(np.clip(q, robot.lower + 0.06 * span, robot.upper - 0.06 * span))
+    return out
+
+
+CASES = [
+    Case("posture", Posture,
+         lambda robot, prox: Posture("posture", precision=2.0, reference=tuple(robot.home + 0.1),
+                                     weights=tuple(np.linspace(0.5, 2.0, robot.nv))),
+         _near_home(2), surface=None),
+    Case("joint_limits", JointLimits,
+         lambda robot, prox: JointLimits("limits", lower=tuple(robot.lower),
+                                         upper=tuple(robot.upper), margin=0.05),
+         _near_limits, surface=None, min_active=6),
+    Case("table_collision", CollisionAvoidance,
+         lambda robot, prox: CollisionAvoidance("table", proximity=prox, margin=0.2),
+         _lower_arm, surface=None, eps=1e-5, rtol=1e-5, atol=1e-7, min_active=6),
+    Case("belief_collision_active", BeliefCollision,
+         lambda robot, prox: BeliefCollision(
+             "belief", point_frames=(HAND.wrist, HAND.wrist, HAND.palm_center),
+             offsets=((0.0, 0.0, -0.08), (0.01, 0.02, 0.03), (0.0, 0.03, 0.0)),
+             margins=(10.0, 10.0, 10.0)),
+         _near_home(3), min_active=9),
+    Case("surface_potential_tips", SurfacePotential,
+         lambda robot, prox: SurfacePotential("tips", points=HAND.fingertips),
+         _near_home(3)),
+    Case("surface_potential_palm", SurfacePotential,
+         lambda robot, prox: SurfacePotential("palm", target=0.02, points=(HAND.palm_center,)),
+         _near_home(2)),
+    # The Hessian of psi comes from central differences of grad psi (step 1e-4 m) in
+    # read_surface; its O(h^2) error shows up here, hence rtol 1e-5.
+    Case("surface_alignment_tips", SurfaceAlignment,
+         lambda robot, prox: SurfaceAlignment("align", points=HAND.fingertips),
+         _near_home(3), rtol=1e-5, atol=1e-7),
+    Case("surface_alignment_palm_pads", SurfaceAlignment,
+         lambda robot, prox: SurfaceAlignment("align_palm",
+                                              points=(HAND.palm_center, *HAND.proximal_pads)),
+         _near_home(2), rtol=1e-5, atol=1e-7),
+    Case("surface_alignment_analytic", SurfaceAlignment,
+         lambda robot, prox: SurfaceAlignment("align_a", points=HAND.fingertips),
+         _near_home(2), surface="analytic", rtol=1e-5, atol=1e-7),
+    Case("variance_raw", FingertipVariance,
+         lambda robot, prox: FingertipVariance("var", target=1.0, points=HAND.fingertips,
+                                               tangential=False),
+         _near_home(3)),
+    Case("variance_raw_analytic", FingertipVariance,
+         lambda robot, prox: FingertipVariance("var_a", target=1.0, points=HAND.fingertips,
+                                               tangential=False),
+         _near_home(2), surface="analytic"),
+]
+
+
+def _surface(kind, request):
+    if kind is None:
+        return None
+    return request.getfixturevalue("sphere_gp" if kind == "gp" else "analytic_sphere")
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+def test_jacobian_matches_finite_differences(case, request, robot, kinematics, table_proximity, fd):
+    tv = case.make(robot, table_proximity)
+    assert isinstance(tv, case.cls) and tv.exact_jacobian
+    surface = _surface(case.surface, request)
+    rng = np.random.default_rng(zlib.crc32(case.id.encode()))
+    active = 0
+    for q in case.configs(robot, rng):
+        robot.check_q(q)
+        phi, J = fd.evaluate(robot, kinematics, tv, q, surface)
+        J_fd = fd.jacobian(robot, kinematics, tv, q, surface, case.eps)
+        assert phi.shape == (tv.dim(robot.nv),) and J.shape == (tv.dim(robot.nv), robot.nv)
+        assert np.all(np.isfinite(phi)) and np.all(np.isfinite(J))
+        err = np.abs(J - J_fd)
+        tol = case.atol + case.rtol * np.max(np.abs(J_fd))
+        assert err.max() <= tol, (
+            f"{case.id}: max |J - J_fd| = {err.max():.3g} > {tol:.3g} at row/col "
+            f"{np.unravel_index(err.argmax(), err.shape)}")
+        active += int(np.count_nonzero(np.any(J != 0, axis=1)))
+        # A Jacobian that is all zeros would pass trivially; every case moves phi somewhere.
+        assert np.max(np.abs(J_fd)) > 1e-3
+    assert active >= case.min_active, f"{case.id}: only {active} active rows were checked"
+
+
+def test_jacobian_registry_passes_surface_hessian_through(robot, kinematics, analytic_sphere):
+    """read_surface's central-difference Hessian equals the analytic sphere's exact one."""
+    knots = KnotStates.stack([kinematics.state(robot.home)])
+    tv = SurfaceAlignment("align", points=HAND.fingertips)
+    reading = read_surface(analytic_sphere, [tv.request(knots)])[0]
+    exact = analytic_sphere.hessian(knots.positions[:, knots.frame(HAND.fingertips)])
+    np.testing.assert_allclose(reading.hessian[0], exact, rtol=1e-5, atol=1e-6)
+
+
+# --- registry completeness -----------------------------------------------------------------------
+
+def _all_subclasses(cls: type) -> set[type]:
+    out = set()
+    for sub in cls.__subclasses__():
+        out.add(sub)
+        out |= _all_subclasses(sub)
+    return out
+
+
+def _is_test_local(cls: type) -> bool:
+    module = inspect.getmodule(cls)
+    path = getattr(module, "__file__", None)
+    return path is not None and TESTS_DIR in Path(path).resolve().parents
+
+
+def uncovered(cases: list[Case], skip_test_local: bool = True) -> list[type]:
+    """Concrete TaskVariable subclasses with no FD case."""
+    # Import every taskspace module so a TV class in a not-yet-imported file is still seen.
+    for info in pkgutil.walk_packages(taskspace.__path__, "taskspace."):
+        importlib.import_module(info.name)
+    covered = {c.cls for c in cases}
+    missing = []
+    for cls in _all_subclasses(TaskVariable):
+        if inspect.isabstract(cls) or (skip_test_local and _is_test_local(cls)):
+            continue
+        if cls not in covered:
+            missing.append(cls)
+    return sorted(missing, key=lambda c: c.__qualname__)
+
+
+def test_every_task_variable_class_has_a_case():
+    missing = uncovered(CASES)
+    assert not missing, f"task variables without a finite-difference case: {missing}"
+
+
+def test_registry_check_detects_a_missing_case():
+    """The completeness check can fail: a concrete class with no case is reported."""
+
+    @dataclass(frozen=True, repr=False)
+    class Uncovered(TaskVariable):
+        def dim(self, nv):
+            return 1
+
+        def value(self, knots, reading):
+            return np.zeros((len(knots), 1)), np.zeros((len(knots), 1, knots.nv))
+
+    assert Uncovered not in uncovered(CASES)  # test-local classes are skipped ...
+    assert Uncovered in uncovered(CASES, skip_test_local=False)  # ... and would be caught
+    assert Posture in uncovered([c for c in CASES if c.cls is not Posture])
+
+
+# --- the tangential variance TV (paper IV-B-2) ----------------------------------------------------
+
+def test_tangential_variance_row_is_the_tangential_gradient(robot, kinematics, sphere_gp, fd):
+    """tangential=True: phi is still V; the row is v_t^T J_lin with v_t = grad V minus its
+    component along grad psi; v_t is orthogonal to grad psi; the raw row matches FD."""
+    rng = np.random.default_rng(11)
+    tv_t = FingertipVariance("var_t", target=1.0, points=HAND.fingertips, tangential=True)
+    tv_raw = FingertipVariance("var", target=1.0, points=HAND.fingertips, tangential=False)
+    assert not tv_t.exact_jacobian and tv_raw.exact_jacobian
+    for q in _near_home(3)(robot, rng):
+        knots = KnotStates.stack([kinematics.state(q)])
+        reading = read_surface(sphere_gp, [tv_t.request(knots)])[0]
+        phi_t, J_t = tv_t.value(knots, reading)
+        phi_r, J_r = tv_raw.value(knots, reading)
+        np.testing.assert_array_equal(phi_t, phi_r)
+        # raw Jacobian = FD of V along the kinematics
+        J_fd = fd.jacobian(robot, kinematics, tv_raw, q, sphere_gp, 1e-6)
+        np.testing.assert_allclose(J_r[0], J_fd, rtol=0, atol=1e-5 * np.abs(J_fd).max() + 1e-7)
+        # the projected 3-vector, and the row it gives
+        n = reading.gradient[0]
+        v = reading.variance_gradient[0]
+        v_t = tangential(v, n)
+        cos = np.abs(np.sum(v_t * n, axis=1)) / (np.linalg.norm(v_t, axis=1) * np.linalg.norm(n, axis=1))
+        assert np.all(cos < 1e-10)
+        # non-trivial: the normal part was really removed
+        assert np.all(np.linalg.norm(v - v_t, axis=1) > 1e-3 * np.linalg.norm(v, axis=1))
+        np.testing.assert_allclose(v_t + np.sum(v * n, 1, keepdims=True) / np.sum(n * n, 1, keepdims=True) * n,
+                                   v, rtol=1e-12, atol=1e-14)
+        J_lin = knots.jacobians[0, knots.frame(HAND.fingertips), :3, :]
+        np.testing.assert_allclose(J_t[0], np.einsum("mi,mij->mj", v_t, J_lin), rtol=1e-12, atol=1e-14)
+        # the row differs from the raw one exactly by the normal part
+        np.testing.assert_allclose(J_r[0] - J_t[0], np.einsum("mi,mij->mj", v - v_t, J_lin),
+                                   rtol=1e-10, atol=1e-12)

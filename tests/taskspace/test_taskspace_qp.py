@@ -1,0 +1,173 @@
+"""The stacked QP: assembly equals the naive dense build; the backends agree on a QP whose box
+binds; the banded unconstrained shortcut is the exact unconstrained minimiser; the sparse
+backend sees every new H even when the values' zero pattern changes between iterations."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from robot import HandSpec
+from taskspace import (CollisionAvoidance, FingertipVariance, JointLimits, Posture, QPSolver,
+                       SurfaceAlignment, SurfacePotential, TrajectoryProblem, assemble)
+from taskspace.qp import QP, banded_solve, dense_reference
+
+HAND = HandSpec()
+BACKENDS = ["proxsuite", "proxsuite-sparse", "piqp", "osqp"]
+
+
+def small_problem(robot, gp, prox, T: int = 3) -> TrajectoryProblem:
+    """Every kind of term: hinges (table, limits), posture, belief terms on a ramp."""
+    metric = np.linspace(1.0, 0.2, robot.nv)
+    prob = TrajectoryProblem(robot, robot.home, T, metric=metric, c_w=2.0, surface=gp)
+    prob.add(CollisionAvoidance("table", precision=1e2, proximity=prox, margin=0.2))
+    prob.add(JointLimits("limits", precision=1e1, lower=tuple(robot.lower),
+                         upper=tuple(robot.upper), margin=0.2))
+    prob.add(Posture("posture", precision=1e-1, reference=tuple(robot.home),
+                     weights=tuple(np.ones(robot.nv))), knots=[1, T])
+    knots, ramp = prob.ramp(2)
+    prob.add(SurfacePotential("tips", precision=1e2, points=HAND.fingertips), knots, ramp)
+    prob.add(SurfaceAlignment("align", precision=1e1, points=HAND.fingertips), knots, ramp)
+    prob.add(FingertipVariance("var", target=1.0, precision=1e1, points=HAND.fingertips), knots, ramp)
+    return prob
+
+
+def trajectory(robot, rng, T, spread=0.3):
+    X = np.tile(robot.home, (T + 1, 1))
+    span = robot.upper - robot.lower
+    for t in range(1, T + 1):
+        X[t] = np.clip(robot.home + rng.uniform(-spread, spread, robot.nv) * t / T,
+                       robot.lower + 0.01 * span, robot.upper - 0.01 * span)
+    X[1:, 1], X[1:, 3] = 0.3, -0.9  # arm lowered toward the table: collision rows active
+    return X
+
+
+@pytest.fixture(scope="module")
+def qp_case(robot, sphere_gp, table_proximity):
+    rng = np.random.default_rng(3)
+    prob = small_problem(robot, sphere_gp, table_proximity)
+    ev = prob.evaluate(trajectory(robot, rng, prob.T))
+    return prob, ev
+
+
+def test_assembly_equals_dense_reference(qp_case):
+    prob, ev = qp_case
+    # the case is not trivial: hinge rows active, the ramped terms present
+    assert np.any(ev.residuals["table"] != 0) and np.any(ev.residuals["limits"] != 0)
+    for damping in (0.0, 0.37):
+        qp = assemble(prob, ev, damping)
+        H, g = dense_reference(prob, ev, damping)
+        n = prob.T * prob.robot.nv
+        assert qp.H.shape == (n, n) and qp.g.shape == (n,)
+        scale = np.abs(H).max()
+        np.testing.assert_allclose(qp.H, H, rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(qp.g, g, rtol=0, atol=1e-12 * np.abs(g).max())
+        np.testing.assert_array_equal(qp.H, qp.H.T)
+    # the box keeps every knot in limits and always contains dq = 0
+    X = ev.trajectory[1:].ravel()
+    assert np.all(qp.lb <= 0) and np.all(qp.ub >= 0)
+    np.testing.assert_allclose(X + qp.lb, np.maximum(np.tile(prob.robot.lower, prob.T), X + qp.lb))
+    assert np.all(X + qp.ub <= np.tile(prob.robot.upper, prob.T) + 1e-12)
+
+
+def test_gauss_newton_quadratic_model_matches_cost(qp_case):
+    """g is the gradient of the cost / 2 (FD of Evaluation.cost along a random direction)."""
+    prob, ev = qp_case
+    qp = assemble(prob, ev, 0.0)
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=qp.g.shape)
+    d /= np.linalg.norm(d)
+    eps = 1e-6
+    X = ev.trajectory.copy()
+    Xp, Xm = X.copy(), X.copy()
+    Xp[1:] += eps * d.reshape(prob.T, -1)
+    Xm[1:] -= eps * d.reshape(prob.T, -1)
+    slope = (prob.evaluate(Xp).cost - prob.evaluate(Xm).cost) / (2 * eps)
+    # the tangential variance row is deliberately not d(phi)/dq: compare without it
+    np.testing.assert_allclose(0.5 * slope, qp.g @ d, rtol=0.3)
+
+
+def _kkt_violation(qp: QP, x: np.ndarray) -> float:
+    """Largest violation of the box-QP optimality conditions (projected gradient)."""
+    grad = qp.H @ x + qp.g
+    at_lb = x - qp.lb <= 1e-6
+    at_ub = qp.ub - x <= 1e-6
+    free = ~at_lb & ~at_ub
+    viol = np.zeros_like(x)
+    viol[free] = np.abs(grad[free])
+    viol[at_lb] = np.maximum(0.0, -grad[at_lb])
+    viol[at_ub] = np.maximum(0.0, grad[at_ub])
+    return float(np.max(viol) / np.abs(qp.g).max())
+
+
+@pytest.fixture(scope="module")
+def boxed_qp(qp_case):
+    """The real assembled QP with its box shrunk to half the unconstrained step."""
+    prob, ev = qp_case
+    qp = assemble(prob, ev, 1e-2)
+    x_free = np.linalg.solve(qp.H, -qp.g)
+    half = 0.5 * np.abs(x_free) + 1e-3
+    qp = dataclasses.replace(qp, lb=np.maximum(qp.lb, -half), ub=np.minimum(qp.ub, half))
+    return qp, x_free
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_backends_agree_when_the_box_binds(boxed_qp, backend):
+    qp, x_free = boxed_qp
+    reference = QPSolver("proxsuite", unconstrained_first=False).solve(qp).x
+    sol = QPSolver(backend, unconstrained_first=False).solve(qp)
+    binding = (np.abs(reference - qp.lb) < 1e-6) | (np.abs(reference - qp.ub) < 1e-6)
+    assert binding.sum() >= 5, "the box does not bind: the test would not compare anything"
+    assert np.all(sol.x >= qp.lb) and np.all(sol.x <= qp.ub)
+    np.testing.assert_allclose(sol.x, reference, rtol=0, atol=1e-4)
+    assert _kkt_violation(qp, sol.x) < 1e-4
+    assert sol.status != "unconstrained"
+    # the shortcut sees the box binds and hands over to the backend
+    assert not np.all((x_free >= qp.lb) & (x_free <= qp.ub))
+    shortcut = QPSolver(backend, unconstrained_first=True).solve(qp)
+    assert shortcut.status != "unconstrained"
+    np.testing.assert_allclose(shortcut.x, reference, rtol=0, atol=1e-4)
+
+
+def test_unconstrained_shortcut_equals_dense_solve(qp_case):
+    prob, ev = qp_case
+    qp = assemble(prob, ev, 1e-2)
+    x_ref = np.linalg.solve(qp.H, -qp.g)
+    wide = dataclasses.replace(qp, lb=np.full_like(qp.lb, -1e3), ub=np.full_like(qp.ub, 1e3))
+    x = banded_solve(wide)
+    np.testing.assert_allclose(x, x_ref, rtol=1e-9, atol=1e-12 * np.abs(x_ref).max())
+    sol = QPSolver("proxsuite").solve(wide)
+    assert sol.status == "unconstrained" and sol.iterations == 0
+    np.testing.assert_allclose(sol.x, x_ref, rtol=1e-9, atol=1e-12 * np.abs(x_ref).max())
+    # and the iterative backend on the same QP lands on the same point
+    it = QPSolver("proxsuite", unconstrained_first=False).solve(wide)
+    np.testing.assert_allclose(it.x, x_ref, rtol=0, atol=1e-5)
+
+
+def test_banded_solve_rejects_an_indefinite_hessian(qp_case):
+    prob, ev = qp_case
+    qp = assemble(prob, ev, 0.0)
+    bad = dataclasses.replace(qp, H=qp.H - 2 * np.abs(qp.H).max() * np.eye(qp.H.shape[0]))
+    assert banded_solve(bad) is None
+
+
+@pytest.mark.parametrize("backend", ["proxsuite", "proxsuite-sparse"])
+def test_reused_solver_sees_every_new_hessian(robot, sphere_gp, table_proximity, backend):
+    """One QPSolver across Gauss-Newton iterations (warm-started, set up once): the second QP's
+    Hessian has non-zeros where the first had exact zeros (hinge rows switched on), and the
+    reused solver must still solve the second QP, not a stale one."""
+    rng = np.random.default_rng(9)
+    prob = small_problem(robot, sphere_gp, table_proximity)
+    X1 = np.tile(robot.home, (prob.T + 1, 1))  # nothing near the table: hinge rows zero
+    qp1 = assemble(prob, prob.evaluate(X1), 1e-2)
+    qp2 = assemble(prob, prob.evaluate(trajectory(robot, rng, prob.T)), 1e-2)
+    assert np.any((qp1.H == 0) & (qp2.H != 0)), "the zero patterns do not differ"
+    solver = QPSolver(backend, unconstrained_first=False)
+    for qp in (qp1, qp2, qp1):
+        x = solver.solve(qp).x
+        fresh = QPSolver(backend, unconstrained_first=False).solve(qp).x
+        # solver tolerance (eps_abs 1e-7, warm start) allows ~1e-5; a stale H is off by ~1
+        np.testing.assert_allclose(x, fresh, rtol=0, atol=1e-4)
+        assert _kkt_violation(qp, x) < 1e-5
