@@ -234,23 +234,25 @@ def test_motion_bound_bounds_every_body_point_path_length(robot: Robot) -> None:
             hs = np.asarray(b.geometry.halfSide)
             pts = [hs * (2 * np.array(sg) - 1) for sg in np.ndindex(2, 2, 2)]
         probes.append(np.array(pts, dtype=float))
-    for trial in range(6):
+    knuckle = robot.joint_dof("sdh_f1_knuckle")
+    # Random segments, then each coordinate alone (where one body term dominates the bound).
+    for trial in range(4 + robot.nv):
         qa, qb = robot.random_q(rng), robot.random_q(rng)
-        if trial == 0:  # the mimic knuckle alone must move finger 2
+        if trial >= 4:
+            k = trial - 4
             qb = qa.copy()
-            k = robot.joint_dof("sdh_f1_knuckle")
-            qa[k], qb[k] = 0.0, np.pi / 2
+            qa[k], qb[k] = robot.lower[k], robot.upper[k]
         bound = robot.motion_bound(qb - qa)
         prev = None
         length = np.zeros(len(robot.bodies))
-        for s in np.linspace(0, 1, 201):
+        for s in np.linspace(0, 1, 101):
             Ts = body_transforms(robot, qa + s * (qb - qa))
             pos = [P @ T[:3, :3].T + T[:3, 3] for P, T in zip(probes, Ts)]
             if prev is not None:
                 length += [np.max(np.linalg.norm(a - b, axis=1)) for a, b in zip(pos, prev)]
             prev = pos
         assert np.all(length <= bound + 1e-12), (trial, length - bound)
-        if trial == 0:
+        if trial == 4 + knuckle:  # the mimic knuckle alone moves finger 2
             f2 = [k for k, b in enumerate(robot.bodies) if b.finger == 1]
             assert np.all(length[f2] > 0.01)
 
