@@ -122,6 +122,10 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
     bounds = scene.true_object.bounds()
     lower = bounds[0] - settings.metrics.padding
     upper = bounds[1] + settings.metrics.padding
+    # The table is known and solid: belief volume below its top is not counted as object.
+    lower[2] = max(lower[2], float(scene.table.bounds()[1, 2]))
+    spacing = float(np.max(upper - lower)) / settings.metrics.resolution
+    # The same surface samples after every grasp, so omega's changes are the belief's alone.
     metric_rng_seed = [seed, scene.sample, 0x3E7]
     solver = GaussNewton(max_iterations=loop.max_iterations, backend=loop.backend)
     episode = Episode(scene, controller)
@@ -169,12 +173,13 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
         t_update = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        m = shape_metrics(gp, truth, lower, upper, resolution=settings.metrics.resolution,
+        m = shape_metrics(gp, truth, lower=lower, upper=upper, spacing=spacing,
                           n_samples=settings.metrics.surface_samples,
                           rng=np.random.default_rng(metric_rng_seed))
         t_metrics = time.perf_counter() - t0
         record = GraspRecord(
-            grasp=g, eps=float(m.eps), omega=float(m.omega), iou=float(m.iou),
+            grasp=g, eps=float(m.approximation_error), omega=float(m.surface_variance),
+            iou=float(m.iou),
             chamfer=float(m.chamfer), n_contacts=len(contacts), n_observations=len(obs),
             bodies=";".join(sorted({c.body for c in contacts})),
             table_hit=any(c.other == scene.table.name for c in contacts), closed=closed,
