@@ -1,0 +1,31 @@
+"""The README's worked example (a user-defined task variable) must run and reach its target."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_readme_task_variable_example_runs_and_converges() -> None:
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    assert blocks, "README.md has no python example"
+    namespace: dict = {}
+    exec(compile(blocks[0], "README.md", "exec"), namespace)  # noqa: S102 - our own README
+    plan, robot = namespace["plan"], namespace["robot"]
+    from robot import Kinematics
+
+    state = Kinematics(robot).state(plan.trajectory[-1])
+    reached = state.positions[state.index("palm_center")]
+    assert np.linalg.norm(reached - np.array([0.05, -0.6, 0.8])) < 5e-3
+    assert np.all(plan.trajectory >= robot.lower - 1e-9) and np.all(plan.trajectory <= robot.upper + 1e-9)
+
+
+def test_readme_starts_with_the_two_make_commands() -> None:
+    text = README.read_text()
+    first_block = text.split("```sh\n", 1)[1].split("```", 1)[0]
+    assert first_block.splitlines()[0].startswith("make demo")
+    assert first_block.splitlines()[1].startswith("make test")
