@@ -301,36 +301,42 @@ class Robot:
         return columns
 
     def _reach_table(self) -> FloatArray:
-        """R[b, k]: upper bound of how far any point of body b moves per radian of dof k.
+        """R[b, k]: upper bound of how far any point of body b moves per unit of dof k.
 
-        The bound is the chain length from the joint of dof k to body b's joint (sum of the
-        constant distances between consecutive joint origins, so it holds at every
-        configuration) plus the body's reach from its own joint. Displacement of body b along a
-        straight segment dq in configuration space is then at most sum_k R[b, k] |dq_k|.
+        Revolute k (per radian): the chain length from the joint of dof k to body b's joint
+        (sum of bounds of the distances between consecutive joint origins, valid at every
+        configuration) plus the body's reach from its own joint. Prismatic k (per metre): 1.
+        The distance from a joint's origin to its parent's is its placement offset, plus the
+        largest slide if the joint is prismatic. Displacement of body b along a straight
+        segment dq in configuration space is then at most sum_k R[b, k] |dq_k|.
         Used by play() and close() to step safely (no contact is skipped).
         """
-        data = self.model.createData()
-        pin.forwardKinematics(self.model, data, self.home)
-        origin = {j: data.oMi[j].translation.copy() for j in range(self.model.njoints)}
+        model = self.model
         dof_of_joint = {}
-        for jid in range(1, self.model.njoints):
-            joint = self.model.joints[jid]
+        offset = {}  # bound of |o_j - o_parent(j)| over all configurations
+        prismatic = set()
+        for jid in range(1, model.njoints):
+            joint = model.joints[jid]
+            offset[jid] = float(np.linalg.norm(model.jointPlacements[jid].translation))
             if joint.nq == 1:
                 dof_of_joint[jid] = int(joint.idx_q)
+                if joint.shortname().startswith("JointModelP"):  # PX, PY, PZ, PrismaticUnaligned
+                    prismatic.add(jid)
+                    k = int(joint.idx_q)
+                    offset[jid] += max(abs(self.lower[k]), abs(self.upper[k]))
             elif joint.shortname() == "JointModelMimic":
                 dof_of_joint[jid] = int(joint.idx_v)  # the mimicked coordinate
         table = np.zeros((len(self.bodies), self.nv))
         for b, body in enumerate(self.bodies):
-            chain = self._ancestors(body.joint_id)  # body joint first, root last
-            length = 0.0
-            prev = body.joint_id
-            for jid in chain:
-                length += float(np.linalg.norm(origin[prev] - origin[jid]))
-                prev = jid
+            length = 0.0  # bound of the distance from body b's joint origin to joint jid's
+            for jid in self._ancestors(body.joint_id):  # body joint first, root last
                 if jid in dof_of_joint:
                     k = dof_of_joint[jid]
-                    # Mimic multipliers in our URDF are +-1; a larger one would scale the bound.
-                    table[b, k] = max(table[b, k], length + body.reach)
+                    # Mimic multipliers in our URDF are +-1; a larger one would scale the bound
+                    # (and a mimicked prismatic joint is treated as revolute).
+                    rate = 1.0 if jid in prismatic else length + body.reach
+                    table[b, k] = max(table[b, k], rate)
+                length += offset[jid]
         return table
 
     def motion_bound(self, dq: FloatArray) -> FloatArray:

@@ -220,9 +220,8 @@ def test_user_urdf_path_loads_with_the_default_hand_spec(tmp_path: Path) -> None
     assert T[2, 3] == pytest.approx(0.2)
 
 
-def test_motion_bound_bounds_every_body_point_path_length(robot: Robot) -> None:
+def _check_motion_bound(robot: Robot, rng: np.random.Generator, random_trials: int) -> None:
     """Robot.motion_bound is what makes play/close unable to skip a contact: check it."""
-    rng = np.random.default_rng(13)
     # Probe points of each body, in its geometry frame: capsule caps and rim, box corners.
     probes = []
     for b in robot.bodies:
@@ -236,10 +235,10 @@ def test_motion_bound_bounds_every_body_point_path_length(robot: Robot) -> None:
         probes.append(np.array(pts, dtype=float))
     knuckle = robot.joint_dof("sdh_f1_knuckle")
     # Random segments, then each coordinate alone (where one body term dominates the bound).
-    for trial in range(4 + robot.nv):
+    for trial in range(random_trials + robot.nv):
         qa, qb = robot.random_q(rng), robot.random_q(rng)
-        if trial >= 4:
-            k = trial - 4
+        if trial >= random_trials:
+            k = trial - random_trials
             qb = qa.copy()
             qa[k], qb[k] = robot.lower[k], robot.upper[k]
         bound = robot.motion_bound(qb - qa)
@@ -252,9 +251,41 @@ def test_motion_bound_bounds_every_body_point_path_length(robot: Robot) -> None:
                 length += [np.max(np.linalg.norm(a - b, axis=1)) for a, b in zip(pos, prev)]
             prev = pos
         assert np.all(length <= bound + 1e-12), (trial, length - bound)
-        if trial == 4 + knuckle:  # the mimic knuckle alone moves finger 2
+        if trial == random_trials + knuckle:  # the mimic knuckle alone moves finger 2
             f2 = [k for k, b in enumerate(robot.bodies) if b.finger == 1]
             assert np.all(length[f2] > 0.01)
+
+
+def test_motion_bound_bounds_every_body_point_path_length(robot: Robot) -> None:
+    _check_motion_bound(robot, np.random.default_rng(13), random_trials=4)
+
+
+def test_motion_bound_holds_for_a_user_urdf_with_a_prismatic_joint(tmp_path: Path) -> None:
+    """A slide changes the distance between joint origins: the bound must cover the limits."""
+    old = ('<joint name="j6" type="revolute">\n    <parent link="m7"/><child link="m8"/>\n'
+           '    <origin xyz="0 0 -0.12575" rpy="-1.57079633 -1.57079633 0"/>\n'
+           '    <axis xyz="1 0 0"/>\n    <limit lower="-3" upper="3"')
+    text = default_urdf_path().read_text()
+    assert text.count(old) == 1
+    new = old.replace('"revolute"', '"prismatic"').replace('lower="-3" upper="3"',
+                                                           'lower="-0.2" upper="0.2"')
+    path = tmp_path / "slide.urdf"
+    path.write_text(text.replace(old, new))
+    slide = Robot(path)
+    assert slide.model.joints[slide.model.getJointId("j6")].shortname() == "JointModelPX"
+    rng = np.random.default_rng(14)
+    _check_motion_bound(slide, rng, random_trials=3)
+    # The rotation above the slide, with the slide extended: the chain is longer than at home.
+    k1, k6 = slide.joint_dof("j1"), slide.joint_dof("j6")
+    for _ in range(3):
+        qa = slide.random_q(rng)
+        qa[k6] = slide.upper[k6]
+        qb = qa.copy()
+        qb[k1] = np.clip(qa[k1] + 0.5, slide.lower[k1], slide.upper[k1])
+        bound = slide.motion_bound(qb - qa)
+        before, after = body_transforms(slide, qa), body_transforms(slide, qb)
+        moved = [np.linalg.norm(a[:3, 3] - b[:3, 3]) for a, b in zip(before, after)]
+        assert np.all(np.array(moved) <= bound + 1e-12)
 
 
 def test_self_pairs_cover_finger_contacts_and_skip_neighbours(robot: Robot) -> None:

@@ -216,8 +216,9 @@ def _check_close(robot: Robot, world: World, q0: np.ndarray, m) -> None:
     for f, stop in enumerate(m.finger_stops):
         mine = [c for c in m.contacts if _finger_of(robot, c.body) == f
                 or (c.other in [b.name for b in robot.bodies] and _finger_of(robot, c.other) == f)]
+        dofs = list(robot.finger_dofs[f])
         if stop == "limit":
-            assert np.allclose(m.q[list(robot.finger_dofs[f])], robot.upper[list(robot.finger_dofs[f])])
+            assert np.allclose(m.q[dofs], robot.upper[dofs])
         else:
             assert mine, (f, stop)
             expected = {"object": "object", "table": "table", "obstacle": "obstacle"}.get(stop)
@@ -267,13 +268,12 @@ def test_close_on_an_offset_object_stops_only_the_finger_that_touched(robot: Rob
     assert m.finger_stops[0] == "object"
     assert m.finger_stops[1] != "object" and m.finger_stops[2] != "object"
     assert {_finger_of(robot, c.body) for c in m.contacts if c.observation} == {0}
-    _check_contact_geometry(robot, obj, WorldObjectMotion(m, [c for c in m.contacts
-                                                                 if c.observation]))
+    _check_contact_geometry(robot, obj, _Only(m, [c for c in m.contacts if c.observation]))
     _check_close(robot, world, q0, m)
 
 
-class WorldObjectMotion:
-    """A motion restricted to some of its contacts (for the geometry check)."""
+class _Only:
+    """A motion's stop with only some of its contacts (for the geometry check)."""
 
     def __init__(self, m, contacts):
         self.q, self.contacts = m.q, contacts
