@@ -312,31 +312,37 @@ class Robot:
         Used by play() and close() to step safely (no contact is skipped).
         """
         model = self.model
-        dof_of_joint = {}
-        offset = {}  # bound of |o_j - o_parent(j)| over all configurations
-        prismatic = set()
+        dof_of_joint: dict[int, int] = {}
+        scale: dict[int, float] = {}  # |mimic multiplier| (1 for a joint with its own coordinate)
+        slide: dict[int, float] = {}  # largest |translation| of a prismatic joint, metres
+        prismatic_dofs = {int(model.joints[j].idx_q) for j in range(1, model.njoints)
+                          if model.joints[j].nq == 1
+                          # PX, PY, PZ, PrismaticUnaligned
+                          and model.joints[j].shortname().startswith("JointModelP")}
         for jid in range(1, model.njoints):
             joint = model.joints[jid]
-            offset[jid] = float(np.linalg.norm(model.jointPlacements[jid].translation))
             if joint.nq == 1:
-                dof_of_joint[jid] = int(joint.idx_q)
-                if joint.shortname().startswith("JointModelP"):  # PX, PY, PZ, PrismaticUnaligned
-                    prismatic.add(jid)
-                    k = int(joint.idx_q)
-                    offset[jid] += max(abs(self.lower[k]), abs(self.upper[k]))
+                k, scale[jid], shift = int(joint.idx_q), 1.0, 0.0
             elif joint.shortname() == "JointModelMimic":
-                dof_of_joint[jid] = int(joint.idx_v)  # the mimicked coordinate
+                mimic = joint.extract()
+                k, scale[jid], shift = int(mimic.idx_v), abs(float(mimic.scaling)), abs(
+                    float(mimic.offset))
+            else:
+                continue
+            dof_of_joint[jid] = k
+            if k in prismatic_dofs:
+                slide[jid] = scale[jid] * max(abs(self.lower[k]), abs(self.upper[k])) + shift
         table = np.zeros((len(self.bodies), self.nv))
         for b, body in enumerate(self.bodies):
             length = 0.0  # bound of the distance from body b's joint origin to joint jid's
             for jid in self._ancestors(body.joint_id):  # body joint first, root last
                 if jid in dof_of_joint:
                     k = dof_of_joint[jid]
-                    # Mimic multipliers in our URDF are +-1; a larger one would scale the bound
-                    # (and a mimicked prismatic joint is treated as revolute).
-                    rate = 1.0 if jid in prismatic else length + body.reach
-                    table[b, k] = max(table[b, k], rate)
-                length += offset[jid]
+                    rate = 1.0 if jid in slide else length + body.reach
+                    table[b, k] = max(table[b, k], scale[jid] * rate)
+                # |o_j - o_parent(j)|: the joint placement's offset, plus the slide if prismatic.
+                length += float(np.linalg.norm(model.jointPlacements[jid].translation))
+                length += slide.get(jid, 0.0)
         return table
 
     def motion_bound(self, dq: FloatArray) -> FloatArray:

@@ -260,8 +260,9 @@ def test_motion_bound_bounds_every_body_point_path_length(robot: Robot) -> None:
     _check_motion_bound(robot, np.random.default_rng(13), random_trials=4)
 
 
-def test_motion_bound_holds_for_a_user_urdf_with_a_prismatic_joint(tmp_path: Path) -> None:
-    """A slide changes the distance between joint origins: the bound must cover the limits."""
+def test_motion_bound_holds_for_a_user_urdf_with_a_slide_and_a_mimic_gain(tmp_path: Path) -> None:
+    """A slide changes the distance between joint origins (the bound must cover the limits); a
+    mimic multiplier of 2 doubles the mimicking joint's speed."""
     old = ('<joint name="j6" type="revolute">\n    <parent link="m7"/><child link="m8"/>\n'
            '    <origin xyz="0 0 -0.12575" rpy="-1.57079633 -1.57079633 0"/>\n'
            '    <axis xyz="1 0 0"/>\n    <limit lower="-3" upper="3"')
@@ -269,10 +270,15 @@ def test_motion_bound_holds_for_a_user_urdf_with_a_prismatic_joint(tmp_path: Pat
     assert text.count(old) == 1
     new = old.replace('"revolute"', '"prismatic"').replace('lower="-3" upper="3"',
                                                            'lower="-0.2" upper="0.2"')
+    text = text.replace(old, new)
+    assert text.count('multiplier="-1"') == 1
+    text = text.replace('multiplier="-1"', 'multiplier="-2"')
     path = tmp_path / "slide.urdf"
-    path.write_text(text.replace(old, new))
+    path.write_text(text)
     slide = Robot(path)
     assert slide.model.joints[slide.model.getJointId("j6")].shortname() == "JointModelPX"
+    mimic = slide.model.joints[slide.model.getJointId("sdh_f2_knuckle")].extract()
+    assert mimic.scaling == -2.0
     rng = np.random.default_rng(14)
     _check_motion_bound(slide, rng, random_trials=3)
     # The rotation above the slide, with the slide extended: the chain is longer than at home.
