@@ -62,6 +62,9 @@ class GraspSettings:
             default = getattr(cls, key)
             try:
                 v = type(default)(value)
+                # no silent truncation (10.7 -> 10) and no booleans posing as numbers
+                if isinstance(value, bool) or (isinstance(default, int) and v != float(value)):
+                    raise ValueError
             except (TypeError, ValueError):
                 raise ConfigError(f"planner.{key}: expected {type(default).__name__}, got {value!r}") from None
             if not np.isfinite(v) or v < 0:

@@ -103,13 +103,24 @@ class TrajectoryProblem:
         elif isinstance(knots, slice):
             idx = np.arange(self.T + 1)[knots]
         else:
-            idx = np.asarray(knots, dtype=int).ravel()
+            raw = np.asarray(knots).ravel()
+            try:
+                idx = raw.astype(int)
+                integral = raw.size == 0 or bool(np.all(idx == raw))
+            except (TypeError, ValueError):
+                integral = False
+            if not integral:  # e.g. 1.5 would otherwise be silently truncated to knot 1
+                raise InputError(f"term {tv.name!r}: knots must be integers, got {raw.tolist()}")
         if idx.size == 0 or np.any(idx < 1) or np.any(idx > self.T) or len(set(idx.tolist())) != idx.size:
             raise InputError(f"term {tv.name!r}: knots must be distinct indices in 1..{self.T} "
                              f"(knot 0 is the fixed start), got {np.asarray(idx).tolist()}")
         s = np.ones(idx.size) if scale is None else np.asarray(scale, dtype=float).ravel()
         if s.shape != idx.shape or not np.all(np.isfinite(s)) or np.any(s < 0):
             raise InputError(f"term {tv.name!r}: scale must be finite, >= 0, one per knot")
+        dim = tv.dim(self.robot.nv)
+        size = np.size(tv.target)
+        if size not in (1, dim):
+            raise InputError(f"term {tv.name!r}: target has {size} values, expected 1 or {dim}")
         known = set(self.robot.hand.task_frames)
         unknown = [f for f in tv.frames if f not in known]
         if unknown:
@@ -136,6 +147,8 @@ class TrajectoryProblem:
         X = np.asarray(trajectory, dtype=float)
         if X.shape != (self.T + 1, self.robot.nv):
             raise InputError(f"trajectory: expected shape {(self.T + 1, self.robot.nv)}, got {X.shape}")
+        if not np.all(np.isfinite(X)):
+            raise InputError("trajectory: non-finite values (NaN or inf)")
         states = KnotStates.stack([self.kinematics.state(X[t], check=False)
                                    for t in range(1, self.T + 1)])
         subs = [states.take(term.knots - 1) for term in self.terms]

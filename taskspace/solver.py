@@ -9,7 +9,8 @@ import numpy as np
 
 from taskspace.problem import Evaluation, TrajectoryProblem
 from taskspace.qp import QPSolver, assemble
-from uagrasp.errors import InputError
+from uagrasp.checks import as_finite_array
+from uagrasp.errors import InputError, SolverError
 from uagrasp.types import FloatArray
 
 
@@ -87,7 +88,8 @@ class GaussNewton:
     def solve(self, problem: TrajectoryProblem, initial: FloatArray | None = None) -> PlanResult:
         """Plan from ``initial`` (T + 1, nv; default: every knot at the start)."""
         t_start = time.perf_counter()
-        X = problem.initial_trajectory() if initial is None else np.array(initial, dtype=float)
+        X = (problem.initial_trajectory() if initial is None else
+             as_finite_array(initial, "initial trajectory", (None, problem.robot.nv)).copy())
         if X.shape != (problem.T + 1, problem.robot.nv):
             raise InputError(f"initial trajectory: expected shape {(problem.T + 1, problem.robot.nv)}, "
                              f"got {X.shape}")
@@ -98,6 +100,7 @@ class GaussNewton:
         t0 = time.perf_counter()
         ev = problem.evaluate(X)
         eval_time = time.perf_counter() - t0
+        _check_finite(problem, ev)
         lam = self.damping
         logs: list[IterationLog] = []
         status = "max_iterations"
@@ -119,6 +122,7 @@ class GaussNewton:
             if accepted:
                 decrease = (ev.cost - trial.cost) / max(ev.cost, 1e-300)
                 ev = trial
+                _check_finite(problem, ev)
                 lam = max(lam / 3.0, self.damping_min)
                 if decrease < self.rtol or step < self.step_tol:
                     status = "converged"
@@ -129,6 +133,18 @@ class GaussNewton:
                     status = "converged" if step < self.step_tol else "stalled"
                     break
         return _result(problem, ev, status, logs, time.perf_counter() - t_start)
+
+
+def _check_finite(problem: TrajectoryProblem, ev: Evaluation) -> None:
+    """A NaN in a linearisation would reach the QP (where ProxSuite spins to max_iter):
+    fail at once, naming the term and knots. A non-finite *trial* cost is just rejected."""
+    for term in problem.terms:
+        r, J = ev.residuals[term.name], ev.jacobians[term.name]
+        bad = ~(np.all(np.isfinite(r), axis=1) & np.all(np.isfinite(J), axis=(1, 2)))
+        if bad.any():
+            knots = term.knots[bad].tolist()
+            raise SolverError(f"term {term.name!r}: non-finite residual or Jacobian at knots {knots}",
+                              status="non-finite", details={"term": term.name, "knots": knots})
 
 
 def _result(problem: TrajectoryProblem, ev: Evaluation, status: str, logs: list[IterationLog],

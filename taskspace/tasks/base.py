@@ -75,7 +75,11 @@ def check_precision(value: float, name: str) -> float:
 
 
 def check_target(value: object, name: str) -> FloatArray:
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    try:
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: target must be a number or a sequence of numbers, "
+                         f"got {value!r}") from None
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{name}: target must be finite, got {value!r}")
     return arr

@@ -12,6 +12,11 @@ from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 
+def _check_length(name: str, n: int, nv: int) -> None:
+    if n != nv:
+        raise InputError(f"{name}: {n} joint values given, the robot has nv = {nv}")
+
+
 @dataclass(frozen=True, repr=False)
 class JointLimits(TaskVariable):
     """Penalise coordinates that come within ``margin`` (fraction of the range) of a limit.
@@ -34,6 +39,7 @@ class JointLimits(TaskVariable):
             raise InputError(f"{self.name}: margin must be a fraction in [0, 0.5), got {self.margin!r}")
 
     def dim(self, nv: int) -> int:
+        _check_length(self.name, len(self.lower), nv)
         return nv
 
     def value(self, knots: KnotStates, reading: SurfaceReading | None
@@ -64,6 +70,7 @@ class Posture(TaskVariable):
                              f"weights >= 0")
 
     def dim(self, nv: int) -> int:
+        _check_length(self.name, len(self.reference), nv)
         return nv
 
     def value(self, knots: KnotStates, reading: SurfaceReading | None

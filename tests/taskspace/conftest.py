@@ -88,6 +88,12 @@ def analytic_sphere() -> AnalyticSphere:
 
 
 @pytest.fixture(scope="session")
+def make_analytic_sphere():
+    """The AnalyticSphere class, for tests that place their own."""
+    return AnalyticSphere
+
+
+@pytest.fixture(scope="session")
 def table_proximity(robot: Robot) -> ProximityModel:
     return ProximityModel(robot, [default_table()])
 

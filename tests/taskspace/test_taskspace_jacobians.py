@@ -94,6 +94,16 @@ def _lower_arm(robot, rng):
     return out
 
 
+def _into_table(robot, rng):
+    """The fingers pushed 1-4 cm into the table (negative signed distances, EPA's branch)."""
+    out = []
+    for _ in range(2):
+        q = robot.home.copy()
+        q[1], q[3], q[7] = 0.5, -0.5, 0.3
+        out.append(q + rng.uniform(-0.02, 0.02, robot.nv))
+    return out
+
+
 CASES = [
     Case("posture", Posture,
          lambda robot, prox: Posture("posture", precision=2.0, reference=tuple(robot.home + 0.1),
@@ -106,6 +116,9 @@ CASES = [
     Case("table_collision", CollisionAvoidance,
          lambda robot, prox: CollisionAvoidance("table", proximity=prox, margin=0.2),
          _lower_arm, surface=None, eps=1e-5, rtol=1e-5, atol=1e-7, min_active=6),
+    Case("table_collision_penetrating", CollisionAvoidance,
+         lambda robot, prox: CollisionAvoidance("table", proximity=prox, margin=0.03),
+         _into_table, surface=None, eps=1e-5, rtol=1e-5, atol=1e-7, min_active=6),
     Case("belief_collision_active", BeliefCollision,
          lambda robot, prox: BeliefCollision(
              "belief", point_frames=(HAND.wrist, HAND.wrist, HAND.palm_center),
@@ -166,6 +179,8 @@ def test_jacobian_matches_finite_differences(case, request, robot, kinematics, t
             f"{case.id}: max |J - J_fd| = {err.max():.3g} > {tol:.3g} at row/col "
             f"{np.unravel_index(err.argmax(), err.shape)}")
         active += int(np.count_nonzero(np.any(J != 0, axis=1)))
+        if case.id == "table_collision_penetrating":
+            assert np.min(table_proximity.compute(kinematics.state(q, check=False)).distance) < -0.01
         # A Jacobian that is all zeros would pass trivially; every case moves phi somewhere.
         assert np.max(np.abs(J_fd)) > 1e-3
     assert active >= case.min_active, f"{case.id}: only {active} active rows were checked"

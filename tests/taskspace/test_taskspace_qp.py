@@ -116,7 +116,7 @@ def boxed_qp(qp_case):
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_backends_agree_when_the_box_binds(boxed_qp, backend):
     qp, x_free = boxed_qp
-    reference = QPSolver("proxsuite", unconstrained_first=False).solve(qp).x
+    reference = QPSolver("proxsuite", eps_abs=1e-11, unconstrained_first=False).solve(qp).x
     sol = QPSolver(backend, unconstrained_first=False).solve(qp)
     binding = (np.abs(reference - qp.lb) < 1e-6) | (np.abs(reference - qp.ub) < 1e-6)
     assert binding.sum() >= 5, "the box does not bind: the test would not compare anything"

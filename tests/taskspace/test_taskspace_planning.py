@@ -1,0 +1,162 @@
+"""Behaviour of the planner: Gauss-Newton reaches targets, drives fingertips onto a known
+surface, explores toward variance, and produces plans the robot can play."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from gpisp.model import GPISP
+from robot import HandSpec, Kinematics, ProximityModel, Sphere, World, WorldObject, default_table, pose
+from taskspace import (GaussNewton, GraspSettings, JointLimits, KnotStates, SurfacePotential,
+                       TaskVariable, TrajectoryProblem, grasp_problem)
+from taskspace.surface import SurfaceReading
+
+HAND = HandSpec()
+
+
+@dataclass(frozen=True, repr=False)
+class FramePosition(TaskVariable):
+    """A user-defined TV: phi = origin of a task frame (world, metres), dimension 3,
+    J = the frame's linear Jacobian. Shows that subclassing TaskVariable is all it takes."""
+
+    frame: str = HAND.palm_center
+
+    @property
+    def frames(self) -> tuple[str, ...]:
+        return (self.frame,)
+
+    def dim(self, nv: int) -> int:
+        return 3
+
+    def value(self, knots: KnotStates, reading: SurfaceReading | None):
+        i = knots.frame([self.frame])[0]
+        return knots.positions[:, i], knots.jacobians[:, i, :3, :]
+
+
+def _within_limits(robot, X, tol=1e-9):
+    return bool(np.all(X >= robot.lower - tol) and np.all(X <= robot.upper + tol))
+
+
+@pytest.mark.parametrize("frame", [HAND.wrist, HAND.palm_center])
+def test_gauss_newton_reaches_a_reachable_frame_target(robot, kinematics, frame):
+    rng = np.random.default_rng(21)
+    span = robot.upper - robot.lower
+    q_goal = np.clip(robot.home + rng.uniform(-0.5, 0.5, robot.nv),
+                     robot.lower + 0.1 * span, robot.upper - 0.1 * span)
+    goal = kinematics.state(q_goal).positions[kinematics.state(q_goal).index(frame)]
+    start = kinematics.state(robot.home).positions[kinematics.state(robot.home).index(frame)]
+    assert np.linalg.norm(goal - start) > 0.05  # a real move
+    prob = TrajectoryProblem(robot, robot.home, n_knots=8)
+    prob.add(FramePosition("reach", target=tuple(goal), precision=1e5, frame=frame), knots=[8])
+    prob.add(JointLimits("limits", precision=1e2, lower=tuple(robot.lower),
+                         upper=tuple(robot.upper), margin=0.02))
+    res = GaussNewton(max_iterations=50).solve(prob)
+    final = kinematics.state(res.trajectory[-1])  # validates limits too
+    err = np.linalg.norm(final.positions[final.index(frame)] - goal)
+    assert err < 5e-3, f"{frame}: final error {err * 1000:.1f} mm ({res.status})"
+    assert _within_limits(robot, res.trajectory)
+    np.testing.assert_array_equal(res.trajectory[0], robot.home)
+    # accepted steps never increase the cost
+    accepted = [log.trial_cost for log in res.iterations if log.accepted]
+    assert all(b <= a for a, b in zip(accepted, accepted[1:]))
+
+
+def test_fingertips_reach_an_analytic_sphere(robot, kinematics, analytic_sphere):
+    prob = TrajectoryProblem(robot, robot.home, n_knots=6, surface=analytic_sphere)
+    knots, ramp = prob.ramp(3)
+    prob.add(SurfacePotential("tips", precision=1e4, points=HAND.fingertips), knots, ramp)
+    prob.add(JointLimits("limits", precision=1e2, lower=tuple(robot.lower),
+                         upper=tuple(robot.upper), margin=0.02))
+    before = analytic_sphere.query(kinematics.state(robot.home).positions[:3]).mean
+    assert np.all(np.abs(before) > 0.01)  # the tips start away from the surface
+    res = GaussNewton(max_iterations=40).solve(prob)
+    tips = kinematics.state(res.trajectory[-1]).positions[:3]
+    psi = analytic_sphere.query(tips).mean  # exact signed distance, metres
+    assert np.all(np.abs(psi) < 3e-3), f"tip distances to the sphere (mm): {psi * 1000}"
+    assert _within_limits(robot, res.trajectory)
+    # the result reports the same residuals the problem evaluates at the final trajectory
+    np.testing.assert_allclose(res.residuals["tips"][-1], np.sqrt(1e4) * psi, rtol=1e-9, atol=1e-12)
+
+
+# --- the grasp problem on GPISP beliefs of spheres on the table ---------------------------------
+
+# A 6 cm sphere with a one-sided GPISP belief (explore vs naive), and a 3 cm sphere resting on
+# the table (top z = 0.69) with the analytic belief: its grasp brings the hand down to the table,
+# so the table term has work to do.
+SPHERES = {"large": (np.array([0.0, -0.65, 0.75]), 0.06), "small": (np.array([0.0, -0.6, 0.72]), 0.03)}
+
+
+def one_sided_belief(center, radius) -> GPISP:
+    """Eight contacts on the +x side of the sphere: the far side is unknown (high variance)."""
+    rng = np.random.default_rng(1)
+    dirs = np.array([1.0, 0.0, 0.3]) + 0.5 * rng.normal(size=(8, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    gp = GPISP()
+    gp.add(center + radius * dirs, dirs)
+    return gp
+
+
+@pytest.fixture(scope="module")
+def grasp_plans(robot, make_analytic_sphere):
+    """(sphere, belief, problem, result) per plan name."""
+    prox = ProximityModel(robot, [default_table()])
+    center, radius = SPHERES["small"]
+    side = np.array([1.0, 0.0, 0.3]) / np.linalg.norm([1.0, 0.0, 0.3])
+    beliefs = {"large": one_sided_belief(*SPHERES["large"]),
+               "small": make_analytic_sphere(center, radius, anchor=center + radius * side, scale=0.04)}
+    vmax = [1.0] * 3
+    spec = {"naive": ("large", None, GraspSettings(n_knots=10)),
+            "explore": ("large", vmax, GraspSettings(n_knots=10)),
+            "explore_small": ("small", vmax, GraspSettings(n_knots=10)),
+            "explore_small_no_table": ("small", vmax, GraspSettings(n_knots=10, table_precision=0.0))}
+    plans = {}
+    for name, (sphere, target, settings) in spec.items():
+        belief = beliefs[sphere]
+        assert belief.max_variance == 1.0
+        prob = grasp_problem(robot, belief, prox, settings, variance_target=target)
+        plans[name] = (sphere, belief, prob, GaussNewton().solve(prob))
+    return prox, plans
+
+
+def test_explore_plan_reaches_higher_variance_than_naive(robot, kinematics, grasp_plans):
+    _, plans = grasp_plans
+    (_, gp, _, naive), (_, gp2, _, explore) = plans["naive"], plans["explore"]
+    assert gp is gp2  # the same belief
+    assert "variance" in explore.residuals and "variance" not in naive.residuals
+    v_naive = gp.query(kinematics.state(naive.trajectory[-1]).positions[:3]).variance
+    v_explore = gp.query(kinematics.state(explore.trajectory[-1]).positions[:3]).variance
+    assert v_explore.mean() > 1.2 * v_naive.mean(), (v_naive, v_explore)
+
+
+@pytest.mark.parametrize("name", ["naive", "explore", "explore_small"])
+def test_grasp_plan_is_playable(robot, kinematics, grasp_plans, name):
+    """Within limits, clear of the table at every knot and between knots, and World.play runs."""
+    prox, plans = grasp_plans
+    sphere, gp, prob, res = plans[name]
+    X = res.trajectory
+    assert X.shape == (prob.T + 1, robot.nv) and np.all(np.isfinite(X))
+    assert _within_limits(robot, X)
+    # the table margin keeps every knot clear of the table
+    assert min(prox.distances(q).min() for q in X) > 0
+    # the fingertips end near the belief's surface (psi ~ 0)
+    tips = kinematics.state(X[-1]).positions[:3]
+    # naive: on it; explore trades some contact for variance; the small sphere's equator is at
+    # the table margin (3 cm), so the tips stop a few cm short of it.
+    psi = np.abs(gp.query(tips).mean)
+    assert np.all(psi < {"naive": 0.005, "explore": 0.015, "explore_small": 0.06}[name]), psi
+    center, radius = SPHERES[sphere]
+    world = World(robot, WorldObject("object", Sphere(radius), pose(center)))
+    motion = world.play(X)
+    assert _within_limits(robot, motion.path, tol=1e-6)
+    # play checks the motion between knots too: it stops at the object, never at the table
+    assert all(c.other != "table" for c in motion.contacts), [c.other for c in motion.contacts]
+
+
+def test_without_the_table_term_the_plan_hits_the_table(grasp_plans):
+    """The table check above can fail: the same plan with table precision 0 goes through it."""
+    prox, plans = grasp_plans
+    res = plans["explore_small_no_table"][3]
+    assert min(prox.distances(q).min() for q in res.trajectory) < 0
