@@ -87,6 +87,8 @@ def main() -> dict:
             "pin": pin.__version__,
             "numpy": np.__version__,
             "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"),
+            # Other processes on the (shared) cores inflate every number below.
+            "load_average_1min_at_end": os.getloadavg()[0],
         },
         "settings": {"repeats": args.repeats, "calls": args.calls, "play_calls": args.play_calls,
                      "knots": len(knots), "nq": robot.nq, "bodies": len(robot.bodies)},
