@@ -1,0 +1,488 @@
+"""Recordings (one self-contained HTML file), the live viewer and the Fig. 3 picture.
+
+One tiny real episode (3 grasps) is run once for the module. The browser test opens the
+recording in headless Chromium with name resolution disabled, so it also proves the file
+needs no network.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import logging
+import os
+import re
+import shutil
+import socket
+import subprocess
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import trimesh
+
+from experiments import recording
+from experiments.loop import Episode, GraspTrace, run_episode
+from experiments.recording import (
+    LiveViewer,
+    belief_meshes,
+    build_timeline,
+    check_output_path,
+    decimate,
+    default_picture_grasps,
+    fig3_picture,
+    read_recording,
+    record_episode,
+    scene_commands,
+    write_recording_safely,
+)
+from experiments.scenes import sample_scene
+from experiments.settings import build_settings
+from gpisp.meshing import zero_level_mesh
+from robot.model import Robot
+from robot.sim import World
+from uagrasp.errors import InputError
+
+FLOAT32 = 2e-6  # the recording packs floats in single precision (metres, ~1 m scene)
+
+
+@pytest.fixture(scope="module")
+def robot() -> Robot:
+    return Robot()
+
+
+@pytest.fixture(scope="module")
+def episode(robot: Robot) -> Episode:
+    settings = build_settings({
+        "loop": {"grasps": 3, "max_iterations": 5},
+        "metrics": {"resolution": 16, "surface_samples": 100},
+        "planner": {"n_knots": 8},
+    })
+    scene = sample_scene(settings.scene, 0)
+    return run_episode(settings, scene, "explore", seed=0, robot=robot, keep_traces=True)
+
+
+@pytest.fixture(scope="module")
+def recorded(episode: Episode, robot: Robot, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return record_episode(episode, robot, tmp_path_factory.mktemp("rec") / "run.html")
+
+
+@pytest.fixture(scope="module")
+def contents(recorded: Path) -> recording.RecordingContents:
+    return read_recording(recorded)
+
+
+def _tracks(contents: recording.RecordingContents) -> dict[str, dict[str, dict]]:
+    """Animation tracks by node path and property name ("position", "visible", ...)."""
+    out: dict[str, dict[str, dict]] = {}
+    for anim in contents.animation()["animations"]:
+        assert anim["clip"]["fps"] == 1  # key times are seconds
+        out[anim["path"]] = {t["name"].lstrip("."): t for t in anim["clip"]["tracks"]}
+    return out
+
+
+def _visible(track: dict, t: float) -> bool:
+    """A boolean track's value at time t (three.js: discrete, the last key at or before t)."""
+    value = track["keys"][0]["value"]
+    for key in track["keys"]:
+        if key["time"] <= t + 1e-9:
+            value = key["value"]
+    return bool(value)
+
+
+def _value(track: dict, t: float) -> np.ndarray:
+    """A vector track's linearly interpolated value at time t."""
+    times = np.array([k["time"] for k in track["keys"]])
+    values = np.array([k["value"] for k in track["keys"]], dtype=float)
+    return np.array([np.interp(t, times, values[:, i]) for i in range(values.shape[1])])
+
+
+# --------------------------------------------------------------------------- self-contained
+INERT_URLS = {"http://www.w3.org/1999/xhtml", "http://www.w3.org/2000/svg",
+              "http://www.w3.org/1998/Math/MathML", "http://www.w3.org/XML/1998/namespace",
+              "http://www.w3.org/2000/xmlns/", "http://www.w3.org/1999/xlink"}
+
+
+def test_recording_is_one_self_contained_file(recorded: Path) -> None:
+    page = recorded.read_text(encoding="utf-8")
+    # Nothing is loaded from outside: no external script, stylesheet, image, frame or import.
+    assert not re.search(r"<script[^>]*\bsrc\s*=", page, re.IGNORECASE)
+    assert not re.search(r"<link[^>]*\bhref\s*=", page, re.IGNORECASE)
+    assert not re.search(r"<(img|iframe|source|video|audio)[^>]*\bsrc\s*=\s*[\"']?(https?:)?//",
+                         page, re.IGNORECASE)
+    assert not re.search(r"@import|url\(\s*[\"']?(https?:)?//", page, re.IGNORECASE)
+    # Every fetch() of the scene reads inline data.
+    fetched = re.findall(r'fetch\("([^"]{0,40})', page)
+    assert fetched and all(f.startswith("data:") for f in fetched)
+    # The only absolute URLs are XML namespace names inside the viewer's JavaScript.
+    urls = set(re.findall(r"https?://[^\s\"'<>)]*", page, re.IGNORECASE))
+    assert urls <= INERT_URLS, urls - INERT_URLS
+    assert "<title>uagrasp: explore" in page
+
+
+def test_holds_one_belief_per_grasp_and_every_contact(episode: Episode,
+                                                      contents: recording.RecordingContents
+                                                      ) -> None:
+    objects = contents.objects()
+    transforms = contents.transforms()
+    tracks = _tracks(contents)
+    grasps = contents.timeline["grasps"]
+    assert len(grasps) == len(episode.traces) == 3
+    for g, trace in zip(grasps, episode.traces):
+        belief = g["belief"]
+        if belief["faces"]:
+            geometry = objects[belief["path"]]["object"]["geometries"][0]
+            assert geometry["type"] == "BufferGeometry"
+        assert "visible" in tracks[belief["path"]]
+        # Exactly one belief is shown while the robot rests at this grasp's contact, its own.
+        shown = {p for p, tr in tracks.items()
+                 if p.endswith("/belief") and _visible(tr["visible"], g["still"])}
+        assert shown == {belief["path"]}
+        assert len(g["contacts"]) == len(trace.contacts) >= 1
+        for mark, contact in zip(g["contacts"], trace.contacts):
+            assert objects[mark["path"]]["object"]["geometries"][0]["type"] == "SphereGeometry"
+            np.testing.assert_allclose(transforms[mark["path"]][:3, 3], contact.point, atol=FLOAT32)
+            visible = tracks[mark["path"]]["visible"]
+            assert not _visible(visible, mark["time"] - 1e-3)
+            assert _visible(visible, mark["time"])
+            assert _visible(visible, contents.timeline["duration"])
+    # The contacts so far: at the end, every contact of the run is visible.
+    marks = [m["path"] for g in grasps for m in g["contacts"]]
+    assert len(marks) == len(set(marks)) == sum(len(t.contacts) for t in episode.traces)
+    assert "/meshcat/uagrasp/initial_observation" in objects
+    assert {"/meshcat/uagrasp/truth", "/meshcat/uagrasp/table"} <= set(objects)
+    truth = objects["/meshcat/uagrasp/truth"]["object"]["materials"][0]
+    assert truth["transparent"] and truth["opacity"] < 1
+
+
+def test_timeline_matches_the_run_records(episode: Episode,
+                                          contents: recording.RecordingContents) -> None:
+    manifest = contents.timeline
+    assert manifest["format"] == "uagrasp-timeline/1"
+    assert manifest["controller"] == episode.controller
+    np.testing.assert_allclose(manifest["initial_observation"]["point"],
+                               episode.scene.initial_point)
+    previous_end = -1.0
+    for g, record, trace in zip(manifest["grasps"], episode.records, episode.traces):
+        assert g["grasp"] == record.grasp
+        assert g["record"]["n_contacts"] == record.n_contacts == len(g["contacts"])
+        assert g["record"]["n_observations"] == sum(m["observation"] for m in g["contacts"])
+        assert g["closed"] == record.closed
+        assert previous_end < g["start"] < g["touch"] <= g["sensed"] < g["update"] < g["end"]
+        previous_end = g["end"]
+        # The same contacts, in the same order, as the loop's trace.
+        for k, (mark, c) in enumerate(zip(g["contacts"], trace.contacts)):
+            assert mark["index"] == k
+            assert (mark["body"], mark["other"], mark["phase"], mark["observation"]) == \
+                (c.body, c.other, c.phase, c.observation)
+            np.testing.assert_allclose(mark["point"], c.point, atol=1e-12)
+            np.testing.assert_allclose(mark["normal"], c.normal, atol=1e-12)
+            assert g["start"] <= mark["time"] <= g["sensed"]
+            if c.phase == "play":
+                assert mark["time"] == g["touch"]
+    # Belief windows tile the time after the first update: from this update to the next.
+    windows = [(g["belief"]["from"], g["belief"]["until"]) for g in manifest["grasps"]]
+    for (_, a1), (b0, _) in itertools.pairwise(windows):
+        assert a1 == b0
+    assert windows[-1][1] is None
+
+
+def test_robot_motion_is_forward_kinematics_of_the_traces(episode: Episode, robot: Robot,
+                                                          contents: recording.RecordingContents
+                                                          ) -> None:
+    tracks = _tracks(contents)
+    transforms = contents.transforms()
+    data = robot.model.createData()
+    for g, trace in zip(contents.timeline["grasps"], episode.traces):
+        for t, q in ((g["start"], trace.approach[0]), (g["touch"], trace.approach[-1]),
+                     (g["still"], trace.approach[-1]), (g["end"], trace.back[-1])):
+            pin.forwardKinematics(robot.model, data, q)
+            for body in robot.bodies:
+                name = robot.model.names[body.joint_id]
+                path = f"/meshcat/uagrasp/robot/{name}"
+                # Body node: its placement on the joint, set once (shared geometry).
+                np.testing.assert_allclose(transforms[f"{path}/{body.name}"], body.placement,
+                                           atol=FLOAT32)
+                oMi = data.oMi[body.joint_id]
+                if body.joint_id == 0:
+                    assert path not in tracks
+                    continue
+                np.testing.assert_allclose(_value(tracks[path]["position"], t), oMi.translation,
+                                           atol=1e-5)
+                xyzw = _value(tracks[path]["quaternion"], t)
+                R = pin.Quaternion(xyzw[3], *xyzw[:3]).normalized().toRotationMatrix()
+                np.testing.assert_allclose(R, oMi.rotation, atol=1e-4)
+
+
+def test_phases_are_subsampled(episode: Episode, robot: Robot) -> None:
+    trace = episode.traces[0]
+    rng = np.random.default_rng(3)
+    # A long, large approach: 400 configurations across the joint ranges.
+    long = np.array([robot.random_q(rng, 0.1) for _ in range(400)])
+    fake = dataclasses.replace(episode, traces=[GraspTrace(long, trace.closing, long[::-1],
+                                                           trace.contacts)],
+                               records=episode.records[:1])
+    tl = build_timeline(fake, robot)
+    w = tl.grasps[0]
+    in_approach = np.sum((tl.times >= w.start) & (tl.times <= w.touch))
+    in_back = np.sum(tl.times > w.update + recording.HOLD_AFTER)
+    assert in_approach <= recording.MAX_FRAMES_PER_PHASE
+    assert in_back <= recording.MAX_FRAMES_PER_PHASE
+    np.testing.assert_allclose(tl.configurations[0], long[0])
+    np.testing.assert_allclose(tl.configurations[np.searchsorted(tl.times, w.touch)], long[-1])
+    assert np.all(np.diff(tl.times) >= 0)
+
+
+def test_closing_contacts_appear_when_the_fingers_touch(episode: Episode, robot: Robot) -> None:
+    """A grasp that closes: its contacts appear at their closing fraction, robot in place."""
+    scene = episode.scene
+    world = World(robot, scene.true_object, scene.table)
+    trace = episode.traces[0]
+    approach = trace.approach[:-1]  # stop just before the play contact, then close
+    motion = world.close(approach[-1])
+    assert len(motion.path) >= 2 and motion.contacts
+    back = np.vstack([motion.path[::-1], approach[::-1]])
+    fake = dataclasses.replace(
+        episode, records=[dataclasses.replace(episode.records[0], closed=True)],
+        traces=[GraspTrace(approach, motion.path, back, list(motion.contacts))])
+    tl = build_timeline(fake, robot)
+    w = tl.grasps[0]
+    assert w.closed and w.touch < w.sensed
+    for mark, c in zip(w.contacts, motion.contacts):
+        assert w.touch <= mark.time <= w.sensed
+        # The recorded robot at the contact's time is close's configuration at that fraction.
+        q_at = np.array([np.interp(mark.time, tl.times, tl.configurations[:, j])
+                         for j in range(robot.nq)])
+        stop = motion.path[np.argmin([np.max(np.abs(q - q_at)) for q in motion.path])]
+        np.testing.assert_allclose(q_at, stop, atol=1e-6)
+
+
+def test_belief_meshes_are_the_loop_meshes_or_rebuilt(episode: Episode) -> None:
+    # By default: the mesh the loop's metrics were computed from, where the trace kept one.
+    kept = [t.belief_mesh for t in episode.traces]
+    for mesh, own in zip(belief_meshes(episode), kept):
+        if own is not None:
+            np.testing.assert_array_equal(mesh.faces, own.faces)
+    # Rebuilt grasp by grasp from the final belief's observations: the last equals the final.
+    meshes = belief_meshes(episode, resolution=20, max_faces=None)
+    assert len(meshes) == len(episode.traces)
+    lower, upper = recording._belief_box(episode, recording.BELIEF_PADDING)
+    final = zero_level_mesh(episode.belief, lower, upper, 20)
+    np.testing.assert_allclose(meshes[-1].vertices, final.vertices, atol=1e-9)
+    # A belief that disagrees with the traces is refused, not drawn wrong.
+    tampered = dataclasses.replace(episode, records=[
+        dataclasses.replace(r, n_observations=0) for r in episode.records])
+    with pytest.raises(InputError, match="observations"):
+        belief_meshes(tampered, resolution=20)
+
+
+def test_decimate_keeps_the_shape() -> None:
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.05)  # 20480 faces
+    small = decimate(sphere, 800)
+    assert 100 < len(small.faces) <= 800
+    r = np.linalg.norm(small.vertices, axis=1)
+    assert np.all(np.abs(r - 0.05) < 0.005)
+
+
+def test_twenty_grasps_stay_a_few_megabytes(episode: Episode, robot: Robot, tmp_path: Path
+                                            ) -> None:
+    """Geometry is shared and beliefs decimated: 21 grasps with 20k-face beliefs < 4 MB."""
+    center = episode.scene.true_object.bounds().mean(axis=0)
+    traces, records = [], []
+    for g in range(21):
+        t = episode.traces[g % len(episode.traces)]
+        blob = trimesh.creation.icosphere(subdivisions=5, radius=0.03 + 0.001 * g)
+        blob.apply_translation(center)
+        traces.append(GraspTrace(t.approach, t.closing, t.back, t.contacts, blob))
+        records.append(dataclasses.replace(episode.records[g % len(episode.records)], grasp=g + 1))
+    big = dataclasses.replace(episode, traces=traces, records=records, belief=None)
+    path = record_episode(big, robot, tmp_path / "big.html")
+    assert path.stat().st_size < 4_000_000
+    contents = read_recording(path)
+    assert len(contents.timeline["grasps"]) == 21
+    faces = [g["belief"]["faces"] for g in contents.timeline["grasps"]]
+    assert max(faces) <= recording.MAX_BELIEF_FACES
+    robot_objects = [p for p in contents.objects() if "/robot/" in p]
+    assert len(robot_objects) == len(robot.bodies)  # set once, only transforms animated
+
+
+def test_identical_beliefs_are_drawn_once(episode: Episode, robot: Robot, tmp_path: Path) -> None:
+    mesh = belief_meshes(episode)[0]
+    t = episode.traces[0]
+    traces = [GraspTrace(t.approach, t.closing, t.back, t.contacts, mesh) for _ in range(3)]
+    records = [dataclasses.replace(episode.records[0], grasp=g) for g in (1, 2, 3)]
+    same = dataclasses.replace(episode, traces=traces, records=records)
+    contents = read_recording(record_episode(same, robot, tmp_path / "same.html"))
+    paths = {g["belief"]["path"] for g in contents.timeline["grasps"]}
+    assert paths == {"/meshcat/uagrasp/grasp_01/belief"}
+    assert [g["belief"]["same_as"] for g in contents.timeline["grasps"]] == [None, 1, 1]
+    visible = _tracks(contents)["/meshcat/uagrasp/grasp_01/belief"]["visible"]
+    assert all(_visible(visible, g["still"]) for g in contents.timeline["grasps"])
+
+
+# --------------------------------------------------------------------------- bad input, safety
+def test_unwritable_output_path_fails_before_any_work(episode: Episode, robot: Robot,
+                                                      tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    def expensive(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the path must be checked before any work")
+
+    monkeypatch.setattr(recording, "build_timeline", expensive)
+    monkeypatch.setattr(recording, "belief_meshes", expensive)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    bad = blocker / "run.html"  # its "folder" is a file: unwritable even for root
+    with pytest.raises(InputError, match=re.escape(str(bad))):
+        record_episode(episode, robot, bad)
+    with pytest.raises(InputError, match=re.escape(str(bad.with_suffix(".png")))):
+        fig3_picture(episode, bad.with_suffix(".png"))
+    with pytest.raises(InputError, match="folder"):
+        check_output_path(tmp_path)
+    # Missing parent folders are created.
+    assert check_output_path(tmp_path / "new" / "deep" / "run.html").parent.is_dir()
+
+
+def test_recording_errors_never_cost_the_run(episode: Episode, robot: Robot, tmp_path: Path,
+                                             monkeypatch: pytest.MonkeyPatch,
+                                             caplog: pytest.LogCaptureFixture) -> None:
+    rows = [r.row() for r in episode.records]
+    n_obs = len(episode.belief)
+    target = tmp_path / "run.html"
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("drawing exploded")
+
+    monkeypatch.setattr(recording, "draw_episode", broken)
+    with caplog.at_level(logging.WARNING, logger="experiments.recording"):
+        assert write_recording_safely(episode, robot, target) is None
+    assert str(target) in caplog.text and "drawing exploded" in caplog.text
+    assert not target.exists() and list(tmp_path.iterdir()) == []  # no partial file
+    with pytest.raises(RuntimeError):
+        record_episode(episode, robot, target)
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    # Recording never modifies the episode.
+    assert write_recording_safely(episode, robot, target) == target
+    assert [r.row() for r in episode.records] == rows and len(episode.belief) == n_obs
+
+
+def test_episode_without_traces_is_refused(episode: Episode, robot: Robot, tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="keep_traces"):
+        record_episode(dataclasses.replace(episode, traces=[]), robot, tmp_path / "x.html")
+
+
+# --------------------------------------------------------------------------- live viewer
+def test_viewer_port_in_use_is_named() -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = s.getsockname()[1]
+        with pytest.raises(InputError, match=rf"port {port}\b"):
+            LiveViewer(port=port)
+        with pytest.raises(InputError, match=rf"zmq port {port}\b"):
+            LiveViewer(port=0, zmq_port=port)
+
+
+def test_viewer_port_taken_after_the_check_is_named(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The server itself failing to bind (a race with another program) is an InputError too."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = s.getsockname()[1]
+        monkeypatch.setattr(recording, "_check_port", lambda *args: None)
+        viewer = LiveViewer(port=port)
+        with pytest.raises(InputError, match=rf"port {port}\b"):
+            viewer.start()
+        assert viewer._proc is None  # the failed server was reaped
+
+
+def test_live_viewer_serves_the_run_on_localhost(episode: Episode, robot: Robot) -> None:
+    with LiveViewer(port=0) as viewer:
+        assert viewer.url.startswith("http://127.0.0.1:")
+        timeline = viewer.show_episode(episode, robot)
+        with urllib.request.urlopen(viewer.url, timeout=10) as page:  # local server only
+            assert page.status == 200 and b"meshcat" in page.read().lower()
+        commands = scene_commands(viewer.vis.static_html())
+        proc = viewer._proc
+    paths = {c["path"] for c in commands if c["type"] == "set_object"}
+    assert {m["path"] for m in timeline_contacts(timeline)} <= paths
+    assert "/meshcat/uagrasp/grasp_03/belief" in paths
+    assert any(c["type"] == "set_animation" for c in commands)
+    assert proc is not None and proc.poll() is not None  # the server stopped with the viewer
+
+
+def timeline_contacts(timeline: recording.Timeline) -> list[dict]:
+    n = len(timeline.grasps)
+    return [m.to_json(f"/meshcat/uagrasp/{recording._grasp_name(w.grasp, n)}/contact_{m.index:02d}")
+            for w in timeline.grasps for m in w.contacts]
+
+
+# --------------------------------------------------------------------------- pictures
+def _colour_counts(png: Path) -> dict[str, int]:
+    from PIL import Image
+
+    a = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    r, g, b = a[..., 0], a[..., 1], a[..., 2]
+    return {
+        "blue": int(np.sum((b > 140) & (b - r > 70) & (b - g > 40))),
+        "red": int(np.sum((r > 140) & (g < 70) & (b < 70))),
+        "robot": int(np.sum((r > 170) & (g > 90) & (g < 200) & (b < 100) & (r - b > 100))),
+        "grey": int(np.sum((np.abs(r - g) < 8) & (np.abs(g - b) < 8) & (r > 120) & (r < 235))),
+        "spread": int(a.reshape(-1, 3).std(axis=0).max()),
+    }
+
+
+def test_fig3_picture(episode: Episode, tmp_path: Path) -> None:
+    path = fig3_picture(episode, tmp_path / "fig3.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    counts = _colour_counts(path)
+    assert counts["blue"] > 500 and counts["red"] > 30 and counts["grey"] > 500
+    one = _colour_counts(fig3_picture(episode, tmp_path / "one.png", grasps=[1]))
+    assert one["red"] > 10
+    with pytest.raises(InputError, match="99"):
+        fig3_picture(episode, tmp_path / "bad.png", grasps=[99])
+    assert default_picture_grasps(3) == [1, 2, 3]
+    assert default_picture_grasps(20) == [1, 7, 14, 20]
+
+
+def _chromium() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome", "chrome"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+def _screenshot(browser: str, url: str, out: Path, profile: Path) -> Path:
+    profile.mkdir()
+    cmd = [browser, "--headless", "--no-sandbox", "--enable-unsafe-swiftshader", "--disable-gpu",
+           "--disable-quic", "--no-first-run", "--disable-background-networking",
+           "--disable-component-update", "--disable-sync", f"--user-data-dir={profile}",
+           # No name resolves: a page that needed the network would be missing parts.
+           "--host-resolver-rules=MAP * ~NOTFOUND",
+           "--window-size=1280,720", f"--screenshot={out}", "--virtual-time-budget=6000", url]
+    run = subprocess.run(cmd, check=False, capture_output=True, timeout=120,
+                         env={**os.environ, "HOME": str(profile)})
+    assert out.is_file(), run.stderr.decode(errors="replace")[-2000:]
+    return out
+
+
+@pytest.mark.browser
+def test_recording_renders_in_a_real_browser(recorded: Path, contents: recording.RecordingContents,
+                                             tmp_path: Path) -> None:
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("no chromium found (CI installs Debian's chromium)")
+    last = len(contents.timeline["grasps"])
+    # #grasp=N: the recording's own script pauses the animator at grasp N's belief update.
+    at_last = _colour_counts(_screenshot(browser, f"{recorded.as_uri()}#grasp={last}",
+                                         tmp_path / "last.png", tmp_path / "p1"))
+    at_start = _colour_counts(_screenshot(browser, f"{recorded.as_uri()}#t=0",
+                                          tmp_path / "start.png", tmp_path / "p2"))
+    assert at_last["spread"] > 10, "blank page"
+    assert at_last["robot"] > 5000 and at_start["robot"] > 5000
+    assert at_last["blue"] > 300, at_last  # the belief after the last grasp
+    assert at_start["blue"] < 20, at_start  # no belief before the first update
+    assert at_last["red"] > 60 and at_last["red"] > at_start["red"] + 30, (at_last, at_start)
