@@ -235,18 +235,26 @@ class ExecutorInfo:
         return f"{self.kind} ({self.workers} worker{'s' if self.workers != 1 else ''}){where}"
 
 
-def _dask_client(scheduler: str, workers: int) -> Any:
+def check_scheduler(scheduler: str | None) -> Any:
+    """The ``distributed`` module for a valid ``scheduler`` ("local" or "proto://host:port");
+    None for no scheduler. InputError for a malformed address or a missing Dask."""
+    if not scheduler:
+        return None
+    if scheduler != "local" and "://" not in scheduler:
+        raise InputError(f"--scheduler {scheduler!r}: expected 'local' or an address such as "
+                         f"tcp://host:8786")
     try:
-        distributed = importlib.import_module("distributed")
+        return importlib.import_module("distributed")
     except ImportError:
         raise InputError(f"--scheduler {scheduler}: Dask is not installed; install the extra "
                          f"with pip install 'uagrasp[dask]'") from None
+
+
+def _dask_client(scheduler: str, workers: int) -> Any:
+    distributed = check_scheduler(scheduler)
     if scheduler == "local":
         return distributed.Client(n_workers=max(1, workers), threads_per_worker=1,
                                   processes=True, dashboard_address=None)
-    if "://" not in scheduler:
-        raise InputError(f"--scheduler {scheduler!r}: expected 'local' or an address such as "
-                         f"tcp://host:8786")
     try:
         return distributed.Client(scheduler, timeout="10s")
     except (OSError, TimeoutError) as exc:
@@ -393,6 +401,7 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
         raise InputError("--controllers: no controller given")
     if record:
         recording_module()
+    check_scheduler(scheduler)
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if on_episode is not None and (scheduler or workers > 1):
         raise InputError("on_episode needs in-process execution (workers <= 1, no scheduler)")
@@ -486,6 +495,6 @@ def _store_payload(store: ExperimentStore, task: RunTask, payload: dict[str, Any
 
 __all__ = [
     "run_sweep", "run_task", "run_one", "RunTask", "SweepResult", "open_executor",
-    "check_controllers", "check_objects", "recording_module", "worker_robot", "episode_record",
+    "check_controllers", "check_objects", "check_scheduler", "recording_module", "worker_robot", "episode_record",
     "error_record", "package_versions", "git_info", "machine_info", "DEFAULT_CONTROLLERS",
 ]

@@ -1,0 +1,441 @@
+"""The ``uagrasp`` command line: experiment, report, demo, run, objects, doctor.
+
+Settings come from defaults < ``--config FILE`` (TOML) < ``--set section.key=value`` <
+the dedicated flags (``--grasps``, ``--object``). Any project error (uagrasp.errors.UagraspError:
+a bad setting, an unknown object, a malformed mesh, an unwritable directory) prints
+``error: <message>`` to stderr and exits with status 2, without a traceback; argparse's own
+usage errors exit 2 as well. A sweep with failed runs exits 1; Ctrl-C exits 130 (rerun the same
+command to resume).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.metadata
+import os
+import platform
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from uagrasp.errors import UagraspError
+
+DEFAULT_SAMPLES = 200
+DEFAULT_GRASPS_DEMO = 6
+CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable", "chrome")
+
+
+# --- argument types -----------------------------------------------------------------------
+def _int_at_least(low: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        return value
+
+    parse.__name__ = f"integer >= {low}"
+    return parse
+
+
+def _controller_list(text: str) -> list[str]:
+    return [c.strip() for c in text.split(",") if c.strip()]
+
+
+# --- settings -----------------------------------------------------------------------------
+def _add_settings_arguments(p: argparse.ArgumentParser, grasps_default: str = "20") -> None:
+    g = p.add_argument_group("settings")
+    g.add_argument("--config", metavar="FILE", help="TOML settings file (see config.toml of a "
+                   "finished experiment for every key)")
+    g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
+                   help="override one setting, e.g. --set loop.grasps=5 (repeatable)")
+    g.add_argument("--object", metavar="KIND|MESH", action="append", default=[], dest="objects",
+                   help="a built-in object kind (small, long, big) or a closed mesh file; "
+                        "repeatable, samples draw among them (sets scene.objects)")
+    g.add_argument("--grasps", type=_int_at_least(1), default=None,
+                   help=f"grasps per run (sets loop.grasps; default {grasps_default})")
+    g.add_argument("--seed", type=int, default=0, help="experiment seed (default 0)")
+
+
+def _grasps_given(args: argparse.Namespace) -> bool:
+    """Whether --config or --set already sets loop.grasps (demo's default then yields)."""
+    if any(o.split("=", 1)[0].strip() == "loop.grasps" for o in args.overrides):
+        return True
+    if args.config and Path(args.config).is_file():
+        from experiments.settings import tomllib
+
+        try:
+            return "grasps" in tomllib.loads(Path(args.config).read_text()).get("loop", {})
+        except (tomllib.TOMLDecodeError, AttributeError):
+            return False  # load_settings reports it
+    return False
+
+
+def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None) -> Any:
+    """Settings of the command line; ConfigError / InputError naming the bad input."""
+    from experiments.runner import check_objects
+    from experiments.settings import build_settings, load_settings
+
+    settings = load_settings(args.config, args.overrides)
+    data: dict[str, dict[str, Any]] = {}
+    grasps = args.grasps
+    if grasps is None and default_grasps is not None and not _grasps_given(args):
+        grasps = default_grasps
+    if grasps is not None:
+        data["loop"] = {"grasps": grasps}
+    if args.objects:
+        data["scene"] = {"objects": list(args.objects)}
+    if data:
+        settings = build_settings(data, settings)
+    check_objects(settings)
+    return settings
+
+
+# --- recording hooks ------------------------------------------------------------------------
+def _recording_hooks(*needs: str) -> Any:
+    """experiments.recording, for --record and ``uagrasp demo`` (InputError if it is missing).
+
+    TODO(recording): this is the hook for the recording engineer. experiments/recording.py
+    provides record_episode(episode, robot, path, title=None) -> Path,
+    fig3_picture(episode, path, grasps=None) -> Path and LiveViewer. Wire ``--viewer`` in
+    _add_viewer_arguments (below) and return the live callbacks from _live_callbacks: they are
+    passed to run_episode(on_grasp=...) by ``uagrasp run``.
+    """
+    from experiments.runner import recording_module
+    from uagrasp.errors import InputError
+
+    recording = recording_module()
+    missing = [n for n in needs if not callable(getattr(recording, n, None))]
+    if missing:
+        raise InputError(f"experiments.recording has no {', '.join(missing)} yet; run without "
+                         f"--record (demo: --no-record)")
+    return recording
+
+
+def _add_viewer_arguments(p: argparse.ArgumentParser) -> None:
+    """TODO(recording): add ``--viewer`` here (live meshcat viewer of ``uagrasp run``)."""
+
+
+def _live_callbacks(args: argparse.Namespace, robot: Any, scene: Any
+                    ) -> list[Callable[[Any], None]]:
+    """TODO(recording): callbacks on every GraspRecord, e.g. LiveViewer updates for --viewer."""
+    return []
+
+
+# --- commands -----------------------------------------------------------------------------
+def _print_headlines(summary: Path) -> None:
+    text = summary.read_text(encoding="utf-8")
+    start = text.find("## Headline checks")
+    if start >= 0:
+        end = text.find("\n## ", start + 3)
+        print(text[start:end if end >= 0 else None].strip())
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from experiments.report import make_report
+    from experiments.runner import check_controllers, run_sweep
+
+    settings = resolve_settings(args)
+    controllers = check_controllers(args.controllers)
+    if args.record:
+        _recording_hooks("record_episode")
+    out = Path(args.out)
+    result = run_sweep(settings, out, samples=args.samples, controllers=controllers,
+                       seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+                       record=args.record, progress=not args.no_progress,
+                       command=["uagrasp", *sys.argv[1:]] if args.argv is None else args.argv)
+    print(f"{result.total} runs: {result.finished} ran now, {result.skipped} finished before, "
+          f"{len(result.failed)} failed ({result.executor}, {result.elapsed:.1f} s)")
+    for key, message in result.failed[:10]:
+        print(f"  failed {key.name}: {message.splitlines()[0] if message else ''}")
+    if result.failed:
+        print(f"  tracebacks in {out / 'runs'}/*.error.json; rerun the same command to retry")
+    print(f"results: {out / 'results.csv'}")
+    if not args.no_report:
+        report = make_report(out)
+        print(f"summary: {report.summary}")
+        _print_headlines(report.summary)
+    return 1 if result.failed else 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from experiments.report import make_report
+
+    report = make_report(Path(args.directory))
+    print(f"summary: {report.summary}")
+    for key in ("fig4",):
+        for p in report.figures.get(key, []):
+            print(f"figure: {p}")
+    _print_headlines(report.summary)
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from experiments.report import make_report
+    from experiments.runner import check_controllers, run_sweep
+
+    settings = resolve_settings(args, default_grasps=DEFAULT_GRASPS_DEMO)
+    controllers = check_controllers(args.controllers)
+    recording = None if args.no_record else _recording_hooks("record_episode", "fig3_picture")
+    out = Path(args.out)
+    pictures: list[Path] = []
+
+    def picture(key: Any, episode: Any) -> None:
+        if recording is not None:
+            path = out / "figures" / f"fig3_{key.name}.png"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            pictures.append(Path(recording.fig3_picture(episode, path)))
+
+    result = run_sweep(settings, out, samples=1, first_sample=args.sample,
+                       controllers=controllers, seed=args.seed, workers=0,
+                       record=recording is not None, progress=not args.no_progress,
+                       command=["uagrasp", *sys.argv[1:]] if args.argv is None else args.argv,
+                       on_episode=picture)
+    report = make_report(out)
+    for key, message in result.failed:
+        print(f"failed {key.name}: {message}")
+    print(f"demo: sample {args.sample}, {settings.loop.grasps} grasps, controllers "
+          f"{', '.join(controllers)} -> {out}")
+    print(f"figure: {out / 'figures' / 'fig4.png'}")
+    for p in pictures:
+        print(f"picture: {p}")
+    if recording is not None:
+        for c in controllers:
+            path = out / "recordings" / f"{args.sample}_{c}.html"
+            if path.is_file():
+                print(f"recording: {path}")
+    print(f"summary: {report.summary}")
+    return 1 if result.failed else 0
+
+
+def _grasp_line(r: Any) -> str:
+    return (f"{r.grasp:5d} {r.eps:8.4f} {r.omega:9.5f} {r.n_contacts:8d} "
+            f"{('closed' if r.closed else 'played'):7s} {r.plan_status:15s} "
+            f"{r.t_plan + r.t_play + r.t_close + r.t_update + r.t_metrics:7.2f}  {r.bodies}")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from experiments.runner import RunTask, check_controllers, run_one, worker_robot
+    from experiments.scenes import sample_scene
+    from experiments.store import ExperimentStore, config_digest
+
+    settings = resolve_settings(args)
+    (controller,) = check_controllers([args.controller])
+    recording = _recording_hooks("record_episode") if args.record else None
+    out = Path(args.out) if args.out else (Path("run-output") if args.record else None)
+    store = ExperimentStore(out) if out is not None else None
+    if store is not None:
+        store.prepare(settings, args.seed)
+    scene = sample_scene(settings.scene, args.sample, args.seed)
+    robot = worker_robot(None)
+    callbacks = _live_callbacks(args, robot, scene)
+    print(f"sample {args.sample}: {scene.object_name} at "
+          f"({scene.true_object.pose[0, 3]:.3f}, {scene.true_object.pose[1, 3]:.3f}) m, "
+          f"controller {controller}, seed {args.seed}, {settings.loop.grasps} grasps")
+    print("grasp      eps     omega contacts motion  plan status      time s  bodies")
+
+    def on_grasp(r: Any) -> None:
+        print(_grasp_line(r), flush=True)
+        for cb in callbacks:
+            cb(r)
+
+    digest = config_digest(settings, args.seed)
+    task = RunTask(args.sample, controller, args.seed, settings, digest, args.record)
+    episode, record = run_one(task, keep_traces=args.record, on_grasp=on_grasp)
+    if episode.stopped_early:
+        print(f"stopped early after {len(episode.records)} grasps (flat variance)")
+    if store is not None:
+        store.write_run(record)
+        store.write_results(digest)
+        print(f"run record: {store.run_path(task.key)}")
+        if recording is not None:
+            path = store.recording_path(task.key)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            from experiments.runner import recording_title
+
+            recording.record_episode(episode, robot, path,
+                                     title=recording_title(task, scene.object_name))
+            print(f"recording: {path}")
+    return 0
+
+
+def cmd_objects(args: argparse.Namespace) -> int:
+    from experiments.scenes import BUILTIN_OBJECTS, object_shape
+
+    print("built-in objects (metres):")
+    for name, shape in BUILTIN_OBJECTS.items():
+        ext = shape.mesh().extents
+        print(f"  {name:6s} {shape!r}: extents {ext[0]:.3f} x {ext[1]:.3f} x {ext[2]:.3f}, "
+              f"volume {shape.volume * 1e6:.1f} cm^3")
+    for spec in args.objects:
+        shape = object_shape(spec, args.mesh_scale)
+        mesh = shape.mesh()
+        ext = mesh.extents
+        kind = "built-in" if spec in BUILTIN_OBJECTS else "mesh file"
+        print(f"{spec}: OK ({kind}, closed surface, {len(mesh.faces)} faces, extents "
+              f"{ext[0]:.3f} x {ext[1]:.3f} x {ext[2]:.3f} m, volume {shape.volume * 1e6:.1f} cm^3"
+              f" at scale {args.mesh_scale})")
+    return 0
+
+
+def find_chromium() -> str | None:
+    """A headless-capable Chromium/Chrome: $CHROME_PATH / $CHROMIUM, then the PATH."""
+    for var in ("CHROME_PATH", "CHROMIUM", "CHROMIUM_PATH"):
+        if os.environ.get(var) and Path(os.environ[var]).is_file():
+            return os.environ[var]
+    for name in CHROMIUM_NAMES:
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+def cmd_doctor(args: argparse.Namespace) -> int:
+    from experiments.runner import BLAS_ENV, VERSION_PACKAGES, git_info
+
+    failures = 0
+
+    def line(ok: bool | None, what: str, detail: str) -> None:
+        nonlocal failures
+        mark = {True: "ok  ", False: "FAIL", None: "--  "}[ok]
+        failures += ok is False
+        print(f"[{mark}] {what}: {detail}")
+
+    print(f"python {platform.python_version()} ({sys.executable}) on {platform.platform()}, "
+          f"{os.cpu_count()} cpus")
+    for name in VERSION_PACKAGES:
+        try:
+            line(True, name, importlib.metadata.version(name))
+        except importlib.metadata.PackageNotFoundError:
+            optional = name in ("dask", "distributed", "meshcat")
+            line(None if optional else False, name, "not installed"
+                 + (" (optional: pip install 'uagrasp[dask]')" if name in ("dask", "distributed")
+                    else ""))
+    for module in ("uagrasp", "robot", "gpisp", "gpisp.metrics", "taskspace", "experiments",
+                   "experiments.loop", "pinocchio", "coal", "proxsuite"):
+        try:
+            mod = importlib.import_module(module)
+            line(True, f"import {module}", str(Path(getattr(mod, "__file__", "") or "?")))
+        except Exception as exc:  # noqa: BLE001 - report every way an import can fail
+            line(False, f"import {module}", f"{type(exc).__name__}: {exc}")
+    try:
+        mod = importlib.import_module("experiments.recording")
+        line(True, "import experiments.recording", str(mod.__file__))
+    except ImportError as exc:
+        line(None, "import experiments.recording", f"not available ({exc}): no --record, demo "
+             f"needs --no-record")
+    try:
+        from robot.model import Robot, default_urdf_path
+
+        t0 = time.perf_counter()
+        robot = Robot()
+        line(True, "URDF", f"{default_urdf_path()} loads: nq = {robot.nq}, "
+             f"{len(robot.bodies)} collision bodies ({time.perf_counter() - t0:.2f} s)")
+    except Exception as exc:  # noqa: BLE001
+        line(False, "URDF", f"{type(exc).__name__}: {exc}")
+    chromium = find_chromium()
+    line(True if chromium else None, "chromium", chromium or "not found (only needed to open "
+         "recordings headless, e.g. the browser tests; set CHROME_PATH)")
+    line(None, "BLAS threads", ", ".join(f"{k}={os.environ.get(k, 'unset')}" for k in BLAS_ENV))
+    git = git_info()
+    line(None, "git", f"{git['revision']}{' (dirty)' if git['dirty'] else ''}" if git else
+         "not a git checkout")
+    print("all required checks passed" if not failures else f"{failures} check(s) failed")
+    return 0 if not failures else 1
+
+
+# --- the parser ---------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="uagrasp",
+        description="Uncertainty aware grasping and tactile exploration (Dragiev, Toussaint, "
+                    "Gienger): experiments, reports and demos.")
+    try:
+        version = importlib.metadata.version("uagrasp")
+    except importlib.metadata.PackageNotFoundError:
+        version = "unknown"
+    parser.add_argument("--version", action="version", version=f"uagrasp {version}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("experiment", help="the paired sweep of the paper's experiment (Fig. 4)",
+                       description="N samples x controllers x G grasps, paired: each sample's "
+                                   "scene runs every controller. Resumable: rerun to continue.")
+    p.add_argument("--samples", type=_int_at_least(1), default=DEFAULT_SAMPLES,
+                   help=f"scene samples (default {DEFAULT_SAMPLES})")
+    p.add_argument("--controllers", type=_controller_list, default=["naive", "explore"],
+                   help="comma list of controllers (default naive,explore; also exploit, mixed)")
+    p.add_argument("--workers", type=_int_at_least(0), default=os.cpu_count() or 1,
+                   help="worker processes (default: cpu count); 0 or 1 runs in this process")
+    p.add_argument("--scheduler", metavar="ADDR", default=None,
+                   help="run on Dask: 'local' (a local cluster of --workers processes) or "
+                        "tcp://host:port (needs uagrasp[dask])")
+    p.add_argument("--out", default="experiment-output", help="output directory "
+                   "(default experiment-output)")
+    p.add_argument("--record", action="store_true",
+                   help="record every run as meshcat HTML into OUT/recordings/")
+    p.add_argument("--no-report", action="store_true", help="skip figures and summary.md")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_settings_arguments(p)
+    p.set_defaults(func=cmd_experiment)
+
+    p = sub.add_parser("report", help="Fig. 4, paired tests and summary.md of an experiment")
+    p.add_argument("directory", metavar="DIR", help="an experiment's output directory")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("demo", help="one paired sample, a few grasps: figures and recordings")
+    p.add_argument("--out", default="demo-output", help="output directory (default demo-output)")
+    p.add_argument("--sample", type=_int_at_least(0), default=0, help="sample index (default 0)")
+    p.add_argument("--controllers", type=_controller_list, default=["naive", "explore"],
+                   help="comma list of controllers (default naive,explore)")
+    p.add_argument("--no-record", action="store_true",
+                   help="no meshcat recordings or Fig. 3 pictures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_settings_arguments(p, grasps_default=str(DEFAULT_GRASPS_DEMO))
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("run", help="one controller on one sample, printing every grasp")
+    p.add_argument("--controller", default="explore", help="controller (default explore)")
+    p.add_argument("--sample", type=_int_at_least(0), default=0, help="sample index (default 0)")
+    p.add_argument("--out", default=None, help="write the run record (and recording) here")
+    p.add_argument("--record", action="store_true",
+                   help="write a meshcat HTML recording to OUT/recordings/ (OUT default "
+                        "run-output)")
+    _add_viewer_arguments(p)
+    _add_settings_arguments(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("objects", help="list the built-in objects; validate mesh files")
+    p.add_argument("--object", metavar="KIND|MESH", action="append", default=[], dest="objects",
+                   help="a kind or mesh file to validate (repeatable)")
+    p.add_argument("--mesh-scale", type=float, default=1.0,
+                   help="factor from mesh units to metres (default 1)")
+    p.set_defaults(func=cmd_objects)
+
+    p = sub.add_parser("doctor", help="versions, import paths, URDF, chromium")
+    p.set_defaults(func=cmd_doctor)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The console script ``uagrasp``; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args.argv = None if argv is None else ["uagrasp", *argv]
+    try:
+        return int(args.func(args) or 0)
+    except UagraspError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: finished runs are saved; rerun the same command to resume",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
