@@ -1,0 +1,135 @@
+"""Speed of the GPISP: fit, incremental add, queries and shape metrics.
+
+Writes benchmarks/out/bench_gpisp.json and prints it. One BLAS thread (the machine's cores are
+shared); every figure is the median over repeats, in milliseconds. Run from the repository root:
+    .venv/bin/python benchmarks/bench_gpisp.py [--quick]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"  # before numpy is imported
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy  # noqa: E402
+import trimesh  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import gpisp  # noqa: E402
+from gpisp import _blas  # noqa: E402
+from gpisp.metrics import approximation_error, chamfer, sample_surface, surface_variance  # noqa: E402
+
+TARGETS_MS = {  # the issue's targets (N = contacts, M = 1000 query points)
+    "200": {"fit": 8.0, "add_10": 1.0, "mean_gradient_1000": 1.0, "full_query_1000": 20.0},
+    "500": {"full_query_1000": 100.0},
+}
+
+
+def median_ms(fn, repeats: int, setup=None) -> float:
+    times = []
+    for _ in range(repeats):
+        arg = setup() if setup is not None else None
+        t0 = time.perf_counter()
+        fn(arg)
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
+    args = ap.parse_args()
+    rep = 3 if args.quick else 15
+    rep_slow = 3 if args.quick else 7
+
+    # The experiment's big object (16 x 14 x 12 cm box) on the table; contacts on its surface.
+    truth = trimesh.creation.box((0.16, 0.14, 0.12))
+    truth.apply_translation([0.05, -0.66, 0.76])
+    rng = np.random.default_rng(0)
+    pts_all, nrm_all = sample_surface(truth, 600, rng)
+    queries = rng.uniform(truth.bounds[0] - 0.05, truth.bounds[1] + 0.05, size=(1000, 3))
+
+    results: dict[str, dict[str, float]] = {}
+    for N in (50, 200, 500):
+        pts, nrm = pts_all[:N], nrm_all[:N]
+        extra_p, extra_n = pts_all[N : N + 10], nrm_all[N : N + 10]
+
+        def fit(_):
+            gp = gpisp.GPISP()
+            gp.add(pts, nrm)
+            return gp
+
+        base = fit(None)
+        base.query(queries[:10])  # warm-up
+        row = {
+            "fit": median_ms(fit, rep_slow),
+            # each repeat adds 10 contacts to a fresh copy of the N-contact model
+            "add_10": median_ms(lambda gp: gp.add(extra_p, extra_n), rep, setup=base.copy),
+            "refit_N_plus_10": median_ms(
+                lambda _: gpisp.GPISP().add(pts_all[: N + 10], nrm_all[: N + 10]), rep_slow),
+            "mean_gradient_1000": median_ms(lambda _: base.query_mean_gradient(queries), rep),
+            "mean_1000": median_ms(lambda _: base.query_mean(queries), rep),
+            "variance_1000": median_ms(lambda _: base.query_variance(queries), rep_slow),
+            "full_query_1000": median_ms(lambda _: base.query(queries), rep_slow),
+        }
+        results[str(N)] = {k: round(v, 3) for k, v in row.items()}
+        print(f"N={N}: {results[str(N)]}", file=sys.stderr, flush=True)
+
+    # Metrics on a 200-contact belief, as after a run of the experiment.
+    gp = gpisp.GPISP()
+    gp.add(pts_all[:200], nrm_all[:200])
+    lo, hi = gpisp.metrics.default_box(gp, truth)
+    spacing = float(np.max(hi - lo)) / 63.0
+    res = tuple(int(np.ceil((hi[i] - lo[i]) / spacing)) + 1 for i in range(3))
+    belief = gpisp.zero_level_mesh(gp, lo, hi, res)
+    metrics = {
+        "grid_nodes": int(np.prod(res)),
+        "zero_level_mesh": median_ms(lambda _: gpisp.zero_level_mesh(gp, lo, hi, res), rep_slow),
+        "approximation_error_booleans": median_ms(
+            lambda _: approximation_error(belief, truth), rep_slow),
+        "surface_variance_4000": median_ms(lambda _: surface_variance(gp, truth, 4000, 0), rep_slow),
+        "chamfer_4000": median_ms(lambda _: chamfer(belief, truth, 4000, 0), rep_slow),
+        "evaluate_all_default": median_ms(lambda _: gpisp.evaluate(gp, truth), rep_slow),
+    }
+    metrics = {k: round(v, 3) if isinstance(v, float) else v for k, v in metrics.items()}
+
+    checks = {
+        f"N={n} {name} <= {lim} ms": results[n][name] <= lim
+        for n, lims in TARGETS_MS.items() for name, lim in lims.items()
+    }
+    out = {
+        "units": "milliseconds, median over repeats; N = contacts, 1000 query points",
+        "machine": {
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "scipy": scipy.__version__,
+            "cpu_count": os.cpu_count(),
+            "blas_threads": os.environ["OPENBLAS_NUM_THREADS"],
+            "copy_free_trmm": _blas.HAVE_FAST_TRMM,
+        },
+        "repeats": {"fast": rep, "slow": rep_slow},
+        "gpisp": results,
+        "metrics_N200": metrics,
+        "targets_ms": TARGETS_MS,
+        "targets_met": checks,
+    }
+    out_dir = ROOT / "benchmarks" / "out"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(out, indent=2)
+    (out_dir / "bench_gpisp.json").write_text(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

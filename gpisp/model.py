@@ -1,0 +1,569 @@
+"""The Gaussian-process implicit surface potential (GPISP) of the paper (III-A, IV-A, IV-B).
+
+f ~ GP(mu0, k) over R^3 (world frame, metres) with constant prior mean mu0 (default 1: "outside /
+unknown") and the squared-exponential kernel k(a, b) = sp^2 exp(-|a - b|^2 / (2 l^2)). A contact
+at x_s with outward unit normal n_s is one value observation f(x_s) = 0 plus one gradient
+observation grad f(x_s) = n_s, each with its own Gaussian noise: G = K + Sigma_n.
+
+The posterior mean psi is the potential the planner reads (psi < 0 inside the belief, psi = 0 on
+its surface, psi > 0 outside); V is the posterior variance (paper eq. 1) and grad V its analytic
+gradient (eq. 2 without the Jacobian of the forward kinematics).
+
+Numerics (see the reference notes and docs/gpisp.md): cond(G) is 1e9..1e11 at useful settings,
+and V near contacts is ~1e-8..1e-6, so an explicit G^-1 is never formed. We keep R = L^-1 (L the
+Cholesky factor of G) explicitly: it is as accurate as triangular solves and turns every
+query into two triangular matrix products (BLAS-3 trmm), about twice as fast as two triangular
+solves here. R lives in the leading block of a preallocated Fortran buffer that grows
+geometrically, so adding contacts appends rows without re-allocating or copying R.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.linalg import lapack
+
+from gpisp import kernel
+from gpisp._blas import trmm_lower
+from uagrasp.checks import as_finite_array
+from uagrasp.errors import InputError, SolverError
+from uagrasp.types import FloatArray
+
+DEFAULT_LENGTH_SCALE = 0.1
+"""Kernel length scale sigma_w in metres (see :class:`GPISP` for why)."""
+DEFAULT_SIGNAL_STD = 1.0
+"""Prior standard deviation sigma_p of f (the scale of the prior mean; V_max = 1)."""
+DEFAULT_VALUE_NOISE_STD = 1e-2
+"""Noise std of a value observation f(x_s) = 0 (f ~ metres near the surface, so ~1 cm of slack).
+Smaller values (1e-3, 5e-3) let the long object's posterior ring into spurious lobes."""
+DEFAULT_GRADIENT_NOISE_STD = 1.5
+"""Noise std of each component of a gradient observation grad f(x_s) = n_s: the normals are soft
+(15 % of the prior gradient std sigma_p / sigma_w = 10 per metre). See :class:`GPISP`."""
+
+NOISE_FLOOR_REL = 1e-5
+"""Every observation's noise std is at least this fraction of its prior std (sp for values,
+sp / l for gradient components), so that duplicate contacts given with zero noise keep G
+positive definite (min eigenvalue >= (1e-5)^2 of the prior variance)."""
+
+_BLOCK_POINTS = 48
+"""Points per appended block when many are added at once (a fit is an add onto an empty model):
+large enough for efficient BLAS-3 products, small enough that the diagonal-block Cholesky and
+inverse (LAPACK's are slow at large n here) stay cheap."""
+
+_QUERY_CHUNK_BYTES = 1 << 25
+"""Upper bound on the (M, 4N) work matrix of one query chunk (32 MB)."""
+
+_FILE_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class Query:
+    """Posterior at M query points (world frame, metres).
+
+    Attributes:
+        mean: (M,) psi(x), the posterior mean of f (negative inside the belief).
+        gradient: (M, 3) grad psi(x), in 1/m (f is unitless, ~ metres near the surface).
+        variance: (M,) V(x) = sp^2 - k*^T G^-1 k*, in [0, sp^2].
+        variance_gradient: (M, 3) grad V(x) = -2 (dk*/dx)^T G^-1 k*, per metre.
+    """
+
+    mean: FloatArray
+    gradient: FloatArray
+    variance: FloatArray
+    variance_gradient: FloatArray
+
+
+@dataclass(frozen=True)
+class MeanGradient:
+    """Posterior mean psi (M,) and its gradient (M, 3) at M points: the planner's hot path."""
+
+    mean: FloatArray
+    gradient: FloatArray
+
+
+@dataclass(frozen=True)
+class Observations:
+    """The contacts a GPISP holds, in the order they were added (arrays are copies).
+
+    Attributes:
+        points: (N, 3) contact points, world frame, metres.
+        normals: (N, 3) outward unit normals (normalised on input).
+        value_noise_std: (N,) noise std of each value observation (as given, before the floor).
+        gradient_noise_std: (N,) noise std of each gradient component (as given).
+    """
+
+    points: FloatArray
+    normals: FloatArray
+    value_noise_std: FloatArray
+    gradient_noise_std: FloatArray
+
+
+def tangential(v: FloatArray, n: FloatArray, min_norm: float = 1e-12) -> FloatArray:
+    """The paper's tangential projection (IV-B): v_t = v - ((n . v) / |n|^2) n, row-wise.
+
+    Used by the variance task variable with v = grad V and n = grad psi: "maximise variance,
+    keeping constant distance to the surface". v_t is orthogonal to n.
+
+    Args:
+        v: (M, 3) or (3,) vectors to project (e.g. variance gradients).
+        n: same shape, the directions to remove (e.g. mean gradients; need not be unit).
+        min_norm: where |n| <= min_norm there is no surface direction to keep: v is returned
+            unchanged at those rows (far from all contacts grad psi -> 0).
+
+    Returns:
+        v_t with the shape of v.
+    """
+    v = as_finite_array(v, "v")
+    n = as_finite_array(n, "n")
+    if v.shape != n.shape or v.shape[-1:] != (3,) or v.ndim > 2:
+        raise InputError(f"tangential: v and n must both be (M, 3) or (3,), got {v.shape} and {n.shape}")
+    nn = np.sum(n * n, axis=-1, keepdims=True)
+    ok = nn > min_norm * min_norm
+    coef = np.where(ok, np.sum(n * v, axis=-1, keepdims=True) / np.where(ok, nn, 1.0), 0.0)
+    return v - coef * n
+
+
+def _positive(value: Any, name: str) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: expected a number, got {value!r}") from exc
+    if not (math.isfinite(x) and x > 0.0):
+        raise InputError(f"{name}: must be finite and > 0, got {value!r}")
+    return x
+
+
+def _noise(value: Any, name: str, count: int | None = None) -> float | FloatArray:
+    """A noise std: finite and >= 0; a scalar, or (count,) when count is given."""
+    arr = as_finite_array(value, name)
+    if count is None or arr.ndim == 0:
+        if arr.ndim != 0:
+            raise InputError(f"{name}: expected a scalar, got shape {arr.shape}")
+        if arr < 0.0:
+            raise InputError(f"{name}: a noise std must be >= 0, got {float(arr)!r}")
+        return float(arr)
+    if arr.shape != (count,):
+        raise InputError(f"{name}: expected a scalar or shape ({count},), got {arr.shape}")
+    if np.any(arr < 0.0):
+        raise InputError(f"{name}: a noise std must be >= 0, got min {float(arr.min())!r}")
+    return arr
+
+
+class GPISP:
+    """Gaussian-process implicit surface potential conditioned on surface contacts.
+
+    Args:
+        length_scale: sigma_w, metres. Default 0.1 m, for objects of ~5-20 cm (the experiment's
+            small 6 x 8 cm cylinder, long 25 x 5 x 6 cm box, big 16 x 14 x 12 cm box, and a
+            20 cm cube). With mu0 = 1 the posterior mean relaxes to the prior (+1, "outside")
+            within a few length scales of the contacts, so a point of the interior reads as
+            inside (psi < 0) only if contacts lie within about sigma_w of it: at 0.08 m a
+            20 cm cube's centre read psi = +0.03..+0.06 (a hollow belief), at 0.05 m an 8 cm
+            object's centre was already positive (reference notes). Longer scales over-smooth
+            the small object (a 6 cm cube's eps grows from 0.15 at 0.1 m to 0.3 at 0.12 m) and
+            raise cond(G). Objects much larger than ~2 sigma_w across need a longer scale.
+        signal_std: sigma_p, prior std of f. Default 1, the scale of the prior mean: a priori
+            the surface (f = 0) is one standard deviation away, and V_max = sigma_p^2 = 1.
+        prior_mean: mu0, the constant prior mean (the paper's 1: "nothing there").
+        value_noise_std: default noise std of value observations (default 0.01).
+        gradient_noise_std: default noise std per gradient component (default 1.5).
+
+    Why the noise defaults are large: unit normals say that f rises by 1 per metre at the
+    surface, while the prior wants f to reach mu0 = 1 within ~sigma_w = 0.1 m (a natural slope
+    of ~10 per metre). Enforced tightly (value noise 1e-3, gradient noise 0.05), that mismatch
+    makes the posterior mean overshoot and ring: measured with 150 contacts, spurious
+    negative lobes 10-30 cm from the object gave eps = 3..50 (4 % of the outside space read as
+    inside). With soft normals (gradient noise 1.5, still 15 % of the prior gradient std
+    sigma_p / sigma_w) and 1 cm value noise, eps was 0.05-0.19 on the objects above, psi < 0 at
+    every centre and no outside point within 30 cm read as inside (tests/gpisp/
+    test_gpisp_defaults.py). Sensor-specific precision goes in per observation through
+    :meth:`add`.
+
+    A floor of 1e-5 times the prior std applies to every observation's noise (see
+    ``NOISE_FLOOR_REL``) so that duplicate or coincident contacts never make G singular.
+    """
+
+    def __init__(
+        self,
+        length_scale: float = DEFAULT_LENGTH_SCALE,
+        signal_std: float = DEFAULT_SIGNAL_STD,
+        prior_mean: float = 1.0,
+        value_noise_std: float = DEFAULT_VALUE_NOISE_STD,
+        gradient_noise_std: float = DEFAULT_GRADIENT_NOISE_STD,
+    ) -> None:
+        self._l = _positive(length_scale, "length_scale")
+        self._sp = _positive(signal_std, "signal_std")
+        mu0 = as_finite_array(prior_mean, "prior_mean")
+        if mu0.ndim != 0:
+            raise InputError(f"prior_mean: expected a scalar, got shape {mu0.shape}")
+        self._mu0 = float(mu0)
+        self._vnoise_default = float(_noise(value_noise_std, "value_noise_std"))
+        self._gnoise_default = float(_noise(gradient_noise_std, "gradient_noise_std"))
+        self._n_points = 0
+        self._origin = np.zeros(3)
+        # Per-point storage, growable (rows beyond _n_points are unused).
+        self._pts = np.empty((0, 3))  # world frame, as given
+        self._pc = np.empty((0, 3))  # centred on _origin: keeps GEMM distance expansions exact
+        self._nrm = np.empty((0, 3))
+        self._vn = np.empty(0)
+        self._gn = np.empty(0)
+        # Observation-space storage: R = L^-1 (lower, column-major), z = R (y - m), alpha = G^-1 (y - m).
+        self._R = np.zeros((0, 0), order="F")
+        self._z = np.empty(0)
+        self._alpha = np.empty(0)
+        self._coef = np.empty((0, 16))  # kernel.mean_gradient_coefficients of alpha
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def length_scale(self) -> float:
+        """Kernel length scale sigma_w (metres)."""
+        return self._l
+
+    @property
+    def signal_std(self) -> float:
+        """Prior standard deviation sigma_p of f."""
+        return self._sp
+
+    @property
+    def prior_mean(self) -> float:
+        """Constant prior mean mu0."""
+        return self._mu0
+
+    @property
+    def value_noise_std(self) -> float:
+        """Default noise std of value observations."""
+        return self._vnoise_default
+
+    @property
+    def gradient_noise_std(self) -> float:
+        """Default noise std of each gradient component."""
+        return self._gnoise_default
+
+    @property
+    def max_variance(self) -> float:
+        """V_max = sigma_p^2: the prior variance, the supremum of V (the explore target)."""
+        return self._sp * self._sp
+
+    @property
+    def n_contacts(self) -> int:
+        """Number N of contacts (points with normals) conditioned on."""
+        return self._n_points
+
+    def __len__(self) -> int:
+        return self._n_points
+
+    @property
+    def observations(self) -> Observations:
+        """Copies of the contacts held (points, normals, per-observation noise)."""
+        n = self._n_points
+        return Observations(
+            self._pts[:n].copy(), self._nrm[:n].copy(), self._vn[:n].copy(), self._gn[:n].copy()
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"GPISP(length_scale={self._l!r}, signal_std={self._sp!r}, prior_mean={self._mu0!r}, "
+            f"value_noise_std={self._vnoise_default!r}, "
+            f"gradient_noise_std={self._gnoise_default!r}; {self._n_points} contacts)"
+        )
+
+    # ------------------------------------------------------------------ conditioning
+    def add(
+        self,
+        points: FloatArray,
+        normals: FloatArray,
+        value_noise_std: float | FloatArray | None = None,
+        gradient_noise_std: float | FloatArray | None = None,
+    ) -> None:
+        """Condition on contacts: f(p) = 0 and grad f(p) = n at each point (world frame, metres).
+
+        Updates the posterior incrementally (block-append of L^-1; equal to a refit up to
+        round-off).
+
+        Args:
+            points: (k, 3) contact points.
+            normals: (k, 3) outward normals; normalised here. A zero (|n| < 1e-12) or
+                non-finite normal raises InputError.
+            value_noise_std: None (the model's default), a scalar, or (k,) per contact.
+            gradient_noise_std: None, a scalar, or (k,): std of each gradient component.
+
+        Raises:
+            InputError: bad shapes, non-finite values, zero normals, negative noise.
+            SolverError: the factorisation failed (should not happen thanks to the noise floor).
+        """
+        pts = as_finite_array(points, "points", (None, 3))
+        nrm = as_finite_array(normals, "normals", (None, 3))
+        k = pts.shape[0]
+        if nrm.shape[0] != k:
+            raise InputError(f"normals: expected {k} rows to match points, got {nrm.shape[0]}")
+        norms = np.linalg.norm(nrm, axis=1)
+        bad = np.flatnonzero(norms < 1e-12)
+        if bad.size:
+            raise InputError(
+                f"normals: {bad.size} zero-length normal(s) (rows {bad[:5].tolist()}) cannot be "
+                "normalised"
+            )
+        nrm = nrm / norms[:, None]
+        vn = self._vnoise_default if value_noise_std is None else value_noise_std
+        gn = self._gnoise_default if gradient_noise_std is None else gradient_noise_std
+        vn = np.broadcast_to(_noise(vn, "value_noise_std", k), (k,)).astype(np.float64)
+        gn = np.broadcast_to(_noise(gn, "gradient_noise_std", k), (k,)).astype(np.float64)
+        if k == 0:
+            return
+        if self._n_points == 0:
+            # Any fixed origin works (stationary kernel); near the data keeps expansions exact.
+            self._origin = pts.mean(axis=0)
+
+        n0 = self._n_points
+        self._grow_points(n0 + k)
+        self._pts[n0 : n0 + k] = pts
+        self._pc[n0 : n0 + k] = pts - self._origin
+        self._nrm[n0 : n0 + k] = nrm
+        self._vn[n0 : n0 + k] = vn
+        self._gn[n0 : n0 + k] = gn
+        self._grow_obs(4 * (n0 + k))
+        for start in range(0, k, _BLOCK_POINTS):
+            stop = min(start + _BLOCK_POINTS, k)
+            self._append_block(n0 + start, n0 + stop)
+        self._coef = kernel.mean_gradient_coefficients(
+            self._pc[: self._n_points], self._alpha[: 4 * self._n_points], self._l
+        )
+
+    def reserve(self, n_contacts: int) -> None:
+        """Preallocate storage for ``n_contacts`` contacts in total (optional; adds grow it)."""
+        self._grow_points(int(n_contacts))
+        self._grow_obs(4 * int(n_contacts))
+
+    def _grow_points(self, needed: int) -> None:
+        cap = self._pts.shape[0]
+        if needed <= cap:
+            return
+        new = max(needed, int(1.5 * cap), 16)
+        n = self._n_points
+        for name, shape in (("_pts", (new, 3)), ("_pc", (new, 3)), ("_nrm", (new, 3)),
+                            ("_vn", (new,)), ("_gn", (new,))):
+            old = getattr(self, name)
+            arr = np.empty(shape)
+            arr[:n] = old[:n]
+            setattr(self, name, arr)
+
+    def _grow_obs(self, needed: int) -> None:
+        cap = self._R.shape[0]
+        if needed <= cap:
+            return
+        # Geometric growth (x1.25 at least, plus a fixed margin): amortised O(n) copy per row,
+        # small next to the O(n^2) per row of the append itself, at a bounded memory overhead.
+        new = max(needed + max(256, needed // 4), int(1.25 * cap))
+        n = 4 * self._n_points  # rows factored so far
+        R = np.zeros((new, new), order="F")  # calloc: untouched pages cost nothing
+        R[:n, :n] = self._R[:n, :n]
+        self._R = R
+        for name in ("_z", "_alpha"):
+            arr = np.zeros(new)
+            arr[:n] = getattr(self, name)[:n]
+            setattr(self, name, arr)
+
+    def _append_block(self, p0: int, p1: int) -> None:
+        """Extend R = L^-1, z and alpha by the observations of points p0..p1 (p0 = current N).
+
+        With G = [[G11, G12], [G21, G22]] and R11 = L11^-1 known:
+        L21 = G21 R11^T, S = G22 - L21 L21^T = L22 L22^T, R22 = L22^-1, R21 = -R22 L21 R11,
+        z2 = R22 (r2 - L21 z1), alpha1 += R21^T z2, alpha2 = R22^T z2.
+        Costs two (n x 4k) triangular products with R11; no n x n copy.
+        """
+        n = 4 * p0
+        k = p1 - p0
+        m = 4 * k
+        pc_new = self._pc[p0:p1]
+        l2 = self._l * self._l
+        floor_v = (NOISE_FLOOR_REL * self._sp) ** 2
+        floor_g = (NOISE_FLOOR_REL * self._sp) ** 2 / l2
+        G22 = kernel.obs_cov(pc_new, pc_new, self._l, self._sp)
+        noise = np.empty((k, 4))
+        noise[:, 0] = np.maximum(self._vn[p0:p1] ** 2, floor_v)
+        noise[:, 1:] = np.maximum(self._gn[p0:p1] ** 2, floor_g)[:, None]
+        G22[np.diag_indices(m)] += noise.reshape(m)
+        resid = np.empty((k, 4))  # y - m: value 0 - mu0, gradient n - 0
+        resid[:, 0] = -self._mu0
+        resid[:, 1:] = self._nrm[p0:p1]
+        r2 = resid.reshape(m)
+        if n > 0:
+            R11 = self._R[:n, :n]
+            # (n, 4k) column-major: the transpose of the C-ordered (4k, n) block.
+            B = kernel.obs_cov(pc_new, self._pc[:p0], self._l, self._sp).T
+            trmm_lower(R11, B, transpose=False)  # B = R11 G12 = L21^T
+            S = G22 - B.T @ B
+            r2 = r2 - B.T @ self._z[:n]
+        else:
+            S = G22
+        L22, info = lapack.dpotrf(S, lower=1, clean=1, overwrite_a=1)
+        if info != 0:
+            raise SolverError(
+                f"GPISP: Cholesky of the new contacts' Schur complement failed (info={info}); "
+                "increase the noise std",
+                status=info,
+            )
+        R22, info = lapack.dtrtri(L22, lower=1, unitdiag=0, overwrite_c=1)
+        if info != 0:  # pragma: no cover - dpotrf succeeded, so L22 is non-singular
+            raise SolverError(f"GPISP: inverse of the Cholesky block failed (info={info})", status=info)
+        # potrf(clean=1) zeroed L22's upper triangle and trtri leaves it alone: R22 is lower.
+        z2 = R22 @ r2
+        if n > 0:
+            trmm_lower(R11, B, transpose=True)  # B = R11^T L21^T = (L21 R11)^T
+            trmm_lower(R22, B, transpose=True, right=True)  # B = (R22 L21 R11)^T = -R21^T
+            self._R[n : n + m, :n] = B.T
+            self._R[n : n + m, :n] *= -1.0
+            self._alpha[:n] -= B @ z2
+        self._R[n : n + m, n : n + m] = R22
+        self._z[n : n + m] = z2
+        self._alpha[n : n + m] = R22.T @ z2
+        self._n_points = p1
+
+    # ------------------------------------------------------------------ queries
+    def _points(self, points: FloatArray) -> FloatArray:
+        return as_finite_array(points, "points", (None, 3)) - self._origin
+
+    def _chunks(self, M: int) -> list[slice]:
+        per = max(64, _QUERY_CHUNK_BYTES // (8 * 4 * max(self._n_points, 1)))
+        return [slice(i, min(i + per, M)) for i in range(0, M, per)] or [slice(0, 0)]
+
+    def query_mean(self, points: FloatArray) -> FloatArray:
+        """Posterior mean psi at (M, 3) points (world frame, metres); returns (M,)."""
+        x = self._points(points)
+        N = self._n_points
+        out = np.full(x.shape[0], self._mu0)
+        if N == 0:
+            return out
+        pc = self._pc[:N]
+        C = self._coef[:, :4]
+        inv_l2 = 1.0 / (self._l * self._l)
+        for sl in self._chunks(x.shape[0]):
+            e = kernel.sq_exp(x[sl], pc, self._l, self._sp)
+            P = e @ C
+            out[sl] += P[:, 0] + inv_l2 * np.einsum("mj,mj->m", x[sl], P[:, 1:4])
+        return out
+
+    def query_mean_gradient(self, points: FloatArray) -> MeanGradient:
+        """psi (M,) and grad psi (M, 3) at (M, 3) points: one GEMM, no variance (hot path)."""
+        x = self._points(points)
+        M, N = x.shape[0], self._n_points
+        mean = np.full(M, self._mu0)
+        grad = np.zeros((M, 3))
+        if N == 0:
+            return MeanGradient(mean, grad)
+        pc = self._pc[:N]
+        for sl in self._chunks(M):
+            e = kernel.sq_exp(x[sl], pc, self._l, self._sp)
+            dpsi, g = kernel.mean_gradient_from(x[sl], e, self._coef, self._l)
+            mean[sl] += dpsi
+            grad[sl] = g
+        return MeanGradient(mean, grad)
+
+    def query(self, points: FloatArray, *, clip_variance: bool = True) -> Query:
+        """The full posterior at (M, 3) points in one batched call (world frame, metres).
+
+        Args:
+            points: (M, 3) query points.
+            clip_variance: clip V to [0, sp^2]. Near contacts V ~ 1e-8 and round-off can
+                produce values of order -1e-15; pass False to see the raw values.
+
+        Returns:
+            :class:`Query` with mean (M,), gradient (M, 3), variance (M,) and
+            variance_gradient (M, 3). With no contacts: the prior (mu0, 0, sp^2, 0).
+        """
+        return self._query(points, with_gradient=True, clip=clip_variance)
+
+    def query_variance(self, points: FloatArray, *, clip_variance: bool = True) -> FloatArray:
+        """V (M,) only at (M, 3) points: half the cost of :meth:`query` (one triangular product)."""
+        return self._query(points, with_gradient=False, clip=clip_variance).variance
+
+    def _query(self, points: FloatArray, with_gradient: bool, clip: bool) -> Query:
+        x = self._points(points)
+        M, N = x.shape[0], self._n_points
+        sp2 = self._sp * self._sp
+        mean = np.full(M, self._mu0)
+        grad = np.zeros((M, 3))
+        var = np.full(M, sp2)
+        vgrad = np.zeros((M, 3))
+        if N == 0:
+            return Query(mean, grad, var, vgrad)
+        n = 4 * N
+        pc = self._pc[:N]
+        R = self._R[:n, :n]
+        for sl in self._chunks(M):
+            K, e = kernel.cross_cov(x[sl], pc, self._l, self._sp)
+            if with_gradient:
+                dpsi, g = kernel.mean_gradient_from(x[sl], e, self._coef, self._l)
+                mean[sl] += dpsi
+                grad[sl] = g
+            A = K.T  # (n, m) column-major view of the C-ordered (m, n) k*
+            trmm_lower(R, A, transpose=False)  # A = L^-1 k*
+            var[sl] = sp2 - np.einsum("mi,mi->m", K, K)
+            if with_gradient:
+                trmm_lower(R, A, transpose=True)  # A = L^-T L^-1 k* = G^-1 k*
+                vgrad[sl] = -2.0 * kernel.contract_dk(x[sl], pc, e, K, self._l)
+        if clip:
+            np.clip(var, 0.0, sp2, out=var)
+        return Query(mean, grad, var, vgrad)
+
+    # ------------------------------------------------------------------ copy, save, load
+    def copy(self) -> GPISP:
+        """An independent deep copy (same capacity, so adds on the copy do not re-allocate)."""
+        new = GPISP.__new__(GPISP)
+        new.__dict__.update(self.__dict__)
+        for name in ("_origin", "_pts", "_pc", "_nrm", "_vn", "_gn", "_z", "_alpha", "_coef"):
+            setattr(new, name, getattr(self, name).copy())
+        new._R = self._R.copy(order="F")
+        return new
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write hyperparameters and contacts to ``path`` as .npz (exactly that path, no pickle).
+
+        Loading refits from the contacts, which reproduces the posterior to round-off.
+        """
+        obs = self.observations
+        with open(path, "wb") as fh:
+            np.savez(
+                fh,
+                format_version=np.int64(_FILE_FORMAT),
+                hyper=np.array([self._l, self._sp, self._mu0, self._vnoise_default,
+                                self._gnoise_default]),
+                points=obs.points,
+                normals=obs.normals,
+                value_noise_std=obs.value_noise_std,
+                gradient_noise_std=obs.gradient_noise_std,
+            )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> GPISP:
+        """Read a model written by :meth:`save` (refits from the stored contacts).
+
+        Raises:
+            InputError: the file is missing, not an .npz from :meth:`save`, or malformed.
+        """
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files}
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{os.fspath(path)}: cannot read a GPISP .npz file ({exc})") from exc
+        need = {"format_version", "hyper", "points", "normals", "value_noise_std",
+                "gradient_noise_std"}
+        missing = need - set(arrays)
+        if missing:
+            raise InputError(f"{os.fspath(path)}: not a GPISP file (missing {sorted(missing)})")
+        if int(arrays["format_version"]) != _FILE_FORMAT:
+            raise InputError(
+                f"{os.fspath(path)}: unsupported GPISP file format {int(arrays['format_version'])}"
+            )
+        hyper = arrays["hyper"]
+        if hyper.shape != (5,):
+            raise InputError(f"{os.fspath(path)}: malformed hyperparameters {hyper.shape}")
+        gp = cls(*[float(h) for h in hyper])
+        if arrays["points"].shape[0]:
+            gp.add(arrays["points"], arrays["normals"], arrays["value_noise_std"],
+                   arrays["gradient_noise_std"])
+        return gp

@@ -1,0 +1,88 @@
+"""Kernel blocks against the naive reference and against finite differences of k itself."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gpisp import kernel
+from gpisp_dense_reference import dkstar, k_blocks, kstar
+
+L, SP = 0.1, 0.7
+
+
+def _k(a: np.ndarray, b: np.ndarray) -> float:
+    r = a - b
+    return SP * SP * np.exp(-(r @ r) / (2 * L * L))
+
+
+def test_reference_blocks_are_the_derivatives_of_k() -> None:
+    """The hand-written derivative covariances equal central differences of k (a, b)."""
+    rng = np.random.default_rng(0)
+    h = 1e-5
+    for _ in range(5):
+        a, b = rng.normal(scale=0.08, size=(2, 3))
+        blk = k_blocks(a, b, L, SP)
+        I = np.eye(3)
+        dk_db = np.array([(_k(a, b + h * I[j]) - _k(a, b - h * I[j])) / (2 * h) for j in range(3)])
+        dk_da = np.array([(_k(a + h * I[i], b) - _k(a - h * I[i], b)) / (2 * h) for i in range(3)])
+        d2 = np.array([[(_k(a + h * I[i], b + h * I[j]) - _k(a + h * I[i], b - h * I[j])
+                         - _k(a - h * I[i], b + h * I[j]) + _k(a - h * I[i], b - h * I[j]))
+                        / (4 * h * h) for j in range(3)] for i in range(3)])
+        assert blk[0, 0] == pytest.approx(_k(a, b), rel=1e-14)
+        np.testing.assert_allclose(blk[0, 1:], dk_db, rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(blk[1:, 0], dk_da, rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(blk[1:, 1:], d2, rtol=1e-4, atol=1e-4)
+
+
+def test_obs_cov_matches_reference_and_is_symmetric() -> None:
+    rng = np.random.default_rng(1)
+    a = rng.normal(scale=0.1, size=(4, 3))
+    b = rng.normal(scale=0.1, size=(3, 3))
+    K = kernel.obs_cov(a, b, L, SP)
+    assert K.shape == (16, 12)
+    for s in range(4):
+        for t in range(3):
+            np.testing.assert_allclose(K[4 * s : 4 * s + 4, 4 * t : 4 * t + 4],
+                                       k_blocks(a[s], b[t], L, SP), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(kernel.obs_cov(b, a, L, SP), K.T, rtol=1e-12, atol=1e-14)
+    Kaa = kernel.obs_cov(a, a, L, SP)
+    assert np.all(np.linalg.eigvalsh(Kaa) > -1e-10)  # a covariance: positive semi-definite
+
+
+def test_cross_cov_and_sq_exp() -> None:
+    rng = np.random.default_rng(2)
+    x = rng.normal(scale=0.1, size=(300, 3))  # > one row block
+    xs = rng.normal(scale=0.1, size=(7, 3))
+    K, E = kernel.cross_cov(x, xs, L, SP)
+    ref = np.array([kstar(xm, xs, L, SP) for xm in x])
+    np.testing.assert_allclose(K, ref, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(E, ref[:, ::4], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(kernel.sq_exp(x, xs, L, SP), E, rtol=1e-12, atol=1e-15)
+    # coincident points: the GEMM expansion must not exceed k(x, x) = sp^2
+    assert np.max(kernel.sq_exp(xs, xs, L, SP)) <= SP * SP
+
+
+def test_contract_dk_equals_dense_derivative_contraction() -> None:
+    rng = np.random.default_rng(3)
+    xs = rng.normal(scale=0.1, size=(6, 3))
+    x = rng.normal(scale=0.1, size=(260, 3))
+    w = rng.normal(size=(260, 24))
+    _, E = kernel.cross_cov(x, xs, L, SP)
+    got = kernel.contract_dk(x, xs, E, w, L)
+    ref = np.array([dkstar(xm, xs, L, SP).T @ wm for xm, wm in zip(x, w)])
+    np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-10)
+
+
+def test_mean_gradient_expansion_equals_direct_sum() -> None:
+    rng = np.random.default_rng(4)
+    xs = rng.normal(scale=0.1, size=(9, 3))
+    alpha = rng.normal(scale=50.0, size=36)  # alpha is large when G is ill-conditioned
+    x = rng.normal(scale=0.1, size=(40, 3))
+    C = kernel.mean_gradient_coefficients(xs, alpha, L)
+    E = kernel.sq_exp(x, xs, L, SP)
+    dpsi, grad = kernel.mean_gradient_from(x, E, C, L)
+    ref_psi = np.array([kstar(xm, xs, L, SP) @ alpha for xm in x])
+    ref_grad = np.array([dkstar(xm, xs, L, SP).T @ alpha for xm in x])
+    np.testing.assert_allclose(dpsi, ref_psi, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(grad, ref_grad, rtol=1e-10, atol=1e-9)
