@@ -18,7 +18,7 @@ HAND = HandSpec()
 BACKENDS = ["proxsuite", "proxsuite-sparse", "piqp", "osqp"]
 
 
-def small_problem(robot, gp, prox, T: int = 3) -> TrajectoryProblem:
+def small_problem(robot, gp, prox, T: int = 3, tangential: bool = True) -> TrajectoryProblem:
     """Every kind of term: hinges (table, limits), posture, belief terms on a ramp."""
     metric = np.linspace(1.0, 0.2, robot.nv)
     prob = TrajectoryProblem(robot, robot.home, T, metric=metric, c_w=2.0, surface=gp)
@@ -30,7 +30,8 @@ def small_problem(robot, gp, prox, T: int = 3) -> TrajectoryProblem:
     knots, ramp = prob.ramp(2)
     prob.add(SurfacePotential("tips", precision=1e2, points=HAND.fingertips), knots, ramp)
     prob.add(SurfaceAlignment("align", precision=1e1, points=HAND.fingertips), knots, ramp)
-    prob.add(FingertipVariance("var", target=1.0, precision=1e1, points=HAND.fingertips), knots, ramp)
+    prob.add(FingertipVariance("var", target=1.0, precision=1e1, points=HAND.fingertips,
+                               tangential=tangential), knots, ramp)
     return prob
 
 
@@ -72,21 +73,28 @@ def test_assembly_equals_dense_reference(qp_case):
     assert np.all(X + qp.ub <= np.tile(prob.robot.upper, prob.T) + 1e-12)
 
 
-def test_gauss_newton_quadratic_model_matches_cost(qp_case):
-    """g is the gradient of the cost / 2 (FD of Evaluation.cost along a random direction)."""
-    prob, ev = qp_case
-    qp = assemble(prob, ev, 0.0)
+def test_gradient_is_half_the_cost_slope(robot, sphere_gp, table_proximity):
+    """g = J^T r is half the gradient of the total cost: FD of Evaluation.cost along random
+    directions, with every row exact (tangential=False). With the tangential variance row the
+    model's slope differs, by design."""
     rng = np.random.default_rng(5)
-    d = rng.normal(size=qp.g.shape)
-    d /= np.linalg.norm(d)
-    eps = 1e-6
-    X = ev.trajectory.copy()
-    Xp, Xm = X.copy(), X.copy()
-    Xp[1:] += eps * d.reshape(prob.T, -1)
-    Xm[1:] -= eps * d.reshape(prob.T, -1)
-    slope = (prob.evaluate(Xp).cost - prob.evaluate(Xm).cost) / (2 * eps)
-    # the tangential variance row is deliberately not d(phi)/dq: compare without it
-    np.testing.assert_allclose(0.5 * slope, qp.g @ d, rtol=0.3)
+    X = trajectory(robot, np.random.default_rng(3), 3)
+    for tangential, exact in ((False, True), (True, False)):
+        prob = small_problem(robot, sphere_gp, table_proximity, tangential=tangential)
+        ev = prob.evaluate(X)
+        qp = assemble(prob, ev, 0.0)
+        for _ in range(3):
+            d = rng.normal(size=qp.g.shape)
+            d /= np.linalg.norm(d)
+            eps = 1e-6
+            Xp, Xm = X.copy(), X.copy()
+            Xp[1:] += eps * d.reshape(prob.T, -1)
+            Xm[1:] -= eps * d.reshape(prob.T, -1)
+            slope = (prob.evaluate(Xp).cost - prob.evaluate(Xm).cost) / (2 * eps)
+            if exact:
+                np.testing.assert_allclose(qp.g @ d, 0.5 * slope, rtol=1e-5, atol=1e-8)
+            else:
+                assert abs(qp.g @ d - 0.5 * slope) > 1e-4 * abs(slope)
 
 
 def _kkt_violation(qp: QP, x: np.ndarray) -> float:
