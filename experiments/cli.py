@@ -118,13 +118,45 @@ def _recording_hooks(*needs: str) -> Any:
 
 
 def _add_viewer_arguments(p: argparse.ArgumentParser) -> None:
-    """TODO(recording): add ``--viewer`` here (live meshcat viewer of ``uagrasp run``)."""
+    """``--viewer [PORT]``: a live meshcat viewer of ``uagrasp run`` on 127.0.0.1."""
+    p.add_argument("--viewer", nargs="?", const=7000, default=None, type=_int_at_least(0),
+                   metavar="PORT", help="show the run in a meshcat viewer at "
+                   "http://127.0.0.1:PORT/static/ (default port 7000; 0: any free port)")
 
 
 def _live_callbacks(args: argparse.Namespace, robot: Any, scene: Any
                     ) -> list[Callable[[Any], None]]:
-    """TODO(recording): callbacks on every GraspRecord, e.g. LiveViewer updates for --viewer."""
+    """--viewer: start the viewer before the run (a port in use is an InputError naming it,
+    before any work) and show the scene; :func:`_finish_live` shows the run when it ends."""
+    if getattr(args, "viewer", None) is None:
+        return []
+    from experiments.recording import LiveViewer
+
+    viewer = LiveViewer(port=args.viewer).start()
+    args.live_viewer = viewer
+    viewer.show_scene(scene, robot)
+    print(f"viewer: {viewer.url}", flush=True)
     return []
+
+
+def _finish_live(args: argparse.Namespace, episode: Any, robot: Any) -> None:
+    """Show the finished run in the --viewer until Enter (or end of input), then stop it.
+    Called after the run's records are written: a viewer failure only prints a warning."""
+    viewer = getattr(args, "live_viewer", None)
+    if viewer is None:
+        return
+    try:
+        viewer.show_episode(episode, robot)
+        print(f"viewer: the run plays at {viewer.url}; press Enter to stop", flush=True)
+        try:
+            input()
+        except (EOFError, OSError):  # no (readable) standard input: stop right away
+            pass
+    except Exception as exc:  # noqa: BLE001 - the run is saved; the viewer is an extra
+        print(f"warning: viewer failed ({type(exc).__name__}: {exc}); the run is saved",
+              file=sys.stderr)
+    finally:
+        viewer.close()
 
 
 # --- commands -----------------------------------------------------------------------------
@@ -246,7 +278,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     digest = config_digest(settings, args.seed)
     task = RunTask(args.sample, controller, args.seed, settings, digest, args.record)
-    episode, record = run_one(task, keep_traces=args.record, on_grasp=on_grasp)
+    episode, record = run_one(task, keep_traces=args.record or args.viewer is not None,
+                              on_grasp=on_grasp)
     if episode.stopped_early:
         print(f"stopped early after {len(episode.records)} grasps (flat variance)")
     if store is not None:
@@ -261,6 +294,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             recording.record_episode(episode, robot, path,
                                      title=recording_title(task, scene.object_name))
             print(f"recording: {path}")
+    _finish_live(args, episode, robot)
     return 0
 
 

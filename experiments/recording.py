@@ -27,6 +27,7 @@ made (play contacts at ``touch``, closing contacts at their closing fraction) an
 
 from __future__ import annotations
 
+import atexit
 import base64
 import contextlib
 import html as html_lib
@@ -603,44 +604,17 @@ def draw_episode(vis: Any, episode: Episode, robot: Robot, timeline: Timeline | 
     if len(beliefs) != len(timeline.grasps):
         raise InputError(f"{len(beliefs)} belief meshes for {len(timeline.grasps)} grasps")
     duration = timeline.duration
-    root = vis[ROOT]
-    root.delete()
-    vis["/Grid"].set_property("visible", False)
-    vis["/Axes"].set_property("visible", False)
-    _set_camera(vis, episode)  # after the delete: it sets the root's transform
-
-    scene = episode.scene
-    table = scene.table
-    root["table"].set_object(_mesh_geometry(table.mesh()),
-                             mg.MeshLambertMaterial(color=TABLE_COLOR))
-    root["truth"].set_object(_mesh_geometry(scene.true_object.mesh()),
-                             mg.MeshPhongMaterial(color=TRUTH_COLOR, opacity=TRUTH_OPACITY,
-                                                  transparent=True, depthWrite=False))
-    # A transparent body's own shadow would stripe it.
-    root["truth/<object>"].set_property("castShadow", False)
-    root["truth/<object>"].set_property("receiveShadow", False)
+    root = draw_scene(vis, episode.scene, robot, timeline.configurations[0])
     marker = mg.Sphere(CONTACT_RADIUS)
-    root["initial_observation"].set_object(marker, mg.MeshLambertMaterial(color=OBSERVATION_COLOR))
-    root["initial_observation"].set_transform(_translation(scene.initial_point))
-
     animation = Animation(default_framerate=1)  # keyframe "frames" are seconds
 
     def clip(path: Any, *tracks: Any) -> None:
         animation.clips[path.path] = AnimationClip(tracks={t.name: t for t in tracks}, fps=1)
 
-    # The robot: geometry once per body, fixed on its joint's node; only joints move.
+    # The robot's joints move (its bodies' geometry was set once, on their joint's node).
     model = robot.model
     data = model.createData()
     joints = sorted({b.joint_id for b in robot.bodies})
-    for body in robot.bodies:
-        geometry = _body_geometry(body)
-        if geometry is None:
-            log.warning("recording: robot body %s has a geometry type (%s) that is not drawn",
-                        body.name, type(body.geometry).__name__)
-            continue
-        node = root["robot"][model.names[body.joint_id]][body.name]
-        node.set_object(geometry, mg.MeshLambertMaterial(color=ROBOT_COLOR))
-        node.set_transform(np.asarray(body.placement, dtype=float))
     F = len(timeline.times)
     poses = {j: np.zeros((F, 4, 4)) for j in joints}
     for i, q in enumerate(timeline.configurations):
@@ -651,8 +625,7 @@ def draw_episode(vis: Any, episode: Episode, robot: Robot, timeline: Timeline | 
         node = root["robot"][model.names[j]]
         T = poses[j]
         if j == 0:
-            node.set_transform(T[0])
-            continue
+            continue  # the world: fixed
         quat = _quaternions_xyzw(T[:, :3, :3])
         keep = _thin(timeline.times, np.hstack([T[:, :3, 3], quat]))
         times = timeline.times[keep]
@@ -690,6 +663,47 @@ def draw_episode(vis: Any, episode: Episode, robot: Robot, timeline: Timeline | 
     return timeline
 
 
+def draw_scene(vis: Any, scene: Any, robot: Robot, q: FloatArray | None = None) -> Any:
+    """Replace the drawing by a scene's static part: camera, table, truth (transparent grey),
+    the initial observation and the robot at ``q`` (default its home). Returns the root node.
+    """
+    import meshcat.geometry as mg
+    import pinocchio as pin
+
+    root = vis[ROOT]
+    root.delete()
+    vis["/Grid"].set_property("visible", False)
+    vis["/Axes"].set_property("visible", False)
+    _set_camera(vis, scene)  # after the delete: it sets the root's transform
+    root["table"].set_object(_mesh_geometry(scene.table.mesh()),
+                             mg.MeshLambertMaterial(color=TABLE_COLOR))
+    root["truth"].set_object(_mesh_geometry(scene.true_object.mesh()),
+                             mg.MeshPhongMaterial(color=TRUTH_COLOR, opacity=TRUTH_OPACITY,
+                                                  transparent=True, depthWrite=False))
+    # A transparent body's own shadow would stripe it.
+    root["truth/<object>"].set_property("castShadow", False)
+    root["truth/<object>"].set_property("receiveShadow", False)
+    root["initial_observation"].set_object(mg.Sphere(CONTACT_RADIUS),
+                                           mg.MeshLambertMaterial(color=OBSERVATION_COLOR))
+    root["initial_observation"].set_transform(_translation(scene.initial_point))
+    # The robot: geometry once per body, fixed on its joint's node (only joints move).
+    model = robot.model
+    for body in robot.bodies:
+        geometry = _body_geometry(body)
+        if geometry is None:
+            log.warning("recording: robot body %s has a geometry type (%s) that is not drawn",
+                        body.name, type(body.geometry).__name__)
+            continue
+        node = root["robot"][model.names[body.joint_id]][body.name]
+        node.set_object(geometry, mg.MeshLambertMaterial(color=ROBOT_COLOR))
+        node.set_transform(np.asarray(body.placement, dtype=float))
+    data = model.createData()
+    pin.forwardKinematics(model, data, robot.home if q is None else np.asarray(q, dtype=float))
+    for j in sorted({b.joint_id for b in robot.bodies}):
+        root["robot"][model.names[j]].set_transform(data.oMi[j].homogeneous)
+    return root
+
+
 def _belief_owners(beliefs: Sequence[trimesh.Trimesh]) -> list[int]:
     """For each grasp index, the index of the first of its run of identical belief meshes."""
     owner: list[int] = []
@@ -707,14 +721,14 @@ def _translation(p: FloatArray) -> FloatArray:
     return T
 
 
-def _set_camera(vis: Any, episode: Episode) -> None:
+def _set_camera(vis: Any, scene: Any) -> None:
     """Look at the object from the side of the table, the hand's reach in view.
 
     meshcat 0.3.2's orbit controls always look at (and turn about) the viewer's world origin,
     so the scene root is shifted to put the point of interest there; the camera sits at an
     offset from it. Everything under the root keeps world coordinates.
     """
-    bounds = episode.scene.true_object.bounds()
+    bounds = scene.true_object.bounds()
     target = bounds.mean(axis=0) + np.array([0.0, 0.08, 0.08])
     offset = np.array([0.80, -0.38, 0.34])
     vis[ROOT].set_transform(_translation(-target))
@@ -1007,7 +1021,7 @@ class LiveViewer:
         command = [sys.executable, "-u", "-c", _SERVER, zmq_url, str(self.port)]
         # stderr to a file: the server logs every browser connection there, and a full pipe
         # would block it. stdout unbuffered: two lines are read with select().
-        self._stderr = tempfile.TemporaryFile()
+        self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - closed by close()
         self._proc = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                       stderr=self._stderr, start_new_session=True, bufsize=0)
         try:
@@ -1023,6 +1037,7 @@ class LiveViewer:
         except BaseException:
             self.close()
             raise
+        atexit.register(self.close)  # never leave the server behind, even on an error
         log.info("live viewer at %s", self.url)
         return self
 
@@ -1046,6 +1061,12 @@ class LiveViewer:
                                    f"{err.strip()[-500:]}")
         return lines
 
+    def show_scene(self, scene: Any, robot: Robot) -> None:
+        """Show a scene (table, truth, initial observation, robot at home), e.g. before a run."""
+        if self._proc is None:
+            self.start()
+        draw_scene(self.vis, scene, robot)
+
     def show_episode(self, episode: Episode, robot: Robot, *,
                      belief_resolution: int | None = None) -> Timeline:
         """Replace the scene by a run (as in :func:`record_episode`) and play it."""
@@ -1056,7 +1077,8 @@ class LiveViewer:
         return draw_episode(self.vis, episode, robot, timeline, beliefs)
 
     def close(self) -> None:
-        """Stop the server (only the child process this viewer started)."""
+        """Stop the server (only the child process this viewer started). Idempotent."""
+        atexit.unregister(self.close)
         if self.vis is not None:
             with contextlib.suppress(Exception):
                 self.vis.window.zmq_socket.close(linger=0)

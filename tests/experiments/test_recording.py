@@ -413,6 +413,40 @@ def test_live_viewer_serves_the_run_on_localhost(episode: Episode, robot: Robot)
     assert proc is not None and proc.poll() is not None  # the server stopped with the viewer
 
 
+TINY_RUN = ["--grasps", "2", "--set", "loop.max_iterations=5", "--set", "metrics.resolution=16",
+            "--set", "metrics.surface_samples=100", "--set", "planner.n_knots=8"]
+
+
+def test_cli_viewer_port_in_use_fails_before_the_run(capsys: pytest.CaptureFixture[str]
+                                                      ) -> None:
+    from experiments.cli import main
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = s.getsockname()[1]
+        assert main(["run", "--viewer", str(port), *TINY_RUN]) == 2
+    captured = capsys.readouterr()
+    assert f"port {port}" in captured.err and "error:" in captured.err
+    assert "eps" not in captured.out  # failed before the run: no grasp table was printed
+
+
+def test_cli_viewer_shows_the_run(capsys: pytest.CaptureFixture[str],
+                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    from experiments.cli import main
+
+    shown, closed = [], []
+    show, close = LiveViewer.show_episode, LiveViewer.close
+    monkeypatch.setattr(LiveViewer, "show_episode",
+                        lambda self, ep, rb, **kw: shown.append(show(self, ep, rb, **kw)))
+    monkeypatch.setattr(LiveViewer, "close", lambda self: (closed.append(self), close(self)))
+    assert main(["run", "--viewer", "0", *TINY_RUN]) == 0
+    out = capsys.readouterr().out
+    assert "viewer: http://127.0.0.1:" in out
+    assert len(shown) == 1 and len(shown[0].grasps) == 2  # the whole run, with its traces
+    assert closed and closed[0]._proc is None
+
+
 def timeline_contacts(timeline: recording.Timeline) -> list[dict]:
     n = len(timeline.grasps)
     return [m.to_json(f"/meshcat/uagrasp/{recording._grasp_name(w.grasp, n)}/contact_{m.index:02d}")
