@@ -139,8 +139,10 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def episode_record(task: RunTask, episode: Any, started: str, elapsed: float) -> dict[str, Any]:
-    """The run record written to runs/<sample>_<controller>.json."""
+def episode_record(task: RunTask, episode: Any, started: str, elapsed: float,
+                   cpu: float | None = None) -> dict[str, Any]:
+    """The run record written to runs/<sample>_<controller>.json (elapsed, cpu: seconds of
+    wall and of this process's CPU time for the whole run)."""
     return {
         "format": 1,
         "sample": task.sample,
@@ -152,6 +154,7 @@ def episode_record(task: RunTask, episode: Any, started: str, elapsed: float) ->
         "stopped_early": bool(episode.stopped_early),
         "started": started,
         "elapsed": elapsed,
+        "cpu": cpu,
         "host": socket.gethostname(),
         "pid": os.getpid(),
         "records": [{k: _plain(v) for k, v in r.row().items()} for r in episode.records],
@@ -183,12 +186,13 @@ def run_one(task: RunTask, keep_traces: bool = False, on_grasp: Any = None) -> t
     from experiments.loop import run_episode
     from experiments.scenes import sample_scene
 
-    started, t0 = _now(), time.perf_counter()
+    started, t0, c0 = _now(), time.perf_counter(), time.process_time()
     scene = sample_scene(task.settings.scene, task.sample, task.seed)
     robot = worker_robot(task.urdf_path)
     episode = run_episode(task.settings, scene, task.controller, task.seed, robot=robot,
                           keep_traces=keep_traces, on_grasp=on_grasp)
-    return episode, episode_record(task, episode, started, time.perf_counter() - t0)
+    return episode, episode_record(task, episode, started, time.perf_counter() - t0,
+                                   time.process_time() - c0)
 
 
 def recording_title(task: RunTask, object_name: str) -> str:
