@@ -25,26 +25,27 @@ import os
 os.environ["OPENBLAS_NUM_THREADS"] = "1"
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import contextlib  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-import warnings  # noqa: E402
-from datetime import datetime, timezone  # noqa: E402
-from importlib import metadata  # noqa: E402
-from pathlib import Path  # noqa: E402
-from statistics import median  # noqa: E402
-from typing import Any, Iterator  # noqa: E402
+import argparse
+import contextlib
+import json
+import platform
+import subprocess
+import sys
+import time
+import warnings
+from collections.abc import Iterator
+from datetime import datetime, timezone
+from importlib import metadata
+from pathlib import Path
+from statistics import median
+from typing import Any
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from gpisp.model import GPISP  # noqa: E402
-from robot import Cylinder, ProximityModel, Robot, WorldObject, default_table, pose  # noqa: E402
-from taskspace import GaussNewton, GraspSettings, QPSolver, assemble, grasp_problem  # noqa: E402
-from uagrasp.errors import SolverError  # noqa: E402
+from gpisp.model import GPISP
+from robot import Cylinder, ProximityModel, Robot, WorldObject, default_table, pose
+from taskspace import GaussNewton, GraspSettings, QPSolver, assemble, grasp_problem
+from uagrasp.errors import SolverError
 
 BACKENDS = ("proxsuite", "proxsuite-sparse", "piqp", "osqp")
 TARGETS = {"plan_ms": 200.0, "iteration_ms": 20.0}  # default setting: T = 20, N = 200, proxsuite

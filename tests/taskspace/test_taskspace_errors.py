@@ -9,9 +9,20 @@ import numpy as np
 import pytest
 
 from robot import HandSpec
-from taskspace import (FingertipVariance, GaussNewton, GraspSettings, IterationLog, JointLimits,
-                       PlanResult, Posture, QPSolver, SurfaceAlignment, SurfacePotential,
-                       TrajectoryProblem, assemble)
+from taskspace import (
+    FingertipVariance,
+    GaussNewton,
+    GraspSettings,
+    IterationLog,
+    JointLimits,
+    PlanResult,
+    Posture,
+    QPSolver,
+    SurfaceAlignment,
+    SurfacePotential,
+    TrajectoryProblem,
+    assemble,
+)
 from taskspace.qp import QP
 from uagrasp.errors import ConfigError, InputError, SolverError, UagraspError
 

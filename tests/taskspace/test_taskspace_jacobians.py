@@ -12,9 +12,9 @@ import importlib
 import inspect
 import pkgutil
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pytest
@@ -22,11 +22,21 @@ import pytest
 import taskspace
 from robot import HandSpec
 from taskspace.surface import read_surface, tangential
-from taskspace.tasks import (BeliefCollision, CollisionAvoidance, FingertipVariance, JointLimits,
-                             KnotStates, Posture, SurfaceAlignment, SurfacePotential, TaskVariable)
+from taskspace.tasks import (
+    BeliefCollision,
+    CollisionAvoidance,
+    FingertipVariance,
+    JointLimits,
+    KnotStates,
+    Posture,
+    SurfaceAlignment,
+    SurfacePotential,
+    TaskVariable,
+)
 
 HAND = HandSpec()
 TESTS_DIR = Path(__file__).resolve().parents[1]
+REPO_DIR = TESTS_DIR.parent
 
 
 @dataclass(frozen=True)
@@ -206,9 +216,15 @@ def _all_subclasses(cls: type) -> set[type]:
 
 
 def _is_test_local(cls: type) -> bool:
+    """Defined in a test file, or dynamically (exec'd code such as the README example, a
+    script's __main__): such classes cannot carry a registry case. Every TV class of the
+    package tree (taskspace/, experiments/, ...) must."""
     module = inspect.getmodule(cls)
     path = getattr(module, "__file__", None)
-    return path is not None and TESTS_DIR in Path(path).resolve().parents
+    if path is None or getattr(module, "__name__", "") == "__main__":
+        return True
+    path = Path(path).resolve()
+    return TESTS_DIR in path.parents or REPO_DIR not in path.parents
 
 
 def uncovered(cases: list[Case], skip_test_local: bool = True) -> list[type]:

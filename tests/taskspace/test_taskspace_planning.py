@@ -3,15 +3,32 @@ surface, explores toward variance, and produces plans the robot can play."""
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
 from gpisp.model import GPISP
-from robot import HandSpec, Kinematics, ProximityModel, Sphere, World, WorldObject, default_table, pose
-from taskspace import (GaussNewton, GraspSettings, JointLimits, KnotStates, SurfacePotential,
-                       TaskVariable, TrajectoryProblem, grasp_problem)
+from robot import (
+    HandSpec,
+    ProximityModel,
+    Sphere,
+    World,
+    WorldObject,
+    default_table,
+    pose,
+)
+from taskspace import (
+    GaussNewton,
+    GraspSettings,
+    JointLimits,
+    KnotStates,
+    SurfacePotential,
+    TaskVariable,
+    TrajectoryProblem,
+    grasp_problem,
+)
 from taskspace.surface import SurfaceReading
 
 HAND = HandSpec()
@@ -61,7 +78,7 @@ def test_gauss_newton_reaches_a_reachable_frame_target(robot, kinematics, frame)
     np.testing.assert_array_equal(res.trajectory[0], robot.home)
     # accepted steps never increase the cost
     accepted = [log.trial_cost for log in res.iterations if log.accepted]
-    assert all(b <= a for a, b in zip(accepted, accepted[1:]))
+    assert all(b <= a for a, b in itertools.pairwise(accepted))
 
 
 def test_fingertips_reach_an_analytic_sphere(robot, kinematics, analytic_sphere):

@@ -10,8 +10,17 @@ import numpy as np
 import pytest
 
 from robot import HandSpec
-from taskspace import (CollisionAvoidance, FingertipVariance, JointLimits, Posture, QPSolver,
-                       SurfaceAlignment, SurfacePotential, TrajectoryProblem, assemble)
+from taskspace import (
+    CollisionAvoidance,
+    FingertipVariance,
+    JointLimits,
+    Posture,
+    QPSolver,
+    SurfaceAlignment,
+    SurfacePotential,
+    TrajectoryProblem,
+    assemble,
+)
 from taskspace.qp import QP, banded_solve, dense_reference
 
 HAND = HandSpec()
