@@ -170,6 +170,22 @@ def _surface(kind, request):
     return request.getfixturevalue("sphere_gp" if kind == "gp" else "analytic_sphere")
 
 
+def _switch_gap(tv, kinematics, q, surface) -> np.ndarray:
+    """Per row, how far the hinge TVs are from switching (inf for smooth TVs)."""
+    state = kinematics.state(q, check=False)
+    if isinstance(tv, CollisionAvoidance):
+        return np.abs(tv.margin - tv.proximity.compute(state, gradients=False).distance)
+    if isinstance(tv, JointLimits):
+        lo, up = np.asarray(tv.lower), np.asarray(tv.upper)
+        m = tv.margin * (up - lo)
+        return np.minimum(np.abs(q - (lo + m)), np.abs(q - (up - m)))
+    if isinstance(tv, BeliefCollision):
+        knots = KnotStates.stack([state])
+        psi = read_surface(surface, [tv.request(knots)])[0].mean[0]
+        return np.abs(np.asarray(tv.margins) - psi)
+    return np.full(tv.dim(len(q)), np.inf)
+
+
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
 def test_jacobian_matches_finite_differences(case, request, robot, kinematics, table_proximity, fd):
     tv = case.make(robot, table_proximity)
@@ -183,12 +199,15 @@ def test_jacobian_matches_finite_differences(case, request, robot, kinematics, t
         J_fd = fd.jacobian(robot, kinematics, tv, q, surface, case.eps)
         assert phi.shape == (tv.dim(robot.nv),) and J.shape == (tv.dim(robot.nv), robot.nv)
         assert np.all(np.isfinite(phi)) and np.all(np.isfinite(J))
-        err = np.abs(J - J_fd)
+        # hinge rows within 1 mm (or 1 mrad) of their switch could flip inside the FD stencil:
+        # leave them out (the seeded configurations have none today; this keeps it so).
+        keep = _switch_gap(tv, kinematics, q, surface) > 1e-3
+        err = np.abs(J - J_fd)[keep]
         tol = case.atol + case.rtol * np.max(np.abs(J_fd))
         assert err.max() <= tol, (
             f"{case.id}: max |J - J_fd| = {err.max():.3g} > {tol:.3g} at row/col "
             f"{np.unravel_index(err.argmax(), err.shape)}")
-        active += int(np.count_nonzero(np.any(J != 0, axis=1)))
+        active += int(np.count_nonzero(np.any(J[keep] != 0, axis=1)))
         if case.id == "table_collision_penetrating":
             assert np.min(table_proximity.compute(kinematics.state(q, check=False)).distance) < -0.01
         # A Jacobian that is all zeros would pass trivially; every case moves phi somewhere.
