@@ -140,7 +140,7 @@ def test_holds_one_belief_per_grasp_and_every_contact(episode: Episode,
         shown = {p for p, tr in tracks.items()
                  if p.endswith("/belief") and _visible(tr["visible"], g["still"])}
         assert shown == {belief["path"]}
-        assert len(g["contacts"]) == len(trace.contacts) >= 1
+        assert len(g["contacts"]) == len(trace.contacts)
         for mark, contact in zip(g["contacts"], trace.contacts):
             assert objects[mark["path"]]["object"]["geometries"][0]["type"] == "SphereGeometry"
             np.testing.assert_allclose(transforms[mark["path"]][:3, 3], contact.point, atol=FLOAT32)
@@ -150,7 +150,7 @@ def test_holds_one_belief_per_grasp_and_every_contact(episode: Episode,
             assert _visible(visible, contents.timeline["duration"])
     # The contacts so far: at the end, every contact of the run is visible.
     marks = [m["path"] for g in grasps for m in g["contacts"]]
-    assert len(marks) == len(set(marks)) == sum(len(t.contacts) for t in episode.traces)
+    assert len(marks) == len(set(marks)) == sum(len(t.contacts) for t in episode.traces) > 0
     assert "/meshcat/uagrasp/initial_observation" in objects
     assert {"/meshcat/uagrasp/truth", "/meshcat/uagrasp/table"} <= set(objects)
     truth = objects["/meshcat/uagrasp/truth"]["object"]["materials"][0]
@@ -196,8 +196,9 @@ def test_robot_motion_is_forward_kinematics_of_the_traces(episode: Episode, robo
     transforms = contents.transforms()
     data = robot.model.createData()
     for g, trace in zip(contents.timeline["grasps"], episode.traces):
+        sensed = trace.closing[-1] if len(trace.closing) else trace.approach[-1]
         for t, q in ((g["start"], trace.approach[0]), (g["touch"], trace.approach[-1]),
-                     (g["still"], trace.approach[-1]), (g["end"], trace.back[-1])):
+                     (g["still"], sensed), (g["end"], trace.back[-1])):
             pin.forwardKinematics(robot.model, data, q)
             for body in robot.bodies:
                 name = robot.model.names[body.joint_id]
@@ -408,7 +409,8 @@ def test_live_viewer_serves_the_run_on_localhost(episode: Episode, robot: Robot)
         proc = viewer._proc
     paths = {c["path"] for c in commands if c["type"] == "set_object"}
     assert {m["path"] for m in timeline_contacts(timeline)} <= paths
-    assert "/meshcat/uagrasp/grasp_03/belief" in paths
+    manifest = recording.timeline_manifest(episode, timeline, belief_meshes(episode), "live")
+    assert {g["belief"]["path"] for g in manifest["grasps"] if g["belief"]["faces"]} <= paths
     assert any(c["type"] == "set_animation" for c in commands)
     assert proc is not None and proc.poll() is not None  # the server stopped with the viewer
 
