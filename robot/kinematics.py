@@ -79,10 +79,10 @@ class Kinematics:
             q = self.robot.check_q(q)
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
         lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        # Lists then one conversion: per-element numpy assignment costs more than the calls.
-        H = np.array([data.oMf[f].homogeneous for f in self._frame_ids])
+        # Only the task frames are placed (not all of the model's frames), and lists are
+        # converted once: per-element numpy assignment costs more than the calls themselves.
+        H = np.array([pin.updateFramePlacement(model, data, f).homogeneous for f in self._frame_ids])
         jacobians = np.array([pin.getFrameJacobian(model, data, f, lwa) for f in self._frame_ids])
         cols = np.zeros((6, self._n_ext + 1))
         cols[:, :self._n_ext] = data.J

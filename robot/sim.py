@@ -195,24 +195,27 @@ class World:
                 return Motion(np.array([Q[0], Q[0]]), Q[0].copy(),
                               self._contacts(model, Q[0], "play", 0.0, sensor, rng), 0.0, 1)
             return Motion(Q.copy(), Q[0].copy(), (), 0.0, 1)
+        d = None  # distances at the current configuration, once evaluated
         for k in range(len(Q) - 1):
             dq = Q[k + 1] - Q[k]
             rate = reach @ np.abs(dq)  # metres per unit path parameter, per moving body
             s = 0.0
             while True:
-                q = Q[k] + s * dq
-                d = model.distances(q)
-                steps += 1
-                if d.min(initial=np.inf) <= self.tol:
-                    path.append(q)
-                    return Motion(np.array(path), q, self._contacts(model, q, "play", k + s,
-                                                                    sensor, rng), k + s, steps)
+                if d is None:
+                    q = Q[k] + s * dq
+                    d = model.distances(q)
+                    steps += 1
+                    if d.min(initial=np.inf) <= self.tol:
+                        path.append(q)
+                        return Motion(np.array(path), q, self._contacts(model, q, "play", k + s,
+                                                                        sensor, rng), k + s, steps)
                 if s >= 1.0:
-                    break
+                    break  # d now belongs to knot k + 1: the next segment starts from it
                 gap = d.reshape(n_obj, len(self._moving)).min(axis=0, initial=np.inf)
                 with np.errstate(divide="ignore"):
                     ds = np.min(np.where(rate > 0, (gap - 0.5 * self.tol) / rate, np.inf))
                 s = min(1.0, s + ds)
+                d = None
             path.append(Q[k + 1])
         return Motion(np.array(path), Q[-1].copy(), (), float(len(Q) - 1), steps)
 
