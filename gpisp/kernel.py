@@ -47,33 +47,52 @@ def _diffs(a: FloatArray, b: FloatArray) -> list[FloatArray]:
     return [a[:, j, None] - b[None, :, j] for j in range(3)]
 
 
-def obs_cov(a: FloatArray, b: FloatArray, length_scale: float, signal_std: float) -> FloatArray:
+def obs_cov(
+    a: FloatArray, b: FloatArray, length_scale: float, signal_std: float,
+    out: FloatArray | None = None,
+) -> FloatArray:
     """Covariance between the observations at points a (A, 3) and those at b (B, 3).
 
-    Returns (4A, 4B), C-ordered, rows and columns interleaved [f, dx, dy, dz] per point.
+    Returns (4A, 4B), rows and columns interleaved [f, dx, dy, dz] per point. When ``out``
+    (4A, 4B) is given (any strides, e.g. a block of the model's buffer) it is filled and
+    returned: no temporary of the full size. Computed in row blocks that stay in cache.
     """
     A, B = a.shape[0], b.shape[0]
+    if out is None:
+        out = np.empty((4 * A, 4 * B))
+    if out.shape != (4 * A, 4 * B):
+        raise ValueError(f"obs_cov: out has shape {out.shape}, expected {(4 * A, 4 * B)}")
+    out4 = out.reshape(A, 4, B, 4)  # a view for any block of a larger array
+    if not np.shares_memory(out4, out):  # pragma: no cover - reshape had to copy
+        out[...] = obs_cov(a, b, length_scale, signal_std)
+        return out
     l2 = length_scale * length_scale
-    r = _diffs(a, b)
-    d2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]  # exact differences: no cancellation
-    e = np.exp(d2 * (-0.5 / l2) + 2.0 * np.log(signal_std))
-    out = np.empty((A, 4, B, 4))
-    out[:, 0, :, 0] = e
-    er = e / l2
-    er_r = [er * r[j] for j in range(3)]
-    for j in range(3):
-        out[:, 0, :, 1 + j] = er_r[j]
-        np.negative(er_r[j], out=out[:, 1 + j, :, 0])
-    for i in range(3):
-        for j in range(i, 3):
-            blk = er_r[i] * r[j]
-            blk *= -1.0 / l2
-            if i == j:
-                blk += er
-            out[:, 1 + i, :, 1 + j] = blk
-            if i != j:
-                out[:, 1 + j, :, 1 + i] = blk
-    return out.reshape(4 * A, 4 * B)
+    log_sp2 = 2.0 * np.log(signal_std)
+    for sl in row_blocks(A, B, 1 << 13):
+        o = out4[sl]
+        r = _diffs(a[sl], b)
+        e = r[0] * r[0]  # exact differences: no cancellation
+        e += r[1] * r[1]
+        e += r[2] * r[2]
+        e *= -0.5 / l2
+        e += log_sp2
+        np.exp(e, out=e)
+        o[:, 0, :, 0] = e
+        er = e * (1.0 / l2)
+        er_r = [er * r[j] for j in range(3)]
+        for j in range(3):
+            o[:, 0, :, 1 + j] = er_r[j]
+            np.negative(er_r[j], out=o[:, 1 + j, :, 0])
+        for i in range(3):
+            for j in range(i, 3):
+                blk = er_r[i] * r[j]
+                blk *= -1.0 / l2
+                if i == j:
+                    blk += er
+                o[:, 1 + i, :, 1 + j] = blk
+                if i != j:
+                    o[:, 1 + j, :, 1 + i] = blk
+    return out
 
 
 def row_blocks(M: int, N: int, elems: int = 1 << 15) -> list[slice]:

@@ -71,9 +71,7 @@ def zero_level_mesh(
         inside the box (e.g. few contacts and a coarse grid).
     """
     axes, spacing = grid_axes(lower, upper, resolution)
-    gx, gy, gz = np.meshgrid(*axes, indexing="ij")
-    nodes = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
-    psi = gp.query_mean(nodes).reshape(gx.shape)
+    psi = gp.query_mean_grid(*axes)
     if not np.any(psi < 0.0):
         return trimesh.Trimesh()
     # A pad far above |psi| puts the cap's vertices within 1e-3 spacing of the box face.

@@ -25,12 +25,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.linalg import lapack
 
 from gpisp import kernel
-from gpisp._blas import trmm_lower
+from gpisp._blas import append_rows, append_rows_via_upper, chol_inv_lower, trmm_lower
 from uagrasp.checks import as_finite_array
-from uagrasp.errors import InputError, SolverError
+from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 DEFAULT_LENGTH_SCALE = 0.1
@@ -48,11 +47,6 @@ NOISE_FLOOR_REL = 1e-5
 """Every observation's noise std is at least this fraction of its prior std (sp for values,
 sp / l for gradient components), so that duplicate contacts given with zero noise keep G
 positive definite (min eigenvalue >= (1e-5)^2 of the prior variance)."""
-
-_BLOCK_POINTS = 48
-"""Points per appended block when many are added at once (a fit is an add onto an empty model):
-large enough for efficient BLAS-3 products, small enough that the diagonal-block Cholesky and
-inverse (LAPACK's are slow at large n here) stay cheap."""
 
 _QUERY_CHUNK_BYTES = 1 << 25
 """Upper bound on the (M, 4N) work matrix of one query chunk (32 MB)."""
@@ -326,9 +320,7 @@ class GPISP:
         self._vn[n0 : n0 + k] = vn
         self._gn[n0 : n0 + k] = gn
         self._grow_obs(4 * (n0 + k))
-        for start in range(0, k, _BLOCK_POINTS):
-            stop = min(start + _BLOCK_POINTS, k)
-            self._append_block(n0 + start, n0 + stop)
+        self._append_block(n0, n0 + k)
         self._coef = kernel.mean_gradient_coefficients(
             self._pc[: self._n_points], self._alpha[: 4 * self._n_points], self._l
         )
@@ -370,57 +362,51 @@ class GPISP:
     def _append_block(self, p0: int, p1: int) -> None:
         """Extend R = L^-1, z and alpha by the observations of points p0..p1 (p0 = current N).
 
-        With G = [[G11, G12], [G21, G22]] and R11 = L11^-1 known:
+        With G = [[G11, G12], [G21, G22]] and R11 = L11^-1 known (see _blas.append_rows):
         L21 = G21 R11^T, S = G22 - L21 L21^T = L22 L22^T, R22 = L22^-1, R21 = -R22 L21 R11,
         z2 = R22 (r2 - L21 z1), alpha1 += R21^T z2, alpha2 = R22^T z2.
-        Costs two (n x 4k) triangular products with R11; no n x n copy.
+        Everything happens in place in the buffer: no n x n copy. A fit is the same with n = 0.
         """
         n = 4 * p0
         k = p1 - p0
         m = 4 * k
         pc_new = self._pc[p0:p1]
-        l2 = self._l * self._l
         floor_v = (NOISE_FLOOR_REL * self._sp) ** 2
-        floor_g = (NOISE_FLOOR_REL * self._sp) ** 2 / l2
-        G22 = kernel.obs_cov(pc_new, pc_new, self._l, self._sp)
+        floor_g = (NOISE_FLOOR_REL * self._sp / self._l) ** 2
         noise = np.empty((k, 4))
         noise[:, 0] = np.maximum(self._vn[p0:p1] ** 2, floor_v)
         noise[:, 1:] = np.maximum(self._gn[p0:p1] ** 2, floor_g)[:, None]
-        G22[np.diag_indices(m)] += noise.reshape(m)
         resid = np.empty((k, 4))  # y - m: value 0 - mu0, gradient n - 0
         resid[:, 0] = -self._mu0
         resid[:, 1:] = self._nrm[p0:p1]
         r2 = resid.reshape(m)
+
+        a22 = self._R[n : n + m, n : n + m]
+        # Written straight into the buffer (the transposed view of a symmetric block is fine).
+        kernel.obs_cov(pc_new, pc_new, self._l, self._sp, out=a22.T)
+        a22[np.diag_indices(m)] += noise.reshape(m)
         if n > 0:
-            R11 = self._R[:n, :n]
-            # (n, 4k) column-major: the transpose of the C-ordered (4k, n) block.
-            B = kernel.obs_cov(pc_new, self._pc[:p0], self._l, self._sp).T
-            trmm_lower(R11, B, transpose=False)  # B = R11 G12 = L21^T
-            S = G22 - B.T @ B
-            r2 = r2 - B.T @ self._z[:n]
+            a21 = self._R[n : n + m, :n]
+            if 2 * m <= n:  # an incremental add: the faster left-side products
+                a12 = self._R[:n, n : n + m]  # the upper triangle is free scratch space
+                kernel.obs_cov(self._pc[:p0], pc_new, self._l, self._sp, out=a12)
+                t = append_rows_via_upper(self._R[:n, :n], a12, a21, a22, offset=n,
+                                          z1=self._z[:n])
+            else:
+                kernel.obs_cov(pc_new, self._pc[:p0], self._l, self._sp, out=a21)
+                t = append_rows(self._R[:n, :n], a21, a22, offset=n, z1=self._z[:n])
+            r2 = r2 - t
         else:
-            S = G22
-        L22, info = lapack.dpotrf(S, lower=1, clean=1, overwrite_a=1)
-        if info != 0:
-            raise SolverError(
-                f"GPISP: Cholesky of the new contacts' Schur complement failed (info={info}); "
-                "increase the noise std",
-                status=info,
-            )
-        R22, info = lapack.dtrtri(L22, lower=1, unitdiag=0, overwrite_c=1)
-        if info != 0:  # pragma: no cover - dpotrf succeeded, so L22 is non-singular
-            raise SolverError(f"GPISP: inverse of the Cholesky block failed (info={info})", status=info)
-        # potrf(clean=1) zeroed L22's upper triangle and trtri leaves it alone: R22 is lower.
-        z2 = R22 @ r2
+            chol_inv_lower(a22)
+        # Fresh (m, 1) columns: np.asfortranarray of a column view would alias the input.
+        z2 = np.array(r2, dtype=np.float64).reshape(m, 1)
+        trmm_lower(a22, z2, transpose=False)  # z2 = R22 (r2 - L21 z1)
+        a2 = z2.copy()
+        trmm_lower(a22, a2, transpose=True)  # alpha2 = R22^T z2
         if n > 0:
-            trmm_lower(R11, B, transpose=True)  # B = R11^T L21^T = (L21 R11)^T
-            trmm_lower(R22, B, transpose=True, right=True)  # B = (R22 L21 R11)^T = -R21^T
-            self._R[n : n + m, :n] = B.T
-            self._R[n : n + m, :n] *= -1.0
-            self._alpha[:n] -= B @ z2
-        self._R[n : n + m, n : n + m] = R22
-        self._z[n : n + m] = z2
-        self._alpha[n : n + m] = R22.T @ z2
+            self._alpha[:n] += self._R[n : n + m, :n].T @ z2[:, 0]  # R21^T z2
+        self._z[n : n + m] = z2[:, 0]
+        self._alpha[n : n + m] = a2[:, 0]
         self._n_points = p1
 
     # ------------------------------------------------------------------ queries
@@ -445,6 +431,41 @@ class GPISP:
             e = kernel.sq_exp(x[sl], pc, self._l, self._sp)
             P = e @ C
             out[sl] += P[:, 0] + inv_l2 * np.einsum("mj,mj->m", x[sl], P[:, 1:4])
+        return out
+
+    def query_mean_grid(self, xs: FloatArray, ys: FloatArray, zs: FloatArray) -> FloatArray:
+        """psi on the regular grid xs x ys x zs (1-D node coordinates, world frame, metres).
+
+        Returns (len(xs), len(ys), len(zs)), equal to :meth:`query_mean` at the nodes. The
+        kernel factorises over axes, exp(-|x - s|^2 / 2l^2) = prod_d exp(-(x_d - s_d)^2 / 2l^2),
+        so only (nx + ny + nz) N exponentials are needed and the rest is one GEMM per x-slab:
+        ~20x faster than evaluating the nodes as points (the meshing hot path).
+        """
+        axes = [as_finite_array(a, name, (None,)) for a, name in ((xs, "xs"), (ys, "ys"), (zs, "zs"))]
+        nx, ny, nz = (a.shape[0] for a in axes)
+        N = self._n_points
+        out = np.full((nx, ny, nz), self._mu0)
+        if N == 0 or out.size == 0:
+            return out
+        pc = self._pc[:N]
+        inv2l2 = 0.5 / (self._l * self._l)
+        inv_l2 = 2.0 * inv2l2
+        c = [axes[d] - self._origin[d] for d in range(3)]  # centred, like the stored contacts
+        ex, ey, ez = (np.exp(-inv2l2 * (c[d][:, None] - pc[None, :, d]) ** 2) for d in range(3))
+        ex *= self._sp * self._sp
+        coef = self._coef  # columns: b, a_g (3), ...: psi - mu0 = sum_s E_s (b_s + a_g,s . x / l^2)
+        rhs = np.concatenate([ez * coef[:, 0], ez * coef[:, 1], ez * coef[:, 2],
+                              ez * coef[:, 3]], axis=0)  # (4 nz, N)
+        step = max(1, (1 << 22) // max(1, ny * N))  # bound the (slab, ny, N) product
+        for i0 in range(0, nx, step):
+            i1 = min(nx, i0 + step)
+            P = ex[i0:i1, None, :] * ey[None, :, :]  # (slab, ny, N)
+            Q = (P.reshape(-1, N) @ rhs.T).reshape(i1 - i0, ny, 4, nz)
+            res = Q[:, :, 0, :]
+            res += (inv_l2 * c[0][i0:i1])[:, None, None] * Q[:, :, 1, :]
+            res += (inv_l2 * c[1])[None, :, None] * Q[:, :, 2, :]
+            res += (inv_l2 * c[2])[None, None, :] * Q[:, :, 3, :]
+            out[i0:i1] += res
         return out
 
     def query_mean_gradient(self, points: FloatArray) -> MeanGradient:

@@ -86,3 +86,17 @@ def test_mean_gradient_expansion_equals_direct_sum() -> None:
     ref_grad = np.array([dkstar(xm, xs, L, SP).T @ alpha for xm in x])
     np.testing.assert_allclose(dpsi, ref_psi, rtol=1e-10, atol=1e-10)
     np.testing.assert_allclose(grad, ref_grad, rtol=1e-10, atol=1e-9)
+
+
+def test_obs_cov_fills_a_strided_block_in_place() -> None:
+    rng = np.random.default_rng(5)
+    a = rng.normal(scale=0.1, size=(40, 3))  # several row blocks
+    b = rng.normal(scale=0.1, size=(30, 3))
+    buf = np.zeros((200, 200), order="F")
+    block = buf[10:170, 20:140]
+    got = kernel.obs_cov(a, b, L, SP, out=block)
+    assert got is block
+    np.testing.assert_allclose(buf[10:170, 20:140], kernel.obs_cov(a, b, L, SP), rtol=1e-15)
+    assert not buf[:10].any() and not buf[170:].any() and not buf[:, :20].any()
+    with pytest.raises(ValueError):
+        kernel.obs_cov(a, b, L, SP, out=np.zeros((4, 4)))

@@ -91,3 +91,16 @@ def test_anisotropic_resolution_and_spacing() -> None:
 def test_bad_grid_arguments(lower, upper, res, match) -> None:
     with pytest.raises(InputError, match=match):
         zero_level_mesh(sphere_gp(n=5), lower, upper, res)
+
+
+def test_grid_mean_equals_pointwise_mean() -> None:
+    gp = sphere_gp(n=40)
+    xs = np.linspace(C[0] - 0.1, C[0] + 0.1, 13)
+    ys = np.linspace(C[1] - 0.08, C[1] + 0.07, 9)
+    zs = np.linspace(C[2] - 0.06, C[2] + 0.1, 11)
+    grid = gp.query_mean_grid(xs, ys, zs)
+    nodes = np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), axis=-1).reshape(-1, 3)
+    np.testing.assert_allclose(grid.ravel(), gp.query_mean(nodes), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(GPISP(prior_mean=0.5).query_mean_grid(xs, ys, zs), 0.5)
+    with pytest.raises(InputError, match="ys"):
+        gp.query_mean_grid(xs, np.zeros((2, 2)), zs)

@@ -287,7 +287,7 @@ def test_copy_free_blas_path_equals_fallback(monkeypatch: pytest.MonkeyPatch) ->
     fast.add(pts[:20], nrm[:20])
     fast.add(pts[20:], nrm[20:])
     qf = fast.query(x)
-    monkeypatch.setattr(gpisp._blas, "_dtrmm", None)
+    monkeypatch.setattr(gpisp._blas, "_use_fast", False)
     slow = GPISP()
     slow.add(pts[:20], nrm[:20])
     slow.add(pts[20:], nrm[20:])
