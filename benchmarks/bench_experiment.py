@@ -75,8 +75,8 @@ def main() -> None:
                            workers=args.workers, progress=False,
                            command=["bench_experiment.py", *sys.argv[1:]])
         wall = time.perf_counter() - t0
-        if result.failed:
-            raise SystemExit(f"benchmark sweep had failed runs: {result.failed}")
+        if result.finished == 0:
+            raise SystemExit(f"every benchmark run failed: {result.failed}")
         with open(out / "results.csv", newline="") as f:
             rows = list(csv.DictReader(f))
         records = ExperimentStore(out).run_records()
@@ -120,7 +120,9 @@ def main() -> None:
         "benchmark": "experiment",
         "sweep": {"samples": args.samples, "controllers": list(controllers),
                   "grasps": args.grasps, "workers": args.workers, "executor": result.executor,
-                  "runs": result.total, "grasps_total": n_grasps, "wall_s": wall,
+                  "runs": result.total,
+                  "failed_runs": [f"{k.name}: {m}" for k, m in result.failed],
+                  "grasps_total": n_grasps, "wall_s": wall,
                   "grasps_per_s": n_grasps / wall,
                   "grasps_per_busy_worker_s": n_grasps / max(sum(run_elapsed), 1e-12),
                   "cpu_s_per_run_median": _median(run_cpu),

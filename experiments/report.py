@@ -341,8 +341,8 @@ def headline(res: Results, aware: str) -> Headline:
         eps_beats_test=paired(A[:, g_half - 1], B[:, g_end - 1]),
         omega_end_base=omega_end_base, omega_reach=omega_reach, early=early,
         early_identical=early_identical, first_significant=first_significant,
-        end={m: paired(res.values[m][aware][:, g_end - 1], res.values[m][res.baseline][:, g_end - 1])
-             for m in METRICS},
+        end={m: paired(res.values[m][aware][:, g_end - 1],
+                       res.values[m][res.baseline][:, g_end - 1]) for m in METRICS},
         eps_floor=floor)
 
 

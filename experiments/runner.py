@@ -499,6 +499,7 @@ def _store_payload(store: ExperimentStore, task: RunTask, payload: dict[str, Any
 
 __all__ = [
     "run_sweep", "run_task", "run_one", "RunTask", "SweepResult", "open_executor",
-    "check_controllers", "check_objects", "check_scheduler", "recording_module", "worker_robot", "episode_record",
-    "error_record", "package_versions", "git_info", "machine_info", "DEFAULT_CONTROLLERS",
+    "check_controllers", "check_objects", "check_scheduler", "recording_module", "worker_robot",
+    "episode_record", "error_record", "package_versions", "git_info", "machine_info",
+    "DEFAULT_CONTROLLERS",
 ]

@@ -2,7 +2,7 @@
 
 Layout of an experiment directory ``DIR``::
 
-    config.toml                     the resolved settings (Settings.to_toml(); load_settings reads it)
+    config.toml                     the resolved settings (Settings.to_toml(); load_settings reads)
     manifest.json                   versions, git revision, command line, machine, times, seed
     runs/<sample>_<controller>.json        one finished run: its per-grasp records
     runs/<sample>_<controller>.error.json  one failed run: the exception and its traceback
@@ -278,7 +278,8 @@ class ExperimentStore:
     # results.csv
     def write_results(self, digest: str | None = None) -> Path:
         """Rebuild results.csv from the run records (those of ``digest`` only, when given)."""
-        records = [r for r in self.run_records() if digest is None or r.get("config_digest") == digest]
+        records = [r for r in self.run_records()
+                   if digest is None or r.get("config_digest") == digest]
         return atomic_write_text(self.results_path, results_csv(records))
 
     # manifest

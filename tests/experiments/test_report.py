@@ -153,7 +153,8 @@ def test_summary_states_the_headline_checks(report_dir: Path) -> None:
             "20)? **yes**") in text
     assert f"mean eps {eps_aware_10:.3f} vs {eps_naive_20:.3f}" in text
     omega_naive_20 = np.nanmean(x["omega"]["naive"][:, 19])
-    reach = next(g + 1 for g in range(G) if np.nanmean(x["omega"]["explore"][:, g]) <= omega_naive_20)
+    reach = next(g + 1 for g in range(G)
+                 if np.nanmean(x["omega"]["explore"][:, g]) <= omega_naive_20)
     assert reach == 6  # by construction
     assert f"naive's at grasp 20 ({omega_naive_20:.4f})? after **{reach} grasps**" in text
     assert "nearly identical for the first 4 grasps (no paired t-test with p < 0.05)? **yes**" \
