@@ -219,14 +219,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             problem = grasp_problem(robot, gp, obstacles, GraspSettings(n_knots=T),
                                     variance_target=[gp.max_variance] * 3)
             case = f"N={n} T={T}"
-            per: dict[str, Any] = {}
-            for backend in BACKENDS:
-                per[backend] = {}
-                for first in (True, False):
-                    plan_once(problem, backend, first)  # warm-up (imports, first allocations)
-                    runs = [plan_once(problem, backend, first) for _ in range(repeats)]
-                    per[backend]["unconstrained_first" if first else "no_shortcut"] = summarise(runs)
-            results[case] = per
+            combos = [(b, first) for b in BACKENDS for first in (True, False)]
+            runs: dict[tuple[str, bool], list[dict[str, Any]]] = {c: [] for c in combos}
+            for c in combos:
+                plan_once(problem, *c)  # warm-up (imports, first allocations)
+            # Round-robin over the settings, so that load from elsewhere on the machine falls
+            # on every backend alike and the ratios stay fair.
+            for _ in range(repeats):
+                for c in combos:
+                    runs[c].append(plan_once(problem, *c))
+            results[case] = {b: {("unconstrained_first" if first else "no_shortcut"):
+                                 summarise(runs[(b, first)]) for first in (True, False)}
+                             for b in BACKENDS}
             breakdown[case] = iteration_breakdown(problem, repeats)
             print(f"[bench_planner] {case} done at {time.perf_counter() - t_start:.0f} s",
                   file=sys.stderr, flush=True)
@@ -245,7 +249,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "problem": "grasp_problem(robot, GPISP(), ProximityModel(robot, [default_table()]), "
                    "GraspSettings(n_knots=T), variance_target=[V_max] * 3); start = home; "
                    "object: Cylinder(r=0.04, h=0.1) at (0, -0.65, 0.74)",
-        "notes": ["plan_ms / iteration_ms are medians over repeats after one warm-up plan",
+        "notes": [("plan_ms / iteration_ms are medians over repeats after one warm-up plan; the "
+                   "settings are run round-robin; plan_ms_min is the least load-sensitive figure"),
                   "iteration_ms = plan time / Gauss-Newton iterations (rejected steps included)",
                   "qp_ms_per_iteration, eval_ms_per_iteration: the QP and evaluation parts",
                   "no_shortcut = unconstrained_first=False: every QP goes to the backend",
