@@ -2,7 +2,7 @@
 
 Writes benchmarks/out/bench_gpisp.json and prints it. One BLAS thread (the machine's cores are
 shared); every figure is the median over repeats, in milliseconds. Run from the repository root:
-    .venv/bin/python benchmarks/bench_gpisp.py [--quick]
+    .venv/bin/python benchmarks/bench_gpisp.py [--quick] [--clock cpu]
 """
 
 from __future__ import annotations
@@ -12,23 +12,23 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"  # before numpy is imported
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
 
-import numpy as np  # noqa: E402
-import scipy  # noqa: E402
-import trimesh  # noqa: E402
+import numpy as np
+import scipy
+import trimesh
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import gpisp  # noqa: E402
-from gpisp import _blas  # noqa: E402
-from gpisp.metrics import approximation_error, chamfer, sample_surface, surface_variance  # noqa: E402
+import gpisp
+from gpisp import _blas
+from gpisp.metrics import approximation_error, chamfer, sample_surface, surface_variance
 
 TARGETS_MS = {  # the issue's targets (N = contacts, M = 1000 query points)
     "200": {"fit": 8.0, "add_10": 1.0, "mean_gradient_1000": 1.0, "full_query_1000": 20.0},
@@ -36,22 +36,58 @@ TARGETS_MS = {  # the issue's targets (N = contacts, M = 1000 query points)
 }
 
 
+CLOCK = {"wall": time.perf_counter, "cpu": time.process_time}
+_clock = time.perf_counter
+
+
 def median_ms(fn, repeats: int, setup=None) -> float:
+    """Median of ``repeats`` timings of fn(setup()) in ms, on the clock chosen by --clock."""
     times = []
     for _ in range(repeats):
         arg = setup() if setup is not None else None
-        t0 = time.perf_counter()
+        t0 = _clock()
         fn(arg)
-        times.append(time.perf_counter() - t0)
+        times.append(_clock() - t0)
     return 1e3 * float(np.median(times))
+
+
+def bench_contacts(N: int, pts_all, nrm_all, queries, rep: int, rep_slow: int) -> dict[str, float]:
+    """Fit, add, and query timings for a belief of N contacts (1000 query points)."""
+    pts, nrm = pts_all[:N], nrm_all[:N]
+    extra_p, extra_n = pts_all[N : N + 10], nrm_all[N : N + 10]
+
+    def fit(_):
+        gp = gpisp.GPISP()
+        gp.add(pts, nrm)
+        return gp
+
+    base = fit(None)
+    base.query(queries[:10])  # warm-up
+    return {
+        "fit": median_ms(fit, rep_slow),
+        # each repeat adds 10 contacts to a fresh copy of the N-contact model
+        "add_10": median_ms(lambda gp: gp.add(extra_p, extra_n), rep, setup=base.copy),
+        "refit_N_plus_10": median_ms(
+            lambda _: gpisp.GPISP().add(pts_all[: N + 10], nrm_all[: N + 10]), rep_slow),
+        "mean_gradient_1000": median_ms(lambda _: base.query_mean_gradient(queries), rep),
+        "mean_1000": median_ms(lambda _: base.query_mean(queries), rep),
+        "variance_1000": median_ms(lambda _: base.query_variance(queries), rep_slow),
+        "full_query_1000": median_ms(lambda _: base.query(queries), rep_slow),
+    }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
+    ap.add_argument("--clock", choices=sorted(CLOCK), default="wall",
+                    help="wall time (default) or this process's CPU time: on a shared, loaded "
+                         "machine CPU time excludes the time spent waiting for a core")
     args = ap.parse_args()
+    global _clock
+    _clock = CLOCK[args.clock]
     rep = 3 if args.quick else 15
     rep_slow = 3 if args.quick else 7
+    load_at_start = round(os.getloadavg()[0], 2)
 
     # The experiment's big object (16 x 14 x 12 cm box) on the table; contacts on its surface.
     truth = trimesh.creation.box((0.16, 0.14, 0.12))
@@ -62,27 +98,7 @@ def main() -> None:
 
     results: dict[str, dict[str, float]] = {}
     for N in (50, 200, 500):
-        pts, nrm = pts_all[:N], nrm_all[:N]
-        extra_p, extra_n = pts_all[N : N + 10], nrm_all[N : N + 10]
-
-        def fit(_):
-            gp = gpisp.GPISP()
-            gp.add(pts, nrm)
-            return gp
-
-        base = fit(None)
-        base.query(queries[:10])  # warm-up
-        row = {
-            "fit": median_ms(fit, rep_slow),
-            # each repeat adds 10 contacts to a fresh copy of the N-contact model
-            "add_10": median_ms(lambda gp: gp.add(extra_p, extra_n), rep, setup=base.copy),
-            "refit_N_plus_10": median_ms(
-                lambda _: gpisp.GPISP().add(pts_all[: N + 10], nrm_all[: N + 10]), rep_slow),
-            "mean_gradient_1000": median_ms(lambda _: base.query_mean_gradient(queries), rep),
-            "mean_1000": median_ms(lambda _: base.query_mean(queries), rep),
-            "variance_1000": median_ms(lambda _: base.query_variance(queries), rep_slow),
-            "full_query_1000": median_ms(lambda _: base.query(queries), rep_slow),
-        }
+        row = bench_contacts(N, pts_all, nrm_all, queries, rep, rep_slow)
         results[str(N)] = {k: round(v, 3) for k, v in row.items()}
         print(f"N={N}: {results[str(N)]}", file=sys.stderr, flush=True)
 
@@ -110,6 +126,8 @@ def main() -> None:
     }
     out = {
         "units": "milliseconds, median over repeats; N = contacts, 1000 query points",
+        "clock": args.clock,
+        "load_average_1min_at_start": load_at_start,
         "machine": {
             "python": platform.python_version(),
             "numpy": np.__version__,

@@ -40,7 +40,7 @@ _SIGNATURES = {  # Fortran argument lists (all by reference)
 
 def _load(name: str):  # pragma: no cover - depends on the installed scipy
     try:
-        if name.startswith("dpo") or name.startswith("dtrtri"):
+        if name.startswith(("dpo", "dtrtri")):
             from scipy.linalg import cython_lapack as mod
         else:
             from scipy.linalg import cython_blas as mod
@@ -56,7 +56,7 @@ def _load(name: str):  # pragma: no cover - depends on the installed scipy
         if sig is None or b"int *" not in sig or b"long" in sig:
             return None
         return ctypes.CFUNCTYPE(None, *_SIGNATURES[name])(get_ptr(capsule, sig))
-    except Exception:
+    except (ImportError, AttributeError, KeyError, TypeError, ValueError, OSError):
         return None
 
 

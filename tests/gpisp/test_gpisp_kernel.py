@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from gpisp_dense_reference import dkstar, k_blocks, kstar
 
 from gpisp import kernel
-from gpisp_dense_reference import dkstar, k_blocks, kstar
 
 L, SP = 0.1, 0.7
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 import trimesh
@@ -152,8 +154,8 @@ def test_learning_a_sphere_from_more_contacts_lowers_eps_and_omega() -> None:
         eps.append(m.approximation_error)
         omega.append(m.surface_variance)
     assert eps[0] > 0.9 and eps[-1] < 0.05
-    assert all(b < a + 0.01 for a, b in zip(eps, eps[1:]))
-    assert all(b < a for a, b in zip(omega, omega[1:]))  # more data never adds variance
+    assert all(b < a + 0.01 for a, b in itertools.pairwise(eps))
+    assert all(b < a for a, b in itertools.pairwise(omega))  # more data never adds variance
 
 
 def test_evaluate_agrees_with_the_single_metrics() -> None:

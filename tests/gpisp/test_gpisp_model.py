@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg
+from gpisp_dense_reference import gram, kstar, posterior
 
 import gpisp
 import gpisp._blas
 import gpisp.model
 from gpisp import GPISP, tangential
-from gpisp_dense_reference import dkstar, gram, kstar, posterior
 from uagrasp.errors import InputError, UagraspError
 
 CENTRE = np.array([0.4, -0.65, 0.75])  # a world position like the experiment's table top
@@ -28,9 +28,9 @@ def probe_points(rng: np.random.Generator, m: int, scale: float = 0.08) -> np.nd
 
 
 HYPERS = [
-    dict(),  # the defaults
-    dict(length_scale=0.07, signal_std=0.6, prior_mean=0.8, value_noise_std=1e-3,
-         gradient_noise_std=0.05),
+    {},  # the defaults
+    {"length_scale": 0.07, "signal_std": 0.6, "prior_mean": 0.8, "value_noise_std": 1e-3,
+         "gradient_noise_std": 0.05},
 ]
 
 
@@ -212,20 +212,20 @@ UP = np.array([[0.0, 0.0, 1.0]])
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(points=np.array([[np.nan, 0, 0]]), normals=UP), "points"),
-        (dict(points=np.array([[np.inf, 0, 0]]), normals=UP), "points"),
-        (dict(points=GOOD, normals=np.zeros((1, 3))), "normals"),
-        (dict(points=GOOD, normals=np.array([[0, np.nan, 1.0]])), "normals"),
-        (dict(points=GOOD, normals=np.array([[1e-14, 0, 0]])), "normals"),
-        (dict(points=np.zeros((2, 3)), normals=np.tile(UP, (3, 1))), "normals"),
-        (dict(points=np.zeros((2, 2)), normals=np.zeros((2, 2)) + 1), "points"),
-        (dict(points=np.zeros(3), normals=UP[0]), "points"),
-        (dict(points=GOOD, normals=UP, value_noise_std=-1e-3), "value_noise_std"),
-        (dict(points=GOOD, normals=UP, gradient_noise_std=-0.1), "gradient_noise_std"),
-        (dict(points=GOOD, normals=UP, gradient_noise_std=np.nan), "gradient_noise_std"),
-        (dict(points=np.zeros((2, 3)), normals=np.tile(UP, (2, 1)),
-              value_noise_std=np.array([1e-3, 1e-3, 1e-3])), "value_noise_std"),
-        (dict(points=[["a", "b", "c"]], normals=UP), "points"),
+        ({"points": np.array([[np.nan, 0, 0]]), "normals": UP}, "points"),
+        ({"points": np.array([[np.inf, 0, 0]]), "normals": UP}, "points"),
+        ({"points": GOOD, "normals": np.zeros((1, 3))}, "normals"),
+        ({"points": GOOD, "normals": np.array([[0, np.nan, 1.0]])}, "normals"),
+        ({"points": GOOD, "normals": np.array([[1e-14, 0, 0]])}, "normals"),
+        ({"points": np.zeros((2, 3)), "normals": np.tile(UP, (3, 1))}, "normals"),
+        ({"points": np.zeros((2, 2)), "normals": np.zeros((2, 2)) + 1}, "points"),
+        ({"points": np.zeros(3), "normals": UP[0]}, "points"),
+        ({"points": GOOD, "normals": UP, "value_noise_std": -1e-3}, "value_noise_std"),
+        ({"points": GOOD, "normals": UP, "gradient_noise_std": -0.1}, "gradient_noise_std"),
+        ({"points": GOOD, "normals": UP, "gradient_noise_std": np.nan}, "gradient_noise_std"),
+        ({"points": np.zeros((2, 3)), "normals": np.tile(UP, (2, 1)),
+              "value_noise_std": np.array([1e-3, 1e-3, 1e-3])}, "value_noise_std"),
+        ({"points": [["a", "b", "c"]], "normals": UP}, "points"),
     ],
 )
 def test_bad_input_raises_named_input_error(kwargs: dict, match: str) -> None:
@@ -238,12 +238,12 @@ def test_bad_input_raises_named_input_error(kwargs: dict, match: str) -> None:
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(length_scale=0.0), "length_scale"),
-        (dict(length_scale=-0.1), "length_scale"),
-        (dict(signal_std=float("nan")), "signal_std"),
-        (dict(prior_mean=float("inf")), "prior_mean"),
-        (dict(value_noise_std=-1.0), "value_noise_std"),
-        (dict(gradient_noise_std=[0.1, 0.2]), "gradient_noise_std"),
+        ({"length_scale": 0.0}, "length_scale"),
+        ({"length_scale": -0.1}, "length_scale"),
+        ({"signal_std": float("nan")}, "signal_std"),
+        ({"prior_mean": float("inf")}, "prior_mean"),
+        ({"value_noise_std": -1.0}, "value_noise_std"),
+        ({"gradient_noise_std": [0.1, 0.2]}, "gradient_noise_std"),
     ],
 )
 def test_bad_hyperparameters(kwargs: dict, match: str) -> None:
@@ -416,3 +416,39 @@ def test_public_names() -> None:
                  "zero_level_mesh", "approximation_error", "surface_variance", "iou", "chamfer",
                  "ShapeMetrics", "evaluate"):
         assert name in gpisp.__all__ and hasattr(gpisp, name)
+
+
+def test_failed_factorisation_raises_and_leaves_the_model_intact(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from uagrasp.errors import SolverError
+
+    rng = np.random.default_rng(24)
+    pts, nrm = sphere_contacts(rng, 40)
+    gp = GPISP()
+    gp.add(pts[:30], nrm[:30])
+    x = probe_points(rng, 8)
+    before = gp.query(x)
+    monkeypatch.setattr(gpisp.model, "NOISE_FLOOR_REL", 0.0)
+    dup = np.repeat(pts[30:31], 3, axis=0)
+    with pytest.raises(SolverError, match="positive definite"):
+        gp.add(dup, np.repeat(nrm[30:31], 3, axis=0), value_noise_std=0.0, gradient_noise_std=0.0)
+    assert len(gp) == 30
+    after = gp.query(x)
+    np.testing.assert_array_equal(after.mean, before.mean)
+    np.testing.assert_array_equal(after.variance, before.variance)
+    gp.add(pts[30:], nrm[30:])  # and it keeps working
+    ref = GPISP()
+    ref.add(pts, nrm)
+    np.testing.assert_allclose(gp.query(x).mean, ref.query(x).mean, atol=1e-10)
+
+
+def test_empty_query_batches() -> None:
+    gp = GPISP()
+    gp.add(GOOD, UP)
+    q = gp.query(np.zeros((0, 3)))
+    assert q.mean.shape == (0,) and q.variance_gradient.shape == (0, 3)
+    assert gp.query_mean_gradient(np.zeros((0, 3))).gradient.shape == (0, 3)
+    assert gp.query_mean(np.zeros((0, 3))).shape == (0,)
+    gp.add(np.zeros((0, 3)), np.zeros((0, 3)))  # adding nothing is a no-op
+    assert len(gp) == 1
