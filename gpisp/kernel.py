@@ -49,13 +49,16 @@ def _diffs(a: FloatArray, b: FloatArray) -> list[FloatArray]:
 
 def obs_cov(
     a: FloatArray, b: FloatArray, length_scale: float, signal_std: float,
-    out: FloatArray | None = None,
+    out: FloatArray | None = None, upper_only: bool = False,
 ) -> FloatArray:
     """Covariance between the observations at points a (A, 3) and those at b (B, 3).
 
     Returns (4A, 4B), rows and columns interleaved [f, dx, dy, dz] per point. When ``out``
     (4A, 4B) is given (any strides, e.g. a block of the model's buffer) it is filled and
     returned: no temporary of the full size. Computed in row blocks that stay in cache.
+    With ``upper_only`` (a and b the same points) only the blocks on and above the diagonal
+    block of each row block are filled (the rest of ``out`` is left as it was): half the work
+    when only one triangle of a symmetric matrix is read.
     """
     A, B = a.shape[0], b.shape[0]
     if out is None:
@@ -69,8 +72,9 @@ def obs_cov(
     l2 = length_scale * length_scale
     log_sp2 = 2.0 * np.log(signal_std)
     for sl in row_blocks(A, B, 1 << 13):
-        o = out4[sl]
-        r = _diffs(a[sl], b)
+        c0 = sl.start if upper_only else 0
+        o = out4[sl, :, c0:]
+        r = _diffs(a[sl], b[c0:])
         e = r[0] * r[0]  # exact differences: no cancellation
         e += r[1] * r[1]
         e += r[2] * r[2]

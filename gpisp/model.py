@@ -382,8 +382,9 @@ class GPISP:
         r2 = resid.reshape(m)
 
         a22 = self._R[n : n + m, n : n + m]
-        # Written straight into the buffer (the transposed view of a symmetric block is fine).
-        kernel.obs_cov(pc_new, pc_new, self._l, self._sp, out=a22.T)
+        # Written straight into the buffer; only its lower triangle is read (= the upper
+        # triangle of the transposed view, which is the contiguous direction to write).
+        kernel.obs_cov(pc_new, pc_new, self._l, self._sp, out=a22.T, upper_only=True)
         a22[np.diag_indices(m)] += noise.reshape(m)
         if n > 0:
             a21 = self._R[n : n + m, :n]

@@ -100,3 +100,14 @@ def test_obs_cov_fills_a_strided_block_in_place() -> None:
     assert not buf[:10].any() and not buf[170:].any() and not buf[:, :20].any()
     with pytest.raises(ValueError):
         kernel.obs_cov(a, b, L, SP, out=np.zeros((4, 4)))
+
+
+def test_obs_cov_upper_only_fills_the_upper_block_triangle() -> None:
+    rng = np.random.default_rng(6)
+    a = rng.normal(scale=0.1, size=(300, 3))  # several row blocks
+    full = kernel.obs_cov(a, a, L, SP)
+    part = np.full_like(full, np.nan)
+    kernel.obs_cov(a, a, L, SP, out=part, upper_only=True)
+    iu = np.triu_indices(1200)
+    np.testing.assert_array_equal(part[iu], full[iu])  # everything the factorisation reads
+    assert np.isnan(part).any()  # and some of the lower triangle was skipped
