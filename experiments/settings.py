@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
+import gpisp
 from taskspace.grasp import GraspSettings
 from uagrasp.errors import ConfigError
 
@@ -43,13 +44,14 @@ class SceneSettings:
 
 @dataclass(frozen=True)
 class BeliefSettings:
-    """The GPISP's hyperparameters (see gpisp.GPISP): metres and psi units."""
+    """The GPISP's hyperparameters (see gpisp.GPISP, which explains the defaults): metres and
+    psi units."""
 
-    length_scale: float = 0.1
-    signal_std: float = 1.0
+    length_scale: float = gpisp.DEFAULT_LENGTH_SCALE
+    signal_std: float = gpisp.DEFAULT_SIGNAL_STD
     prior_mean: float = 1.0
-    value_noise_std: float = 1e-3
-    gradient_noise_std: float = 0.05
+    value_noise_std: float = gpisp.DEFAULT_VALUE_NOISE_STD
+    gradient_noise_std: float = gpisp.DEFAULT_GRADIENT_NOISE_STD
 
 
 @dataclass(frozen=True)

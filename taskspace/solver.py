@@ -74,7 +74,7 @@ class GaussNewton:
     max_iterations: int = 30
     rtol: float = 1e-3
     step_tol: float = 1e-4
-    damping: float = 1e-2
+    damping: float = 1.0
     damping_min: float = 1e-6
     damping_max: float = 1e6
     backend: str = "proxsuite"
@@ -130,7 +130,9 @@ class GaussNewton:
             else:
                 lam *= 5.0
                 if lam > self.damping_max or step < self.step_tol:
-                    status = "converged" if step < self.step_tol else "stalled"
+                    # No descent even with a tiny or heavily damped step: a stall, not a
+                    # convergence (the last accepted trajectory is returned).
+                    status = "stalled"
                     break
         return _result(problem, ev, status, logs, time.perf_counter() - t_start)
 
