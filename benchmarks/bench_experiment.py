@@ -9,8 +9,9 @@ reads its results.csv and run records. Reports
 - throughput: grasps per second of wall time with the pool (including worker start-up) and per
   busy worker-second;
 - the projection for the paper's experiment (200 pairs x 20 grasps = 8000 grasps on 2 cores):
-  the per-grasp cost grows with the belief (more contacts), so the mean time of grasp g is fitted
-  as a + b g on the short sweep and extrapolated to g = 1..20. Wall times include whatever else
+  the per-grasp cost may grow with the belief (more contacts), so the mean time of grasp g is
+  fitted as a + b g on the short sweep and extrapolated to g = 1..20 (never below the measured
+  mean: the projection is conservative). Wall times include whatever else
   runs on the machine (load averages are recorded); the projection from the workers' CPU
   seconds is what 2 idle cores would take.
 
@@ -103,7 +104,9 @@ def main() -> None:
         b, a = np.polyfit(np.arange(1, args.grasps + 1), by_grasp, 1)
     else:
         a, b = by_grasp[0], 0.0
-    mean_full = float(a + b * np.mean(np.arange(1, FULL_GRASPS + 1)))
+    # A short sweep's trend is noisy: never project below the measured mean (conservative).
+    mean_trend = float(a + b * np.mean(np.arange(1, FULL_GRASPS + 1)))
+    mean_full = max(mean_trend, float(np.mean(by_grasp)))
     n_grasps = len(rows)
     # Time a run spends outside the five phases (scene, robot, GP set-up, record): a factor.
     overhead = float(sum(run_elapsed) / max(float(tot.sum()), 1e-12))
@@ -136,7 +139,8 @@ def main() -> None:
             "pairs": FULL_PAIRS, "grasps": FULL_GRASPS, "cores": FULL_CORES,
             "grasps_total": full_grasps,
             "trend_mean_grasp_s": {"a": float(a), "b_per_grasp": float(b),
-                                   "mean_over_20": mean_full},
+                                   "mean_over_20": mean_trend},
+            "projected_mean_grasp_s": mean_full,
             "minutes": projected_s / 60.0,
             "minutes_if_cost_stayed_flat": flat_s / 60.0,
             "cpu_s_per_grasp": cpu_per_grasp,

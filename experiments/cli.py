@@ -259,7 +259,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     settings = resolve_settings(args)
     (controller,) = check_controllers([args.controller])
     recording = _recording_hooks("record_episode") if args.record else None
-    out = Path(args.out) if args.out else (Path("run-output") if args.record else None)
+    out = Path(args.out) if args.out else (Path("results/run") if args.record else None)
     store = ExperimentStore(out) if out is not None else None
     if store is not None:
         store.prepare(settings, args.seed)
@@ -408,8 +408,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDR", default=None,
                    help="run on Dask: 'local' (a local cluster of --workers processes) or "
                         "tcp://host:port (needs uagrasp[dask])")
-    p.add_argument("--out", default="experiment-output", help="output directory "
-                   "(default experiment-output)")
+    p.add_argument("--out", default="results/experiment", help="output directory "
+                   "(default results/experiment)")
     p.add_argument("--record", action="store_true",
                    help="record every run as meshcat HTML into OUT/recordings/")
     p.add_argument("--no-report", action="store_true", help="skip figures and summary.md")
@@ -438,7 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="write the run record (and recording) here")
     p.add_argument("--record", action="store_true",
                    help="write a meshcat HTML recording to OUT/recordings/ (OUT default "
-                        "run-output)")
+                        "results/run)")
     _add_viewer_arguments(p)
     _add_settings_arguments(p)
     p.set_defaults(func=cmd_run)
