@@ -27,7 +27,7 @@ from robot.proximity import ProximityModel
 from robot.sim import Contact, ContactSensor, World
 from taskspace.grasp import grasp_problem
 from taskspace.solver import GaussNewton
-from uagrasp.errors import InputError
+from uagrasp.errors import InputError, SolverError
 
 CONTROLLERS = ("naive", "explore", "exploit", "mixed")
 
@@ -135,7 +135,7 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
         t0 = time.perf_counter()
         targets = variance_targets(controller, gp.max_variance, len(robot.hand.fingertips))
         problem = grasp_problem(robot, gp, env, settings.planner, targets)
-        plan = solver.solve(problem, previous)
+        plan = _plan(solver, problem, previous)
         biased = False
         if previous is not None and np.max(np.abs(plan.trajectory[-1] - previous[-1])) < loop.repeat_tolerance:
             # Paper IV-C: against repeating the same grasp, a slight random bias of the approach.
@@ -144,7 +144,7 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
             bias[arm] = rng.normal(0.0, loop.repeat_bias, len(arm))
             ramp = np.linspace(0.0, 1.0, problem.T + 1)[:, None]
             start = np.clip(plan.trajectory + ramp * bias, robot.lower, robot.upper)
-            plan = solver.solve(problem, start)
+            plan = _plan(solver, problem, start)
             biased = True
         t_plan = time.perf_counter() - t0
         previous = plan.trajectory
@@ -204,3 +204,16 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
                 break
     episode.belief = gp
     return episode
+
+
+def _plan(solver: GaussNewton, problem: Any, initial: np.ndarray | None) -> Any:
+    """Plan; if the QP fails from a warm start, plan once more from the start configuration.
+
+    A second failure propagates (the runner records the run as failed, with the QP status).
+    """
+    try:
+        return solver.solve(problem, initial)
+    except SolverError:
+        if initial is None:
+            raise
+        return solver.solve(problem, None)

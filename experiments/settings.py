@@ -64,7 +64,10 @@ class LoopSettings:
     random approach bias of std repeat_bias (rad, arm joints) (paper IV-C).
     stop_on_flat_variance: stop a run early when omega-hat (the belief's variance on its own
     surface) decreased by less than this fraction over the last 3 grasps; 0 disables.
-    max_iterations: Gauss-Newton iterations per plan. backend: the QP backend.
+    max_iterations: Gauss-Newton iterations per plan. backend: the QP backend; ProxSuite's
+    sparse solver by default, because its dense solver's results differ in the last bits from
+    one process to the next, which over 20 grasps changes runs: same seed, same numbers needs
+    a deterministic solver.
     """
 
     grasps: int = 20
@@ -75,7 +78,7 @@ class LoopSettings:
     repeat_bias: float = 0.15
     stop_on_flat_variance: float = 0.0
     max_iterations: int = 30
-    backend: str = "proxsuite"
+    backend: str = "proxsuite-sparse"
 
 
 @dataclass(frozen=True)
