@@ -156,11 +156,15 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
         closing = np.zeros((0, robot.nq))
         t_close = 0.0
         closed = False
-        if not contacts:
+        # Algorithm 1 closes the fingers only when play() touched nothing; optionally (beyond the
+        # paper) also after an object contact, so the fingers gather more contacts per grasp.
+        if not contacts or (loop.close_after_contact and motion.touched):
             t0 = time.perf_counter()
             fingers = world.close(motion.q, sensor, rng)
             t_close = time.perf_counter() - t0
-            contacts = list(fingers.contacts)
+            known = [c.true_point for c in contacts]
+            contacts += [c for c in fingers.contacts
+                         if all(np.linalg.norm(c.true_point - p) > 2e-3 for p in known)]
             closing = fingers.path
             closed = True
         back_from = closing if closed and len(closing) else motion.path

@@ -64,6 +64,8 @@ class LoopSettings:
     random approach bias of std repeat_bias (rad, arm joints) (paper IV-C).
     stop_on_flat_variance: stop a run early when omega-hat (the belief's variance on its own
     surface) decreased by less than this fraction over the last 3 grasps; 0 disables.
+    close_after_contact: beyond the paper, close the fingers after an object contact too (the
+    paper closes only when the approach touched nothing), for more contacts per grasp.
     max_iterations: Gauss-Newton iterations per plan. backend: the QP backend; ProxSuite's
     sparse solver by default, because its dense solver's results differ in the last bits from
     one process to the next, which over 20 grasps changes runs: same seed, same numbers needs
@@ -77,6 +79,7 @@ class LoopSettings:
     repeat_tolerance: float = 0.05
     repeat_bias: float = 0.15
     stop_on_flat_variance: float = 0.0
+    close_after_contact: bool = False
     max_iterations: int = 30
     backend: str = "proxsuite-sparse"
 

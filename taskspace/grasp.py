@@ -47,7 +47,7 @@ class GraspSettings:
     palm_alignment_precision: float = 3e1
     tips_precision: float = 1e3
     tips_alignment_precision: float = 1e1
-    variance_precision: float = 3e1
+    variance_precision: float = 1e2
     ramp_power: float = 2.0
 
     @classmethod

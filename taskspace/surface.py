@@ -52,11 +52,30 @@ class SurfaceReading:
 
 @dataclass(frozen=True)
 class SurfaceRequest:
-    """Points (K, m, 3) a term wants read, and what it needs besides psi and grad psi."""
+    """Points (K, m, 3) a term wants read, and what it needs besides psi and grad psi.
+
+    ``project_variance``: read the variance (and its gradient) not at the point but at its
+    projection onto the belief's zero level set, one Newton step x - psi g / |g|^2 (at most
+    MAX_PROJECTION metres; no projection where |g| vanishes).
+    """
 
     points: FloatArray
     variance: bool = False
     hessian: bool = False
+    project_variance: bool = False
+
+
+# Longest projection step (m): beyond about a length scale the linearisation means nothing.
+MAX_PROJECTION = 0.05
+
+
+def project_to_surface(points: FloatArray, mean: FloatArray, gradient: FloatArray) -> FloatArray:
+    """One Newton step of points (n, 3) onto psi = 0, clamped to MAX_PROJECTION metres."""
+    gg = np.sum(gradient * gradient, axis=-1)
+    step = np.where(gg > 1e-12, mean / np.maximum(gg, 1e-12), 0.0)[:, None] * gradient
+    norm = np.linalg.norm(step, axis=-1, keepdims=True)
+    step *= np.minimum(1.0, MAX_PROJECTION / np.maximum(norm, 1e-300))
+    return points - step
 
 
 def read_surface(model: SurfaceModel, requests: Sequence[SurfaceRequest | None]
@@ -64,10 +83,9 @@ def read_surface(model: SurfaceModel, requests: Sequence[SurfaceRequest | None]
     """Answer all requests with at most two batched model calls (the hot path of planning).
 
     One mean-and-gradient call covers every point and Hessian stencil; one full call covers
-    the points whose variance is needed.
+    the points whose variance is needed (at the points, or at their surface projections).
     """
     cheap: list[FloatArray] = []
-    full: list[FloatArray] = []
     for req in requests:
         if req is None:
             continue
@@ -75,25 +93,20 @@ def read_surface(model: SurfaceModel, requests: Sequence[SurfaceRequest | None]
         cheap.append(pts)
         if req.hessian:
             cheap.append((pts[:, None, :] + _STENCIL[None]).reshape(-1, 3))
-        if req.variance:
-            full.append(pts)
     mean_grad = getattr(model, "query_mean_gradient", None) or model.query
     if cheap:
         res = mean_grad(np.concatenate(cheap))
         c_mean, c_grad = np.asarray(res.mean), np.asarray(res.gradient)
-    if full:
-        res_full = model.query(np.concatenate(full))
-        f_var, f_vgrad = np.asarray(res_full.variance), np.asarray(res_full.variance_gradient)
-    out: list[SurfaceReading | None] = []
-    i = j = 0
+    partial: list[tuple[FloatArray, FloatArray, FloatArray | None] | None] = []
+    full: list[FloatArray] = []
+    i = 0
     for req in requests:
         if req is None:
-            out.append(None)
+            partial.append(None)
             continue
         K, m = req.points.shape[:2]
         n = K * m
-        mean = c_mean[i:i + n].reshape(K, m)
-        grad = c_grad[i:i + n].reshape(K, m, 3)
+        mean, grad = c_mean[i:i + n], c_grad[i:i + n]
         i += n
         hess = None
         if req.hessian:
@@ -101,12 +114,28 @@ def read_surface(model: SurfaceModel, requests: Sequence[SurfaceRequest | None]
             i += 6 * n
             H = (g[:, 0] - g[:, 1]) / (2 * HESSIAN_STEP)  # H[a, c] = d grad_c / d x_a
             hess = (0.5 * (H + np.swapaxes(H, 1, 2))).reshape(K, m, 3, 3)
+        partial.append((mean, grad, hess))
+        if req.variance:
+            pts = req.points.reshape(-1, 3)
+            full.append(project_to_surface(pts, mean, grad) if req.project_variance else pts)
+    if full:
+        res_full = model.query(np.concatenate(full))
+        f_var, f_vgrad = np.asarray(res_full.variance), np.asarray(res_full.variance_gradient)
+    out: list[SurfaceReading | None] = []
+    j = 0
+    for req, part in zip(requests, partial):
+        if req is None or part is None:
+            out.append(None)
+            continue
+        K, m = req.points.shape[:2]
+        n = K * m
+        mean, grad, hess = part
         var = vgrad = None
         if req.variance:
             var = f_var[j:j + n].reshape(K, m)
             vgrad = f_vgrad[j:j + n].reshape(K, m, 3)
             j += n
-        out.append(SurfaceReading(mean, grad, var, vgrad, hess))
+        out.append(SurfaceReading(mean.reshape(K, m), grad.reshape(K, m, 3), var, vgrad, hess))
     return out
 
 

@@ -20,12 +20,20 @@ class FingertipVariance(TaskVariable):
     v_t = v - (n.v / |n|^2) n with n = grad psi(x_i): "maximise variance, keeping constant
     distance to surface". That row is deliberately not d(phi)/dq.
 
+    ``on_surface`` (with ``tangential``; default on, beyond the paper): phi_i is read at the
+    tip's projection onto the belief's zero level set, x - psi g / |g|^2 (g = grad psi(x)),
+    and v is grad V there. Then moving a tip off the surface does not raise phi, so the
+    Gauss-Newton acceptance test (on the true cost) agrees with the tangential row; without
+    it, the variance term pulls the tips off the surface, where V is larger (measured: tips
+    1-5 cm off the surface at variance_precision 100, vs. < 1.5 cm with it).
+
     Target per finger: V_max (explore-grasp) or 0 (exploit-grasp); mixing them gives the mixed
     grasps of paper IV-C. Units: V is in psi^2 (dimensionless).
     """
 
     points: tuple[str, ...] = ()
     tangential: bool = True
+    on_surface: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -47,7 +55,8 @@ class FingertipVariance(TaskVariable):
         return len(self.points)
 
     def request(self, knots: KnotStates) -> SurfaceRequest:
-        return SurfaceRequest(knots.positions[:, knots.frame(self.points)], variance=True)
+        return SurfaceRequest(knots.positions[:, knots.frame(self.points)], variance=True,
+                              project_variance=self.tangential and self.on_surface)
 
     def value(self, knots: KnotStates, reading: SurfaceReading | None
               ) -> tuple[FloatArray, FloatArray]:

@@ -288,7 +288,8 @@ def test_tangential_variance_row_is_the_tangential_gradient(robot, kinematics, s
     """tangential=True: phi is still V; the row is v_t^T J_lin with v_t = grad V minus its
     component along grad psi; v_t is orthogonal to grad psi; the raw row matches FD."""
     rng = np.random.default_rng(11)
-    tv_t = FingertipVariance("var_t", target=1.0, points=HAND.fingertips, tangential=True)
+    tv_t = FingertipVariance("var_t", target=1.0, points=HAND.fingertips, tangential=True,
+                             on_surface=False)
     tv_raw = FingertipVariance("var", target=1.0, points=HAND.fingertips, tangential=False)
     assert not tv_t.exact_jacobian and tv_raw.exact_jacobian
     for q in _near_home(3)(robot, rng):
@@ -315,3 +316,26 @@ def test_tangential_variance_row_is_the_tangential_gradient(robot, kinematics, s
         # the row differs from the raw one exactly by the normal part
         np.testing.assert_allclose(J_r[0] - J_t[0], np.einsum("mi,mij->mj", v - v_t, J_lin),
                                    rtol=1e-10, atol=1e-12)
+
+
+def test_on_surface_variance_reads_V_at_the_projection_onto_the_belief(robot, kinematics, sphere_gp):
+    """on_surface=True: phi = V(x - psi g/|g|^2) and the row is the tangential part (w.r.t.
+    grad psi at the tip) of grad V at that projection; the projection lies closer to psi = 0."""
+    from taskspace.surface import project_to_surface
+
+    rng = np.random.default_rng(12)
+    tv = FingertipVariance("var_s", target=1.0, points=HAND.fingertips)
+    assert tv.on_surface and tv.tangential
+    for q in _near_home(3)(robot, rng):
+        knots = KnotStates.stack([kinematics.state(q)])
+        reading = read_surface(sphere_gp, [tv.request(knots)])[0]
+        phi, J = tv.value(knots, reading)
+        x = knots.positions[0, knots.frame(HAND.fingertips)]
+        at_x = sphere_gp.query(x)
+        p = project_to_surface(x, at_x.mean, at_x.gradient)
+        at_p = sphere_gp.query(p)
+        np.testing.assert_allclose(phi[0], at_p.variance, rtol=1e-12, atol=1e-15)
+        assert np.all(np.abs(sphere_gp.query(p).mean) < np.abs(at_x.mean))
+        v_t = tangential(at_p.variance_gradient, at_x.gradient)
+        J_lin = knots.jacobians[0, knots.frame(HAND.fingertips), :3, :]
+        np.testing.assert_allclose(J[0], np.einsum("mi,mij->mj", v_t, J_lin), rtol=1e-10, atol=1e-14)
