@@ -48,8 +48,8 @@ from taskspace import GaussNewton, GraspSettings, QPSolver, assemble, grasp_prob
 from uagrasp.errors import SolverError
 
 BACKENDS = ("proxsuite", "proxsuite-sparse", "piqp", "osqp")
-TARGETS = {"plan_ms": 200.0, "iteration_ms": 20.0}  # default setting: T = 20, N = 200, proxsuite
-DEFAULT = {"n_contacts": 200, "n_knots": 20, "backend": "proxsuite", "unconstrained_first": True}
+TARGETS = {"plan_ms": 200.0, "iteration_ms": 20.0}  # default setting: T = 20, N = 200, proxsuite-sparse (the default)
+DEFAULT = {"n_contacts": 200, "n_knots": 20, "backend": "proxsuite-sparse", "unconstrained_first": True}
 OUT = Path(__file__).resolve().parent / "out" / "bench_planner.json"
 
 

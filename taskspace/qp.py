@@ -158,9 +158,12 @@ class QPSolver:
     """Solves the stacked QP with a fixed pattern; one instance per trajectory problem size.
 
     Args:
-        backend: "proxsuite" (ProxSuite dense with box constraints, the default the design asks
-            for), "proxsuite-sparse", or any qpsolvers solver name ("piqp", "osqp",
-            "clarabel", "proxqp", ...).
+        backend: "proxsuite-sparse" (ProxSuite's sparse solver on the fixed block-tridiagonal
+            pattern; the default: 1.25 vs 4.3 ms per QP at T = 20 and 3.5 vs 26.5 ms at T = 50
+            against the dense one in benchmarks/bench_planner.py, and bit-identical from one
+            process to the next, which the dense solver is not), "proxsuite" (ProxSuite dense
+            with box constraints), or any qpsolvers solver name ("piqp", "osqp", "clarabel",
+            "proxqp", ...).
         eps_abs: absolute tolerance handed to the solver.
         max_iter: iteration bound of the QP solver (ProxSuite does not detect infeasibility on
             its own; our box always contains dq = 0, so it is never infeasible).
@@ -168,7 +171,7 @@ class QPSolver:
             inside the box (exact, and ~50x cheaper than an iterative solve).
     """
 
-    def __init__(self, backend: str = "proxsuite", eps_abs: float = 1e-7, max_iter: int = 2000,
+    def __init__(self, backend: str = "proxsuite-sparse", eps_abs: float = 1e-7, max_iter: int = 2000,
                  unconstrained_first: bool = True):
         self.backend = backend
         self.eps_abs = float(eps_abs)

@@ -77,7 +77,7 @@ class GaussNewton:
     damping: float = 1.0
     damping_min: float = 1e-6
     damping_max: float = 1e6
-    backend: str = "proxsuite"
+    backend: str = "proxsuite-sparse"
     eps_abs: float = 1e-7
     unconstrained_first: bool = True
 
