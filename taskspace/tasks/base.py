@@ -141,3 +141,34 @@ class TaskVariable(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, target={self.target}, precision={self.precision})"
+
+
+@dataclass(frozen=True, repr=False)
+class FramePointsTaskVariable(TaskVariable):
+    """Base of TVs measured at the origins of named task frames ``points``: one row each.
+
+    Attributes:
+        points: the task frames (e.g. the fingertips), at least one.
+    """
+
+    points: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if len(self.points) == 0:
+            raise InputError(f"{self.name}: at least one frame is required")
+
+    @property
+    def frames(self) -> tuple[str, ...]:
+        return tuple(self.points)
+
+    def dim(self, nv: int) -> int:
+        return len(self.points)
+
+    def positions(self, knots: KnotStates) -> FloatArray:
+        """The frame origins (K, m, 3)."""
+        return knots.positions[:, knots.frame(self.points)]
+
+    def linear_jacobians(self, knots: KnotStates) -> FloatArray:
+        """The frame origins' Jacobians (K, m, 3, nv)."""
+        return knots.jacobians[:, knots.frame(self.points), :3, :]

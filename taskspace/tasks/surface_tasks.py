@@ -7,18 +7,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from taskspace.surface import SurfaceReading, SurfaceRequest
-from taskspace.tasks.base import KnotStates, TaskVariable
-from uagrasp.errors import InputError
+from taskspace.tasks.base import FramePointsTaskVariable, KnotStates
 from uagrasp.types import FloatArray
 
 
-def _check_frames(name: str, frames: tuple[str, ...]) -> None:
-    if len(frames) == 0:
-        raise InputError(f"{name}: at least one frame is required")
-
-
 @dataclass(frozen=True, repr=False)
-class SurfacePotential(TaskVariable):
+class SurfacePotential(FramePointsTaskVariable):
     """The belief potential at frame origins: phi_i = psi(x_i), dimension = len(frames).
 
     With the fingertip frames and target 0 this is "bring fingertips to the surface"; with the
@@ -26,31 +20,18 @@ class SurfacePotential(TaskVariable):
     Units: psi is dimensionless, ~ signed distance in metres near the surface.
     """
 
-    points: tuple[str, ...] = ()
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        _check_frames(self.name, self.points)
-
-    @property
-    def frames(self) -> tuple[str, ...]:
-        return tuple(self.points)
-
-    def dim(self, nv: int) -> int:
-        return len(self.points)
-
     def request(self, knots: KnotStates) -> SurfaceRequest:
-        return SurfaceRequest(knots.positions[:, knots.frame(self.points)])
+        return SurfaceRequest(self.positions(knots))
 
     def value(self, knots: KnotStates, reading: SurfaceReading | None
               ) -> tuple[FloatArray, FloatArray]:
         assert reading is not None
-        Jlin = knots.jacobians[:, knots.frame(self.points), :3, :]
-        return reading.mean, np.einsum("kmi,kmij->kmj", reading.gradient, Jlin)
+        return reading.mean, np.einsum("kmi,kmij->kmj", reading.gradient,
+                                       self.linear_jacobians(knots))
 
 
 @dataclass(frozen=True, repr=False)
-class SurfaceAlignment(TaskVariable):
+class SurfaceAlignment(FramePointsTaskVariable):
     """Align a frame axis with the belief's unit normal: phi_i = a_i . n_i, n = grad psi / |grad psi|.
 
     a_i is the frame's z axis (world). With the fingertip frames (z = pad normal) and target -1
@@ -59,22 +40,10 @@ class SurfaceAlignment(TaskVariable):
     J_i = (a x n)^T J_ang + a^T (dn/dx) J_lin with dn/dx = (I - n n^T) Hess(psi) / |grad psi|.
     """
 
-    points: tuple[str, ...] = ()
     target: float | tuple[float, ...] = -1.0
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        _check_frames(self.name, self.points)
-
-    @property
-    def frames(self) -> tuple[str, ...]:
-        return tuple(self.points)
-
-    def dim(self, nv: int) -> int:
-        return len(self.points)
-
     def request(self, knots: KnotStates) -> SurfaceRequest:
-        return SurfaceRequest(knots.positions[:, knots.frame(self.points)], hessian=True)
+        return SurfaceRequest(self.positions(knots), hessian=True)
 
     def value(self, knots: KnotStates, reading: SurfaceReading | None
               ) -> tuple[FloatArray, FloatArray]:

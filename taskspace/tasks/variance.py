@@ -6,13 +6,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from taskspace.surface import SurfaceReading, SurfaceRequest, tangential
-from taskspace.tasks.base import KnotStates, TaskVariable
+from taskspace.tasks.base import FramePointsTaskVariable, KnotStates
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 
 @dataclass(frozen=True, repr=False)
-class FingertipVariance(TaskVariable):
+class FingertipVariance(FramePointsTaskVariable):
     """phi_i = V(x_i), the belief variance at each fingertip x_i = phi_i(q); dimension = fingers.
 
     Jacobian (``tangential=False``, paper eq. 2): grad V(x_i)^T J_i. With ``tangential=True``
@@ -31,14 +31,11 @@ class FingertipVariance(TaskVariable):
     grasps of paper IV-C. Units: V is in psi^2 (dimensionless).
     """
 
-    points: tuple[str, ...] = ()
     tangential: bool = True
     on_surface: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if len(self.points) == 0:
-            raise InputError(f"{self.name}: at least one fingertip frame is required")
         t = np.atleast_1d(np.asarray(self.target, dtype=float))
         if t.size not in (1, len(self.points)) or np.any(t < 0):
             raise InputError(f"{self.name}: target must be one value or one per finger, >= 0")
@@ -47,15 +44,8 @@ class FingertipVariance(TaskVariable):
     def exact_jacobian(self) -> bool:
         return not self.tangential
 
-    @property
-    def frames(self) -> tuple[str, ...]:
-        return tuple(self.points)
-
-    def dim(self, nv: int) -> int:
-        return len(self.points)
-
     def request(self, knots: KnotStates) -> SurfaceRequest:
-        return SurfaceRequest(knots.positions[:, knots.frame(self.points)], variance=True,
+        return SurfaceRequest(self.positions(knots), variance=True,
                               project_variance=self.tangential and self.on_surface)
 
     def value(self, knots: KnotStates, reading: SurfaceReading | None
@@ -64,5 +54,4 @@ class FingertipVariance(TaskVariable):
         v = reading.variance_gradient
         if self.tangential:
             v = tangential(v, reading.gradient)
-        Jlin = knots.jacobians[:, knots.frame(self.points), :3, :]
-        return reading.variance, np.einsum("kmi,kmij->kmj", v, Jlin)
+        return reading.variance, np.einsum("kmi,kmij->kmj", v, self.linear_jacobians(knots))
