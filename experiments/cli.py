@@ -98,21 +98,15 @@ def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None
 
 # --- recording hooks ------------------------------------------------------------------------
 def _recording_hooks(*needs: str) -> Any:
-    """experiments.recording, for --record and ``uagrasp demo`` (InputError if it is missing).
-
-    TODO(recording): this is the hook for the recording engineer. experiments/recording.py
-    provides record_episode(episode, robot, path, title=None) -> Path,
-    fig3_picture(episode, path, grasps=None) -> Path and LiveViewer. Wire ``--viewer`` in
-    _add_viewer_arguments (below) and return the live callbacks from _live_callbacks: they are
-    passed to run_episode(on_grasp=...) by ``uagrasp run``.
-    """
+    """experiments.recording, for --record, ``--viewer`` and ``uagrasp demo``, checked to
+    provide the functions named in ``needs`` (InputError otherwise)."""
     from experiments.runner import recording_module
     from uagrasp.errors import InputError
 
     recording = recording_module()
     missing = [n for n in needs if not callable(getattr(recording, n, None))]
     if missing:
-        raise InputError(f"experiments.recording has no {', '.join(missing)} yet; run without "
+        raise InputError(f"experiments.recording has no {', '.join(missing)}; run without "
                          f"--record (demo: --no-record)")
     return recording
 

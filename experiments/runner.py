@@ -78,9 +78,8 @@ def check_objects(settings: Settings) -> None:
 
 
 def recording_module() -> Any:
-    """experiments.recording (meshcat recordings, Fig. 3 pictures), or an InputError saying why."""
-    # TODO(recording): experiments/recording.py (record_episode, fig3_picture, LiveViewer) is
-    # written by the recording engineer; until it lands, --record and `uagrasp demo` fail here.
+    """experiments.recording (meshcat recordings, Fig. 3 pictures), imported only when a
+    recording is asked for (meshcat is slow to import); an InputError if it cannot be."""
     try:
         return importlib.import_module("experiments.recording")
     except ImportError as exc:
@@ -211,17 +210,20 @@ def run_task(task: RunTask, on_episode: Callable[[RunKey, Any], None] | None = N
     try:
         episode, record = run_one(task, keep_traces=task.record)
         object_name = record["object"]
-        html = None
-        if task.record:
-            recording = recording_module()
-            with tempfile.TemporaryDirectory(prefix="uagrasp-rec-") as tmp:
-                path = recording.record_episode(episode, worker_robot(task.urdf_path),
-                                                Path(tmp) / f"{task.key.name}.html",
-                                                title=recording_title(task, object_name))
-                html = Path(path).read_bytes()  # bytes travel back: Dask workers may be remote
     except Exception as exc:  # noqa: BLE001 - every failure of a run is recorded, not raised
         return {"status": "error", "html": None,
                 "record": error_record(task, exc, traceback.format_exc(), object_name)}
+    html = None
+    if task.record:
+        # Outside the run's failure capture: a recording that fails is logged by
+        # write_recording_safely and costs only the HTML, never the run's records.
+        recording = recording_module()
+        with tempfile.TemporaryDirectory(prefix="uagrasp-rec-") as tmp:
+            path = recording.write_recording_safely(episode, worker_robot(task.urdf_path),
+                                                    Path(tmp) / f"{task.key.name}.html",
+                                                    title=recording_title(task, object_name))
+            if path is not None:
+                html = Path(path).read_bytes()  # bytes travel back: Dask workers may be remote
     if on_episode is not None:
         on_episode(task.key, episode)
     return {"status": "ok", "record": record, "html": html}
