@@ -167,8 +167,8 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
                          if all(np.linalg.norm(c.true_point - p) > 2e-3 for p in known)]
             closing = fingers.path
             closed = True
-        back_from = closing if closed and len(closing) else motion.path
-        back = np.vstack([back_from[::-1], motion.path[::-1]]) if closed else motion.path[::-1]
+        # backw(): open the fingers along the closing path, then play the approach backwards.
+        back = np.vstack([closing[::-1], world.backw(motion)])
 
         t0 = time.perf_counter()
         obs = [c for c in contacts if c.observation]
