@@ -24,8 +24,9 @@ class FingertipVariance(FramePointsTaskVariable):
     tip's projection onto the belief's zero level set, x - psi g / |g|^2 (g = grad psi(x)),
     and v is grad V there. Then moving a tip off the surface does not raise phi, so the
     Gauss-Newton acceptance test (on the true cost) agrees with the tangential row; without
-    it, the variance term pulls the tips off the surface, where V is larger (measured: tips
-    1-5 cm off the surface at variance_precision 100, vs. < 1.5 cm with it).
+    it, the variance term pulls the tips off the surface, where V is larger (measured on the
+    one-sided sphere belief of tests/taskspace: tips 1-5 cm off the surface at the default
+    variance_precision 100 without it, < 1.5 cm with it).
 
     Target per finger: V_max (explore-grasp) or 0 (exploit-grasp); mixing them gives the mixed
     grasps of paper IV-C. Units: V is in psi^2 (dimensionless).
