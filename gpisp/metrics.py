@@ -22,6 +22,7 @@ from scipy.spatial import cKDTree
 
 from gpisp.meshing import zero_level_mesh
 from uagrasp.checks import as_finite_array
+from uagrasp.checks import check_closed_mesh as check_closed
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
@@ -67,17 +68,8 @@ def check_closed_mesh(mesh: object, name: str, allow_empty: bool = False) -> tri
     Raises:
         InputError: naming ``name`` otherwise.
     """
-    if not isinstance(mesh, trimesh.Trimesh):
-        raise InputError(f"{name}: expected a trimesh.Trimesh, got {type(mesh).__name__}")
-    if len(mesh.faces) == 0:
-        if allow_empty:
-            return mesh
-        raise InputError(f"{name}: the mesh is empty")
-    if not np.all(np.isfinite(mesh.vertices)):
-        raise InputError(f"{name}: the mesh has non-finite vertices")
-    if not mesh.is_watertight or not mesh.is_winding_consistent:
-        raise InputError(f"{name}: the mesh is not a closed surface (not watertight)")
-    if mesh.volume <= 0.0:
+    mesh = check_closed(mesh, name, allow_empty)
+    if len(mesh.faces) and mesh.volume <= 0.0:
         raise InputError(f"{name}: the mesh is inside out (negative volume); use mesh.invert()")
     return mesh
 

@@ -401,10 +401,12 @@ def _body_distance(a: Body, b: Body, data: Any) -> float:
     ta = data.oMi[a.joint_id].homogeneous @ a.placement
     tb = data.oMi[b.joint_id].homogeneous @ b.placement
     req, res = coal.DistanceRequest(), coal.DistanceResult()
-    return float(coal.distance(a.geometry, _transform(ta), b.geometry, _transform(tb), req, res))
+    return float(coal.distance(a.geometry, coal_transform(ta), b.geometry, coal_transform(tb),
+                               req, res))
 
 
-def _transform(T: FloatArray) -> Any:
+def coal_transform(T: FloatArray) -> Any:
+    """coal.Transform3s of a pose T (4, 4)."""
     return coal.Transform3s(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
 
 

@@ -19,7 +19,7 @@ from typing import Sequence
 import numpy as np
 
 from robot.kinematics import Kinematics
-from robot.model import Robot
+from robot.model import Robot, coal_transform
 from robot.proximity import Proximities, ProximityModel
 from robot.world import WorldObject, default_table
 from uagrasp.checks import as_finite_array
@@ -157,8 +157,10 @@ class World:
 
         if self.true_object is not None and self.table is not None:
             req, res = coal.DistanceRequest(), coal.DistanceResult()
-            d = coal.distance(self.true_object.shape.coal_geometry(), _tf(self.true_object.pose),
-                              self.table.shape.coal_geometry(), _tf(self.table.pose), req, res)
+            d = coal.distance(self.true_object.shape.coal_geometry(),
+                              coal_transform(self.true_object.pose),
+                              self.table.shape.coal_geometry(), coal_transform(self.table.pose),
+                              req, res)
             if d < -1e-3:
                 raise InputError(f"the object {self.true_object!r} intersects the table "
                                  f"(penetration {-d * 1000:.1f} mm)")
@@ -341,9 +343,3 @@ def _check_sensor(sensor: ContactSensor | None, rng: np.random.Generator | None)
     if sensor is not None and (sensor.point_noise_std > 0 or sensor.normal_noise_std > 0) \
             and rng is None:
         raise InputError("a noisy ContactSensor needs a numpy.random.Generator (rng)")
-
-
-def _tf(T: FloatArray):  # noqa: ANN202 - coal type
-    import coal
-
-    return coal.Transform3s(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))

@@ -18,6 +18,7 @@ import numpy as np
 import trimesh
 
 from uagrasp.checks import as_finite_array
+from uagrasp.checks import check_closed_mesh as check_closed
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
@@ -248,18 +249,13 @@ class MeshShape(Shape):
 
 
 def check_closed_mesh(mesh: trimesh.Trimesh, source: str) -> trimesh.Trimesh:
-    """Return a copy of ``mesh`` with outward normals; InputError if it is not a closed surface."""
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise InputError(f"mesh {source}: no triangles")
-    if not np.all(np.isfinite(mesh.vertices)):
-        raise InputError(f"mesh {source}: non-finite vertex coordinates")
-    mesh = mesh.copy()
-    mesh.merge_vertices()
-    if not mesh.is_watertight:
-        raise InputError(f"mesh {source} is not a closed surface (it has boundary or "
-                         f"non-manifold edges); objects must be watertight solids")
-    if not mesh.is_winding_consistent:
-        raise InputError(f"mesh {source}: inconsistent face winding")
+    """Return a copy of ``mesh`` with merged vertices and outward normals; InputError if it is
+    not a closed surface enclosing a volume."""
+    if isinstance(mesh, trimesh.Trimesh) and np.all(np.isfinite(mesh.vertices)):
+        # Files store triangles with their own vertex copies: merge before judging closure.
+        mesh = mesh.copy()
+        mesh.merge_vertices()
+    mesh = check_closed(mesh, f"mesh {source}")
     if mesh.volume < 0:
         mesh.invert()
     if mesh.volume <= 1e-12:

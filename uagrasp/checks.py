@@ -1,6 +1,8 @@
-"""Input validation helpers: turn bad arrays into an InputError that names the input."""
+"""Input validation helpers: turn bad arrays and meshes into an InputError that names the input."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -28,3 +30,26 @@ def as_finite_array(value: object, name: str, shape: tuple[int | None, ...] | No
         bad = int(np.count_nonzero(~np.isfinite(arr)))
         raise InputError(f"{name}: {bad} non-finite value(s) (NaN or inf)")
     return arr
+
+
+def check_closed_mesh(mesh: Any, name: str, allow_empty: bool = False) -> Any:
+    """Return ``mesh`` if it is a trimesh.Trimesh bounding a closed surface: finite vertices,
+    watertight, consistently wound. Orientation is the caller's to check or repair.
+
+    Raises:
+        InputError: naming ``name`` otherwise (an empty mesh passes with ``allow_empty``).
+    """
+    import trimesh  # only the mesh-handling callers pay for the import
+
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise InputError(f"{name}: expected a trimesh.Trimesh, got {type(mesh).__name__}")
+    if len(mesh.faces) == 0:
+        if allow_empty:
+            return mesh
+        raise InputError(f"{name}: the mesh is empty (no triangles)")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise InputError(f"{name}: non-finite vertex coordinates")
+    if not mesh.is_watertight or not mesh.is_winding_consistent:
+        raise InputError(f"{name}: the mesh is not a closed surface (boundary or non-manifold "
+                         f"edges, or inconsistent winding); objects must be watertight solids")
+    return mesh
