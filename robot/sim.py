@@ -132,7 +132,7 @@ class World:
         self.robot = robot
         self.true_object = true_object
         self.table = default_table() if isinstance(table, str) else table
-        self.obstacles = [o for o in ([self.table] if self.table is not None else [])] + list(obstacles)
+        self.obstacles = ([self.table] if self.table is not None else []) + list(obstacles)
         if not (np.isfinite(contact_tolerance) and 0 < contact_tolerance < 0.05):
             raise InputError(f"contact_tolerance must be in (0, 0.05) m, got {contact_tolerance!r}")
         self.tol = float(contact_tolerance)
