@@ -50,29 +50,41 @@ def _diffs(a: FloatArray, b: FloatArray) -> list[FloatArray]:
 def obs_cov(
     a: FloatArray, b: FloatArray, length_scale: float, signal_std: float,
     out: FloatArray | None = None, upper_only: bool = False,
+    a_planar: bool = False, b_planar: bool = False,
 ) -> FloatArray:
     """Covariance between the observations at points a (A, 3) and those at b (B, 3).
 
-    Returns (4A, 4B), rows and columns interleaved [f, dx, dy, dz] per point. When ``out``
-    (4A, 4B) is given (any strides, e.g. a block of the model's buffer) it is filled and
-    returned: no temporary of the full size. Computed in row blocks that stay in cache.
-    With ``upper_only`` (a and b the same points) only the blocks on and above the diagonal
-    block of each row block are filled (the rest of ``out`` is left as it was): half the work
-    when only one triangle of a symmetric matrix is read.
+    Returns (4A, 4B). By default rows and columns are interleaved [f, dx, dy, dz] per point
+    (observation 4 p + c); with ``a_planar`` (rows) or ``b_planar`` (columns) that side is
+    planar instead, [f of all points, dx of all, dy of all, dz of all] (observation c A + p):
+    the model stores large batches of contacts that way so that queries work on contiguous
+    planes (see GPISP._append_block). When ``out`` (4A, 4B) is given (any strides, e.g. a
+    block of the model's buffer) it is filled and returned: no temporary of the full size.
+    Computed in row blocks that stay in cache.
+    With ``upper_only`` (a and b the same points, same layout) only what the upper triangle
+    needs is filled (the rest of ``out`` is left as it was): interleaved, the blocks on and
+    above the diagonal block of each row block (half the work); planar, the component blocks
+    (c, d) with c <= d.
     """
     A, B = a.shape[0], b.shape[0]
     if out is None:
         out = np.empty((4 * A, 4 * B))
     if out.shape != (4 * A, 4 * B):
         raise ValueError(f"obs_cov: out has shape {out.shape}, expected {(4 * A, 4 * B)}")
-    out4 = out.reshape(A, 4, B, 4)  # a view for any block of a larger array
+    if upper_only and a_planar != b_planar:
+        raise ValueError("obs_cov: upper_only needs the same layout on both sides")
+    # A 4-D view indexed [point a, component c, point b, component d] for either layout.
+    rows = out.reshape(4, A, 4 * B).transpose(1, 0, 2) if a_planar else out.reshape(A, 4, 4 * B)
+    out4 = (rows.reshape(A, 4, 4, B).transpose(0, 1, 3, 2) if b_planar
+            else rows.reshape(A, 4, B, 4))
     if not np.shares_memory(out4, out):  # pragma: no cover - reshape had to copy
-        out[...] = obs_cov(a, b, length_scale, signal_std)
+        out[...] = obs_cov(a, b, length_scale, signal_std, a_planar=a_planar, b_planar=b_planar)
         return out
+    planar_upper = upper_only and a_planar
     l2 = length_scale * length_scale
     log_sp2 = 2.0 * np.log(signal_std)
     for sl in row_blocks(A, B, 1 << 13):
-        c0 = sl.start if upper_only else 0
+        c0 = sl.start if upper_only and not a_planar else 0
         o = out4[sl, :, c0:]
         r = _diffs(a[sl], b[c0:])
         e = r[0] * r[0]  # exact differences: no cancellation
@@ -86,7 +98,8 @@ def obs_cov(
         er_r = [er * r[j] for j in range(3)]
         for j in range(3):
             o[:, 0, :, 1 + j] = er_r[j]
-            np.negative(er_r[j], out=o[:, 1 + j, :, 0])
+            if not planar_upper:  # component block (1 + j, 0) lies below the diagonal
+                np.negative(er_r[j], out=o[:, 1 + j, :, 0])
         for i in range(3):
             for j in range(i, 3):
                 blk = er_r[i] * r[j]
@@ -94,7 +107,7 @@ def obs_cov(
                 if i == j:
                     blk += er
                 o[:, 1 + i, :, 1 + j] = blk
-                if i != j:
+                if i != j and not planar_upper:
                     o[:, 1 + j, :, 1 + i] = blk
     return out
 
@@ -225,3 +238,76 @@ def mean_gradient_from(
     grad = P[:, 1:4] - x * dpsi[:, None] + S
     grad *= inv_l2
     return dpsi, grad
+
+
+CONTRACTION_COLUMNS = 10
+"""Columns of :func:`contraction_coefficients`: 1, xs (3), xs_i xs_j for i <= j (6)."""
+_PAIR = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+_PAIR_COL = np.array([[4, 7, 8], [7, 5, 9], [8, 9, 6]])  # column of xs_i xs_j in the above
+
+
+def contraction_coefficients(xs: FloatArray) -> FloatArray:
+    """Per-point coefficients Y (N, 10) = [1, xs, xs_i xs_j (i <= j)] for :func:`contract_dk_moments`.
+
+    xs (N, 3) must be centred near the data like the query points (see sq_exp): the expansion
+    below multiplies coordinates, so its round-off grows with |x|^2 / l^2.
+    """
+    N = xs.shape[0]
+    Y = np.empty((N, CONTRACTION_COLUMNS))
+    Y[:, 0] = 1.0
+    Y[:, 1:4] = xs
+    for k, (i, j) in enumerate(_PAIR):
+        np.multiply(xs[:, i], xs[:, j], out=Y[:, 4 + k])
+    return Y
+
+
+def contraction_moments(P: FloatArray, Y: FloatArray, T0: FloatArray, Tg: FloatArray) -> None:
+    """The moments of the weighted planes P (4, M, N) for :func:`contract_dk_from_moments`.
+
+    Writes T0 (M, 4) = P_f @ Y[:, :4] and Tg (3, M, 10) with Tg[j] = P_gj @ Y (any strides).
+    """
+    _, M, N = P.shape
+    np.matmul(P[0], Y[:, :4], out=T0)
+    Tg[...] = (P[1:].reshape(3 * M, N) @ Y).reshape(3, M, CONTRACTION_COLUMNS)
+
+
+def contract_dk_from_moments(
+    x: FloatArray, T0: FloatArray, Tg: FloatArray, length_scale: float
+) -> FloatArray:
+    """(dk*/dx)^T w (M, 3) from the moments of :func:`contraction_moments`.
+
+    With P[c, m, s] = E_ms w_{m,s,c} (c = f, dx, dy, dz) and r = x_m - xs_s, the sum
+    l^2 g_i = sum_s P_gi - r_i (P_f + P_g . r / l^2) expands in x into the moments
+    A_c = sum_s P_c, B_ci = sum_s P_c xs_i and H_i = sum_sj P_gj xs_j xs_i:
+    l^2 g_i = A_i - x_i A_0 + B_0i - (x_i (x . A_g - tr B_g) - sum_j x_j B_ji + H_i) / l^2.
+    x (M, 3) must be centred like xs: round-off grows like |x|^2 / l^2 times the terms.
+    """
+    inv_l2 = 1.0 / (length_scale * length_scale)
+    Ag = Tg[:, :, 0].T  # (M, 3): A_j
+    B = Tg[:, :, 1:4]  # (3, M, 3): [j, m, i] = B_ji
+    trB = B[0, :, 0] + B[1, :, 1] + B[2, :, 2]
+    H = Tg[0][:, _PAIR_COL[0]] + Tg[1][:, _PAIR_COL[1]] + Tg[2][:, _PAIR_COL[2]]
+    H += x * (np.einsum("mj,mj->m", x, Ag) - trB)[:, None]
+    H -= np.einsum("mj,jmi->mi", x, B)
+    g = Ag - x * T0[:, :1]
+    g += T0[:, 1:4]
+    g -= inv_l2 * H
+    g *= inv_l2
+    return g
+
+
+def contract_dk_moments(
+    x: FloatArray, P: FloatArray, Y: FloatArray, length_scale: float
+) -> FloatArray:
+    """:func:`contract_dk` from the weighted planes P = E * w, by small GEMMs, shape (M, 3).
+
+    P (4, M, N): P[c, m, s] = E_ms w_{m,s,c} (c = f, dx, dy, dz; points in the order of Y);
+    Y (N, 10) from :func:`contraction_coefficients`; x (M, 3) centred like xs. Four
+    (M, N) @ (N, <= 10) products replace the per-element arithmetic over (M, N, 3)
+    (see :func:`contract_dk_from_moments` for the expansion).
+    """
+    _, M, N = P.shape
+    T0 = np.empty((M, 4))
+    Tg = np.empty((3, M, CONTRACTION_COLUMNS))
+    contraction_moments(P, Y, T0, Tg)
+    return contract_dk_from_moments(x, T0, Tg, length_scale)

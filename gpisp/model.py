@@ -51,6 +51,12 @@ positive definite (min eigenvalue >= (1e-5)^2 of the prior variance)."""
 _QUERY_CHUNK_BYTES = 1 << 25
 """Upper bound on the (M, 4N) work matrix of one query chunk (32 MB)."""
 
+_PASS_BLOCK_ELEMS = 1 << 16
+"""Elements of one row block of the query's elementwise passes (512 KB: stays in L2)."""
+
+PLANAR_MIN_BATCH = 16
+"""Batches of at least this many contacts are stored planar (see GPISP._append_block)."""
+
 _FILE_FORMAT = 1
 
 
@@ -210,6 +216,13 @@ class GPISP:
         self._z = np.empty(0)
         self._alpha = np.empty(0)
         self._coef = np.empty((0, 16))  # kernel.mean_gradient_coefficients of alpha
+        # Observation order: runs [p0, p1, planar] of consecutive contacts. A run's observations
+        # start at 4 p0; interleaved (4 (p - p0) + c) or planar (c (p1 - p0) + p - p0).
+        self._runs: list[list[Any]] = []
+        # Query GEMM coefficients, one column per observation (in R's order): see _fill_query_coef.
+        self._S = np.zeros((5, 0))
+        self._Y = np.empty((0, kernel.CONTRACTION_COLUMNS))  # contraction_coefficients(pc)
+        self._scratch: list[FloatArray] = []  # query work space, reused (see _query)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -321,9 +334,11 @@ class GPISP:
         self._gn[n0 : n0 + k] = gn
         self._grow_obs(4 * (n0 + k))
         self._append_block(n0, n0 + k)
+        N = self._n_points
         self._coef = kernel.mean_gradient_coefficients(
-            self._pc[: self._n_points], self._alpha[: 4 * self._n_points], self._l
+            self._pc[:N], self._per_point(self._alpha[: 4 * N]), self._l
         )
+        self._Y = kernel.contraction_coefficients(self._pc[:N])
 
     def reserve(self, n_contacts: int) -> None:
         """Preallocate storage for ``n_contacts`` contacts in total (optional; adds grow it)."""
@@ -358,6 +373,43 @@ class GPISP:
             arr = np.zeros(new)
             arr[:n] = getattr(self, name)[:n]
             setattr(self, name, arr)
+        S = np.zeros((5, new))
+        S[:, :n] = self._S[:, :n]
+        self._S = S
+
+    # ------------------------------------------------------------------ observation order
+    def _run_views(self, arr: FloatArray, p0: int, p1: int, planar: bool) -> FloatArray:
+        """The observations of points p0..p1 (one run) of ``arr`` (..., 4N) as (..., k, 4)."""
+        block = arr[..., 4 * p0 : 4 * p1]
+        k = p1 - p0
+        if planar:
+            return block.reshape(*block.shape[:-1], 4, k).swapaxes(-1, -2)
+        return block.reshape(*block.shape[:-1], k, 4)
+
+    def _per_point(self, vec: FloatArray) -> FloatArray:
+        """A (4N,) vector in R's observation order as (N, 4) [f, dx, dy, dz] per point."""
+        if len(self._runs) == 1 and not self._runs[0][2]:
+            return vec.reshape(-1, 4)
+        out = np.empty((self._n_points, 4))
+        for p0, p1, planar in self._runs:
+            out[p0:p1] = self._run_views(vec, p0, p1, planar)
+        return out
+
+    def _fill_query_coef(self, p0: int, p1: int, planar: bool) -> None:
+        """Columns of S for the observations of points p0..p1, so that one GEMM
+        [x, 1, -|x|^2 / 2l^2] @ S gives, per observation, the log-kernel argument
+        (value observations: x.xs / l^2 - |xs|^2 / 2l^2 - |x|^2 / 2l^2 + log sp^2) or
+        (x_j - xs_j) / l^2 (gradient observation j), all in R's order (x, xs centred)."""
+        inv_l2 = 1.0 / (self._l * self._l)
+        pc = self._pc[p0:p1]
+        S = self._run_views(self._S, p0, p1, planar)  # (5, k, 4)
+        S[...] = 0.0
+        S[:3, :, 0] = pc.T * inv_l2
+        S[3, :, 0] = -0.5 * inv_l2 * np.einsum("ij,ij->i", pc, pc) + 2.0 * np.log(self._sp)
+        S[4, :, 0] = 1.0
+        for j in range(3):
+            S[j, :, 1 + j] = inv_l2
+            S[3, :, 1 + j] = -inv_l2 * pc[:, j]
 
     def _append_block(self, p0: int, p1: int) -> None:
         """Extend R = L^-1, z and alpha by the observations of points p0..p1 (p0 = current N).
@@ -366,10 +418,17 @@ class GPISP:
         L21 = G21 R11^T, S = G22 - L21 L21^T = L22 L22^T, R22 = L22^-1, R21 = -R22 L21 R11,
         z2 = R22 (r2 - L21 z1), alpha1 += R21^T z2, alpha2 = R22^T z2.
         Everything happens in place in the buffer: no n x n copy. A fit is the same with n = 0.
+
+        Observation order: a batch of at least PLANAR_MIN_BATCH contacts is stored planar
+        ([f of all, dx of all, dy of all, dz of all]); smaller ones interleaved, merged with
+        a preceding interleaved run. Any order within a batch is a valid factorisation order;
+        planar lets a query build k* and weight G^-1 k* on contiguous planes (numpy's strided
+        passes over the interleaved layout cost ~3x more per element here).
         """
         n = 4 * p0
         k = p1 - p0
         m = 4 * k
+        planar = k >= PLANAR_MIN_BATCH
         pc_new = self._pc[p0:p1]
         floor_v = (NOISE_FLOOR_REL * self._sp) ** 2
         floor_g = (NOISE_FLOOR_REL * self._sp / self._l) ** 2
@@ -379,22 +438,29 @@ class GPISP:
         resid = np.empty((k, 4))  # y - m: value 0 - mu0, gradient n - 0
         resid[:, 0] = -self._mu0
         resid[:, 1:] = self._nrm[p0:p1]
+        if planar:
+            noise, resid = noise.T, resid.T
         r2 = resid.reshape(m)
 
         a22 = self._R[n : n + m, n : n + m]
         # Written straight into the buffer; only its lower triangle is read (= the upper
         # triangle of the transposed view, which is the contiguous direction to write).
-        kernel.obs_cov(pc_new, pc_new, self._l, self._sp, out=a22.T, upper_only=True)
+        kernel.obs_cov(pc_new, pc_new, self._l, self._sp, out=a22.T, upper_only=True,
+                       a_planar=planar, b_planar=planar)
         a22[np.diag_indices(m)] += noise.reshape(m)
         if n > 0:
             a21 = self._R[n : n + m, :n]
             if 2 * m <= n:  # an incremental add: the faster left-side products
                 a12 = self._R[:n, n : n + m]  # the upper triangle is free scratch space
-                kernel.obs_cov(self._pc[:p0], pc_new, self._l, self._sp, out=a12)
+                for q0, q1, pl in self._runs:
+                    kernel.obs_cov(self._pc[q0:q1], pc_new, self._l, self._sp,
+                                   out=a12[4 * q0 : 4 * q1], a_planar=pl, b_planar=planar)
                 t = append_rows_via_upper(self._R[:n, :n], a12, a21, a22, offset=n,
                                           z1=self._z[:n])
             else:
-                kernel.obs_cov(pc_new, self._pc[:p0], self._l, self._sp, out=a21)
+                for q0, q1, pl in self._runs:
+                    kernel.obs_cov(pc_new, self._pc[q0:q1], self._l, self._sp,
+                                   out=a21[:, 4 * q0 : 4 * q1], a_planar=planar, b_planar=pl)
                 t = append_rows(self._R[:n, :n], a21, a22, offset=n, z1=self._z[:n])
             r2 = r2 - t
         else:
@@ -408,6 +474,12 @@ class GPISP:
             self._alpha[:n] += self._R[n : n + m, :n].T @ z2[:, 0]  # R21^T z2
         self._z[n : n + m] = z2[:, 0]
         self._alpha[n : n + m] = a2[:, 0]
+        # Only now that the factorisation succeeded: record the new observations' order.
+        if not planar and self._runs and not self._runs[-1][2]:
+            self._runs[-1][1] = p1
+        else:
+            self._runs.append([p0, p1, planar])
+        self._fill_query_coef(p0, p1, planar)
         self._n_points = p1
 
     # ------------------------------------------------------------------ queries
@@ -513,32 +585,103 @@ class GPISP:
         vgrad = np.zeros((M, 3))
         if N == 0:
             return Query(mean, grad, var, vgrad)
-        n = 4 * N
-        pc = self._pc[:N]
-        R = self._R[:n, :n]
-        for sl in self._chunks(M):
-            K, e = kernel.cross_cov(x[sl], pc, self._l, self._sp)
-            if with_gradient:
-                dpsi, g = kernel.mean_gradient_from(x[sl], e, self._coef, self._l)
-                mean[sl] += dpsi
-                grad[sl] = g
-            A = K.T  # (n, m) column-major view of the C-ordered (m, n) k*
-            trmm_lower(R, A, transpose=False)  # A = L^-1 k*
-            var[sl] = sp2 - np.einsum("mi,mi->m", K, K)
-            if with_gradient:
-                trmm_lower(R, A, transpose=True)  # A = L^-T L^-1 k* = G^-1 k*
-                vgrad[sl] = -2.0 * kernel.contract_dk(x[sl], pc, e, K, self._l)
+        chunks = self._chunks(M)
+        rows = chunks[0].stop - chunks[0].start
+        prows = min(rows, max(16, _PASS_BLOCK_ELEMS // (4 * N)))  # as kernel.row_blocks
+        size = 4 * N * rows + N * rows + 4 * prows * N
+        # Work space is kept between queries: a fresh 6 MB array costs ~1.5 ms of page faults
+        # per query here. Taken from a pool (list.pop is atomic), so concurrent queries on one
+        # model each get their own.
+        try:
+            flat = self._scratch.pop()
+        except IndexError:
+            flat = np.empty(0)
+        if flat.size < size:
+            flat = np.empty(size)
+        work = flat[: 4 * N * rows].reshape(rows, 4 * N)  # k*, L^-1 k*, G^-1 k*
+        E = flat[4 * N * rows : 5 * N * rows].reshape(rows, N)
+        planes = flat[5 * N * rows : size].reshape(4, prows, N) if with_gradient else None
+        for sl in chunks:
+            m = sl.stop - sl.start
+            self._query_chunk(x[sl], work[:m], E[:m], planes, mean[sl], grad[sl], var[sl],
+                              vgrad[sl])
+        self._scratch.append(flat)
         if clip:
             np.clip(var, 0.0, sp2, out=var)
         return Query(mean, grad, var, vgrad)
+
+    def _query_chunk(self, x: FloatArray, K: FloatArray, E: FloatArray,
+                     planes: FloatArray | None, mean: FloatArray, grad: FloatArray,
+                     var: FloatArray, vgrad: FloatArray) -> None:
+        """The posterior at the m points x (m, 3) (centred) into the given (m, ...) outputs.
+
+        K (m, 4N) is work space (C order, so K.T is the column-major (4N, m) block trmm
+        wants), E (m, N) too; planes (4, rows, N) too (rows: one pass block), or None for
+        the variance alone. Passes, all in R's
+        observation order: one GEMM [x, 1, -|x|^2/2l^2] @ S gives the log-kernel argument of
+        every value observation and (x_j - xs_j) / l^2 of every gradient one; exp of the first,
+        times E for the others, is k*. E (m, N) serves psi and grad psi (one more GEMM);
+        V = sp^2 - |L^-1 k*|^2; grad V contracts G^-1 k* weighted by E through small GEMMs
+        (kernel.contract_dk_moments).
+        """
+        m, N = x.shape[0], self._n_points
+        n = 4 * N
+        inv2l2 = 0.5 / (self._l * self._l)
+        S = self._S[:, :n]
+        # The elementwise passes run on row blocks small enough to stay in L2 between passes;
+        # the products below use the whole chunk (trmm loses ~5-10 % below ~300 columns).
+        blocks = kernel.row_blocks(m, n, _PASS_BLOCK_ELEMS)
+        xh = np.empty((m, 5))
+        xh[:, :3] = x
+        xh[:, 3] = 1.0
+        xh[:, 4] = -inv2l2 * np.einsum("ij,ij->i", x, x)
+        for b in blocks:
+            Kb, Eb = K[b], E[b]
+            np.matmul(xh[b], S, out=Kb)
+            for p0, p1, planar in self._runs:
+                v = self._run_views(Kb, p0, p1, planar)  # (rows, k, 4)
+                ev, er = v[:, :, 0], Eb[:, p0:p1]
+                # E goes through its own array: numpy copies an operand that shares a buffer
+                # with a different output view (K's planes), which costs ~3x here. No cap at sp^2 (unlike kernel.sq_exp): the argument's round-off, ~1e-15 at
+                # a contact, moves E, V and grad V by ~1e-15 relatively, and np.minimum here
+                # cost as much as the exp.
+                np.exp(ev, out=er)
+                ev[...] = er
+                for j in range(1, 4):
+                    np.multiply(v[:, :, j], er, out=v[:, :, j])
+        if planes is not None:
+            dpsi, g = kernel.mean_gradient_from(x, E, self._coef, self._l)
+            mean += dpsi
+            grad[...] = g
+        R = self._R[:n, :n]
+        A = K.T  # (n, m) column-major view of the C-ordered (m, n) k*
+        trmm_lower(R, A, transpose=False)  # A = L^-1 k*
+        var -= np.einsum("mi,mi->m", K, K)
+        if planes is None:
+            return
+        trmm_lower(R, A, transpose=True)  # A = L^-T L^-1 k* = G^-1 k*
+        T0 = np.empty((m, 4))
+        Tg = np.empty((3, m, kernel.CONTRACTION_COLUMNS))
+        for b in blocks:
+            Kb, Eb, Pb = K[b], E[b], planes[:, : b.stop - b.start]
+            for p0, p1, planar in self._runs:
+                v = self._run_views(Kb, p0, p1, planar)
+                for c in range(4):
+                    np.multiply(v[:, :, c], Eb[:, p0:p1], out=Pb[c, :, p0:p1])
+            kernel.contraction_moments(Pb, self._Y, T0[b], Tg[:, b])
+        g = kernel.contract_dk_from_moments(x, T0, Tg, self._l)
+        np.multiply(g, -2.0, out=vgrad)
 
     # ------------------------------------------------------------------ copy, save, load
     def copy(self) -> GPISP:
         """An independent deep copy (same capacity, so adds on the copy do not re-allocate)."""
         new = GPISP.__new__(GPISP)
         new.__dict__.update(self.__dict__)
-        for name in ("_origin", "_pts", "_pc", "_nrm", "_vn", "_gn", "_z", "_alpha", "_coef"):
+        for name in ("_origin", "_pts", "_pc", "_nrm", "_vn", "_gn", "_z", "_alpha", "_coef",
+                     "_S", "_Y"):
             setattr(new, name, getattr(self, name).copy())
+        new._runs = [list(run) for run in self._runs]
+        new._scratch = []
         new._R = self._R.copy(order="F")
         return new
 

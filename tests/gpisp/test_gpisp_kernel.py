@@ -111,3 +111,56 @@ def test_obs_cov_upper_only_fills_the_upper_block_triangle() -> None:
     iu = np.triu_indices(1200)
     np.testing.assert_array_equal(part[iu], full[iu])  # everything the factorisation reads
     assert np.isnan(part).any()  # and some of the lower triangle was skipped
+
+
+def _planar_order(n_points: int) -> np.ndarray:
+    """Indices taking an interleaved (4 per point) axis to the planar order [f..., dx..., ...]."""
+    return np.arange(4 * n_points).reshape(n_points, 4).T.ravel()
+
+
+@pytest.mark.parametrize("a_planar, b_planar", [(False, True), (True, False), (True, True)])
+def test_obs_cov_planar_layouts_permute_the_interleaved_matrix(a_planar, b_planar) -> None:
+    rng = np.random.default_rng(7)
+    a = rng.normal(scale=0.1, size=(45, 3))  # several row blocks
+    b = rng.normal(scale=0.1, size=(13, 3))
+    full = kernel.obs_cov(a, b, L, SP)
+    rows = _planar_order(45) if a_planar else np.arange(180)
+    cols = _planar_order(13) if b_planar else np.arange(52)
+    got = kernel.obs_cov(a, b, L, SP, a_planar=a_planar, b_planar=b_planar)
+    np.testing.assert_array_equal(got, full[np.ix_(rows, cols)])
+    buf = np.zeros((300, 100), order="F")  # and into a strided block of a buffer
+    kernel.obs_cov(a, b, L, SP, out=buf[5:185, 7:59], a_planar=a_planar, b_planar=b_planar)
+    np.testing.assert_array_equal(buf[5:185, 7:59], got)
+
+
+def test_obs_cov_planar_upper_only_fills_the_upper_triangle() -> None:
+    rng = np.random.default_rng(8)
+    a = rng.normal(scale=0.1, size=(70, 3))
+    full = kernel.obs_cov(a, a, L, SP, a_planar=True, b_planar=True)
+    part = np.full_like(full, np.nan)
+    kernel.obs_cov(a, a, L, SP, out=part, upper_only=True, a_planar=True, b_planar=True)
+    iu = np.triu_indices(280)
+    np.testing.assert_array_equal(part[iu], full[iu])
+    assert np.isnan(part).any()
+    with pytest.raises(ValueError, match="same layout"):
+        kernel.obs_cov(a, a, L, SP, upper_only=True, a_planar=True)
+
+
+def test_contract_dk_moments_equals_the_direct_contraction() -> None:
+    """The GEMM expansion against contract_dk and the dense derivative, with large weights
+    (G^-1 k* reaches ~1e4 when the noise is small) and points near and far from xs."""
+    rng = np.random.default_rng(9)
+    xs = rng.normal(scale=0.08, size=(17, 3))
+    x = np.vstack([rng.normal(scale=0.1, size=(60, 3)), xs + 1e-4,
+                   xs[:3] + rng.normal(scale=0.3, size=(3, 3))])
+    M = x.shape[0]
+    w = rng.normal(scale=1e4, size=(M, 68))
+    _, E = kernel.cross_cov(x, xs, L, SP)
+    P = np.stack([E * w.reshape(M, 17, 4)[:, :, c] for c in range(4)])
+    got = kernel.contract_dk_moments(x, P, kernel.contraction_coefficients(xs), L)
+    ref = kernel.contract_dk(x, xs, E, w, L)
+    dense = np.array([dkstar(xm, xs, L, SP).T @ wm for xm, wm in zip(x, w)])
+    scale = np.abs(dense).max()
+    np.testing.assert_allclose(ref, dense, rtol=0, atol=1e-12 * scale)
+    # the expansion's round-off: ~(|x|^2 / l^2) eps times the largest term, here < 1e-12
+    np.testing.assert_allclose(got, dense, rtol=0, atol=1e-12 * scale)

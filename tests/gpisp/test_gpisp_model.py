@@ -452,3 +452,52 @@ def test_empty_query_batches() -> None:
     assert gp.query_mean(np.zeros((0, 3))).shape == (0,)
     gp.add(np.zeros((0, 3)), np.zeros((0, 3)))  # adding nothing is a no-op
     assert len(gp) == 1
+
+
+@pytest.mark.parametrize("sizes", [[60], [5, 3, 40, 1, 20], [1] * 12 + [30]],
+                         ids=["one planar batch", "mixed runs", "singles then a batch"])
+def test_observation_layouts_give_the_same_posterior(sizes: list[int]) -> None:
+    """Batches of PLANAR_MIN_BATCH or more are stored planar, smaller ones interleaved: the
+    posterior must not depend on it (against the dense reference, near contacts too)."""
+    rng = np.random.default_rng(25)
+    n = sum(sizes)
+    pts, nrm = sphere_contacts(rng, n)
+    gp = GPISP(value_noise_std=1e-3, gradient_noise_std=0.05)
+    start = 0
+    for k in sizes:
+        gp.add(pts[start : start + k], nrm[start : start + k])
+        start += k
+    planar = [run[2] for run in gp._runs]
+    assert any(planar) == any(k >= gpisp.model.PLANAR_MIN_BATCH for k in sizes)
+    x = np.vstack([probe_points(rng, 40), pts[::7] + 1e-3 * rng.normal(size=(len(pts[::7]), 3))])
+    q = gp.query(x, clip_variance=False)
+    mean, grad, var, vgrad = posterior(x, pts, nrm, gp.length_scale, gp.signal_std,
+                                       gp.prior_mean, 1e-3, 0.05)
+    np.testing.assert_allclose(q.mean, mean, atol=1e-9)
+    np.testing.assert_allclose(q.variance, var, atol=1e-10)
+    np.testing.assert_allclose(q.gradient, grad, atol=1e-7 * np.abs(grad).max())
+    np.testing.assert_allclose(q.variance_gradient, vgrad, atol=1e-7 * np.abs(vgrad).max())
+    np.testing.assert_allclose(gp.query_variance(x, clip_variance=False), q.variance, atol=1e-14)
+    mg = gp.query_mean_gradient(x)
+    np.testing.assert_allclose(mg.mean, q.mean, atol=1e-12)
+    np.testing.assert_allclose(mg.gradient, q.gradient, atol=1e-9 * np.abs(grad).max())
+
+
+def test_query_reuses_its_work_space_and_copies_do_not_share_it() -> None:
+    rng = np.random.default_rng(26)
+    pts, nrm = sphere_contacts(rng, 30)
+    gp = GPISP()
+    gp.add(pts, nrm)
+    x = probe_points(rng, 50)
+    first = gp.query(x)
+    assert len(gp._scratch) == 1
+    again = gp.query(x)  # same buffer, same answer
+    np.testing.assert_array_equal(again.variance_gradient, first.variance_gradient)
+    twin = gp.copy()
+    assert twin._scratch == [] and len(gp._scratch) == 1
+    gp.add(pts[:3] + 0.01, nrm[:3])  # more contacts: the buffer grows
+    bigger = gp.query(x)
+    ref = GPISP()
+    ref.add(np.vstack([pts, pts[:3] + 0.01]), np.vstack([nrm, nrm[:3]]))
+    np.testing.assert_allclose(bigger.variance, ref.query(x).variance, atol=1e-12)
+    np.testing.assert_array_equal(twin.query(x).variance, first.variance)
