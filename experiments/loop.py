@@ -137,7 +137,9 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
         problem = grasp_problem(robot, gp, env, settings.planner, targets)
         plan = _plan(solver, problem, previous)
         biased = False
-        if previous is not None and np.max(np.abs(plan.trajectory[-1] - previous[-1])) < loop.repeat_tolerance:
+        may_bias = controller != "naive" or loop.repeat_bias_naive
+        if may_bias and previous is not None and \
+                np.max(np.abs(plan.trajectory[-1] - previous[-1])) < loop.repeat_tolerance:
             # Paper IV-C: against repeating the same grasp, a slight random bias of the approach.
             bias = np.zeros(robot.nv)
             arm = [k for k in range(robot.nv) if k not in robot.hand_dofs]

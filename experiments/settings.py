@@ -61,7 +61,10 @@ class LoopSettings:
     grasps: grasps per run. contact_tolerance: play/close resolution (m).
     point_noise_std (m) / normal_noise_std: tactile sensor noise. repeat_tolerance: a plan whose
     final configuration is within this (rad, max abs) of the previous one "repeats" and gets the
-    random approach bias of std repeat_bias (rad, arm joints) (paper IV-C).
+    random approach bias of std repeat_bias (rad, arm joints) (paper IV-C). The paper adds it
+    "for repeating explore cases", so by default the naive controller, which knows nothing of
+    uncertainty, does not get it; repeat_bias_naive = true gives it the bias too (README.md
+    reports the experiment both ways).
     stop_on_flat_variance: stop a run early when omega-hat (the belief's variance on its own
     surface) decreased by less than this fraction over the last 3 grasps; 0 disables.
     close_after_contact: beyond the paper, close the fingers after an object contact too (the
@@ -78,6 +81,7 @@ class LoopSettings:
     normal_noise_std: float = 0.0
     repeat_tolerance: float = 0.05
     repeat_bias: float = 0.15
+    repeat_bias_naive: bool = False
     stop_on_flat_variance: float = 0.0
     close_after_contact: bool = False
     max_iterations: int = 30

@@ -11,11 +11,13 @@ from taskspace.qp import QP, QPSolver, assemble
 from taskspace.solver import GaussNewton, IterationLog, PlanResult
 from taskspace.surface import SurfaceModel, SurfaceReading, SurfaceRequest, read_surface, tangential
 from taskspace.tasks import (BeliefCollision, CollisionAvoidance, FingertipVariance, JointLimits,
-                             KnotStates, Posture, SurfaceAlignment, SurfacePotential, TaskVariable)
+                             KnotStates, PositionTarget, Posture, SurfaceAlignment,
+                             SurfacePotential, TaskVariable)
 
 __all__ = [
     "TaskVariable", "KnotStates", "CollisionAvoidance", "BeliefCollision", "JointLimits", "Posture",
-    "SurfacePotential", "SurfaceAlignment", "FingertipVariance", "TrajectoryProblem", "Term",
+    "PositionTarget", "SurfacePotential", "SurfaceAlignment", "FingertipVariance",
+    "TrajectoryProblem", "Term",
     "Evaluation", "GaussNewton", "PlanResult", "IterationLog", "QP", "QPSolver", "assemble",
     "SurfaceModel", "SurfaceReading", "SurfaceRequest", "read_surface", "tangential",
     "GraspSettings", "grasp_problem",

@@ -2,8 +2,8 @@
 
 Every knot: collision avoidance against the table/obstacles, the arm and palm kept out of the
 belief, joint-limit avoidance, a mild posture term, and the transition metric. The last
-``grasp_knots`` knots, ramping up: the palm centre onto the belief surface with the palm's
-inner side toward the object, the fingertips onto the surface with their pads aligned to it,
+``grasp_knots`` knots, ramping up: the palm centre weakly toward the belief's centre ("move
+wrist towards the object") and onto the belief surface with the palm's inner side toward it, the fingertips onto the surface with their pads aligned to it,
 and (uncertainty-aware controllers only) the fingertip variance TV with the tangential Jacobian.
 """
 
@@ -19,7 +19,7 @@ from robot.proximity import ProximityModel
 from taskspace.problem import TrajectoryProblem
 from taskspace.surface import SurfaceModel
 from taskspace.tasks import (BeliefCollision, CollisionAvoidance, FingertipVariance, JointLimits,
-                             Posture, SurfaceAlignment, SurfacePotential)
+                             PositionTarget, Posture, SurfaceAlignment, SurfacePotential)
 from uagrasp.errors import ConfigError
 
 
@@ -28,10 +28,18 @@ class GraspSettings:
     """Weights and shapes of the grasp problem. Precisions rho are per unit residual^2.
 
     Distances are metres, angles radians; the potential psi ~ signed distance near contacts.
+    The grasp TVs act on the last ``grasp_knots`` knots; the two alignment TVs on the last
+    ``align_knots`` (at most n_knots), so the hand turns to face the belief before it arrives:
+    with both at 5 of 20 knots the hand came in at its home orientation, level above the
+    object, and nearly every first contact was on the object's top face (mean eps 0.82 vs 0.64
+    for align_knots = 10, naive controller, 12 samples x 12 grasps). ``reach_precision`` (per
+    m^2) weakly pulls the palm centre toward the contacts' centroid. ``finger_belief_margin``
+    (psi units, ~m; 0 disables) keeps fingertips and pads out of the belief on the approach.
     """
 
     n_knots: int = 20
     grasp_knots: int = 5
+    align_knots: int = 10
     c_w: float = 1.0
     arm_metric: float = 1.0
     hand_metric: float = 0.2
@@ -42,6 +50,8 @@ class GraspSettings:
     posture_precision: float = 1e-2
     belief_margin: float = 0.04
     belief_precision: float = 3e3
+    finger_belief_margin: float = 0.02
+    reach_precision: float = 10.0
     palm_target: float = 0.02
     palm_precision: float = 3e2
     palm_alignment_precision: float = 3e1
@@ -71,8 +81,9 @@ class GraspSettings:
                 raise ConfigError(f"planner.{key}: must be finite and >= 0, got {value!r}")
             kwargs[key] = v
         s = cls(**kwargs)
-        if s.n_knots < 2 or not 1 <= s.grasp_knots <= s.n_knots:
-            raise ConfigError("planner: need n_knots >= 2 and 1 <= grasp_knots <= n_knots")
+        if s.n_knots < 2 or not 1 <= s.grasp_knots <= s.n_knots or s.align_knots < 1:
+            raise ConfigError("planner: need n_knots >= 2, 1 <= grasp_knots <= n_knots and "
+                              "align_knots >= 1")
         return s
 
 
@@ -84,7 +95,8 @@ _BELIEF_POINTS = (((0.0, 0.0, -0.08), 0.045), ((0.0, 0.0, 0.0), 0.06), ((0.0, 0.
 def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
                   settings: GraspSettings | None = None,
                   variance_target: Sequence[float] | None = None,
-                  start: np.ndarray | None = None, tangential: bool = True) -> TrajectoryProblem:
+                  start: np.ndarray | None = None, tangential: bool = True,
+                  reach_target: Sequence[float] | None = None) -> TrajectoryProblem:
     """The paper's grasp trajectory problem on a belief.
 
     Args:
@@ -96,6 +108,8 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
             fingertip: belief.max_variance to explore, 0 to exploit (paper IV-C).
         start: first configuration (default robot.home).
         tangential: the variance TV's Jacobian variant (paper IV-B-2) or the plain eq. 2.
+        reach_target: the world point (3,) the palm centre is weakly pulled toward; default the
+            centroid of the belief's contacts when it has ``observations`` (a GPISP), else none.
     """
     s = settings or GraspSettings()
     hand = robot.hand
@@ -114,14 +128,36 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
                              offsets=tuple(p for p, _ in _BELIEF_POINTS),
                              margins=tuple(m for _, m in _BELIEF_POINTS)))
     knots, ramp = prob.ramp(s.grasp_knots, s.ramp_power)
+    approach = [k for k in range(1, s.n_knots + 1) if k not in knots]
+    if approach and s.finger_belief_margin > 0:
+        # On the way in, the fingers stay out of the belief too: cutting through the known
+        # part of the object would only touch it again where it is already known, so the
+        # first contact of a grasp lands at the frontier of the known surface instead.
+        fingers = (*hand.fingertips, *hand.proximal_pads)
+        prob.add(BeliefCollision("finger_belief_collision", precision=s.belief_precision,
+                                 point_frames=fingers, offsets=tuple((0.0, 0.0, 0.0) for _ in fingers),
+                                 margins=tuple(s.finger_belief_margin for _ in fingers)),
+                 approach)
+    if reach_target is None and getattr(belief, "observations", None) is not None:
+        pts = np.asarray(belief.observations.points)
+        reach_target = pts.mean(axis=0) if len(pts) else None
+    if reach_target is not None and s.reach_precision > 0:
+        # psi is flat (the prior mean) away from the contacts: without a pull that never
+        # vanishes, a plan that strays there (e.g. the variance TV seeking V_max) stays there.
+        prob.add(PositionTarget("reach", target=tuple(float(v) for v in reach_target),
+                                precision=s.reach_precision, points=(hand.palm_center,)),
+                 knots, ramp)
     prob.add(SurfacePotential("palm", target=s.palm_target, precision=s.palm_precision,
                               points=(hand.palm_center,)), knots, ramp)
+    # The hand may turn toward the object earlier than it closes in on it, so that it arrives
+    # already facing the surface instead of sweeping in at the home orientation.
+    a_knots, a_ramp = prob.ramp(s.align_knots, s.ramp_power)
     prob.add(SurfaceAlignment("palm_alignment", precision=s.palm_alignment_precision,
-                              points=(hand.palm_center,)), knots, ramp)
+                              points=(hand.palm_center,)), a_knots, a_ramp)
     prob.add(SurfacePotential("fingertips", precision=s.tips_precision, points=hand.fingertips),
              knots, ramp)
     prob.add(SurfaceAlignment("finger_alignment", precision=s.tips_alignment_precision,
-                              points=hand.fingertips), knots, ramp)
+                              points=hand.fingertips), a_knots, a_ramp)
     if variance_target is not None:
         prob.add(FingertipVariance("variance", target=tuple(float(v) for v in variance_target),
                                    precision=s.variance_precision / max(belief.max_variance, 1e-12) ** 2,

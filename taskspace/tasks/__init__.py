@@ -3,8 +3,9 @@
 from taskspace.tasks.base import KnotStates, TaskVariable
 from taskspace.tasks.collision import BeliefCollision, CollisionAvoidance
 from taskspace.tasks.limits import JointLimits, Posture
+from taskspace.tasks.position import PositionTarget
 from taskspace.tasks.surface_tasks import SurfaceAlignment, SurfacePotential
 from taskspace.tasks.variance import FingertipVariance
 
 __all__ = ["TaskVariable", "KnotStates", "CollisionAvoidance", "BeliefCollision", "JointLimits",
-           "Posture", "SurfacePotential", "SurfaceAlignment", "FingertipVariance"]
+           "Posture", "PositionTarget", "SurfacePotential", "SurfaceAlignment", "FingertipVariance"]

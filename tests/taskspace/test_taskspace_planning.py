@@ -4,7 +4,7 @@ surface, explores toward variance, and produces plans the robot can play."""
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -125,10 +125,12 @@ def grasp_plans(robot, make_analytic_sphere):
     beliefs = {"large": one_sided_belief(*SPHERES["large"]),
                "small": make_analytic_sphere(center, radius, anchor=center + radius * side, scale=0.04)}
     vmax = [1.0] * 3
-    spec = {"naive": ("large", None, GraspSettings(n_knots=10)),
-            "explore": ("large", vmax, GraspSettings(n_knots=10)),
-            "explore_small": ("small", vmax, GraspSettings(n_knots=10)),
-            "explore_small_no_table": ("small", vmax, GraspSettings(n_knots=10, table_precision=0.0))}
+    # Ten knots (half the default) with the alignment over their last half, as by default.
+    ten = GraspSettings(n_knots=10, align_knots=5)
+    spec = {"naive": ("large", None, ten),
+            "explore": ("large", vmax, ten),
+            "explore_small": ("small", vmax, ten),
+            "explore_small_no_table": ("small", vmax, replace(ten, table_precision=0.0))}
     plans = {}
     for name, (sphere, target, settings) in spec.items():
         belief = beliefs[sphere]
@@ -178,3 +180,44 @@ def test_without_the_table_term_the_plan_hits_the_table(grasp_plans):
     prox, plans = grasp_plans
     res = plans["explore_small_no_table"][3]
     assert min(prox.distances(q).min() for q in res.trajectory) < 0
+
+
+# --- the approach terms of the grasp problem --------------------------------------------------
+
+def test_grasp_problem_reach_and_approach_terms(robot, grasp_plans):
+    """The reach term pulls the palm toward the contacts' centroid at the grasp knots; the
+    fingers' belief-collision term acts on the approach knots only; both can be switched off."""
+    prox, plans = grasp_plans
+    _, gp, prob, res = plans["explore"]
+    terms = {t.tv.name: t for t in prob.terms}
+    s = GraspSettings(n_knots=10, align_knots=5)
+    grasp = set(range(prob.T - s.grasp_knots + 1, prob.T + 1))
+    assert set(terms["reach"].knots.tolist()) == grasp
+    np.testing.assert_allclose(terms["reach"].tv.target, gp.observations.points.mean(axis=0))
+    assert set(terms["finger_belief_collision"].knots.tolist()) == set(range(1, prob.T + 1)) - grasp
+    assert len(terms["palm_alignment"].knots) == min(s.align_knots, prob.T)
+    off = grasp_problem(robot, gp, prox, replace(s, reach_precision=0.0, finger_belief_margin=0.0))
+    names = {t.tv.name for t in off.terms}
+    assert "reach" not in names and "finger_belief_collision" not in names
+
+
+def test_fingers_stay_out_of_the_belief_on_the_approach(robot, kinematics, grasp_plans):
+    """Where the finger term acts, psi at the fingertips and pads stays near or above its
+    margin; without the term the same plan puts fingers deeper into the belief."""
+    prox, plans = grasp_plans
+    _, gp, prob, res = plans["naive"]
+    term = next(t for t in prob.terms if t.tv.name == "finger_belief_collision")
+    frames = list(term.tv.point_frames)
+
+    def worst(X):
+        psi = [gp.query_mean(np.stack([kinematics.state(X[k]).positions[
+            kinematics.state(X[k]).index(f)] for f in frames])) for k in term.knots]
+        return float(np.min(psi))
+
+    with_term = worst(res.trajectory)
+    margin = term.tv.margins[0]
+    assert with_term > margin - 0.01, with_term
+    free = grasp_problem(robot, gp, prox,
+                         GraspSettings(n_knots=10, align_knots=5, finger_belief_margin=0.0))
+    without = worst(GaussNewton().solve(free).trajectory)
+    assert with_term >= without - 1e-9, (with_term, without)

@@ -1,0 +1,29 @@
+"""A Euclidean position task variable: frame origins toward fixed world points."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from taskspace.surface import SurfaceReading
+from taskspace.tasks.base import FramePointsTaskVariable, KnotStates
+from uagrasp.types import FloatArray
+
+
+@dataclass(frozen=True, repr=False)
+class PositionTarget(FramePointsTaskVariable):
+    """phi = the frame origins stacked, (x_1, y_1, z_1, x_2, ...) in world metres; dim = 3 m.
+
+    ``target`` is the world points, 3 m numbers in the same order. With the palm centre and
+    the belief's centre this is the paper's "move wrist towards the object" (IV-D-3): unlike
+    psi, which flattens to the prior mean a few length scales from the contacts, its pull
+    never vanishes, so a plan cannot drift off into the belief's empty prior. J = J_lin.
+    """
+
+    def dim(self, nv: int) -> int:
+        return 3 * len(self.points)
+
+    def value(self, knots: KnotStates, reading: SurfaceReading | None
+              ) -> tuple[FloatArray, FloatArray]:
+        K = len(knots)
+        return (self.positions(knots).reshape(K, -1),
+                self.linear_jacobians(knots).reshape(K, -1, knots.nv))
