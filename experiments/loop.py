@@ -135,7 +135,7 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
         t0 = time.perf_counter()
         targets = variance_targets(controller, gp.max_variance, len(robot.hand.fingertips))
         problem = grasp_problem(robot, gp, env, settings.planner, targets)
-        plan = _plan(solver, problem, previous)
+        plan = _plan(solver, problem, previous if loop.warm_start else None)
         biased = False
         may_bias = controller != "naive" or loop.repeat_bias_naive
         if may_bias and previous is not None and \

@@ -69,6 +69,7 @@ class LoopSettings:
     surface) decreased by less than this fraction over the last 3 grasps; 0 disables.
     close_after_contact: beyond the paper, close the fingers after an object contact too (the
     paper closes only when the approach touched nothing), for more contacts per grasp.
+    warm_start: start each plan from the previous grasp's trajectory (else from home).
     max_iterations: Gauss-Newton iterations per plan. backend: the QP backend; ProxSuite's
     sparse solver by default, because its dense solver's results differ in the last bits from
     one process to the next, which over 20 grasps changes runs: same seed, same numbers needs
@@ -84,6 +85,7 @@ class LoopSettings:
     repeat_bias_naive: bool = False
     stop_on_flat_variance: float = 0.0
     close_after_contact: bool = False
+    warm_start: bool = True
     max_iterations: int = 30
     backend: str = "proxsuite-sparse"
 

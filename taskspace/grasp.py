@@ -35,6 +35,8 @@ class GraspSettings:
     for align_knots = 10, naive controller, 12 samples x 12 grasps). ``reach_precision`` (per
     m^2) weakly pulls the palm centre toward the contacts' centroid. ``finger_belief_margin``
     (psi units, ~m; 0 disables) keeps fingertips and pads out of the belief on the approach.
+    ``variance_knots``: the last knots the variance TV acts on (at most n_knots; 10 or 20
+    instead of 5 made the explore controller no better, 30 samples x 20 grasps).
     """
 
     n_knots: int = 20
@@ -58,6 +60,7 @@ class GraspSettings:
     tips_precision: float = 1e3
     tips_alignment_precision: float = 1e1
     variance_precision: float = 1e2
+    variance_knots: int = 5
     ramp_power: float = 2.0
 
     @classmethod
@@ -159,7 +162,8 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
     prob.add(SurfaceAlignment("finger_alignment", precision=s.tips_alignment_precision,
                               points=hand.fingertips), a_knots, a_ramp)
     if variance_target is not None:
+        v_knots, v_ramp = prob.ramp(s.variance_knots, s.ramp_power)
         prob.add(FingertipVariance("variance", target=tuple(float(v) for v in variance_target),
                                    precision=s.variance_precision / max(belief.max_variance, 1e-12) ** 2,
-                                   points=hand.fingertips, tangential=tangential), knots, ramp)
+                                   points=hand.fingertips, tangential=tangential), v_knots, v_ramp)
     return prob

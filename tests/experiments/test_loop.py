@@ -1,0 +1,66 @@
+"""The grasp loop's policies: who gets the repeat bias, and where plans start."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import experiments.loop as loop_mod
+from experiments.loop import run_episode
+from experiments.scenes import sample_scene
+from experiments.settings import load_settings
+from robot.model import Robot
+
+GRASPS = 5
+
+
+@pytest.fixture(scope="module")
+def robot() -> Robot:
+    return Robot()
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return sample_scene(load_settings().scene, 0, seed=0)
+
+
+def _episode(scene, robot, controller, *overrides):
+    settings = load_settings(None, [f"loop.grasps={GRASPS}", *overrides])
+    return run_episode(settings, scene, controller, seed=0, robot=robot)
+
+
+def test_the_naive_controller_gets_the_repeat_bias_only_when_asked(scene, robot):
+    """Paper IV-C adds the bias "for repeating explore cases": by default naive repeats."""
+    plain = _episode(scene, robot, "naive")
+    assert not any(r.biased for r in plain.records)
+    biased = _episode(scene, robot, "naive", "loop.repeat_bias_naive=true")
+    assert any(r.biased for r in biased.records)
+    # Up to the first biased grasp both runs are the same run.
+    first = next(i for i, r in enumerate(biased.records) if r.biased)
+    for a, b in zip(plain.records[:first], biased.records[:first]):
+        assert a.eps == b.eps and a.omega == b.omega
+
+
+@pytest.mark.parametrize("warm", [True, False])
+def test_plans_start_from_the_previous_trajectory_or_from_home(scene, robot, monkeypatch, warm):
+    starts = []
+    original = loop_mod._plan
+
+    def spy(solver, problem, initial):
+        starts.append(None if initial is None else np.array(initial))
+        return original(solver, problem, initial)
+
+    monkeypatch.setattr(loop_mod, "_plan", spy)
+    ep = _episode(scene, robot, "explore", f"loop.warm_start={str(warm).lower()}")
+    # One plan per grasp, plus a replan from a biased start when a plan repeated.
+    assert len(starts) == GRASPS + sum(r.biased for r in ep.records)
+    assert starts[0] is None
+    first_plans = []
+    i = 0
+    for r in ep.records:
+        first_plans.append(starts[i])
+        i += 2 if r.biased else 1
+    if warm:
+        assert all(s is not None for s in first_plans[1:])
+    else:
+        assert all(s is None for s in first_plans)
