@@ -1,8 +1,11 @@
-"""Speed of the GPISP: fit, incremental add, queries and shape metrics.
+"""Speed of the GPISP: fit, incremental add, queries and shape metrics, and what this core can do.
 
 Writes benchmarks/out/bench_gpisp.json and prints it. One BLAS thread (the machine's cores are
 shared); every figure is the median over repeats, in milliseconds. Run from the repository root:
     .venv/bin/python benchmarks/bench_gpisp.py [--quick] [--clock cpu]
+
+"floors" (measured in the same run) are the bare BLAS/LAPACK calls an exact dense method cannot
+avoid, at the benchmark's shapes, and the peak DGEMM rate: compare each target with them.
 """
 
 from __future__ import annotations
@@ -62,7 +65,14 @@ def bench_contacts(N: int, pts_all, nrm_all, queries, rep: int, rep_slow: int) -
         return gp
 
     base = fit(None)
-    base.query(queries[:10])  # warm-up
+    # A fit of >= 48 contacts stops its inversion two products short (split form); the
+    # first variance query finishes them, once: timed here, then the queries run on the
+    # plain factor like those of a model built by adds.
+    split = base._split is not None
+    t0 = _clock()
+    base.query(queries[:10])  # warm-up (and the merge)
+    first_query_10 = 1e3 * (_clock() - t0)
+    base.query(queries[:10])
     return {
         "fit": median_ms(fit, rep_slow),
         # each repeat adds 10 contacts to a fresh copy of the N-contact model
@@ -73,7 +83,73 @@ def bench_contacts(N: int, pts_all, nrm_all, queries, rep: int, rep_slow: int) -
         "mean_1000": median_ms(lambda _: base.query_mean(queries), rep),
         "variance_1000": median_ms(lambda _: base.query_variance(queries), rep_slow),
         "full_query_1000": median_ms(lambda _: base.query(queries), rep_slow),
+        # the one-time merge of a fit's split form, inside the first (10-point) query
+        "first_query_10_after_fit": first_query_10,
+        "fit_is_split": float(split),
     }
+
+
+def _spd(n: int, rng: np.random.Generator) -> np.ndarray:
+    x = rng.standard_normal((n, n))
+    return np.asfortranarray(x @ x.T / n + np.eye(n))
+
+
+def floors(rep: int, rep_slow: int) -> dict[str, float]:
+    """Bare products at the benchmark's shapes (ms) and the peak DGEMM rate (GFLOP/s).
+
+    - trmm_pair_N{N}: the two triangular products of a full query, L^-1 k* then L^-T (.), of a
+      4N x 4N lower triangle with 1000 right-hand sides (2 (4N)^2 1000 flops).
+    - trmm_one_N{N}: one of them (what a variance-only query needs).
+    - add_products_N200: the two products of an add of 10 contacts, 800 x 800 by 40 columns.
+    - chol_inv_800 / potrf_trtri_800 / potrf_800: L^-1 of an 800 x 800 SPD matrix by
+      _blas.chol_inv_lower (the model's recursion), by LAPACK potrf + trtri, and the Cholesky
+      alone; chol_inv_split_800 the split form a fit stops at (_blas.chol_inv_lower_split).
+    - *_at_peak: the same flop counts at the peak DGEMM rate (the arithmetic floor).
+    """
+    from scipy.linalg import lapack
+
+    rng = np.random.default_rng(1)
+    out: dict[str, float] = {}
+    a, b = rng.random((1000, 1000)), rng.random((1000, 1000))
+    t = median_ms(lambda _: a @ b, rep)
+    peak = 2e9 / (t * 1e-3) / 1e9  # GFLOP/s of a 1000^3 DGEMM
+    out["peak_dgemm_gflops"] = peak
+
+    def at_peak(flops: float) -> float:
+        return flops / (peak * 1e9) * 1e3
+
+    for N in (200, 500):
+        n = 4 * N
+        buf = np.zeros((n + 256, n + 256), order="F")  # like the model's buffer (lda > n)
+        buf[:n, :n] = np.tril(rng.random((n, n))) + n * np.eye(n)
+        R = buf[:n, :n]
+        B = np.asfortranarray(rng.random((n, 1000)))
+        out[f"trmm_pair_N{N}"] = median_ms(
+            lambda _: (_blas.trmm_lower(R, B, False), _blas.trmm_lower(R, B, True)), rep_slow)
+        out[f"trmm_one_N{N}"] = median_ms(lambda _: _blas.trmm_lower(R, B, False), rep_slow)
+        out[f"trmm_pair_N{N}_at_peak"] = at_peak(2.0 * n * n * 1000)
+        if N == 200:
+            C = buf[:n, n : n + 40]
+            C[...] = rng.random((n, 40))
+            out["add_products_N200"] = median_ms(
+                lambda _: (_blas.trmm_lower(R, C, False), _blas.trmm_lower(R, C, True)), rep)
+            out["add_products_N200_at_peak"] = at_peak(2.0 * n * n * 40)
+    G = _spd(800, rng)
+    work = np.zeros((1056, 1056), order="F")
+
+    def fresh(_=None):
+        work[:800, :800] = G
+
+    out["chol_inv_800"] = median_ms(lambda _: _blas.chol_inv_lower(work[:800, :800]), rep,
+                                    setup=fresh)
+    out["chol_inv_split_800"] = median_ms(
+        lambda _: _blas.chol_inv_lower_split(work[:800, :800], 400), rep, setup=fresh)
+    out["potrf_trtri_800"] = median_ms(
+        lambda _: lapack.dtrtri(lapack.dpotrf(G, lower=1, clean=0)[0], lower=1), rep)
+    out["potrf_800"] = median_ms(lambda _: lapack.dpotrf(G, lower=1, clean=0), rep)
+    out["chol_inv_800_at_peak"] = at_peak(2.0 * 800**3 / 3.0)
+    out["chol_inv_split_800_at_peak"] = at_peak(2.0 * 800**3 / 3.0 - 800**3 / 4.0)
+    return out
 
 
 def main() -> None:
@@ -96,6 +172,8 @@ def main() -> None:
     pts_all, nrm_all = sample_surface(truth, 600, rng)
     queries = rng.uniform(truth.bounds[0] - 0.05, truth.bounds[1] + 0.05, size=(1000, 3))
 
+    floor = {k: round(v, 3) for k, v in floors(rep, rep_slow).items()}
+    print(f"floors: {floor}", file=sys.stderr, flush=True)
     results: dict[str, dict[str, float]] = {}
     for N in (50, 200, 500):
         row = bench_contacts(N, pts_all, nrm_all, queries, rep, rep_slow)
@@ -138,6 +216,7 @@ def main() -> None:
         },
         "repeats": {"fast": rep, "slow": rep_slow},
         "gpisp": results,
+        "floors": floor,
         "metrics_N200": metrics,
         "targets_ms": TARGETS_MS,
         "targets_met": checks,

@@ -14,7 +14,9 @@ and V near contacts is ~1e-8..1e-6, so an explicit G^-1 is never formed. We keep
 Cholesky factor of G) explicitly: it is as accurate as triangular solves and turns every
 query into two triangular matrix products (BLAS-3 trmm), about twice as fast as two triangular
 solves here. R lives in the leading block of a preallocated Fortran buffer that grows
-geometrically, so adding contacts appends rows without re-allocating or copying R.
+geometrically, so adding contacts appends rows without re-allocating or copying R. A fit keeps
+R in a split form that skips two of its top-level products (_blas.chol_inv_lower_split); the
+first variance query completes it. Large batches are stored planar (see _append_block).
 """
 
 from __future__ import annotations
