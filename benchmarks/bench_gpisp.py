@@ -125,14 +125,17 @@ def floors(rep: int, rep_slow: int) -> dict[str, float]:
         R = buf[:n, :n]
         B = np.asfortranarray(rng.random((n, 1000)))
         out[f"trmm_pair_N{N}"] = median_ms(
-            lambda _: (_blas.trmm_lower(R, B, False), _blas.trmm_lower(R, B, True)), rep_slow)
-        out[f"trmm_one_N{N}"] = median_ms(lambda _: _blas.trmm_lower(R, B, False), rep_slow)
+            lambda _, R=R, B=B: (_blas.trmm_lower(R, B, False), _blas.trmm_lower(R, B, True)),
+            rep_slow)
+        out[f"trmm_one_N{N}"] = median_ms(lambda _, R=R, B=B: _blas.trmm_lower(R, B, False),
+                                          rep_slow)
         out[f"trmm_pair_N{N}_at_peak"] = at_peak(2.0 * n * n * 1000)
         if N == 200:
             C = buf[:n, n : n + 40]
             C[...] = rng.random((n, 40))
             out["add_products_N200"] = median_ms(
-                lambda _: (_blas.trmm_lower(R, C, False), _blas.trmm_lower(R, C, True)), rep)
+                lambda _, R=R, C=C: (_blas.trmm_lower(R, C, False), _blas.trmm_lower(R, C, True)),
+                rep)
             out["add_products_N200_at_peak"] = at_peak(2.0 * n * n * 40)
     G = _spd(800, rng)
     work = np.zeros((1056, 1056), order="F")
