@@ -65,14 +65,7 @@ def bench_contacts(N: int, pts_all, nrm_all, queries, rep: int, rep_slow: int) -
         return gp
 
     base = fit(None)
-    # A fit of >= 48 contacts stops its inversion two products short (split form); the
-    # first variance query finishes them, once: timed here, then the queries run on the
-    # plain factor like those of a model built by adds.
-    split = base._split is not None
-    t0 = _clock()
-    base.query(queries[:10])  # warm-up (and the merge)
-    first_query_10 = 1e3 * (_clock() - t0)
-    base.query(queries[:10])
+    base.query(queries[:10])  # warm-up
     return {
         "fit": median_ms(fit, rep_slow),
         # each repeat adds 10 contacts to a fresh copy of the N-contact model
@@ -83,9 +76,6 @@ def bench_contacts(N: int, pts_all, nrm_all, queries, rep: int, rep_slow: int) -
         "mean_1000": median_ms(lambda _: base.query_mean(queries), rep),
         "variance_1000": median_ms(lambda _: base.query_variance(queries), rep_slow),
         "full_query_1000": median_ms(lambda _: base.query(queries), rep_slow),
-        # the one-time merge of a fit's split form, inside the first (10-point) query
-        "first_query_10_after_fit": first_query_10,
-        "fit_is_split": float(split),
     }
 
 
@@ -103,7 +93,7 @@ def floors(rep: int, rep_slow: int) -> dict[str, float]:
     - add_products_N200: the two products of an add of 10 contacts, 800 x 800 by 40 columns.
     - chol_inv_800 / potrf_trtri_800 / potrf_800: L^-1 of an 800 x 800 SPD matrix by
       _blas.chol_inv_lower (the model's recursion), by LAPACK potrf + trtri, and the Cholesky
-      alone; chol_inv_split_800 the split form a fit stops at (_blas.chol_inv_lower_split).
+      alone.
     - *_at_peak: the same flop counts at the peak DGEMM rate (the arithmetic floor).
     """
     from scipy.linalg import lapack
@@ -145,13 +135,10 @@ def floors(rep: int, rep_slow: int) -> dict[str, float]:
 
     out["chol_inv_800"] = median_ms(lambda _: _blas.chol_inv_lower(work[:800, :800]), rep,
                                     setup=fresh)
-    out["chol_inv_split_800"] = median_ms(
-        lambda _: _blas.chol_inv_lower_split(work[:800, :800], 400), rep, setup=fresh)
     out["potrf_trtri_800"] = median_ms(
         lambda _: lapack.dtrtri(lapack.dpotrf(G, lower=1, clean=0)[0], lower=1), rep)
     out["potrf_800"] = median_ms(lambda _: lapack.dpotrf(G, lower=1, clean=0), rep)
     out["chol_inv_800_at_peak"] = at_peak(2.0 * 800**3 / 3.0)
-    out["chol_inv_split_800_at_peak"] = at_peak(2.0 * 800**3 / 3.0 - 800**3 / 4.0)
     return out
 
 

@@ -32,7 +32,6 @@ _vp = ctypes.c_void_p
 
 _SIGNATURES = {  # Fortran argument lists (all by reference)
     "dtrmm": [_ch, _ch, _ch, _ch, _ip, _ip, _dp, _vp, _ip, _vp, _ip],
-    "dgemm": [_ch, _ch, _ip, _ip, _ip, _dp, _vp, _ip, _vp, _ip, _dp, _vp, _ip],
     "dsyrk": [_ch, _ch, _ip, _ip, _dp, _vp, _ip, _dp, _vp, _ip],
     "dpotrf": [_ch, _ip, _vp, _ip, _ip],
     "dtrtri": [_ch, _ch, _ip, _vp, _ip, _ip],
@@ -124,32 +123,6 @@ def trmm_lower(
     )
 
 
-def gemm_acc(c: FloatArray, a: FloatArray, b: FloatArray, alpha: float,
-             trans_a: bool = False) -> None:
-    """In place, c <- c + alpha op(a) @ b (op(a) = a^T when ``trans_a``), column-major blocks.
-
-    c is (m, k), op(a) (m, l), b (l, k); no temporary (numpy's ``c += a @ b`` makes one of
-    c's size, and copies strided blocks of the buffer).
-    """
-    m, l = a.shape[::-1] if trans_a else a.shape
-    if c.shape != (m, b.shape[1]) or b.shape[0] != l:
-        raise ValueError(f"gemm: shapes {c.shape}, {a.shape} and {b.shape} do not match")
-    k = b.shape[1]
-    if m == 0 or k == 0 or l == 0:
-        return
-    ldc, lda, ldb = _ld(c), _ld(a), _ld(b)
-    if _use_fast:
-        al, one = ctypes.c_double(alpha), ctypes.c_double(1.0)
-        _fn["dgemm"](
-            b"T" if trans_a else b"N", b"N", ctypes.byref(_i(m)), ctypes.byref(_i(k)),
-            ctypes.byref(_i(l)), ctypes.byref(al), a.ctypes.data, ctypes.byref(_i(lda)),
-            b.ctypes.data, ctypes.byref(_i(ldb)), ctypes.byref(one), c.ctypes.data,
-            ctypes.byref(_i(ldc)),
-        )
-        return
-    c += alpha * ((a.T if trans_a else a) @ b)
-
-
 def syrk_lower_sub(c: FloatArray, a: FloatArray, trans: bool = False) -> None:
     """In place, lower(c) <- lower(c) - a a^T (or - a^T a when ``trans``), column-major blocks.
 
@@ -230,71 +203,6 @@ def chol_inv_lower(a: FloatArray, offset: int = 0) -> None:
     append_rows(a11, a21, a22, offset + h)
 
 
-def chol_inv_lower_split(a: FloatArray, h: int, offset: int = 0) -> None:
-    """:func:`chol_inv_lower` stopped one step short: the inverse factor in split form.
-
-    On exit the lower triangle of ``a`` (n x n, h < n) holds R00 = L00^-1 (rows < h), the
-    Cholesky block L10 (rows >= h, columns < h) and R11 = L11^-1: the full inverse factor is
-    [[R00, 0], [-R11 L10 R00, R11]], applied by :func:`apply_inverse_factor`. Skipping
-    R10 = -R11 L10 R00 saves two of the four products of the top level, n^3 / 4 of the
-    2 n^3 / 3 flops at h = n / 2, and applying L10 instead of R10 costs the same.
-    """
-    n = a.shape[0]
-    if a.shape != (n, n) or not 0 < h < n:
-        raise ValueError(f"chol_inv_split: bad block {a.shape} or split {h}")
-    a11, a21, a22 = a[:h, :h], a[h:, :h], a[h:, h:]
-    chol_inv_lower(a11, offset)
-    trmm_lower(a11, a21, transpose=True, right=True)  # L10 = G10 R00^T
-    syrk_lower_sub(a22, a21)  # S = G11 - L10 L10^T
-    chol_inv_lower(a22, offset + h)
-
-
-def merge_split(r: FloatArray, split: tuple[int, int]) -> None:
-    """Finish :func:`chol_inv_lower_split` in place: r[h:nf, :h] <- R10 = -R11 L10 R00.
-
-    Afterwards ``r`` holds plain rows of R (split None); rows >= nf are not touched.
-    """
-    h, nf = split
-    l10 = r[h:nf, :h]
-    trmm_lower(r[:h, :h], l10, transpose=False, right=True)  # L10 R00
-    trmm_lower(r[h:nf, h:nf], l10, transpose=False)  # R11 L10 R00
-    np.negative(l10, out=l10)
-
-
-def apply_inverse_factor(r: FloatArray, b: FloatArray, split: tuple[int, int] | None,
-                         transpose: bool) -> None:
-    """In place, b <- R b (or R^T b) for the inverse Cholesky factor R stored in ``r``.
-
-    ``split`` None: ``r`` is R itself (lower triangle; one trmm). ``split`` (h, nf): rows
-    < nf are in the form of :func:`chol_inv_lower_split` with split h, rows >= nf are plain
-    rows of R (appended later). With R20 = r[nf:, :nf], R22 = r[nf:, nf:]:
-    R b: b2 <- R22 b2 + R20 b_<nf (original b), then b0 <- R00 b0, b1 <- R11 (b1 - L10 b0);
-    R^T b: b1 <- R11^T b1, b0 <- R00^T (b0 - L10^T b1), b_<nf += R20^T b2, b2 <- R22^T b2.
-    Same flops as one trmm of the full R, all in place. b (n, k) column-major.
-    """
-    if split is None:
-        trmm_lower(r, b, transpose=transpose)
-        return
-    h, nf = split
-    n = r.shape[0]
-    r00, l10, r11 = r[:h, :h], r[h:nf, :h], r[h:nf, h:nf]
-    b0, b1 = b[:h], b[h:nf]
-    if not transpose:
-        if n > nf:
-            trmm_lower(r[nf:, nf:], b[nf:], transpose=False)
-            gemm_acc(b[nf:], r[nf:, :nf], b[:nf], 1.0)
-        trmm_lower(r00, b0, transpose=False)
-        gemm_acc(b1, l10, b0, -1.0)
-        trmm_lower(r11, b1, transpose=False)
-        return
-    trmm_lower(r11, b1, transpose=True)
-    gemm_acc(b0, l10, b1, -1.0, trans_a=True)
-    trmm_lower(r00, b0, transpose=True)
-    if n > nf:
-        gemm_acc(b[:nf], r[nf:, :nf], b[nf:], 1.0, trans_a=True)
-        trmm_lower(r[nf:, nf:], b[nf:], transpose=True)
-
-
 def append_rows(
     r11: FloatArray, a21: FloatArray, a22: FloatArray, offset: int = 0,
     z1: FloatArray | None = None,
@@ -317,7 +225,7 @@ def append_rows(
 
 def append_rows_via_upper(
     r11: FloatArray, a12: FloatArray, a21: FloatArray, a22: FloatArray, offset: int = 0,
-    z1: FloatArray | None = None, split: tuple[int, int] | None = None,
+    z1: FloatArray | None = None,
 ) -> FloatArray | None:
     """:func:`append_rows` for a few new rows (m << n), working on the transposed block.
 
@@ -325,14 +233,12 @@ def append_rows_via_upper(
     a22 holds G22. On exit a21 (m, n) holds R21 and lower(a22) holds R22; a12 is scratch.
     Left-side triangular products on the tall (n, m) block run 1.2-1.7x faster here than the
     right-side ones on the wide (m, n) block, which is what an incremental add costs.
-    ``split``: R11 is stored in the form of :func:`apply_inverse_factor`; the new rows are
-    plain rows of R either way.
     """
-    apply_inverse_factor(r11, a12, split, transpose=False)  # L21^T = R11 G12
+    trmm_lower(r11, a12, transpose=False)  # L21^T = R11 G12
     t = None if z1 is None else a12.T @ z1
     syrk_lower_sub(a22, a12, trans=True)  # S = G22 - L21 L21^T
     chol_inv_lower(a22, offset)
-    apply_inverse_factor(r11, a12, split, transpose=True)  # (L21 R11)^T
+    trmm_lower(r11, a12, transpose=True)  # (L21 R11)^T
     trmm_lower(a22, a12, transpose=True, right=True)  # (R22 L21 R11)^T
     np.negative(a12.T, out=a21)
     return t

@@ -14,31 +14,20 @@ and V near contacts is ~1e-8..1e-6, so an explicit G^-1 is never formed. We keep
 Cholesky factor of G) explicitly: it is as accurate as triangular solves and turns every
 query into two triangular matrix products (BLAS-3 trmm), about twice as fast as two triangular
 solves here. R lives in the leading block of a preallocated Fortran buffer that grows
-geometrically, so adding contacts appends rows without re-allocating or copying R. A fit keeps
-R in a split form that skips two of its top-level products (_blas.chol_inv_lower_split); the
-first variance query completes it. Large batches are stored planar (see _append_block).
+geometrically, so adding contacts appends rows without re-allocating or copying R. Large batches are stored planar (see _append_block).
 """
 
 from __future__ import annotations
 
 import math
 import os
-import threading
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from gpisp import kernel
-from gpisp._blas import (
-    append_rows,
-    append_rows_via_upper,
-    apply_inverse_factor,
-    chol_inv_lower,
-    chol_inv_lower_split,
-    merge_split,
-    trmm_lower,
-)
+from gpisp._blas import append_rows, append_rows_via_upper, chol_inv_lower, trmm_lower
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
@@ -64,9 +53,6 @@ _QUERY_CHUNK_BYTES = 1 << 25
 
 _PASS_BLOCK_ELEMS = 1 << 16
 """Elements of one row block of the query's elementwise passes (512 KB: stays in L2)."""
-
-SPLIT_MIN_OBS = 192
-"""A first batch of at least this many observations (48 contacts) is factored in split form."""
 
 PLANAR_MIN_BATCH = 16
 """Batches of at least this many contacts are stored planar (see GPISP._append_block)."""
@@ -237,9 +223,6 @@ class GPISP:
         self._S = np.zeros((5, 0))
         self._Y = np.empty((0, kernel.CONTRACTION_COLUMNS))  # contraction_coefficients(pc)
         self._scratch: list[FloatArray] = []  # query work space, reused (see _query)
-        # None, or (h, nf): rows < nf of R are in _blas.chol_inv_lower_split's form.
-        self._split: tuple[int, int] | None = None
-        self._lock = threading.Lock()  # guards the one-time merge of the split (_query)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -465,43 +448,33 @@ class GPISP:
         kernel.obs_cov(pc_new, pc_new, self._l, self._sp, out=a22.T, upper_only=True,
                        a_planar=planar, b_planar=planar)
         a22[np.diag_indices(m)] += noise.reshape(m)
-        split = self._split
         if n > 0:
             a21 = self._R[n : n + m, :n]
-            if 2 * m <= n or split is not None:  # the left-side products (any m with a split)
+            if 2 * m <= n:  # an incremental add: the faster left-side products
                 a12 = self._R[:n, n : n + m]  # the upper triangle is free scratch space
                 for q0, q1, pl in self._runs:
                     kernel.obs_cov(self._pc[q0:q1], pc_new, self._l, self._sp,
                                    out=a12[4 * q0 : 4 * q1], a_planar=pl, b_planar=planar)
                 t = append_rows_via_upper(self._R[:n, :n], a12, a21, a22, offset=n,
-                                          z1=self._z[:n], split=split)
+                                          z1=self._z[:n])
             else:
                 for q0, q1, pl in self._runs:
                     kernel.obs_cov(pc_new, self._pc[q0:q1], self._l, self._sp,
                                    out=a21[:, 4 * q0 : 4 * q1], a_planar=planar, b_planar=pl)
                 t = append_rows(self._R[:n, :n], a21, a22, offset=n, z1=self._z[:n])
             r2 = r2 - t
-            block_split = None
-        elif m >= SPLIT_MIN_OBS:
-            # A fit: stop the inversion one step short (see _blas.chol_inv_lower_split);
-            # queries and later adds apply the split form at the same cost.
-            block_split = (m // 2, m)
-            chol_inv_lower_split(a22, m // 2)
-            split = block_split
         else:
-            block_split = None
             chol_inv_lower(a22)
         # Fresh (m, 1) columns: np.asfortranarray of a column view would alias the input.
         z2 = np.array(r2, dtype=np.float64).reshape(m, 1)
-        apply_inverse_factor(a22, z2, block_split, transpose=False)  # z2 = R22 (r2 - L21 z1)
+        trmm_lower(a22, z2, transpose=False)  # z2 = R22 (r2 - L21 z1)
         a2 = z2.copy()
-        apply_inverse_factor(a22, a2, block_split, transpose=True)  # alpha2 = R22^T z2
+        trmm_lower(a22, a2, transpose=True)  # alpha2 = R22^T z2
         if n > 0:
             self._alpha[:n] += self._R[n : n + m, :n].T @ z2[:, 0]  # R21^T z2
         self._z[n : n + m] = z2[:, 0]
         self._alpha[n : n + m] = a2[:, 0]
-        # Only now that the factorisation succeeded: record the split and the new order.
-        self._split = split
+        # Only now that the factorisation succeeded: record the new observations' order.
         if not planar and self._runs and not self._runs[-1][2]:
             self._runs[-1][1] = p1
         else:
@@ -612,14 +585,6 @@ class GPISP:
         vgrad = np.zeros((M, 3))
         if N == 0:
             return Query(mean, grad, var, vgrad)
-        if self._split is not None:
-            # A fit stops its inversion two products short (_append_block): mean/gradient
-            # queries and adds never need them, variance queries run ~10 % faster on the
-            # plain factor, so the first one finishes it (2 ms at N = 200), once.
-            with self._lock:
-                if self._split is not None:
-                    merge_split(self._R, self._split)
-                    self._split = None
         chunks = self._chunks(M)
         rows = chunks[0].stop - chunks[0].start
         prows = min(rows, max(16, _PASS_BLOCK_ELEMS // (4 * N)))  # as kernel.row_blocks
@@ -717,21 +682,8 @@ class GPISP:
             setattr(new, name, getattr(self, name).copy())
         new._runs = [list(run) for run in self._runs]
         new._scratch = []
-        new._lock = threading.Lock()
-        with self._lock:  # not while a query merges the split
-            new._R = self._R.copy(order="F")
-            new._split = self._split
+        new._R = self._R.copy(order="F")
         return new
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        del state["_lock"]  # not picklable; query work space is not worth pickling
-        state["_scratch"] = []
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self._lock = threading.Lock()
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write hyperparameters and contacts to ``path`` as .npz (exactly that path, no pickle).

@@ -29,3 +29,12 @@ def test_readme_starts_with_the_two_make_commands() -> None:
     first_block = text.split("```sh\n", 1)[1].split("```", 1)[0]
     assert first_block.splitlines()[0].startswith("make demo")
     assert first_block.splitlines()[1].startswith("make test")
+
+
+def test_readme_links_and_pictures_exist() -> None:
+    """Every relative link or picture in README.md points at a file in the repository."""
+    targets = re.findall(r"\]\(([^)#\s]+)\)", README.read_text())
+    local = [t for t in targets if "://" not in t]
+    assert local, "README.md links nothing local"
+    missing = [t for t in local if not (README.parent / t).exists()]
+    assert not missing, missing

@@ -275,10 +275,7 @@ def test_query_variants_and_chunking_agree(monkeypatch: pytest.MonkeyPatch) -> N
     assert len(gp._chunks(len(x))) > 1
     qc = gp.query(x)
     for name in ("mean", "gradient", "variance", "variance_gradient"):
-        # GEMM blocking depends on the number of columns: round-off differs, ~1e-14 abs.
-        scale = np.abs(getattr(q, name)).max()
-        np.testing.assert_allclose(getattr(qc, name), getattr(q, name), rtol=1e-12,
-                                   atol=1e-13 * max(1.0, scale))
+        np.testing.assert_allclose(getattr(qc, name), getattr(q, name), rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(gp.query_mean(x), q.mean, atol=1e-12)
 
 
@@ -504,86 +501,3 @@ def test_query_reuses_its_work_space_and_copies_do_not_share_it() -> None:
     ref.add(np.vstack([pts, pts[:3] + 0.01]), np.vstack([nrm, nrm[:3]]))
     np.testing.assert_allclose(bigger.variance, ref.query(x).variance, atol=1e-12)
     np.testing.assert_array_equal(twin.query(x).variance, first.variance)
-
-
-def _dense_inverse_factor(gp: GPISP) -> np.ndarray:
-    """R = L^-1 for the model's observation order, from its contacts (dense, independent)."""
-    obs = gp.observations
-    n = 4 * len(gp)
-    order = np.empty(n, dtype=int)  # R's observation -> interleaved index
-    for p0, p1, planar in gp._runs:
-        idx = np.arange(4 * p0, 4 * p1).reshape(p1 - p0, 4)
-        order[4 * p0 : 4 * p1] = (idx.T if planar else idx).ravel()
-    l, sp = gp.length_scale, gp.signal_std
-    G = gram(obs.points, l, sp) + np.diag(np.column_stack(
-        [np.maximum(obs.value_noise_std**2, (1e-5 * sp) ** 2)]
-        + [np.maximum(obs.gradient_noise_std**2, (1e-5 * sp / l) ** 2)] * 3).ravel())
-    Gp = G[np.ix_(order, order)]
-    return np.linalg.inv(np.linalg.cholesky(Gp))
-
-
-@pytest.mark.parametrize("fast", [True, False], ids=["pointer BLAS", "f2py fallback"])
-def test_split_factor_applies_like_the_dense_inverse_factor(
-    monkeypatch: pytest.MonkeyPatch, fast: bool
-) -> None:
-    """A fit of >= 48 contacts keeps R in split form (no R10): applying it, with and without
-    rows appended by later adds, equals multiplying by the dense L^-1, both ways."""
-    monkeypatch.setattr(gpisp._blas, "_use_fast", fast and gpisp._blas._use_fast)
-    rng = np.random.default_rng(27)
-    pts, nrm = sphere_contacts(rng, 70)
-    gp = GPISP(value_noise_std=1e-2, gradient_noise_std=0.5)
-    gp.add(pts[:60], nrm[:60])
-    assert gp._split == (120, 240)
-    for extra in (0, 6, 4):  # appended plain rows after the split block
-        if extra:
-            gp.add(pts[60 : 60 + extra] if extra == 6 else pts[66:], nrm[60 : 60 + extra]
-                   if extra == 6 else nrm[66:])
-        n = 4 * len(gp)
-        Rd = _dense_inverse_factor(gp)
-        B = np.asfortranarray(rng.normal(size=(n, 7)))
-        for transpose in (False, True):
-            got = B.copy(order="F")
-            gpisp._blas.apply_inverse_factor(gp._R[:n, :n], got, gp._split, transpose)
-            ref = (Rd.T if transpose else Rd) @ B
-            np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
-    # the first variance query merges the split into the plain factor, once
-    x = probe_points(rng, 30)
-    split_mean = gp.query_mean_gradient(x)
-    q = gp.query(x, clip_variance=False)
-    assert gp._split is None
-    n = 4 * len(gp)
-    np.testing.assert_allclose(np.tril(gp._R[:n, :n]), Rd, rtol=0, atol=1e-9 * np.abs(Rd).max())
-    mean, grad, var, vgrad = posterior(x, pts, nrm, gp.length_scale, gp.signal_std,
-                                       gp.prior_mean, 1e-2, 0.5)
-    np.testing.assert_allclose(q.variance, var, atol=1e-10)
-    np.testing.assert_allclose(q.variance_gradient, vgrad, atol=1e-7 * np.abs(vgrad).max())
-    np.testing.assert_allclose(split_mean.mean, mean, atol=1e-9)
-    np.testing.assert_allclose(split_mean.gradient, grad, atol=1e-7 * np.abs(grad).max())
-
-
-def test_split_fit_then_adds_equal_a_refit_and_survive_copy_and_pickle() -> None:
-    import pickle
-
-    rng = np.random.default_rng(28)
-    pts, nrm = sphere_contacts(rng, 90, radius=0.06)
-    inc = GPISP()
-    inc.add(pts[:50], nrm[:50])  # split fit
-    twin = pickle.loads(pickle.dumps(inc))  # split kept; lock and work space rebuilt
-    assert inc._split is not None and twin._split == inc._split
-    for gp in (inc, twin):
-        gp.add(pts[50:53], nrm[50:53])  # small add on the split form
-        gp.add(pts[53:], nrm[53:])  # a large one (2 m > n would take the right-side path)
-    ref = GPISP()
-    ref.add(pts[:1], nrm[:1])  # never split: plain R from the start
-    ref.add(pts[1:], nrm[1:])
-    assert ref._split is None
-    x = np.vstack([probe_points(rng, 40), pts[::9] + 1e-3])
-    a = ref.query(x, clip_variance=False)
-    cp = inc.copy()
-    for gp in (inc, twin, cp):
-        b = gp.query(x, clip_variance=False)
-        np.testing.assert_allclose(b.mean, a.mean, atol=1e-10)
-        np.testing.assert_allclose(b.variance, a.variance, atol=1e-10)
-        np.testing.assert_allclose(b.variance_gradient, a.variance_gradient, rtol=1e-9,
-                                   atol=1e-9)
-        assert gp._split is None
