@@ -306,7 +306,7 @@ def contract_dk_moments(
     (M, N) @ (N, <= 10) products replace the per-element arithmetic over (M, N, 3)
     (see :func:`contract_dk_from_moments` for the expansion).
     """
-    _, M, N = P.shape
+    M = P.shape[1]
     T0 = np.empty((M, 4))
     Tg = np.empty((3, M, CONTRACTION_COLUMNS))
     contraction_moments(P, Y, T0, Tg)

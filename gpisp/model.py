@@ -14,7 +14,8 @@ and V near contacts is ~1e-8..1e-6, so an explicit G^-1 is never formed. We keep
 Cholesky factor of G) explicitly: it is as accurate as triangular solves and turns every
 query into two triangular matrix products (BLAS-3 trmm), about twice as fast as two triangular
 solves here. R lives in the leading block of a preallocated Fortran buffer that grows
-geometrically, so adding contacts appends rows without re-allocating or copying R. Large batches are stored planar (see _append_block).
+geometrically, so adding contacts appends rows without re-allocating or copying R. Large
+batches are stored planar (see _append_block).
 """
 
 from __future__ import annotations
@@ -642,9 +643,10 @@ class GPISP:
                 v = self._run_views(Kb, p0, p1, planar)  # (rows, k, 4)
                 ev, er = v[:, :, 0], Eb[:, p0:p1]
                 # E goes through its own array: numpy copies an operand that shares a buffer
-                # with a different output view (K's planes), which costs ~3x here. No cap at sp^2 (unlike kernel.sq_exp): the argument's round-off, ~1e-15 at
-                # a contact, moves E, V and grad V by ~1e-15 relatively, and np.minimum here
-                # cost as much as the exp.
+                # with a different output view (K's planes), which costs ~3x here. No cap at
+                # sp^2 (unlike kernel.sq_exp): the argument's round-off, ~1e-15 at a contact,
+                # moves E, V and grad V by ~1e-15 relatively, and np.minimum here cost as
+                # much as the exp.
                 np.exp(ev, out=er)
                 ev[...] = er
                 for j in range(1, 4):

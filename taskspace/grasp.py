@@ -1,10 +1,12 @@
 """The paper's grasp problem (IV-D-2/3): the TV catalogue composed over a trajectory.
 
 Every knot: collision avoidance against the table/obstacles, the arm and palm kept out of the
-belief, joint-limit avoidance, a mild posture term, and the transition metric. The last
-``grasp_knots`` knots, ramping up: the palm centre weakly toward the belief's centre ("move
-wrist towards the object") and onto the belief surface with the palm's inner side toward it, the fingertips onto the surface with their pads aligned to it,
-and (uncertainty-aware controllers only) the fingertip variance TV with the tangential Jacobian.
+belief, joint-limit avoidance, a mild posture term, and the transition metric. Before the
+grasp knots, the fingers are kept out of the belief too. Over the last ``align_knots`` knots the
+palm's inner side and the finger pads turn toward the belief surface. The last ``grasp_knots``
+knots, ramping up: the palm centre weakly toward the contacts' centroid ("move wrist towards the
+object") and onto the belief surface, the fingertips onto the surface, and (uncertainty-aware
+controllers only) the fingertip variance TV with the tangential Jacobian.
 """
 
 from __future__ import annotations
@@ -32,9 +34,10 @@ class GraspSettings:
     ``align_knots`` (at most n_knots), so the hand turns to face the belief before it arrives:
     with both at 5 of 20 knots the hand came in at its home orientation, level above the
     object, and nearly every first contact was on the object's top face (mean eps 0.82 vs 0.64
-    for align_knots = 10, naive controller, 12 samples x 12 grasps). ``reach_precision`` (per
-    m^2) weakly pulls the palm centre toward the contacts' centroid. ``finger_belief_margin``
-    (psi units, ~m; 0 disables) keeps fingertips and pads out of the belief on the approach.
+    for align_knots = 10, naive controller with the repeat bias, 12 samples x 12 grasps).
+    ``reach_precision`` (per m^2) weakly pulls the palm centre toward the contacts' centroid.
+    ``finger_belief_margin`` (psi units, ~m; 0 disables) keeps fingertips and pads out of the
+    belief on the approach.
     ``variance_knots``: the last knots the variance TV acts on (at most n_knots; 10 or 20
     instead of 5 made the explore controller no better, 30 samples x 20 grasps).
     """
@@ -84,9 +87,10 @@ class GraspSettings:
                 raise ConfigError(f"planner.{key}: must be finite and >= 0, got {value!r}")
             kwargs[key] = v
         s = cls(**kwargs)
-        if s.n_knots < 2 or not 1 <= s.grasp_knots <= s.n_knots or s.align_knots < 1:
-            raise ConfigError("planner: need n_knots >= 2, 1 <= grasp_knots <= n_knots and "
-                              "align_knots >= 1")
+        if s.n_knots < 2 or not 1 <= s.grasp_knots <= s.n_knots or s.align_knots < 1 \
+                or s.variance_knots < 1:
+            raise ConfigError("planner: need n_knots >= 2, 1 <= grasp_knots <= n_knots, and "
+                              "align_knots, variance_knots >= 1")
         return s
 
 
@@ -138,7 +142,8 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
         # first contact of a grasp lands at the frontier of the known surface instead.
         fingers = (*hand.fingertips, *hand.proximal_pads)
         prob.add(BeliefCollision("finger_belief_collision", precision=s.belief_precision,
-                                 point_frames=fingers, offsets=tuple((0.0, 0.0, 0.0) for _ in fingers),
+                                 point_frames=fingers,
+                                 offsets=tuple((0.0, 0.0, 0.0) for _ in fingers),
                                  margins=tuple(s.finger_belief_margin for _ in fingers)),
                  approach)
     if reach_target is None and getattr(belief, "observations", None) is not None:

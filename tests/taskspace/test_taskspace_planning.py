@@ -188,7 +188,7 @@ def test_grasp_problem_reach_and_approach_terms(robot, grasp_plans):
     """The reach term pulls the palm toward the contacts' centroid at the grasp knots; the
     fingers' belief-collision term acts on the approach knots only; both can be switched off."""
     prox, plans = grasp_plans
-    _, gp, prob, res = plans["explore"]
+    _, gp, prob, _ = plans["explore"]
     terms = {t.tv.name: t for t in prob.terms}
     s = GraspSettings(n_knots=10, align_knots=5)
     grasp = set(range(prob.T - s.grasp_knots + 1, prob.T + 1))
