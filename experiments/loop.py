@@ -5,7 +5,8 @@
            if not contacts: (Q_p, contacts) = close()
            GP = update(contacts); backw(Q_p)
 
-Controllers differ only in the variance task variable (paper V-A): "naive" has none,
+Controllers differ in the variance task variable (paper V-A) and, by default, in the repeat
+bias of IV-C, which the paper gives to "repeating explore cases": "naive" has neither,
 "explore" targets V_max at every fingertip (the paper's uncertainty-aware controller),
 "exploit" targets 0, "mixed" lets the thumb explore while fingers 1 and 2 exploit.
 """

@@ -14,7 +14,7 @@ class PositionTarget(FramePointsTaskVariable):
     """phi = the frame origins stacked, (x_1, y_1, z_1, x_2, ...) in world metres; dim = 3 m.
 
     ``target`` is the world points, 3 m numbers in the same order. With the palm centre and
-    the belief's centre this is the paper's "move wrist towards the object" (IV-D-3): unlike
+    the contacts' centroid this is the paper's "move wrist towards the object" (IV-D-3): unlike
     psi, which flattens to the prior mean a few length scales from the contacts, its pull
     never vanishes, so a plan cannot drift off into the belief's empty prior. J = J_lin.
     """
