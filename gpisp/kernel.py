@@ -122,89 +122,6 @@ def row_blocks(M: int, N: int, elems: int = 1 << 15) -> list[slice]:
     return [slice(i, min(i + b, M)) for i in range(0, M, b)]
 
 
-def _fill_block(x: FloatArray, xs: FloatArray, l2: float, log_sp2: float,
-                e: FloatArray, r: list[FloatArray]) -> None:
-    """e = k(x, xs) and r_j = x_j - xs_j for one row block, in preallocated arrays."""
-    for j in range(3):
-        np.subtract(x[:, j, None], xs[None, :, j], out=r[j])
-    np.multiply(r[0], r[0], out=e)
-    e += r[1] * r[1]
-    e += r[2] * r[2]
-    e *= -0.5 / l2
-    e += log_sp2
-    np.exp(e, out=e)
-
-
-def cross_cov(
-    x: FloatArray, xs: FloatArray, length_scale: float, signal_std: float,
-) -> tuple[FloatArray, FloatArray]:
-    """k*: covariances of f(x_m) with the 4N observations at xs, interleaved.
-
-    Returns (K, E): K (M, 4N) C-ordered, and E (M, N) the plain kernel values (reused for the
-    mean and its gradient). Distances come from exact differences (no cancellation).
-    """
-    M, N = x.shape[0], xs.shape[0]
-    l2 = length_scale * length_scale
-    log_sp2 = 2.0 * np.log(signal_std)
-    K = np.empty((M, 4 * N))
-    K3 = K.reshape(M, N, 4)
-    E = np.empty((M, N))
-    blocks = row_blocks(M, N)
-    rows = blocks[0].stop - blocks[0].start if blocks else 0
-    r = [np.empty((rows, N)) for _ in range(3)]
-    tmp = np.empty((rows, N))
-    for sl in blocks:
-        b = sl.stop - sl.start
-        rb = [rj[:b] for rj in r]
-        eb = E[sl]
-        _fill_block(x[sl], xs, l2, log_sp2, eb, rb)
-        K3[sl, :, 0] = eb
-        er = np.multiply(eb, 1.0 / l2, out=tmp[:b])
-        for j in range(3):
-            np.multiply(er, rb[j], out=K3[sl, :, 1 + j])
-    return K, E
-
-
-def contract_dk(
-    x: FloatArray, xs: FloatArray, E: FloatArray, w: FloatArray, length_scale: float
-) -> FloatArray:
-    """(dk*(x_m)/dx)^T w_m for every query point m, shape (M, 3).
-
-    With per-point weights w_m = (w_f, w_g) over the N observed points (w given as (M, 4N),
-    interleaved like k*) and r = x_m - xs_s:
-    sum_s E_ms / l^2 [w_g,s - r (w_f,s + w_g,s . r / l^2)]. E (M, N) is k(x, xs) from
-    :func:`cross_cov`. Only cache-sized (rows, N) temporaries are formed.
-    """
-    M, N = E.shape
-    l2 = length_scale * length_scale
-    w3 = w.reshape(M, N, 4)
-    g = np.empty((M, 3))
-    blocks = row_blocks(M, N)
-    rows = blocks[0].stop - blocks[0].start if blocks else 0
-    r = [np.empty((rows, N)) for _ in range(3)]
-    t = np.empty((rows, N))
-    u = np.empty((rows, N))
-    for sl in blocks:
-        b = sl.stop - sl.start
-        rb = [rj[:b] for rj in r]
-        tb, ub = t[:b], u[:b]
-        for j in range(3):
-            np.subtract(x[sl, j, None], xs[None, :, j], out=rb[j])
-        eb = E[sl]
-        wb = w3[sl]
-        np.multiply(wb[:, :, 1], rb[0], out=tb)
-        for j in (1, 2):
-            np.multiply(wb[:, :, 1 + j], rb[j], out=ub)
-            tb += ub
-        tb *= 1.0 / l2
-        tb += wb[:, :, 0]
-        tb *= eb
-        for j in range(3):
-            g[sl, j] = np.einsum("ms,ms->m", eb, wb[:, :, 1 + j]) - np.einsum("ms,ms->m", tb, rb[j])
-    g *= 1.0 / l2
-    return g
-
-
 def mean_gradient_coefficients(xs: FloatArray, alpha: FloatArray, length_scale: float) -> FloatArray:
     """Per-point coefficients C (N, 16) so that psi and grad psi need one (M, N) @ (N, 16) GEMM.
 
@@ -299,7 +216,7 @@ def contract_dk_from_moments(
 def contract_dk_moments(
     x: FloatArray, P: FloatArray, Y: FloatArray, length_scale: float
 ) -> FloatArray:
-    """:func:`contract_dk` from the weighted planes P = E * w, by small GEMMs, shape (M, 3).
+    """(dk*(x_m)/dx)^T w_m from the weighted planes P = E * w, by small GEMMs, shape (M, 3).
 
     P (4, M, N): P[c, m, s] = E_ms w_{m,s,c} (c = f, dx, dy, dz; points in the order of Y);
     Y (N, 10) from :func:`contraction_coefficients`; x (M, 3) centred like xs. Four

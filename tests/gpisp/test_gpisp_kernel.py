@@ -50,28 +50,14 @@ def test_obs_cov_matches_reference_and_is_symmetric() -> None:
     assert np.all(np.linalg.eigvalsh(Kaa) > -1e-10)  # a covariance: positive semi-definite
 
 
-def test_cross_cov_and_sq_exp() -> None:
+def test_sq_exp_matches_reference() -> None:
     rng = np.random.default_rng(2)
-    x = rng.normal(scale=0.1, size=(300, 3))  # > one row block
+    x = rng.normal(scale=0.1, size=(300, 3))
     xs = rng.normal(scale=0.1, size=(7, 3))
-    K, E = kernel.cross_cov(x, xs, L, SP)
     ref = np.array([kstar(xm, xs, L, SP) for xm in x])
-    np.testing.assert_allclose(K, ref, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(E, ref[:, ::4], rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(kernel.sq_exp(x, xs, L, SP), E, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(kernel.sq_exp(x, xs, L, SP), ref[:, ::4], rtol=1e-12, atol=1e-15)
     # coincident points: the GEMM expansion must not exceed k(x, x) = sp^2
     assert np.max(kernel.sq_exp(xs, xs, L, SP)) <= SP * SP
-
-
-def test_contract_dk_equals_dense_derivative_contraction() -> None:
-    rng = np.random.default_rng(3)
-    xs = rng.normal(scale=0.1, size=(6, 3))
-    x = rng.normal(scale=0.1, size=(260, 3))
-    w = rng.normal(size=(260, 24))
-    _, E = kernel.cross_cov(x, xs, L, SP)
-    got = kernel.contract_dk(x, xs, E, w, L)
-    ref = np.array([dkstar(xm, xs, L, SP).T @ wm for xm, wm in zip(x, w)])
-    np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-10)
 
 
 def test_mean_gradient_expansion_equals_direct_sum() -> None:
@@ -147,7 +133,7 @@ def test_obs_cov_planar_upper_only_fills_the_upper_triangle() -> None:
 
 
 def test_contract_dk_moments_equals_the_direct_contraction() -> None:
-    """The GEMM expansion against contract_dk and the dense derivative, with large weights
+    """The GEMM expansion against the dense derivative contraction, with large weights
     (G^-1 k* reaches ~1e4 when the noise is small) and points near and far from xs."""
     rng = np.random.default_rng(9)
     xs = rng.normal(scale=0.08, size=(17, 3))
@@ -155,12 +141,10 @@ def test_contract_dk_moments_equals_the_direct_contraction() -> None:
                    xs[:3] + rng.normal(scale=0.3, size=(3, 3))])
     M = x.shape[0]
     w = rng.normal(scale=1e4, size=(M, 68))
-    _, E = kernel.cross_cov(x, xs, L, SP)
+    E = np.array([kstar(xm, xs, L, SP) for xm in x])[:, ::4]
     P = np.stack([E * w.reshape(M, 17, 4)[:, :, c] for c in range(4)])
     got = kernel.contract_dk_moments(x, P, kernel.contraction_coefficients(xs), L)
-    ref = kernel.contract_dk(x, xs, E, w, L)
     dense = np.array([dkstar(xm, xs, L, SP).T @ wm for xm, wm in zip(x, w)])
     scale = np.abs(dense).max()
-    np.testing.assert_allclose(ref, dense, rtol=0, atol=1e-12 * scale)
     # the expansion's round-off: ~(|x|^2 / l^2) eps times the largest term, here < 1e-12
     np.testing.assert_allclose(got, dense, rtol=0, atol=1e-12 * scale)

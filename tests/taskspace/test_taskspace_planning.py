@@ -210,8 +210,10 @@ def test_fingers_stay_out_of_the_belief_on_the_approach(robot, kinematics, grasp
     frames = list(term.tv.point_frames)
 
     def worst(X):
-        psi = [gp.query_mean(np.stack([kinematics.state(X[k]).positions[
-            kinematics.state(X[k]).index(f)] for f in frames])) for k in term.knots]
+        psi = []
+        for k in term.knots:
+            state = kinematics.state(X[k])
+            psi.append(gp.query_mean(state.positions[[state.index(f) for f in frames]]))
         return float(np.min(psi))
 
     with_term = worst(res.trajectory)
