@@ -7,6 +7,8 @@ path, together with a :class:`HandSpec` naming its hand frames and finger joints
 
 from __future__ import annotations
 
+import functools
+
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from importlib import resources
@@ -255,33 +257,42 @@ class Robot:
         return out
 
     def _self_pairs(self) -> list[tuple[int, int]]:
-        """Body pairs checked for self-collision.
+        """Body pairs checked for self-collision: every pair that is not in contact by design.
 
-        Only pairs with a hand body (a finger phalanx, or a body on the hand's joint) are
-        kept: the arm's own modules cannot reach each other within the joint limits. Excluded:
-        bodies on the same joint or on parent/child joints (they touch by construction at the
-        joint), and pairs already within 1 mm at the home configuration (overlapping capsules at
-        a shared module).
+        Excluded: bodies on the same joint (the fixed base's too) or on parent/child joints
+        (they touch by construction at the joint), and pairs within ``NEIGHBOUR_GAP`` (5 mm) at
+        the home configuration: overlapping capsules at a shared module, or a housing that keeps
+        a constant small gap around a joint (the palm and the proximal links, 4 mm whatever the
+        fingers do). Such a pair would cost play() tiny steps for a contact that cannot happen. Arm pairs stay in: within
+        the Schunk arm's limits the wrist module (m8) can fold back onto the base, and the hand
+        can reach the base and the lower modules (found by sampling random configurations:
+        ``tests/robot/test_model.py``).
         """
-        hand_joint = self.model.frames[self.frame_id(self.hand.wrist)].parentJoint
         data = self.model.createData()
         pin.forwardKinematics(self.model, data, self.home)
         pairs = []
         for a in range(len(self.bodies)):
             for b in range(a + 1, len(self.bodies)):
                 ja, jb = self.bodies[a].joint_id, self.bodies[b].joint_id
-                if ja == jb or ja == 0 and jb == 0:
-                    continue
-                is_hand = [self.bodies[k].finger >= 0 or self.bodies[k].joint_id == hand_joint
-                           for k in (a, b)]
-                if not any(is_hand):
+                if ja == jb:
                     continue
                 if int(self.model.parents[ja]) == jb or int(self.model.parents[jb]) == ja:
                     continue
                 d = _body_distance(self.bodies[a], self.bodies[b], data)
-                if d > 1e-3:
+                if d > NEIGHBOUR_GAP:
                     pairs.append((a, b))
         return pairs
+
+    def is_hand_body(self, b: int) -> bool:
+        """Whether body b belongs to the hand: a finger phalanx, or a body on the wrist's joint."""
+        hand_joint = self.model.frames[self.frame_id(self.hand.wrist)].parentJoint
+        return self.bodies[b].finger >= 0 or self.bodies[b].joint_id == hand_joint
+
+    @functools.cached_property
+    def hand_self_pairs(self) -> list[tuple[int, int]]:
+        """The self pairs of two hand bodies (finger-finger, palm-finger): what a pre-shape or
+        a fingertip task can drive into each other; the planner keeps these apart."""
+        return [(a, b) for a, b in self.self_pairs if self.is_hand_body(a) and self.is_hand_body(b)]
 
     def _body_columns(self) -> np.ndarray:
         """Which column of KinematicState.dof_columns is each body's Jacobian column.
@@ -343,11 +354,31 @@ class Robot:
                 # |o_j - o_parent(j)|: the joint placement's offset, plus the slide if prismatic.
                 length += float(np.linalg.norm(model.jointPlacements[jid].translation))
                 length += slide.get(jid, 0.0)
+        self._dof_of_joint = dof_of_joint
         return table
 
     def motion_bound(self, dq: FloatArray) -> FloatArray:
         """Upper bound (B,) of each body's point displacement, metres, for a joint step dq (nv,)."""
         return self._dof_reach @ np.abs(dq)
+
+    def pair_reach(self, pairs: Iterable[tuple[int, int]]) -> FloatArray:
+        """W[p, k]: bound of how fast the gap of body pair p changes per unit of dof k (m/unit).
+
+        A joint above both bodies moves them as one rigid whole, which leaves their distance
+        unchanged, so only the coordinates that drive a joint on one body's chain and not on
+        the other's count, each with both bodies' reach (``motion_bound``). For two fingers the
+        arm's motion then drops out: play() steps a large arm motion past fingers 4 cm apart in
+        one step instead of dozens. The gap changes by at most W @ |dq| along a step dq.
+        """
+        pairs = [(int(a), int(b)) for a, b in pairs]
+        W = np.zeros((len(pairs), self.nv))
+        for p, (a, b) in enumerate(pairs):
+            chains = [set(self._ancestors(self.bodies[x].joint_id)) for x in (a, b)]
+            for k in range(self.nv):
+                on = [{j for j in c if self._dof_of_joint.get(j) == k} for c in chains]
+                if on[0] != on[1]:
+                    W[p, k] = self._dof_reach[a, k] + self._dof_reach[b, k]
+        return W
 
     def __repr__(self) -> str:
         return (f"Robot({self.urdf_path.name!r}, nq={self.nq}, bodies={len(self.bodies)}, "
@@ -395,6 +426,10 @@ def _load(path: Path) -> tuple[Any, Any]:
         if isinstance(obj.geometry, coal.Cylinder):
             obj.geometry = coal.Capsule(float(obj.geometry.radius), 2.0 * float(obj.geometry.halfLength))
     return model, geometry
+
+
+NEIGHBOUR_GAP = 5e-3
+"""Body pairs closer than this at home (metres) are neighbours by design, not self pairs."""
 
 
 def _body_distance(a: Body, b: Body, data: Any) -> float:

@@ -108,35 +108,46 @@ class ProximityModel:
         self._run(q)
         return np.array([r.min_distance for r in self.data.distanceResults])
 
-    def compute(self, state: KinematicState, gradients: bool = True) -> Proximities:
-        """All pairs' proximities at state.q, with dd/dq (P, nv) unless gradients=False."""
-        return self._collect(state.q, state if gradients else None)
+    def compute(self, state: KinematicState, gradients: bool = True,
+                within: float | None = None) -> Proximities:
+        """All pairs' proximities at state.q, with dd/dq (P, nv) unless gradients=False.
+
+        ``within`` (metres): witness points, normals and dd/dq only for the pairs closer than
+        this; the others get NaN points and normals and zero gradient rows. A hinge on distance
+        needs nothing more where it is inactive, and reading coal's results into Python is
+        most of the cost (~2 us per pair and quantity).
+        """
+        return self._collect(state.q, state if gradients else None, within)
 
     def witnesses(self, q: FloatArray) -> Proximities:
         """Proximities at q without gradients (no kinematic state needed)."""
         return self._collect(q, None)
 
-    def _collect(self, q: FloatArray, state: KinematicState | None) -> Proximities:
+    def _collect(self, q: FloatArray, state: KinematicState | None,
+                 within: float | None = None) -> Proximities:
         self._run(q)
         results = self.data.distanceResults
         P = len(results)
-        d = np.empty(P)
-        p1 = np.empty((P, 3))
-        p2 = np.empty((P, 3))
-        n = np.empty((P, 3))
-        for k, r in enumerate(results):
-            d[k] = r.min_distance
+        d = np.array([r.min_distance for r in results], dtype=float).reshape(P)
+        near = np.ones(P, dtype=bool) if within is None else d < within
+        p1 = np.full((P, 3), np.nan)
+        p2 = np.full((P, 3), np.nan)
+        n = np.full((P, 3), np.nan)
+        for k in np.flatnonzero(near):
+            r = results[int(k)]
             p1[k] = r.getNearestPoint1()
             p2[k] = r.getNearestPoint2()
             n[k] = r.normal
         grad = None
-        if state is not None and P:
-            J1 = state.point_jacobians(self.robot, self.body, p1)
-            grad = -np.einsum("pi,pij->pj", n, J1)
-            moving = self.other_body >= 0
-            if moving.any():
-                J2 = state.point_jacobians(self.robot, self.other_body[moving], p2[moving])
-                grad[moving] += np.einsum("pi,pij->pj", n[moving], J2)
+        if state is not None:
+            grad = np.zeros((P, self.robot.nv))
+            if near.any():
+                J1 = state.point_jacobians(self.robot, self.body[near], p1[near])
+                grad[near] = -np.einsum("pi,pij->pj", n[near], J1)
+                moving = near & (self.other_body >= 0)
+                if moving.any():
+                    J2 = state.point_jacobians(self.robot, self.other_body[moving], p2[moving])
+                    grad[moving] += np.einsum("pi,pij->pj", n[moving], J2)
         return Proximities(self.names, self.body, self.other_body, d, p1, p2, n, grad)
 
     def __repr__(self) -> str:

@@ -143,6 +143,10 @@ class World:
         self._moving = np.array(moving)
         # play(): every moving body against everything touchable.
         self.contact_model = ProximityModel(robot, touchable, bodies=moving)
+        # ... and every robot body against the others (a plan may drive two fingers, or the
+        # wrist and the base, into each other: the real robot would stop there too).
+        self.self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
+        self._self_reach = robot.pair_reach(robot.self_pairs)
         # close(): finger bodies against everything, and finger self-collisions.
         fingers = [k for k, b in enumerate(robot.bodies) if b.finger >= 0]
         self._finger_bodies = np.array(fingers)
@@ -178,7 +182,8 @@ class World:
         """Follow a knot trajectory (K, nq) from knots[0] until the first contact of any body.
 
         Returns the configurations passed, the stop configuration and the contacts there.
-        Table/obstacle contacts stop the motion too; they are reported with observation=False.
+        Table/obstacle contacts and self-contacts (two robot bodies, ``Robot.self_pairs``) stop
+        the motion too; they are reported with observation=False.
         """
         Q = as_finite_array(knots, "trajectory", (None, self.robot.nq))
         if len(Q) == 0:
@@ -186,36 +191,46 @@ class World:
         _check_sensor(sensor, rng)
         for k in range(len(Q)):
             self.robot.check_q(Q[k], f"trajectory knot {k}", tol=1e-6)
-        model = self.contact_model
+        model, selfm = self.contact_model, self.self_model
         n_obj = len(self._touchable)
-        reach = self.robot._dof_reach[self._moving]
+        reach = self.robot._dof_reach
+        moving = self._moving
+        pair_reach = self._self_reach
         path = [Q[0]]
         steps = 0
+
+        def distances(q: FloatArray) -> tuple[FloatArray, FloatArray]:
+            return model.distances(q), selfm.distances(q)
+
+        def stop(q: FloatArray, time: float) -> tuple[Contact, ...]:
+            return (self._contacts(model, q, "play", time, sensor, rng)
+                    + self._contacts(selfm, q, "play", time, sensor, rng))
+
         if len(Q) == 1:  # no segment to follow: the robot only stands at knots[0]
-            d = model.distances(Q[0])
-            if d.min(initial=np.inf) <= self.tol:
-                return Motion(np.array([Q[0], Q[0]]), Q[0].copy(),
-                              self._contacts(model, Q[0], "play", 0.0, sensor, rng), 0.0, 1)
+            d, ds_ = distances(Q[0])
+            if min(d.min(initial=np.inf), ds_.min(initial=np.inf)) <= self.tol:
+                return Motion(np.array([Q[0], Q[0]]), Q[0].copy(), stop(Q[0], 0.0), 0.0, 1)
             return Motion(Q.copy(), Q[0].copy(), (), 0.0, 1)
         d = None  # distances at the current configuration, once evaluated
         for k in range(len(Q) - 1):
             dq = Q[k + 1] - Q[k]
-            rate = reach @ np.abs(dq)  # metres per unit path parameter, per moving body
+            rate = reach @ np.abs(dq)  # metres per unit path parameter, per body
+            # Conservative advancement: a gap to an obstacle closes at most at the body's rate,
+            # a gap between two bodies at their relative rate (Robot.pair_reach).
+            rates = np.concatenate([np.tile(rate[moving], n_obj), pair_reach @ np.abs(dq)])
             s = 0.0
             while True:
                 if d is None:
                     q = Q[k] + s * dq
-                    d = model.distances(q)
+                    d = np.concatenate(distances(q))
                     steps += 1
                     if d.min(initial=np.inf) <= self.tol:
                         path.append(q)
-                        return Motion(np.array(path), q, self._contacts(model, q, "play", k + s,
-                                                                        sensor, rng), k + s, steps)
+                        return Motion(np.array(path), q, stop(q, k + s), k + s, steps)
                 if s >= 1.0:
                     break  # d now belongs to knot k + 1: the next segment starts from it
-                gap = d.reshape(n_obj, len(self._moving)).min(axis=0, initial=np.inf)
                 with np.errstate(divide="ignore"):
-                    ds = np.min(np.where(rate > 0, (gap - 0.5 * self.tol) / rate, np.inf))
+                    ds = np.min(np.where(rates > 0, (d - 0.5 * self.tol) / rates, np.inf))
                 s = min(1.0, s + ds)
                 d = None
             path.append(Q[k + 1])

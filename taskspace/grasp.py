@@ -1,7 +1,8 @@
 """The paper's grasp problem (IV-D-2/3): the TV catalogue composed over a trajectory.
 
-Every knot: collision avoidance against the table/obstacles, the arm and palm kept out of the
-belief, joint-limit avoidance, a mild posture term, and the transition metric. Before the
+Every knot: collision avoidance against the table/obstacles and between the hand's own bodies
+(fingers, palm), the arm and palm kept out of the belief, joint-limit avoidance, a mild posture
+term, and the transition metric. Before the
 grasp knots, the fingers are kept out of the belief too. Over the last ``align_knots`` knots the
 palm's inner side and the finger pads turn toward the belief surface. The last ``grasp_knots``
 knots, ramping up: the palm centre weakly toward the contacts' centroid ("move wrist towards the
@@ -40,6 +41,10 @@ class GraspSettings:
     belief on the approach.
     ``variance_knots``: the last knots the variance TV acts on (at most n_knots; 10 or 20
     instead of 5 made the explore controller no better, 30 samples x 20 grasps).
+    ``self_margin`` (m; 0 disables) keeps the hand's bodies that far apart
+    (``Robot.hand_self_pairs``): without it the variance TV drove one finger through another on
+    5 % of the explore approaches (up to 12 mm deep). It must stay below the 4 mm gap the palm
+    keeps to the proximal links by design, or that hinge would always push.
     """
 
     n_knots: int = 20
@@ -50,6 +55,8 @@ class GraspSettings:
     hand_metric: float = 0.2
     table_margin: float = 0.03
     table_precision: float = 1e4
+    self_margin: float = 0.003
+    self_precision: float = 1e5
     limit_margin: float = 0.03
     limit_precision: float = 1e3
     posture_precision: float = 1e-2
@@ -103,7 +110,8 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
                   settings: GraspSettings | None = None,
                   variance_target: Sequence[float] | None = None,
                   start: np.ndarray | None = None, tangential: bool = True,
-                  reach_target: Sequence[float] | None = None) -> TrajectoryProblem:
+                  reach_target: Sequence[float] | None = None,
+                  self_proximity: ProximityModel | None = None) -> TrajectoryProblem:
     """The paper's grasp trajectory problem on a belief.
 
     Args:
@@ -117,6 +125,8 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
         tangential: the variance TV's Jacobian variant (paper IV-B-2) or the plain eq. 2.
         reach_target: the world point (3,) the palm centre is weakly pulled toward; default the
             centroid of the belief's contacts when it has ``observations`` (a GPISP), else none.
+        self_proximity: the hand's self pairs (default: built from ``robot.hand_self_pairs``;
+            pass one to reuse it across plans).
     """
     s = settings or GraspSettings()
     hand = robot.hand
@@ -126,6 +136,11 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
                              s.c_w, belief)
     prob.add(CollisionAvoidance("table", precision=s.table_precision, proximity=obstacles,
                                 margin=s.table_margin))
+    if s.self_margin > 0 and robot.hand_self_pairs:
+        if self_proximity is None:
+            self_proximity = ProximityModel(robot, (), self_pairs=robot.hand_self_pairs)
+        prob.add(CollisionAvoidance("self_collision", precision=s.self_precision,
+                                    proximity=self_proximity, margin=s.self_margin))
     prob.add(JointLimits("limits", precision=s.limit_precision, lower=tuple(robot.lower),
                          upper=tuple(robot.upper), margin=s.limit_margin))
     prob.add(Posture("posture", precision=s.posture_precision, reference=tuple(robot.home),

@@ -42,7 +42,7 @@ class CollisionAvoidance(TaskVariable):
         phi = np.zeros((K, P))
         J = np.zeros((K, P, knots.nv))
         for k, state in enumerate(knots.states):
-            prox = self.proximity.compute(state)
+            prox = self.proximity.compute(state, within=self.margin)
             gap = self.margin - prox.distance
             active = gap > 0
             phi[k] = np.where(active, gap, 0.0)

@@ -294,6 +294,68 @@ def test_motion_bound_holds_for_a_user_urdf_with_a_slide_and_a_mimic_gain(tmp_pa
         assert np.all(np.array(moved) <= bound + 1e-12)
 
 
+def test_self_pairs_include_every_pair_that_meets_within_the_limits(robot: Robot) -> None:
+    """Sampling the joint box: any two non-neighbouring bodies that overlap somewhere are checked.
+
+    Among them the arm's own wrist module and base (m8 folds back onto the base within the
+    limits): a pair the hand-only selection once missed.
+    """
+    from robot import ProximityModel
+
+    B = len(robot.bodies)
+    candidates = [(a, b) for a in range(B) for b in range(a + 1, B)
+                  if robot.bodies[a].joint_id != robot.bodies[b].joint_id
+                  and robot.model.parents[robot.bodies[a].joint_id] != robot.bodies[b].joint_id
+                  and robot.model.parents[robot.bodies[b].joint_id] != robot.bodies[a].joint_id]
+    model = ProximityModel(robot, (), self_pairs=candidates)
+    rng = np.random.default_rng(3)
+    met = np.zeros(len(candidates), dtype=bool)
+    for _ in range(3000):
+        met |= model.distances(robot.lower + rng.random(robot.nq) * (robot.upper - robot.lower)) < 0
+    meeting = {candidates[i] for i in np.flatnonzero(met)}
+    assert meeting <= set(robot.self_pairs)
+    names = {(robot.bodies[a].name, robot.bodies[b].name) for a, b in meeting}
+    assert ("base_0", "m8_0") in names
+    assert ("sdh_f1_distal_link_0", "sdh_f2_distal_link_0") in names
+
+
+def test_pair_reach_bounds_the_gap_change_and_ignores_shared_joints(robot: Robot) -> None:
+    """Random straight steps: every self pair's gap changes by at most W @ |dq|; the arm's
+    coordinates do not count for two fingers (they move both rigidly)."""
+    from robot import ProximityModel
+
+    pairs = robot.self_pairs
+    W = robot.pair_reach(pairs)
+    model = ProximityModel(robot, (), self_pairs=pairs)
+    rng = np.random.default_rng(11)
+    span = robot.upper - robot.lower
+    worst = 0.0
+    for _ in range(300):
+        qa = robot.lower + rng.random(robot.nq) * span
+        qb = np.clip(qa + rng.normal(0.0, 0.2, robot.nq), robot.lower, robot.upper)
+        change = np.abs(model.distances(qb) - model.distances(qa))
+        bound = W @ np.abs(qb - qa)
+        assert np.all(change <= bound + 1e-9)
+        worst = max(worst, float(np.max(change / np.maximum(bound, 1e-12))))
+    assert worst > 0.2  # the bound is not vacuous
+    arm = [k for k in range(robot.nv) if k not in robot.hand_dofs]
+    for p, (a, b) in enumerate(pairs):
+        if robot.bodies[a].finger >= 0 and robot.bodies[b].finger >= 0:
+            assert np.all(W[p, arm] == 0.0)
+            assert np.any(W[p] > 0)
+
+
+def test_hand_self_pairs_are_the_self_pairs_among_hand_bodies(robot: Robot) -> None:
+    hand = robot.hand_self_pairs
+    assert set(hand) < set(robot.self_pairs)
+    assert all(robot.is_hand_body(a) and robot.is_hand_body(b) for a, b in hand)
+    rest = set(robot.self_pairs) - set(hand)
+    assert all(not (robot.is_hand_body(a) and robot.is_hand_body(b)) for a, b in rest)
+    names = {robot.bodies[b].name for pair in hand for b in pair}
+    assert {"sdh_palm_0", "sdh_thumb_distal_link_0", "sdh_f2_proximal_link_0"} <= names
+    assert "base_0" not in names
+
+
 def test_self_pairs_cover_finger_contacts_and_skip_neighbours(robot: Robot) -> None:
     names = {(robot.bodies[a].name, robot.bodies[b].name) for a, b in robot.self_pairs}
     for pair in [("sdh_f1_distal_link_0", "sdh_f2_distal_link_0"),

@@ -201,6 +201,31 @@ def test_a_world_without_anything_to_touch(robot: Robot, reach: dict) -> None:
     assert set(c.finger_stops) <= {"self", "limit"}
 
 
+def test_play_stops_where_two_fingers_would_meet(robot: Robot) -> None:
+    """A pre-shape that drives the fingers into each other stops at their first touch."""
+    world = World(robot, None, table=None)
+    rng = np.random.default_rng(5)
+    hand = list(robot.hand_dofs)
+    while True:  # a hand configuration (arm at home) where two fingers overlap by > 1 cm
+        q = robot.home.copy()
+        q[hand] = robot.lower[hand] + rng.random(len(hand)) * (robot.upper[hand] - robot.lower[hand])
+        if world.self_model.distances(q).min() < -0.01:
+            break
+    Q = np.linspace(robot.home, q, 3)
+    m = world.play(Q)
+    assert m.contacts and m.time < len(Q) - 1
+    bodies = {b.name for b in robot.bodies}
+    for c in m.contacts:
+        assert c.other in bodies and c.body in bodies and not c.observation
+        assert robot.is_hand_body(robot.body_index(c.body))
+        assert robot.is_hand_body(robot.body_index(c.other))
+    d_stop = world.self_model.distances(m.q)
+    assert 0.5 * TOL - 1e-9 <= d_stop.min() <= TOL
+    k = min(int(np.floor(m.time)), len(Q) - 2)
+    t, d = path_distances(world.self_model, Q[: k + 2], 400)
+    assert np.all(d[t < m.time] > 0.5 * TOL - 1e-9)
+
+
 # --- close ---------------------------------------------------------------------------------
 def _finger_of(robot: Robot, body: str) -> int:
     return robot.bodies[robot.body_index(body)].finger

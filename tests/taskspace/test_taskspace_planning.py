@@ -223,3 +223,50 @@ def test_fingers_stay_out_of_the_belief_on_the_approach(robot, kinematics, grasp
                          GraspSettings(n_knots=10, align_knots=5, finger_belief_margin=0.0))
     without = worst(GaussNewton().solve(free).trajectory)
     assert with_term >= without - 1e-9, (with_term, without)
+
+
+# --- the hand's self-collision term -------------------------------------------------------------
+
+def test_self_collision_term_keeps_the_fingers_apart(robot):
+    """A pull toward a pre-shape where two fingers overlap: with the hand's self pairs as a
+    CollisionAvoidance term the plan stops them near the margin; without it they overlap."""
+    from taskspace import CollisionAvoidance, Posture
+
+    hand_self = ProximityModel(robot, (), self_pairs=robot.hand_self_pairs)
+    rng = np.random.default_rng(5)
+    hand = list(robot.hand_dofs)
+    while True:  # a hand configuration (arm at home) where two fingers overlap by > 1 cm
+        q_bad = robot.home.copy()
+        q_bad[hand] = robot.lower[hand] + rng.random(len(hand)) * (robot.upper[hand] - robot.lower[hand])
+        if hand_self.distances(q_bad).min() < -0.01:
+            break
+    s = GraspSettings()
+
+    def plan(with_term: bool) -> float:
+        prob = TrajectoryProblem(robot, robot.home, n_knots=6)
+        # 1e3 x the grasp problem's posture pull, over a whole radian
+        prob.add(Posture("pre_shape", precision=10.0, reference=tuple(q_bad),
+                         weights=tuple(np.ones(robot.nv))), knots=[6])
+        prob.add(JointLimits("limits", precision=1e2, lower=tuple(robot.lower),
+                             upper=tuple(robot.upper), margin=0.0))
+        if with_term:
+            prob.add(CollisionAvoidance("self_collision", precision=s.self_precision,
+                                        proximity=hand_self, margin=s.self_margin))
+        X = GaussNewton(max_iterations=60).solve(prob).trajectory
+        return float(min(hand_self.distances(q).min() for q in X))
+
+    without, with_term = plan(False), plan(True)
+    assert without < -0.005, without
+    assert with_term > 0.0, with_term  # a soft hinge, but the fingers stay apart
+
+
+def test_grasp_problem_has_the_self_collision_term_unless_disabled(robot, grasp_plans):
+    prox, plans = grasp_plans
+    _, gp, prob, _ = plans["naive"]
+    terms = {t.tv.name: t for t in prob.terms}
+    term = terms["self_collision"]
+    assert set(term.knots.tolist()) == set(range(1, prob.T + 1))
+    assert term.tv.margin == GraspSettings().self_margin
+    assert term.tv.proximity.size == len(robot.hand_self_pairs)
+    off = grasp_problem(robot, gp, prox, GraspSettings(n_knots=10, self_margin=0.0))
+    assert "self_collision" not in {t.tv.name for t in off.terms}
