@@ -27,22 +27,22 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"  # before numpy is imported
 
-import argparse  # noqa: E402
-import csv  # noqa: E402
-import json  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import csv
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from experiments.runner import machine_info, package_versions, run_sweep  # noqa: E402
-from experiments.settings import load_settings  # noqa: E402
-from experiments.store import ExperimentStore  # noqa: E402
+from experiments.runner import machine_info, package_versions, run_sweep
+from experiments.settings import load_settings
+from experiments.store import ExperimentStore
 
 PHASES = ("plan", "play", "close", "update", "metrics")
 FULL_PAIRS, FULL_GRASPS, FULL_CORES = 200, 20, 2

@@ -14,22 +14,21 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy loads
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
 
-import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
+import numpy as np
+import pinocchio as pin
 
-from robot import (Kinematics, ProximityModel, Robot, Sphere, World, WorldObject,  # noqa: E402
-                   default_table, pose)
+from robot import Kinematics, ProximityModel, Robot, Sphere, World, WorldObject, default_table, pose
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests" / "robot"))
-from robot_helpers import ik  # noqa: E402  (the tests' damped least squares IK)
+from robot_helpers import ik
 
 TARGET = np.array([0.0, -0.8, 0.85])  # palm_center goal: the object, 16 cm above the table
 

@@ -18,8 +18,9 @@ import platform
 import shutil
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from uagrasp.errors import UagraspError
 

@@ -14,8 +14,9 @@ bias of IV-C, which the paper gives to "repeating explore cases": "naive" has ne
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

@@ -18,9 +18,10 @@ import csv
 import io
 import math
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -454,8 +455,8 @@ def summary_markdown(res: Results, directory: Path, paths: dict[str, list[Path]]
     for c in res.aware:
         lines += _headline_md(headline(res, c))
     lines += ["## Figures", "",
-              "Fig. 4: (a) eps and (b) omega per grasp, mean ± 1 standard error; (c), (d) mean "
-              "paired difference (aware - baseline, per sample) ± 1 standard error.", ""]
+              ("Fig. 4: (a) eps and (b) omega per grasp, mean ± 1 standard error; (c), (d) mean "
+               "paired difference (aware - baseline, per sample) ± 1 standard error."), ""]
     for key in ("fig4", "a", "b", "c", "d"):
         for p in paths.get(key, []):
             lines.append(f"- `{p.relative_to(directory)}`")
@@ -464,8 +465,8 @@ def summary_markdown(res: Results, directory: Path, paths: dict[str, list[Path]]
     lines += ["## Timing", ""] + _timing_table(res)
     if manifest.get("elapsed") and manifest.get("runs", {}).get("finished"):
         runs = manifest["runs"]["finished"]
-        lines += [f"Last session: {runs} runs in {manifest['elapsed']:.1f} s "
-                  f"({runs * res.n_grasps / manifest['elapsed']:.2f} grasps/s).", ""]
+        lines += [(f"Last session: {runs} runs in {manifest['elapsed']:.1f} s "
+                   f"({runs * res.n_grasps / manifest['elapsed']:.2f} grasps/s)."), ""]
     return "\n".join(lines)
 
 
@@ -509,5 +510,16 @@ def make_report(directory: str | Path, rebuild: bool = True) -> Report:
 _TEST_COLUMNS = ("metric", "grasp", "controller", "baseline", "n_pairs", "mean_diff", "se_diff",
                  "t", "p_ttest", "w", "p_wilcoxon")
 
-__all__ = ["make_report", "load_results", "Results", "Report", "headline", "paired", "mean_se",
-           "curve_rows", "difference_rows", "figures", "summary_markdown"]
+__all__ = [
+    "Report",
+    "Results",
+    "curve_rows",
+    "difference_rows",
+    "figures",
+    "headline",
+    "load_results",
+    "make_report",
+    "mean_se",
+    "paired",
+    "summary_markdown",
+]

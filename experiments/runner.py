@@ -30,15 +30,16 @@ import sys
 import tempfile
 import time
 import traceback
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any
 
 from experiments.settings import Settings
-from experiments.store import (ExperimentStore, RunKey, config_digest, measurements_digest)
+from experiments.store import ExperimentStore, RunKey, config_digest, measurements_digest
 from uagrasp.errors import InputError
 
 BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
@@ -363,12 +364,12 @@ def git_info() -> dict[str, Any] | None:
     root = Path(__file__).resolve().parent.parent
     try:
         rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
-                             text=True, timeout=10)
+                             text=True, timeout=10, check=False)
         if rev.returncode != 0:
             return None
         status = subprocess.run(["git", "-C", str(root), "status", "--porcelain",
                                  "--untracked-files=no"], capture_output=True, text=True,
-                                timeout=10)
+                                timeout=10, check=False)
     except (OSError, subprocess.SubprocessError):
         return None
     return {"revision": rev.stdout.strip(), "dirty": bool(status.stdout.strip())}
@@ -500,8 +501,21 @@ def _store_payload(store: ExperimentStore, task: RunTask, payload: dict[str, Any
 
 
 __all__ = [
-    "run_sweep", "run_task", "run_one", "RunTask", "SweepResult", "open_executor",
-    "check_controllers", "check_objects", "check_scheduler", "recording_module", "worker_robot",
-    "episode_record", "error_record", "package_versions", "git_info", "machine_info",
     "DEFAULT_CONTROLLERS",
+    "RunTask",
+    "SweepResult",
+    "check_controllers",
+    "check_objects",
+    "check_scheduler",
+    "episode_record",
+    "error_record",
+    "git_info",
+    "machine_info",
+    "open_executor",
+    "package_versions",
+    "recording_module",
+    "run_one",
+    "run_sweep",
+    "run_task",
+    "worker_robot",
 ]

@@ -7,10 +7,12 @@ section's docstring.
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import gpisp
 from taskspace.grasp import GraspSettings
@@ -156,7 +158,7 @@ def _coerce(section: str, key: str, default: Any, value: Any) -> Any:
                 items = [float(v) for v in items]
                 if len(items) != len(default):
                     raise ConfigError(f"{where}: expected {len(default)} numbers, got {len(items)}")
-                if any(v != v for v in items):
+                if any(math.isnan(v) for v in items):
                     raise ValueError
             else:
                 items = [str(v).strip().strip('"').strip("'") for v in items]
@@ -170,7 +172,7 @@ def _coerce(section: str, key: str, default: Any, value: Any) -> Any:
             return int(f)
         if isinstance(default, float):
             f = float(value)
-            if f != f or f in (float("inf"), float("-inf")):
+            if not math.isfinite(f):
                 raise ValueError
             return f
         return str(value)

@@ -26,9 +26,10 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterable, Mapping
+from typing import TYPE_CHECKING, Any
 
 from uagrasp.errors import InputError
 
@@ -352,7 +353,18 @@ def measurements_digest(path: str | Path) -> str:
 
 
 __all__ = [
-    "ExperimentStore", "RunKey", "run_name", "atomic_write_text", "atomic_write_bytes",
-    "check_writable", "config_digest", "settings_differences", "results_csv", "result_rows",
-    "measurements_digest", "RECORD_FIELDS", "TIMING_FIELDS", "RUN_FIELDS",
+    "RECORD_FIELDS",
+    "RUN_FIELDS",
+    "TIMING_FIELDS",
+    "ExperimentStore",
+    "RunKey",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "check_writable",
+    "config_digest",
+    "measurements_digest",
+    "result_rows",
+    "results_csv",
+    "run_name",
+    "settings_differences",
 ]

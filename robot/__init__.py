@@ -9,16 +9,44 @@ shapes in :mod:`robot.world`) and simulated execution (``World.play``, ``World.c
 
 from __future__ import annotations
 
-from robot.kinematics import KinematicState, Kinematics
+from robot.kinematics import Kinematics, KinematicState
 from robot.model import Body, HandSpec, Robot, default_urdf_path
 from robot.proximity import Proximities, ProximityModel
 from robot.sim import Contact, ContactSensor, Motion, World
-from robot.world import (Box, Capsule, Cylinder, MeshShape, Shape, Sphere, WorldObject,
-                         check_closed_mesh, default_table, pose)
+from robot.world import (
+                         Box,
+                         Capsule,
+                         Cylinder,
+                         MeshShape,
+                         Shape,
+                         Sphere,
+                         WorldObject,
+                         check_closed_mesh,
+                         default_table,
+                         pose,
+)
 
 __all__ = [
-    "Robot", "HandSpec", "Body", "default_urdf_path", "Kinematics", "KinematicState",
-    "ProximityModel", "Proximities", "World", "Contact", "ContactSensor", "Motion", "Shape",
-    "Box", "Sphere", "Cylinder", "Capsule", "MeshShape", "WorldObject", "default_table", "pose",
-    "check_closed_mesh",
+                         "Body",
+                         "Box",
+                         "Capsule",
+                         "Contact",
+                         "ContactSensor",
+                         "Cylinder",
+                         "HandSpec",
+                         "KinematicState",
+                         "Kinematics",
+                         "MeshShape",
+                         "Motion",
+                         "Proximities",
+                         "ProximityModel",
+                         "Robot",
+                         "Shape",
+                         "Sphere",
+                         "World",
+                         "WorldObject",
+                         "check_closed_mesh",
+                         "default_table",
+                         "default_urdf_path",
+                         "pose",
 ]

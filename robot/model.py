@@ -8,12 +8,12 @@ path, together with a :class:`HandSpec` naming its hand frames and finger joints
 from __future__ import annotations
 
 import functools
-
 import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import coal
 import numpy as np
@@ -445,4 +445,4 @@ def coal_transform(T: FloatArray) -> Any:
     return coal.Transform3s(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
 
 
-__all__ = ["Robot", "HandSpec", "Body", "default_urdf_path"]
+__all__ = ["Body", "HandSpec", "Robot", "default_urdf_path"]

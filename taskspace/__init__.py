@@ -10,15 +10,44 @@ from taskspace.problem import Evaluation, Term, TrajectoryProblem
 from taskspace.qp import QP, QPSolver, assemble
 from taskspace.solver import GaussNewton, IterationLog, PlanResult
 from taskspace.surface import SurfaceModel, SurfaceReading, SurfaceRequest, read_surface, tangential
-from taskspace.tasks import (BeliefCollision, CollisionAvoidance, FingertipVariance, JointLimits,
-                             KnotStates, PositionTarget, Posture, SurfaceAlignment,
-                             SurfacePotential, TaskVariable)
+from taskspace.tasks import (
+                             BeliefCollision,
+                             CollisionAvoidance,
+                             FingertipVariance,
+                             JointLimits,
+                             KnotStates,
+                             PositionTarget,
+                             Posture,
+                             SurfaceAlignment,
+                             SurfacePotential,
+                             TaskVariable,
+)
 
 __all__ = [
-    "TaskVariable", "KnotStates", "CollisionAvoidance", "BeliefCollision", "JointLimits", "Posture",
-    "PositionTarget", "SurfacePotential", "SurfaceAlignment", "FingertipVariance",
-    "TrajectoryProblem", "Term",
-    "Evaluation", "GaussNewton", "PlanResult", "IterationLog", "QP", "QPSolver", "assemble",
-    "SurfaceModel", "SurfaceReading", "SurfaceRequest", "read_surface", "tangential",
-    "GraspSettings", "grasp_problem",
+                             "QP",
+                             "BeliefCollision",
+                             "CollisionAvoidance",
+                             "Evaluation",
+                             "FingertipVariance",
+                             "GaussNewton",
+                             "GraspSettings",
+                             "IterationLog",
+                             "JointLimits",
+                             "KnotStates",
+                             "PlanResult",
+                             "PositionTarget",
+                             "Posture",
+                             "QPSolver",
+                             "SurfaceAlignment",
+                             "SurfaceModel",
+                             "SurfacePotential",
+                             "SurfaceReading",
+                             "SurfaceRequest",
+                             "TaskVariable",
+                             "Term",
+                             "TrajectoryProblem",
+                             "assemble",
+                             "grasp_problem",
+                             "read_surface",
+                             "tangential",
 ]

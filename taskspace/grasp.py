@@ -12,8 +12,9 @@ controllers only) the fingertip variance TV with the tangential Jacobian.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -21,8 +22,16 @@ from robot.model import Robot
 from robot.proximity import ProximityModel
 from taskspace.problem import TrajectoryProblem
 from taskspace.surface import SurfaceModel
-from taskspace.tasks import (BeliefCollision, CollisionAvoidance, FingertipVariance, JointLimits,
-                             PositionTarget, Posture, SurfaceAlignment, SurfacePotential)
+from taskspace.tasks import (
+    BeliefCollision,
+    CollisionAvoidance,
+    FingertipVariance,
+    JointLimits,
+    PositionTarget,
+    Posture,
+    SurfaceAlignment,
+    SurfacePotential,
+)
 from uagrasp.errors import ConfigError
 
 

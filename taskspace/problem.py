@@ -12,8 +12,8 @@ the degrees of freedom less likely to move between time steps").
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

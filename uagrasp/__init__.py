@@ -9,4 +9,4 @@ from __future__ import annotations
 from uagrasp.errors import ConfigError, InputError, SolverError, UagraspError
 
 __version__ = "0.1.0"
-__all__ = ["UagraspError", "InputError", "ConfigError", "SolverError", "__version__"]
+__all__ = ["ConfigError", "InputError", "SolverError", "UagraspError", "__version__"]

@@ -7,5 +7,15 @@ from taskspace.tasks.position import PositionTarget
 from taskspace.tasks.surface_tasks import SurfaceAlignment, SurfacePotential
 from taskspace.tasks.variance import FingertipVariance
 
-__all__ = ["TaskVariable", "KnotStates", "CollisionAvoidance", "BeliefCollision", "JointLimits",
-           "Posture", "PositionTarget", "SurfacePotential", "SurfaceAlignment", "FingertipVariance"]
+__all__ = [
+           "BeliefCollision",
+           "CollisionAvoidance",
+           "FingertipVariance",
+           "JointLimits",
+           "KnotStates",
+           "PositionTarget",
+           "Posture",
+           "SurfaceAlignment",
+           "SurfacePotential",
+           "TaskVariable",
+]

@@ -71,8 +71,8 @@ def direct(path: Path) -> dict[str, dict[str, np.ndarray]]:
     for r in rows:
         for m in out:
             out[m][r["controller"]][int(r["sample"]), int(r["grasp"]) - 1] = float(r[m])
-    for m in out:
-        for x in out[m].values():
+    for per_controller in out.values():
+        for x in per_controller.values():
             for i in range(N):
                 ok = np.flatnonzero(~np.isnan(x[i]))
                 if len(ok):

@@ -15,13 +15,18 @@ import time
 from pathlib import Path
 
 import pytest
-from experiment_helpers import (CONTROLLERS, GRASPS, SAMPLES, measurements, tiny_cli,
-                                tiny_settings)
+from experiment_helpers import CONTROLLERS, GRASPS, SAMPLES, measurements, tiny_cli, tiny_settings
 
 from experiments.runner import run_sweep
 from experiments.settings import load_settings
-from experiments.store import (RECORD_FIELDS, ExperimentStore, RunKey, atomic_write_text,
-                               check_writable, measurements_digest)
+from experiments.store import (
+    RECORD_FIELDS,
+    ExperimentStore,
+    RunKey,
+    atomic_write_text,
+    check_writable,
+    measurements_digest,
+)
 from uagrasp.errors import InputError
 
 MAIN_COLUMNS = ["sample", "object", "controller", "grasp", "eps", "omega"]

@@ -7,11 +7,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-
-from robot import (Box, ContactSensor, HandSpec, Kinematics, MeshShape, Robot, Sphere, World,
-                   WorldObject, default_urdf_path, pose)
-from robot.world import check_closed_mesh
 from robot_helpers import frame_pose
+
+from robot import (
+    Box,
+    ContactSensor,
+    HandSpec,
+    Kinematics,
+    MeshShape,
+    Robot,
+    Sphere,
+    World,
+    WorldObject,
+    default_urdf_path,
+    pose,
+)
+from robot.world import check_closed_mesh
 from uagrasp.errors import InputError
 
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from robot_helpers import body_transforms
 
 from robot import Kinematics, Robot
-from robot_helpers import body_transforms
 
 H = 1e-6  # finite-difference step, rad
 SEEDS = [21, 22, 23, 24]

@@ -11,9 +11,9 @@ import coal
 import numpy as np
 import pinocchio as pin
 import pytest
+from robot_helpers import body_transforms, in_palm
 
 from robot import HandSpec, Kinematics, Robot, default_urdf_path
-from robot_helpers import body_transforms, in_palm
 
 FINGERS = ("f1", "f2", "thumb")
 # schunk.md section 2, palm frame (z = hand axis, out of the palm toward the fingers).

@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from robot_helpers import body_transforms
 
 from robot import Kinematics, ProximityModel, Robot, default_table
-from robot_helpers import body_transforms
 
 H = 1e-6
 # A witness point moving faster than this (m per rad) between q - h and q + h has switched

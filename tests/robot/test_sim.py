@@ -5,11 +5,30 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from robot_helpers import (
+    TOL,
+    analytic,
+    frame_pose,
+    ik,
+    path_distances,
+    point_body_distance,
+    pose_matrix,
+    rotation_with_z,
+)
 
-from robot import (Box, ContactSensor, Cylinder, Kinematics, MeshShape, ProximityModel, Robot,
-                   Sphere, World, WorldObject, pose)
-from robot_helpers import (TOL, analytic, frame_pose, ik, path_distances, point_body_distance,
-                           pose_matrix, rotation_with_z)
+from robot import (
+    Box,
+    ContactSensor,
+    Cylinder,
+    Kinematics,
+    MeshShape,
+    ProximityModel,
+    Robot,
+    Sphere,
+    World,
+    WorldObject,
+    pose,
+)
 
 TARGET = np.array([0.0, -0.8, 0.85])  # in front of the arm, 16 cm above the table
 
