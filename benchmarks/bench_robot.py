@@ -110,7 +110,8 @@ def main() -> dict:
                 "target": 20.0, "within_target": play_s * 1e3 <= 20.0,
                 "stop_time_knots": motion.time, "distance_evaluations": motion.steps,
                 "contacts": [c.body for c in motion.contacts],
-                "what": "World.play of a 50-knot trajectory home -> object until first contact",
+                "what": ("World.play of a 50-knot trajectory home -> object until first contact "
+                         "(object, table and self pairs)"),
             },
         },
     }
