@@ -263,10 +263,10 @@ class Robot:
         (they touch by construction at the joint), and pairs within ``NEIGHBOUR_GAP`` (5 mm) at
         the home configuration: overlapping capsules at a shared module, or a housing that keeps
         a constant small gap around a joint (the palm and the proximal links, 4 mm whatever the
-        fingers do). Such a pair would cost play() tiny steps for a contact that cannot happen. Arm pairs stay in: within
-        the Schunk arm's limits the wrist module (m8) can fold back onto the base, and the hand
-        can reach the base and the lower modules (found by sampling random configurations:
-        ``tests/robot/test_model.py``).
+        fingers do): such a pair would cost play() tiny steps for a contact that cannot happen.
+        Arm pairs stay in: within the Schunk arm's limits the wrist module (m8) can fold back
+        onto the base, and the hand can reach the base and the lower modules (found by sampling
+        random configurations: ``tests/robot/test_model.py``).
         """
         data = self.model.createData()
         pin.forwardKinematics(self.model, data, self.home)

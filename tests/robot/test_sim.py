@@ -227,7 +227,8 @@ def test_play_stops_where_two_fingers_would_meet(robot: Robot) -> None:
     hand = list(robot.hand_dofs)
     while True:  # a hand configuration (arm at home) where two fingers overlap by > 1 cm
         q = robot.home.copy()
-        q[hand] = robot.lower[hand] + rng.random(len(hand)) * (robot.upper[hand] - robot.lower[hand])
+        span = robot.upper[hand] - robot.lower[hand]
+        q[hand] = robot.lower[hand] + rng.random(len(hand)) * span
         if world.self_model.distances(q).min() < -0.01:
             break
     Q = np.linspace(robot.home, q, 3)

@@ -237,7 +237,8 @@ def test_self_collision_term_keeps_the_fingers_apart(robot):
     hand = list(robot.hand_dofs)
     while True:  # a hand configuration (arm at home) where two fingers overlap by > 1 cm
         q_bad = robot.home.copy()
-        q_bad[hand] = robot.lower[hand] + rng.random(len(hand)) * (robot.upper[hand] - robot.lower[hand])
+        span = robot.upper[hand] - robot.lower[hand]
+        q_bad[hand] = robot.lower[hand] + rng.random(len(hand)) * span
         if hand_self.distances(q_bad).min() < -0.01:
             break
     s = GraspSettings()
