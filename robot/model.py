@@ -7,7 +7,6 @@ path, together with a :class:`HandSpec` naming its hand frames and finger joints
 
 from __future__ import annotations
 
-import functools
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -282,17 +281,6 @@ class Robot:
                 if d > NEIGHBOUR_GAP:
                     pairs.append((a, b))
         return pairs
-
-    def is_hand_body(self, b: int) -> bool:
-        """Whether body b belongs to the hand: a finger phalanx, or a body on the wrist's joint."""
-        hand_joint = self.model.frames[self.frame_id(self.hand.wrist)].parentJoint
-        return self.bodies[b].finger >= 0 or self.bodies[b].joint_id == hand_joint
-
-    @functools.cached_property
-    def hand_self_pairs(self) -> list[tuple[int, int]]:
-        """The self pairs of two hand bodies (finger-finger, palm-finger): what a pre-shape or
-        a fingertip task can drive into each other; the planner keeps these apart."""
-        return [(a, b) for a, b in self.self_pairs if self.is_hand_body(a) and self.is_hand_body(b)]
 
     def _body_columns(self) -> np.ndarray:
         """Which column of KinematicState.dof_columns is each body's Jacobian column.

@@ -1,7 +1,7 @@
 """The paper's grasp problem (IV-D-2/3): the TV catalogue composed over a trajectory.
 
-Every knot: collision avoidance against the table/obstacles and between the hand's own bodies
-(fingers, palm), the arm and palm kept out of the belief, joint-limit avoidance, a mild posture
+Every knot: collision avoidance against the table/obstacles and between the robot's own bodies
+(``Robot.self_pairs``), the arm and palm kept out of the belief, joint-limit avoidance, a mild posture
 term, and the transition metric. Before the
 grasp knots, the fingers are kept out of the belief too. Over the last ``align_knots`` knots the
 palm's inner side and the finger pads turn toward the belief surface. The last ``grasp_knots``
@@ -50,10 +50,11 @@ class GraspSettings:
     belief on the approach.
     ``variance_knots``: the last knots the variance TV acts on (at most n_knots; 10 or 20
     instead of 5 made the explore controller no better, 30 samples x 20 grasps).
-    ``self_margin`` (m; 0 disables) keeps the hand's bodies that far apart
-    (``Robot.hand_self_pairs``): without it the variance TV drove one finger through another on
-    5 % of the explore approaches (up to 12 mm deep). It must stay below the 4 mm gap the palm
-    keeps to the proximal links by design, or that hinge would always push.
+    ``self_margin`` (m; 0 disables) keeps the robot's own bodies that far apart at the knots
+    (``Robot.self_pairs``): without it the variance TV drove one finger through another on 5 %
+    of the explore approaches (up to 12 mm deep), and a hand reaching for an object close to the
+    robot went through the arm's base. 1 cm leaves room for the straight joint-space segments
+    between knots, on which play() stops at a self-contact; at 3 mm 2.7 % of the grasps did.
     """
 
     n_knots: int = 20
@@ -64,7 +65,7 @@ class GraspSettings:
     hand_metric: float = 0.2
     table_margin: float = 0.03
     table_precision: float = 1e4
-    self_margin: float = 0.003
+    self_margin: float = 0.01
     self_precision: float = 1e5
     limit_margin: float = 0.03
     limit_precision: float = 1e3
@@ -134,8 +135,8 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
         tangential: the variance TV's Jacobian variant (paper IV-B-2) or the plain eq. 2.
         reach_target: the world point (3,) the palm centre is weakly pulled toward; default the
             centroid of the belief's contacts when it has ``observations`` (a GPISP), else none.
-        self_proximity: the hand's self pairs (default: built from ``robot.hand_self_pairs``;
-            pass one to reuse it across plans).
+        self_proximity: the robot's self pairs (default: built from ``robot.self_pairs``; pass
+            one to reuse it across plans).
     """
     s = settings or GraspSettings()
     hand = robot.hand
@@ -145,9 +146,9 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
                              s.c_w, belief)
     prob.add(CollisionAvoidance("table", precision=s.table_precision, proximity=obstacles,
                                 margin=s.table_margin))
-    if s.self_margin > 0 and robot.hand_self_pairs:
+    if s.self_margin > 0 and robot.self_pairs:
         if self_proximity is None:
-            self_proximity = ProximityModel(robot, (), self_pairs=robot.hand_self_pairs)
+            self_proximity = ProximityModel(robot, (), self_pairs=robot.self_pairs)
         prob.add(CollisionAvoidance("self_collision", precision=s.self_precision,
                                     proximity=self_proximity, margin=s.self_margin))
     prob.add(JointLimits("limits", precision=s.limit_precision, lower=tuple(robot.lower),

@@ -345,17 +345,6 @@ def test_pair_reach_bounds_the_gap_change_and_ignores_shared_joints(robot: Robot
             assert np.any(W[p] > 0)
 
 
-def test_hand_self_pairs_are_the_self_pairs_among_hand_bodies(robot: Robot) -> None:
-    hand = robot.hand_self_pairs
-    assert set(hand) < set(robot.self_pairs)
-    assert all(robot.is_hand_body(a) and robot.is_hand_body(b) for a, b in hand)
-    rest = set(robot.self_pairs) - set(hand)
-    assert all(not (robot.is_hand_body(a) and robot.is_hand_body(b)) for a, b in rest)
-    names = {robot.bodies[b].name for pair in hand for b in pair}
-    assert {"sdh_palm_0", "sdh_thumb_distal_link_0", "sdh_f2_proximal_link_0"} <= names
-    assert "base_0" not in names
-
-
 def test_self_pairs_cover_finger_contacts_and_skip_neighbours(robot: Robot) -> None:
     names = {(robot.bodies[a].name, robot.bodies[b].name) for a, b in robot.self_pairs}
     for pair in [("sdh_f1_distal_link_0", "sdh_f2_distal_link_0"),

@@ -237,8 +237,8 @@ def test_play_stops_where_two_fingers_would_meet(robot: Robot) -> None:
     bodies = {b.name for b in robot.bodies}
     for c in m.contacts:
         assert c.other in bodies and c.body in bodies and not c.observation
-        assert robot.is_hand_body(robot.body_index(c.body))
-        assert robot.is_hand_body(robot.body_index(c.other))
+        assert robot.bodies[robot.body_index(c.body)].finger >= 0
+        assert robot.bodies[robot.body_index(c.other)].finger >= 0
     d_stop = world.self_model.distances(m.q)
     assert 0.5 * TOL - 1e-9 <= d_stop.min() <= TOL
     k = min(int(np.floor(m.time)), len(Q) - 2)

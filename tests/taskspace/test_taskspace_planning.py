@@ -228,18 +228,18 @@ def test_fingers_stay_out_of_the_belief_on_the_approach(robot, kinematics, grasp
 # --- the hand's self-collision term -------------------------------------------------------------
 
 def test_self_collision_term_keeps_the_fingers_apart(robot):
-    """A pull toward a pre-shape where two fingers overlap: with the hand's self pairs as a
+    """A pull toward a pre-shape where two fingers overlap: with the robot's self pairs as a
     CollisionAvoidance term the plan stops them near the margin; without it they overlap."""
     from taskspace import CollisionAvoidance, Posture
 
-    hand_self = ProximityModel(robot, (), self_pairs=robot.hand_self_pairs)
+    self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
     rng = np.random.default_rng(5)
     hand = list(robot.hand_dofs)
     while True:  # a hand configuration (arm at home) where two fingers overlap by > 1 cm
         q_bad = robot.home.copy()
         span = robot.upper[hand] - robot.lower[hand]
         q_bad[hand] = robot.lower[hand] + rng.random(len(hand)) * span
-        if hand_self.distances(q_bad).min() < -0.01:
+        if self_model.distances(q_bad).min() < -0.01:
             break
     s = GraspSettings()
 
@@ -252,9 +252,9 @@ def test_self_collision_term_keeps_the_fingers_apart(robot):
                              upper=tuple(robot.upper), margin=0.0))
         if with_term:
             prob.add(CollisionAvoidance("self_collision", precision=s.self_precision,
-                                        proximity=hand_self, margin=s.self_margin))
+                                        proximity=self_model, margin=s.self_margin))
         X = GaussNewton(max_iterations=60).solve(prob).trajectory
-        return float(min(hand_self.distances(q).min() for q in X))
+        return float(min(self_model.distances(q).min() for q in X))
 
     without, with_term = plan(False), plan(True)
     assert without < -0.005, without
@@ -268,6 +268,6 @@ def test_grasp_problem_has_the_self_collision_term_unless_disabled(robot, grasp_
     term = terms["self_collision"]
     assert set(term.knots.tolist()) == set(range(1, prob.T + 1))
     assert term.tv.margin == GraspSettings().self_margin
-    assert term.tv.proximity.size == len(robot.hand_self_pairs)
+    assert term.tv.proximity.size == len(robot.self_pairs)
     off = grasp_problem(robot, gp, prox, GraspSettings(n_knots=10, self_margin=0.0))
     assert "self_collision" not in {t.tv.name for t in off.terms}
