@@ -31,9 +31,10 @@ class Proximities:
         body: robot body index of the first member, (P,).
         other_body: robot body index of the second member, or -1 for a world object, (P,).
         distance: signed distance, (P,), negative when penetrating.
-        point_robot: witness point on the first member, (P, 3).
-        point_other: witness point on the second member, (P, 3).
-        normal: unit normal from the first member to the second, (P, 3).
+        point_robot: witness point on the first member, (P, 3) (NaN for pairs beyond
+            ``compute(..., within=)``).
+        point_other: witness point on the second member, (P, 3) (likewise).
+        normal: unit normal from the first member to the second, (P, 3) (likewise).
         gradient: dd/dq, (P, nv); None when not requested.
     """
 

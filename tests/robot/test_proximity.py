@@ -132,3 +132,25 @@ def test_table_distance_is_signed_height_above_the_top(robot: Robot) -> None:
             checked += 1
             penetrating += zb < top
     assert checked >= 12 and penetrating >= 3
+
+
+@pytest.mark.parametrize("seed", [41, 42])
+def test_within_reads_only_the_near_pairs_and_matches_the_full_call(robot: Robot, kin: Kinematics,
+                                                                     model: ProximityModel,
+                                                                     seed: int) -> None:
+    """compute(within=w): the pairs closer than w are exactly the full call's, the others have
+    their distance but NaN witnesses and zero gradient rows (a hinge needs no more)."""
+    q = _hand_config(robot, np.random.default_rng(seed))
+    state = kin.state(q)
+    full = model.compute(state)
+    w = float(np.quantile(full.distance, 0.3))  # about a third of the pairs are near
+    part = model.compute(state, within=w)
+    near = full.distance < w
+    assert 0 < near.sum() < model.size
+    # (not bit-equal: coal's GJK warm-starts from the previous call)
+    np.testing.assert_allclose(part.distance, full.distance, rtol=0, atol=1e-12)
+    for name in ("point_robot", "point_other", "normal", "gradient"):
+        np.testing.assert_allclose(getattr(part, name)[near], getattr(full, name)[near],
+                                   rtol=0, atol=1e-7)  # GJK tolerance 1e-9, relative
+    assert np.all(np.isnan(part.point_robot[~near])) and np.all(np.isnan(part.normal[~near]))
+    assert np.all(part.gradient[~near] == 0.0)
