@@ -133,6 +133,8 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
     solver = GaussNewton(max_iterations=loop.max_iterations, backend=loop.backend)
     episode = Episode(scene, controller)
     previous = None
+    robot_bodies = {b.name for b in robot.bodies}
+    self_stopped = False  # the last approach stopped at a self-contact only
     omega_hat: list[float] = []
     for g in range(1, loop.grasps + 1):
         t0 = time.perf_counter()
@@ -141,7 +143,9 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
                                 self_proximity=self_pairs)
         plan = _plan(solver, problem, previous if loop.warm_start else None)
         biased = False
-        may_bias = controller != "naive" or loop.repeat_bias_naive
+        # After a self-stopped grasp the belief is unchanged, so the plan would repeat and
+        # fail the same way: every controller gets the bias then (a recovery, not exploration).
+        may_bias = controller != "naive" or loop.repeat_bias_naive or self_stopped
         if may_bias and previous is not None and \
                 np.max(np.abs(plan.trajectory[-1] - previous[-1])) < loop.repeat_tolerance:
             # Paper IV-C: against repeating the same grasp, a slight random bias of the approach.
@@ -159,6 +163,7 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
         motion = world.play(plan.trajectory, sensor, rng)
         t_play = time.perf_counter() - t0
         contacts = list(motion.contacts)
+        self_stopped = bool(contacts) and all(c.other in robot_bodies for c in contacts)
         closing = np.zeros((0, robot.nq))
         t_close = 0.0
         closed = False

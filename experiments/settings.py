@@ -66,7 +66,9 @@ class LoopSettings:
     random approach bias of std repeat_bias (rad, arm joints) (paper IV-C). The paper adds it
     "for repeating explore cases", so by default the naive controller, which knows nothing of
     uncertainty, does not get it; repeat_bias_naive = true gives it the bias too (README.md
-    reports the experiment both ways).
+    reports the experiment both ways). Every controller gets it after a grasp whose approach
+    stopped at a self-contact (two robot bodies, between the planner's knots): that grasp
+    taught the belief nothing, so without the bias the same plan would fail again.
     stop_on_flat_variance: stop a run early when omega-hat (the belief's variance on its own
     surface) decreased by less than this fraction over the last 3 grasps; 0 disables.
     close_after_contact: beyond the paper, close the fingers after an object contact too (the

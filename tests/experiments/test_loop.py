@@ -64,3 +64,20 @@ def test_plans_start_from_the_previous_trajectory_or_from_home(scene, robot, mon
         assert all(s is not None for s in first_plans[1:])
     else:
         assert all(s is None for s in first_plans)
+
+
+def test_a_self_stopped_grasp_gets_the_bias_for_every_controller(robot):
+    """Sample 195 (seed 0): the naive plan's fingers meet between two knots from grasp 13 on.
+    play() stops there, the belief learns nothing, and without the bias the same plan would
+    fail at every later grasp; with it naive recovers within two grasps."""
+    scene = sample_scene(load_settings().scene, 195, seed=0)
+    ep = run_episode(load_settings(None, ["loop.grasps=16"]), scene, "naive", seed=0,
+                     robot=robot, keep_traces=True)
+    bodies = {b.name for b in robot.bodies}
+    stopped = [r.grasp for r, t in zip(ep.records, ep.traces)
+               if t.contacts and all(c.other in bodies for c in t.contacts)]
+    assert stopped, "set-up: no grasp of this run stopped at a self-contact any more"
+    for r in ep.records:  # naive gets the bias only right after a self-stopped grasp
+        assert not r.biased or r.grasp - 1 in stopped
+    assert any(r.biased for r in ep.records)
+    assert ep.records[-1].grasp - 1 not in stopped  # it recovered
