@@ -1,9 +1,9 @@
 """The paper's grasp problem (IV-D-2/3): the TV catalogue composed over a trajectory.
 
 Every knot: collision avoidance against the table/obstacles and between the robot's own bodies
-(``Robot.self_pairs``), the arm and palm kept out of the belief, joint-limit avoidance, a mild posture
-term, and the transition metric. Before the
-grasp knots, the fingers are kept out of the belief too. Over the last ``align_knots`` knots the
+(``Robot.self_pairs``), the arm and palm kept out of the belief, joint-limit avoidance, a mild
+posture term, and the transition metric. Before the grasp knots, the fingers are kept out of the
+belief too. Over the last ``align_knots`` knots the
 palm's inner side and the finger pads turn toward the belief surface. The last ``grasp_knots``
 knots, ramping up: the palm centre weakly toward the contacts' centroid ("move wrist towards the
 object") and onto the belief surface, the fingertips onto the surface, and (uncertainty-aware
@@ -54,7 +54,8 @@ class GraspSettings:
     (``Robot.self_pairs``): without it the variance TV drove one finger through another on 5 %
     of the explore approaches (up to 12 mm deep), and a hand reaching for an object close to the
     robot went through the arm's base. 1 cm leaves room for the straight joint-space segments
-    between knots, on which play() stops at a self-contact; at 3 mm 2.7 % of the grasps did.
+    between knots, on which play() stops at a self-contact: at 3 mm 2.7 % of the paper run's
+    grasps did, at 1 cm 1.5 % (two fingers crossing between knots).
     """
 
     n_knots: int = 20
