@@ -225,7 +225,7 @@ def test_fingers_stay_out_of_the_belief_on_the_approach(robot, kinematics, grasp
     assert with_term >= without - 1e-9, (with_term, without)
 
 
-# --- the hand's self-collision term -------------------------------------------------------------
+# --- the self-collision term -----------------------------------------------------------------
 
 def test_self_collision_term_keeps_the_fingers_apart(robot):
     """A pull toward a pre-shape where two fingers overlap: with the robot's self pairs as a
@@ -254,11 +254,11 @@ def test_self_collision_term_keeps_the_fingers_apart(robot):
             prob.add(CollisionAvoidance("self_collision", precision=s.self_precision,
                                         proximity=self_model, margin=s.self_margin))
         X = GaussNewton(max_iterations=60).solve(prob).trajectory
-        return float(min(self_model.distances(q).min() for q in X))
+        return float(min(self_model.distances(q).min() for q in X))  # over the knots
 
     without, with_term = plan(False), plan(True)
     assert without < -0.005, without
-    assert with_term > 0.0, with_term  # a soft hinge, but the fingers stay apart
+    assert with_term > 0.5 * s.self_margin, with_term  # a soft hinge: near the margin
 
 
 def test_grasp_problem_has_the_self_collision_term_unless_disabled(robot, grasp_plans):
