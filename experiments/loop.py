@@ -6,7 +6,8 @@
            GP = update(contacts); backw(Q_p)
 
 Controllers differ in the variance task variable (paper V-A) and, by default, in the repeat
-bias of IV-C, which the paper gives to "repeating explore cases": "naive" has neither,
+bias of IV-C, which the paper gives to "repeating explore cases" (every controller gets it
+after a grasp that stopped at a self-contact, see LoopSettings): "naive" has neither,
 "explore" targets V_max at every fingertip (the paper's uncertainty-aware controller),
 "exploit" targets 0, "mixed" lets the thumb explore while fingers 1 and 2 exploit.
 """
