@@ -118,7 +118,7 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
     rng = np.random.default_rng([seed, scene.sample, 0x6A5])
     world = World(robot, scene.true_object, scene.table, contact_tolerance=loop.contact_tolerance)
     env = ProximityModel(robot, [scene.table])
-    self_pairs = ProximityModel(robot, (), self_pairs=robot.self_pairs)
+    self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
     sensor = ContactSensor(loop.point_noise_std, loop.normal_noise_std)
     gp = make_belief(settings)
     gp.add(scene.initial_point[None], scene.initial_normal[None])
@@ -141,7 +141,7 @@ def run_episode(settings: Settings, scene: Scene, controller: str, seed: int = 0
         t0 = time.perf_counter()
         targets = variance_targets(controller, gp.max_variance, len(robot.hand.fingertips))
         problem = grasp_problem(robot, gp, env, settings.planner, targets,
-                                self_proximity=self_pairs)
+                                self_proximity=self_model)
         plan = _plan(solver, problem, previous if loop.warm_start else None)
         biased = False
         # After a self-stopped grasp the belief is unchanged, so the plan would repeat and

@@ -108,6 +108,20 @@ def path_distances(model, Q: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray
     return np.array(times), np.array(dists)
 
 
+def overlapping_hand_configuration(robot: Robot, self_model, seed: int,
+                                   depth: float = 0.01) -> np.ndarray:
+    """A configuration with the arm at home and random hand joints in which two of
+    ``self_model``'s pairs overlap by more than ``depth`` metres (rejection sampling)."""
+    rng = np.random.default_rng(seed)
+    hand = list(robot.hand_dofs)
+    span = robot.upper[hand] - robot.lower[hand]
+    while True:
+        q = robot.home.copy()
+        q[hand] = robot.lower[hand] + rng.random(len(hand)) * span
+        if self_model.distances(q).min() < -depth:
+            return q
+
+
 def rotation_with_z(z: np.ndarray) -> np.ndarray:
     """A rotation matrix whose third column is the unit vector z."""
     z = z / np.linalg.norm(z)

@@ -10,6 +10,7 @@ from robot_helpers import (
     analytic,
     frame_pose,
     ik,
+    overlapping_hand_configuration,
     path_distances,
     point_body_distance,
     pose_matrix,
@@ -223,14 +224,7 @@ def test_a_world_without_anything_to_touch(robot: Robot, reach: dict) -> None:
 def test_play_stops_where_two_fingers_would_meet(robot: Robot) -> None:
     """A pre-shape that drives the fingers into each other stops at their first touch."""
     world = World(robot, None, table=None)
-    rng = np.random.default_rng(5)
-    hand = list(robot.hand_dofs)
-    while True:  # a hand configuration (arm at home) where two fingers overlap by > 1 cm
-        q = robot.home.copy()
-        span = robot.upper[hand] - robot.lower[hand]
-        q[hand] = robot.lower[hand] + rng.random(len(hand)) * span
-        if world.self_model.distances(q).min() < -0.01:
-            break
+    q = overlapping_hand_configuration(robot, world.self_model, seed=5)
     Q = np.linspace(robot.home, q, 3)
     m = world.play(Q)
     assert m.contacts and m.time < len(Q) - 1

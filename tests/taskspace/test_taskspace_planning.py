@@ -20,16 +20,19 @@ from robot import (
     pose,
 )
 from taskspace import (
+    CollisionAvoidance,
     GaussNewton,
     GraspSettings,
     JointLimits,
     KnotStates,
+    Posture,
     SurfacePotential,
     TaskVariable,
     TrajectoryProblem,
     grasp_problem,
 )
 from taskspace.surface import SurfaceReading
+from tests.robot.robot_helpers import overlapping_hand_configuration
 
 HAND = HandSpec()
 
@@ -230,17 +233,8 @@ def test_fingers_stay_out_of_the_belief_on_the_approach(robot, kinematics, grasp
 def test_self_collision_term_keeps_the_fingers_apart(robot):
     """A pull toward a pre-shape where two fingers overlap: with the robot's self pairs as a
     CollisionAvoidance term the plan stops them near the margin; without it they overlap."""
-    from taskspace import CollisionAvoidance, Posture
-
     self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
-    rng = np.random.default_rng(5)
-    hand = list(robot.hand_dofs)
-    while True:  # a hand configuration (arm at home) where two fingers overlap by > 1 cm
-        q_bad = robot.home.copy()
-        span = robot.upper[hand] - robot.lower[hand]
-        q_bad[hand] = robot.lower[hand] + rng.random(len(hand)) * span
-        if self_model.distances(q_bad).min() < -0.01:
-            break
+    q_bad = overlapping_hand_configuration(robot, self_model, seed=5)  # fingers > 1 cm deep
     s = GraspSettings()
 
     def plan(with_term: bool) -> float:
