@@ -40,9 +40,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from experiments.runner import machine_info, package_versions, run_sweep
-from experiments.settings import load_settings
-from experiments.store import ExperimentStore
+from uagrasp.experiments.runner import machine_info, package_versions, run_sweep
+from uagrasp.experiments.settings import load_settings
+from uagrasp.experiments.store import ExperimentStore
 
 PHASES = ("plan", "play", "close", "update", "metrics")
 FULL_PAIRS, FULL_GRASPS, FULL_CORES = 200, 20, 2

@@ -29,9 +29,9 @@ import trimesh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import gpisp
-from gpisp import _blas
-from gpisp.metrics import approximation_error, chamfer, sample_surface, surface_variance
+from uagrasp import gpisp
+from uagrasp.gpisp import _blas
+from uagrasp.gpisp.metrics import approximation_error, chamfer, sample_surface, surface_variance
 
 TARGETS_MS = {  # the targets (N = contacts, M = 1000 query points)
     "200": {"fit": 8.0, "add_10": 1.0, "mean_gradient_1000": 1.0, "full_query_1000": 20.0},

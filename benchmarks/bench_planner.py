@@ -42,9 +42,9 @@ from typing import Any
 
 import numpy as np
 
-from gpisp.model import GPISP
-from robot import Cylinder, ProximityModel, Robot, WorldObject, default_table, pose
-from taskspace import GaussNewton, GraspSettings, QPSolver, assemble, grasp_problem
+from uagrasp.gpisp.model import GPISP
+from uagrasp.robot import Cylinder, ProximityModel, Robot, WorldObject, default_table, pose
+from uagrasp.taskspace import GaussNewton, GraspSettings, QPSolver, assemble, grasp_problem
 from uagrasp.errors import SolverError
 
 BACKENDS = ("proxsuite", "proxsuite-sparse", "piqp", "osqp")

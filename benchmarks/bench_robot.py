@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from robot import Kinematics, ProximityModel, Robot, Sphere, World, WorldObject, default_table, pose
+from uagrasp.robot import Kinematics, ProximityModel, Robot, Sphere, World, WorldObject, default_table, pose
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests" / "robot"))

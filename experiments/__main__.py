@@ -1,8 +1,8 @@
-"""``python -m experiments`` is the ``uagrasp`` command line."""
+"""``python -m uagrasp.experiments`` is the ``uagrasp`` command line."""
 
 import sys
 
-from experiments.cli import main
+from uagrasp.experiments.cli import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -68,7 +68,7 @@ def _grasps_given(args: argparse.Namespace) -> bool:
     if any(o.split("=", 1)[0].strip() == "loop.grasps" for o in args.overrides):
         return True
     if args.config and Path(args.config).is_file():
-        from experiments.settings import tomllib
+        from uagrasp.experiments.settings import tomllib
 
         try:
             return "grasps" in tomllib.loads(Path(args.config).read_text()).get("loop", {})
@@ -79,8 +79,8 @@ def _grasps_given(args: argparse.Namespace) -> bool:
 
 def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None) -> Any:
     """Settings of the command line; ConfigError / InputError naming the bad input."""
-    from experiments.runner import check_objects
-    from experiments.settings import build_settings, load_settings
+    from uagrasp.experiments.runner import check_objects
+    from uagrasp.experiments.settings import build_settings, load_settings
 
     settings = load_settings(args.config, args.overrides)
     data: dict[str, dict[str, Any]] = {}
@@ -101,7 +101,7 @@ def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None
 def _recording_hooks(*needs: str) -> Any:
     """experiments.recording, for --record, ``--viewer`` and ``uagrasp demo``, checked to
     provide the functions named in ``needs`` (InputError otherwise)."""
-    from experiments.runner import recording_module
+    from uagrasp.experiments.runner import recording_module
     from uagrasp.errors import InputError
 
     recording = recording_module()
@@ -125,7 +125,7 @@ def _live_callbacks(args: argparse.Namespace, robot: Any, scene: Any
     before any work) and show the scene; :func:`_finish_live` shows the run when it ends."""
     if getattr(args, "viewer", None) is None:
         return []
-    from experiments.recording import LiveViewer
+    from uagrasp.experiments.recording import LiveViewer
 
     viewer = LiveViewer(port=args.viewer).start()
     args.live_viewer = viewer
@@ -164,8 +164,8 @@ def _print_headlines(summary: Path) -> None:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from experiments.report import make_report
-    from experiments.runner import check_controllers, run_sweep
+    from uagrasp.experiments.report import make_report
+    from uagrasp.experiments.runner import check_controllers, run_sweep
 
     settings = resolve_settings(args)
     controllers = check_controllers(args.controllers)
@@ -191,7 +191,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from experiments.report import make_report
+    from uagrasp.experiments.report import make_report
 
     report = make_report(Path(args.directory))
     print(f"summary: {report.summary}")
@@ -203,8 +203,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from experiments.report import make_report
-    from experiments.runner import check_controllers, run_sweep
+    from uagrasp.experiments.report import make_report
+    from uagrasp.experiments.runner import check_controllers, run_sweep
 
     settings = resolve_settings(args, default_grasps=DEFAULT_GRASPS_DEMO)
     controllers = check_controllers(args.controllers)
@@ -247,9 +247,9 @@ def _grasp_line(r: Any) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from experiments.runner import RunTask, check_controllers, run_one, worker_robot
-    from experiments.scenes import sample_scene
-    from experiments.store import ExperimentStore, config_digest
+    from uagrasp.experiments.runner import RunTask, check_controllers, run_one, worker_robot
+    from uagrasp.experiments.scenes import sample_scene
+    from uagrasp.experiments.store import ExperimentStore, config_digest
 
     settings = resolve_settings(args)
     (controller,) = check_controllers([args.controller])
@@ -284,7 +284,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if recording is not None:
             path = store.recording_path(task.key)
             path.parent.mkdir(parents=True, exist_ok=True)
-            from experiments.runner import recording_title
+            from uagrasp.experiments.runner import recording_title
 
             recording.record_episode(episode, robot, path,
                                      title=recording_title(task, scene.object_name))
@@ -294,7 +294,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_objects(args: argparse.Namespace) -> int:
-    from experiments.scenes import BUILTIN_OBJECTS, object_shape
+    from uagrasp.experiments.scenes import BUILTIN_OBJECTS, object_shape
 
     print("built-in objects (metres):")
     for name, shape in BUILTIN_OBJECTS.items():
@@ -325,7 +325,7 @@ def find_chromium() -> str | None:
 
 
 def cmd_doctor(args: argparse.Namespace) -> int:
-    from experiments.runner import BLAS_ENV, VERSION_PACKAGES, git_info
+    from uagrasp.experiments.runner import BLAS_ENV, VERSION_PACKAGES, git_info
 
     failures = 0
 
@@ -345,21 +345,22 @@ def cmd_doctor(args: argparse.Namespace) -> int:
             line(None if optional else False, name, "not installed"
                  + (" (optional: pip install 'uagrasp[dask]')" if name in ("dask", "distributed")
                     else ""))
-    for module in ("uagrasp", "robot", "gpisp", "gpisp.metrics", "taskspace", "experiments",
-                   "experiments.loop", "pinocchio", "coal", "proxsuite"):
+    for module in ("uagrasp", "uagrasp.robot", "uagrasp.gpisp", "uagrasp.gpisp.metrics",
+                   "uagrasp.taskspace", "uagrasp.taskspace.tasks", "uagrasp.experiments",
+                   "uagrasp.experiments.loop", "uagrasp.urdf", "pinocchio", "coal", "proxsuite"):
         try:
             mod = importlib.import_module(module)
             line(True, f"import {module}", str(Path(getattr(mod, "__file__", "") or "?")))
         except Exception as exc:  # noqa: BLE001 - report every way an import can fail
             line(False, f"import {module}", f"{type(exc).__name__}: {exc}")
     try:
-        mod = importlib.import_module("experiments.recording")
-        line(True, "import experiments.recording", str(mod.__file__))
+        mod = importlib.import_module("uagrasp.experiments.recording")
+        line(True, "import uagrasp.experiments.recording", str(mod.__file__))
     except ImportError as exc:
-        line(None, "import experiments.recording", f"not available ({exc}): no --record, demo "
+        line(None, "import uagrasp.experiments.recording", f"not available ({exc}): no --record, demo "
              f"needs --no-record")
     try:
-        from robot.model import Robot, default_urdf_path
+        from uagrasp.robot.model import Robot, default_urdf_path
 
         t0 = time.perf_counter()
         robot = Robot()
@@ -372,8 +373,8 @@ def cmd_doctor(args: argparse.Namespace) -> int:
          "recordings headless, e.g. the browser tests; set CHROME_PATH)")
     line(None, "BLAS threads", ", ".join(f"{k}={os.environ.get(k, 'unset')}" for k in BLAS_ENV))
     git = git_info()
-    line(None, "git", f"{git['revision']}{' (dirty)' if git['dirty'] else ''}" if git else
-         "not a git checkout")
+    line(None, "source", f"uagrasp checkout at {git['revision']}"
+         f"{' (dirty)' if git['dirty'] else ''}" if git else "installed package (no checkout)")
     print("all required checks passed" if not failures else f"{failures} check(s) failed")
     return 0 if not failures else 1
 

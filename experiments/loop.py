@@ -21,15 +21,15 @@ from typing import Any
 
 import numpy as np
 
-from experiments.scenes import Scene
-from experiments.settings import Settings
-from gpisp import GPISP
-from gpisp.metrics import evaluate as shape_metrics
-from robot.model import Robot
-from robot.proximity import ProximityModel
-from robot.sim import Contact, ContactSensor, World
-from taskspace.grasp import grasp_problem
-from taskspace.solver import GaussNewton
+from uagrasp.experiments.scenes import Scene
+from uagrasp.experiments.settings import Settings
+from uagrasp.gpisp import GPISP
+from uagrasp.gpisp.metrics import evaluate as shape_metrics
+from uagrasp.robot.model import Robot
+from uagrasp.robot.proximity import ProximityModel
+from uagrasp.robot.sim import Contact, ContactSensor, World
+from uagrasp.taskspace.grasp import grasp_problem
+from uagrasp.taskspace.solver import GaussNewton
 from uagrasp.errors import InputError, SolverError
 
 CONTROLLERS = ("naive", "explore", "exploit", "mixed")

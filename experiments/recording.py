@@ -55,9 +55,9 @@ from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 if TYPE_CHECKING:
-    from experiments.loop import Episode
-    from gpisp import GPISP
-    from robot.model import Robot
+    from uagrasp.experiments.loop import Episode
+    from uagrasp.gpisp import GPISP
+    from uagrasp.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -364,7 +364,7 @@ def _per_grasp_beliefs(episode: Episode) -> Iterator[GPISP]:
     The loop adds the initial observation, then each grasp's object contacts: the final
     belief's observations are exactly these, in that order (checked against the traces).
     """
-    from gpisp import GPISP
+    from uagrasp.gpisp import GPISP
 
     final = episode.belief
     if final is None:
@@ -448,7 +448,7 @@ def belief_meshes(episode: Episode, resolution: int | None = None,
         out = [t.belief_mesh if isinstance(getattr(t, "belief_mesh", None), trimesh.Trimesh)
                else None for t in episode.traces]
     if any(m is None for m in out):
-        from gpisp.meshing import zero_level_mesh
+        from uagrasp.gpisp.meshing import zero_level_mesh
 
         lower, upper = _belief_box(episode, padding)
         res = BELIEF_RESOLUTION if resolution is None else resolution

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.store import ExperimentStore, atomic_write_bytes, atomic_write_text
+from uagrasp.experiments.store import ExperimentStore, atomic_write_bytes, atomic_write_text
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 

@@ -38,8 +38,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from experiments.settings import Settings
-from experiments.store import ExperimentStore, RunKey, config_digest, measurements_digest
+from uagrasp.experiments.settings import Settings
+from uagrasp.experiments.store import ExperimentStore, RunKey, config_digest, measurements_digest
+import uagrasp
 from uagrasp.errors import InputError
 
 BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
@@ -56,7 +57,7 @@ DEFAULT_CONTROLLERS = ("naive", "explore")
 # --- validation ---------------------------------------------------------------------------
 def check_controllers(controllers: Sequence[str]) -> tuple[str, ...]:
     """The controller names, validated against experiments.loop.CONTROLLERS (InputError)."""
-    from experiments.loop import CONTROLLERS
+    from uagrasp.experiments.loop import CONTROLLERS
 
     names = tuple(c.strip() for c in controllers if c.strip())
     if not names:
@@ -72,7 +73,7 @@ def check_controllers(controllers: Sequence[str]) -> tuple[str, ...]:
 
 def check_objects(settings: Settings) -> None:
     """Load every object of settings.scene.objects once: unknown kinds and bad meshes fail now."""
-    from experiments.scenes import object_shape
+    from uagrasp.experiments.scenes import object_shape
 
     for spec in settings.scene.objects:
         object_shape(spec, settings.scene.mesh_scale)
@@ -82,7 +83,7 @@ def recording_module() -> Any:
     """experiments.recording (meshcat recordings, Fig. 3 pictures), imported only when a
     recording is asked for (meshcat is slow to import); an InputError if it cannot be."""
     try:
-        return importlib.import_module("experiments.recording")
+        return importlib.import_module("uagrasp.experiments.recording")
     except ImportError as exc:
         raise InputError(f"recordings need experiments.recording, which does not import "
                          f"({exc}); run without --record (demo: --no-record)") from None
@@ -103,7 +104,7 @@ def init_worker() -> None:
 @functools.lru_cache(maxsize=4)
 def worker_robot(urdf_path: str | None = None) -> Any:
     """The Robot of this process, built once from its URDF (None: the bundled default)."""
-    from robot.model import Robot
+    from uagrasp.robot.model import Robot
 
     return Robot(urdf_path)
 
@@ -183,8 +184,8 @@ def error_record(task: RunTask, exc: BaseException, tb: str, object_name: str | 
 
 def run_one(task: RunTask, keep_traces: bool = False, on_grasp: Any = None) -> tuple[Any, dict]:
     """Run one task in this process: (the Episode, its run record). Raises what the loop raises."""
-    from experiments.loop import run_episode
-    from experiments.scenes import sample_scene
+    from uagrasp.experiments.loop import run_episode
+    from uagrasp.experiments.scenes import sample_scene
 
     started, t0, c0 = _now(), time.perf_counter(), time.process_time()
     scene = sample_scene(task.settings.scene, task.sample, task.seed)
@@ -359,9 +360,33 @@ def package_versions() -> dict[str, str | None]:
     return out
 
 
-def git_info() -> dict[str, Any] | None:
-    """{"revision", "dirty"} of the source tree this package runs from, or None."""
+def source_checkout() -> Path | None:
+    """The root of the uagrasp git checkout this code runs from, or None for an installed copy.
+
+    An installed package (a wheel in site-packages) may sit inside some other repository, e.g. a
+    user's project with a venv in it; its revision is not ours. So the root must be the folder
+    that holds this package's own sources beside our pyproject.toml, and the top of a git work tree.
+    """
     root = Path(__file__).resolve().parent.parent
+    pyproject = root / "pyproject.toml"
+    try:
+        if not ((root / "experiments" / "runner.py").is_file() and (root / "uagrasp").is_dir()
+                and 'name = "uagrasp"' in pyproject.read_text(encoding="utf-8")):
+            return None
+        top = subprocess.run(["git", "-C", str(root), "rev-parse", "--show-toplevel"],
+                             capture_output=True, text=True, timeout=10, check=False)
+    except (OSError, UnicodeDecodeError, subprocess.SubprocessError):
+        return None
+    if top.returncode != 0 or Path(top.stdout.strip()).resolve() != root:
+        return None
+    return root
+
+
+def git_info() -> dict[str, Any] | None:
+    """{"revision", "dirty"} of our own checkout when the code runs from one, else None."""
+    root = source_checkout()
+    if root is None:
+        return None
     try:
         rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
                              text=True, timeout=10, check=False)
@@ -444,6 +469,7 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
         "status": "running",
         "executor": None,
         "runs": {"total": len(keys), "skipped": len(keys) - len(todo), "to_run": len(todo)},
+        "uagrasp": uagrasp.__version__,
         "versions": package_versions(),
         "git": git_info(),
         "machine": machine_info(),

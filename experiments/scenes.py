@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.settings import SceneSettings
-from robot.world import Box, Cylinder, MeshShape, Shape, WorldObject, default_table, pose
+from uagrasp.experiments.settings import SceneSettings
+from uagrasp.robot.world import Box, Cylinder, MeshShape, Shape, WorldObject, default_table, pose
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-import gpisp
-from taskspace.grasp import GraspSettings
+from uagrasp import gpisp
+from uagrasp.taskspace.grasp import GraspSettings
 from uagrasp.errors import ConfigError
 
 if sys.version_info >= (3, 11):

@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 from uagrasp.errors import InputError
 
 if TYPE_CHECKING:  # settings pull in the planner; reading results does not need them
-    from experiments.settings import Settings
+    from uagrasp.experiments.settings import Settings
 
 FORMAT = 1
 """Version of the run-record format."""
@@ -201,7 +201,7 @@ class ExperimentStore:
 
     def check_same_experiment(self, settings: Settings, seed: int) -> None:
         if self.config_path.is_file():
-            from experiments.settings import load_settings
+            from uagrasp.experiments.settings import load_settings
 
             try:
                 previous = load_settings(self.config_path)

@@ -8,8 +8,8 @@ object (eps, omega, IoU, Chamfer). Knows nothing of ``robot``, ``taskspace`` or 
 
 from __future__ import annotations
 
-from gpisp.meshing import zero_level_mesh
-from gpisp.metrics import (
+from uagrasp.gpisp.meshing import zero_level_mesh
+from uagrasp.gpisp.metrics import (
     ShapeMetrics,
     approximation_error,
     chamfer,
@@ -19,7 +19,7 @@ from gpisp.metrics import (
     surface_variance,
     volumes,
 )
-from gpisp.model import (
+from uagrasp.gpisp.model import (
     DEFAULT_GRADIENT_NOISE_STD,
     DEFAULT_LENGTH_SCALE,
     DEFAULT_SIGNAL_STD,

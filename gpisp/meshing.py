@@ -13,7 +13,7 @@ from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 if TYPE_CHECKING:
-    from gpisp.model import GPISP
+    from uagrasp.gpisp.model import GPISP
 
 MAX_GRID_NODES = 8_000_000
 """Refuse grids above this many nodes (~64 MB of psi values): a typo, not a request."""

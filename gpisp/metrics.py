@@ -20,14 +20,14 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from gpisp.meshing import zero_level_mesh
+from uagrasp.gpisp.meshing import zero_level_mesh
 from uagrasp.checks import as_finite_array
 from uagrasp.checks import check_closed_mesh as check_closed
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 if TYPE_CHECKING:
-    from gpisp.model import GPISP
+    from uagrasp.gpisp.model import GPISP
 
 @dataclass(frozen=True)
 class ShapeMetrics:

@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from gpisp import kernel
-from gpisp._blas import append_rows, append_rows_via_upper, chol_inv_lower, trmm_lower
+from uagrasp.gpisp import kernel
+from uagrasp.gpisp._blas import append_rows, append_rows_via_upper, chol_inv_lower, trmm_lower
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray

@@ -9,11 +9,11 @@ shapes in :mod:`robot.world`) and simulated execution (``World.play``, ``World.c
 
 from __future__ import annotations
 
-from robot.kinematics import Kinematics, KinematicState
-from robot.model import Body, HandSpec, Robot, default_urdf_path
-from robot.proximity import Proximities, ProximityModel
-from robot.sim import Contact, ContactSensor, Motion, World
-from robot.world import (
+from uagrasp.robot.kinematics import Kinematics, KinematicState
+from uagrasp.robot.model import Body, HandSpec, Robot, default_urdf_path
+from uagrasp.robot.proximity import Proximities, ProximityModel
+from uagrasp.robot.sim import Contact, ContactSensor, Motion, World
+from uagrasp.robot.world import (
     Box,
     Capsule,
     Cylinder,

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from robot.model import Robot
+from uagrasp.robot.model import Robot
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 

@@ -383,7 +383,7 @@ def _names(value: Any, key: str, what: str) -> tuple[str, ...]:
 
 def default_urdf_path() -> Path:
     """Path of the bundled Schunk arm + SDH URDF (package data, independent of the cwd)."""
-    return Path(str(resources.files("urdf").joinpath("schunk_sdh.urdf")))
+    return Path(str(resources.files("uagrasp.urdf").joinpath("schunk_sdh.urdf")))
 
 
 def _load(path: Path) -> tuple[Any, Any]:

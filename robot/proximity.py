@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from robot.kinematics import KinematicState
-from robot.model import Robot
-from robot.world import WorldObject
+from uagrasp.robot.kinematics import KinematicState
+from uagrasp.robot.model import Robot
+from uagrasp.robot.world import WorldObject
 from uagrasp.types import FloatArray
 
 _GJK_TOLERANCE = 1e-9  # coal GJK/EPA convergence tolerance (relative); see ProximityModel

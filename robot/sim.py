@@ -18,10 +18,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot.kinematics import Kinematics
-from robot.model import Robot, coal_transform
-from robot.proximity import Proximities, ProximityModel
-from robot.world import WorldObject, default_table
+from uagrasp.robot.kinematics import Kinematics
+from uagrasp.robot.model import Robot, coal_transform
+from uagrasp.robot.proximity import Proximities, ProximityModel
+from uagrasp.robot.world import WorldObject, default_table
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray

@@ -5,12 +5,12 @@ Compose your own task variables by subclassing :class:`TaskVariable` (see README
 
 from __future__ import annotations
 
-from taskspace.grasp import GraspSettings, grasp_problem
-from taskspace.problem import Evaluation, Term, TrajectoryProblem
-from taskspace.qp import QP, QPSolver, assemble
-from taskspace.solver import GaussNewton, IterationLog, PlanResult
-from taskspace.surface import SurfaceModel, SurfaceReading, SurfaceRequest, read_surface, tangential
-from taskspace.tasks import (
+from uagrasp.taskspace.grasp import GraspSettings, grasp_problem
+from uagrasp.taskspace.problem import Evaluation, Term, TrajectoryProblem
+from uagrasp.taskspace.qp import QP, QPSolver, assemble
+from uagrasp.taskspace.solver import GaussNewton, IterationLog, PlanResult
+from uagrasp.taskspace.surface import SurfaceModel, SurfaceReading, SurfaceRequest, read_surface, tangential
+from uagrasp.taskspace.tasks import (
     BeliefCollision,
     CollisionAvoidance,
     FingertipVariance,

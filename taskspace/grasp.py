@@ -18,11 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from robot.model import Robot
-from robot.proximity import ProximityModel
-from taskspace.problem import TrajectoryProblem
-from taskspace.surface import SurfaceModel
-from taskspace.tasks import (
+from uagrasp.robot.model import Robot
+from uagrasp.robot.proximity import ProximityModel
+from uagrasp.taskspace.problem import TrajectoryProblem
+from uagrasp.taskspace.surface import SurfaceModel
+from uagrasp.taskspace.tasks import (
     BeliefCollision,
     CollisionAvoidance,
     FingertipVariance,

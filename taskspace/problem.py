@@ -17,10 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot.kinematics import Kinematics
-from robot.model import Robot
-from taskspace.surface import SurfaceModel, read_surface
-from taskspace.tasks.base import KnotStates, TaskVariable
+from uagrasp.robot.kinematics import Kinematics
+from uagrasp.robot.model import Robot
+from uagrasp.taskspace.surface import SurfaceModel, read_surface
+from uagrasp.taskspace.tasks.base import KnotStates, TaskVariable
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray

@@ -21,7 +21,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from taskspace.problem import Evaluation, TrajectoryProblem
+from uagrasp.taskspace.problem import Evaluation, TrajectoryProblem
 from uagrasp.errors import InputError, SolverError
 from uagrasp.types import FloatArray
 

@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from taskspace.problem import Evaluation, TrajectoryProblem
-from taskspace.qp import QPSolver, assemble
+from uagrasp.taskspace.problem import Evaluation, TrajectoryProblem
+from uagrasp.taskspace.qp import QPSolver, assemble
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError, SolverError
 from uagrasp.types import FloatArray

@@ -16,7 +16,7 @@ def test_readme_task_variable_example_runs_and_converges() -> None:
     namespace: dict = {}
     exec(compile(blocks[0], "README.md", "exec"), namespace)  # noqa: S102 - our own README
     plan, robot = namespace["plan"], namespace["robot"]
-    from robot import Kinematics
+    from uagrasp.robot import Kinematics
 
     state = Kinematics(robot).state(plan.trajectory[-1])
     reached = state.positions[state.index("palm_center")]

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot.kinematics import KinematicState
-from taskspace.surface import SurfaceReading, SurfaceRequest
+from uagrasp.robot.kinematics import KinematicState
+from uagrasp.taskspace.surface import SurfaceReading, SurfaceRequest
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 

@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from taskspace.surface import SurfaceReading, SurfaceRequest
-from taskspace.tasks.base import KnotStates, TaskVariable
-from taskspace.tasks.points import frame_points
+from uagrasp.taskspace.surface import SurfaceReading, SurfaceRequest
+from uagrasp.taskspace.tasks.base import KnotStates, TaskVariable
+from uagrasp.taskspace.tasks.points import frame_points
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from taskspace.surface import SurfaceReading
-from taskspace.tasks.base import KnotStates, TaskVariable
+from uagrasp.taskspace.surface import SurfaceReading
+from uagrasp.taskspace.tasks.base import KnotStates, TaskVariable
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 

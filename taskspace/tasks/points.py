@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from taskspace.tasks.base import KnotStates
+from uagrasp.taskspace.tasks.base import KnotStates
 from uagrasp.types import FloatArray
 
 

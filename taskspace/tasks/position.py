@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from taskspace.surface import SurfaceReading
-from taskspace.tasks.base import FramePointsTaskVariable, KnotStates
+from uagrasp.taskspace.surface import SurfaceReading
+from uagrasp.taskspace.tasks.base import FramePointsTaskVariable, KnotStates
 from uagrasp.types import FloatArray
 
 

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from taskspace.surface import SurfaceReading, SurfaceRequest
-from taskspace.tasks.base import FramePointsTaskVariable, KnotStates
+from uagrasp.taskspace.surface import SurfaceReading, SurfaceRequest
+from uagrasp.taskspace.tasks.base import FramePointsTaskVariable, KnotStates
 from uagrasp.types import FloatArray
 
 

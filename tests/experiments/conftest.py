@@ -15,7 +15,7 @@ from experiment_helpers import CONTROLLERS, SAMPLES, tiny_settings
 @pytest.fixture(scope="session")
 def reference_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """An uninterrupted in-process sweep of the tiny setting."""
-    from experiments.runner import run_sweep
+    from uagrasp.experiments.runner import run_sweep
 
     out = tmp_path_factory.mktemp("reference")
     result = run_sweep(tiny_settings(), out, samples=SAMPLES, controllers=CONTROLLERS, seed=0,

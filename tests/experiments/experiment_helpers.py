@@ -10,7 +10,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from experiments.settings import Settings, load_settings
+from uagrasp.experiments.settings import Settings, load_settings
 
 TINY = [
     "planner.n_knots=8",

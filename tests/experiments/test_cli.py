@@ -14,13 +14,13 @@ import pytest
 import trimesh
 from experiment_helpers import CONTROLLERS, SAMPLES, TINY, measurements, tiny_cli
 
-from experiments.cli import build_parser, main, resolve_settings
-from experiments.store import ExperimentStore, RunKey
+from uagrasp.experiments.cli import build_parser, main, resolve_settings
+from uagrasp.experiments.store import ExperimentStore, RunKey
 
 
 def _has_recording() -> bool:
     try:
-        rec = importlib.import_module("experiments.recording")
+        rec = importlib.import_module("uagrasp.experiments.recording")
     except ImportError:
         return False
     return callable(getattr(rec, "record_episode", None)) and \
@@ -166,7 +166,7 @@ def test_objects(meshes: dict[str, Path], capsys: pytest.CaptureFixture[str]) ->
 def test_doctor(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["doctor"]) == 0
     out = capsys.readouterr().out
-    for what in ("numpy", "pin", "coal", "proxsuite", "import experiments.loop", "URDF",
+    for what in ("numpy", "pin", "coal", "proxsuite", "import uagrasp.experiments.loop", "URDF",
                  "chromium", "all required checks passed"):
         assert what in out, what
 

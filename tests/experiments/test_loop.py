@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import experiments.loop as loop_mod
-from experiments.loop import run_episode
-from experiments.scenes import sample_scene
-from experiments.settings import load_settings
-from robot.model import Robot
+import uagrasp.experiments.loop as loop_mod
+from uagrasp.experiments.loop import run_episode
+from uagrasp.experiments.scenes import sample_scene
+from uagrasp.experiments.settings import load_settings
+from uagrasp.robot.model import Robot
 
 GRASPS = 5
 
@@ -66,18 +66,40 @@ def test_plans_start_from_the_previous_trajectory_or_from_home(scene, robot, mon
         assert all(s is None for s in first_plans)
 
 
-def test_a_self_stopped_grasp_gets_the_bias_for_every_controller(robot):
-    """Sample 195 (seed 0): the naive plan's fingers meet between two knots from grasp 13 on.
-    play() stops there, the belief learns nothing, and without the bias the same plan would
-    fail at every later grasp; with it naive recovers within two grasps."""
-    scene = sample_scene(load_settings().scene, 195, seed=0)
-    ep = run_episode(load_settings(None, ["loop.grasps=16"]), scene, "naive", seed=0,
+def test_a_self_stopped_grasp_gets_the_bias_for_every_controller(scene, robot, monkeypatch):
+    """After an approach that stopped at a self-contact the belief has learned nothing, so the
+    next plan repeats it: then even naive gets the repeat bias (a recovery, not exploration).
+
+    The situation is built directly, not found deep in some long run: the planner's second and
+    third plans are replaced by a trajectory whose fingers cross between its knots (arm at
+    home, the hand moving into a configuration where two fingers overlap by more than 1 cm).
+    play() really stops there, at a self-contact.
+    """
+    from dataclasses import replace
+
+    from tests.robot.robot_helpers import overlapping_hand_configuration
+    from uagrasp.robot.proximity import ProximityModel
+
+    self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
+    crossed = overlapping_hand_configuration(robot, self_model, seed=3, depth=0.01)
+    crossing = np.linspace(robot.home, crossed, 21)
+    calls = []
+    original = loop_mod._plan
+
+    def planner(solver, problem, initial):
+        plan = original(solver, problem, initial)
+        calls.append(initial)
+        return replace(plan, trajectory=crossing) if len(calls) in (2, 3) else plan
+
+    monkeypatch.setattr(loop_mod, "_plan", planner)
+    ep = run_episode(load_settings(None, ["loop.grasps=4"]), scene, "naive", seed=0,
                      robot=robot, keep_traces=True)
     bodies = {b.name for b in robot.bodies}
     stopped = [r.grasp for r, t in zip(ep.records, ep.traces)
                if t.contacts and all(c.other in bodies for c in t.contacts)]
-    assert stopped, "set-up: no grasp of this run stopped at a self-contact any more"
-    for r in ep.records:  # naive gets the bias only right after a self-stopped grasp
-        assert not r.biased or r.grasp - 1 in stopped
-    assert any(r.biased for r in ep.records)
-    assert ep.records[-1].grasp - 1 not in stopped  # it recovered
+    assert stopped == [2]  # the crossing plan stopped at the self-contact; nothing learned
+    assert ep.records[1].n_observations == 0
+    # Grasp 3's plan (the crossing one again) repeated grasp 2's after a self-stop: naive got
+    # the bias and replanned from a perturbed start (the 4th call); grasp 3 then played that.
+    assert [r.biased for r in ep.records] == [False, False, True, False]
+    assert len(calls) == 5 and calls[3] is not None

@@ -23,9 +23,9 @@ import pinocchio as pin
 import pytest
 import trimesh
 
-from experiments import recording
-from experiments.loop import Episode, GraspTrace, run_episode
-from experiments.recording import (
+from uagrasp.experiments import recording
+from uagrasp.experiments.loop import Episode, GraspTrace, run_episode
+from uagrasp.experiments.recording import (
     LiveViewer,
     belief_meshes,
     build_timeline,
@@ -38,11 +38,11 @@ from experiments.recording import (
     scene_commands,
     write_recording_safely,
 )
-from experiments.scenes import sample_scene
-from experiments.settings import build_settings
-from gpisp.meshing import zero_level_mesh
-from robot.model import Robot
-from robot.sim import World
+from uagrasp.experiments.scenes import sample_scene
+from uagrasp.experiments.settings import build_settings
+from uagrasp.gpisp.meshing import zero_level_mesh
+from uagrasp.robot.model import Robot
+from uagrasp.robot.sim import World
 from uagrasp.errors import InputError
 
 FLOAT32 = 2e-6  # the recording packs floats in single precision (metres, ~1 m scene)
@@ -356,7 +356,7 @@ def test_recording_errors_never_cost_the_run(episode: Episode, robot: Robot, tmp
         raise RuntimeError("drawing exploded")
 
     monkeypatch.setattr(recording, "draw_episode", broken)
-    with caplog.at_level(logging.WARNING, logger="experiments.recording"):
+    with caplog.at_level(logging.WARNING, logger="uagrasp.experiments.recording"):
         assert write_recording_safely(episode, robot, target) is None
     assert str(target) in caplog.text and "drawing exploded" in caplog.text
     assert not target.exists() and list(tmp_path.iterdir()) == []  # no partial file
@@ -421,7 +421,7 @@ TINY_RUN = ["--grasps", "2", "--set", "loop.max_iterations=5", "--set", "metrics
 
 def test_cli_viewer_port_in_use_fails_before_the_run(capsys: pytest.CaptureFixture[str]
                                                       ) -> None:
-    from experiments.cli import main
+    from uagrasp.experiments.cli import main
 
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -435,7 +435,7 @@ def test_cli_viewer_port_in_use_fails_before_the_run(capsys: pytest.CaptureFixtu
 
 def test_cli_viewer_shows_the_run(capsys: pytest.CaptureFixture[str],
                                   monkeypatch: pytest.MonkeyPatch) -> None:
-    from experiments.cli import main
+    from uagrasp.experiments.cli import main
 
     shown, closed = [], []
     show, close = LiveViewer.show_episode, LiveViewer.close

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from experiments.report import load_results, make_report, mean_se, paired
-from experiments.store import RECORD_FIELDS
+from uagrasp.experiments.report import load_results, make_report, mean_se, paired
+from uagrasp.experiments.store import RECORD_FIELDS
 from uagrasp.errors import InputError
 
 G = 20

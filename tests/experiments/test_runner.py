@@ -17,9 +17,9 @@ from pathlib import Path
 import pytest
 from experiment_helpers import CONTROLLERS, GRASPS, SAMPLES, measurements, tiny_cli, tiny_settings
 
-from experiments.runner import run_sweep
-from experiments.settings import load_settings
-from experiments.store import (
+from uagrasp.experiments.runner import run_sweep
+from uagrasp.experiments.settings import load_settings
+from uagrasp.experiments.store import (
     RECORD_FIELDS,
     ExperimentStore,
     RunKey,
@@ -174,7 +174,7 @@ def test_resume_after_kill_minus_nine(reference_dir: Path, tmp_path: Path) -> No
     for p in done:
         json.loads(p.read_text())  # every record on disk is complete
 
-    from experiments.cli import main
+    from uagrasp.experiments.cli import main
 
     assert main(["experiment", "--workers", "0", "--samples", str(SAMPLES), "--out", str(out),
                  "--no-report", "--no-progress", *tiny_cli()]) == 0

@@ -8,8 +8,8 @@ import pytest
 import trimesh
 from scipy.spatial import Delaunay, cKDTree
 
-from gpisp import GPISP, evaluate, zero_level_mesh
-from gpisp.metrics import sample_surface
+from uagrasp.gpisp import GPISP, evaluate, zero_level_mesh
+from uagrasp.gpisp.metrics import sample_surface
 
 WORLD = np.array([0.05, -0.66, 0.76])  # on the experiment's table
 

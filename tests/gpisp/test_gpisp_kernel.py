@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from gpisp_dense_reference import dkstar, k_blocks, kstar
 
-from gpisp import kernel
+from uagrasp.gpisp import kernel
 
 L, SP = 0.1, 0.7
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpisp import GPISP, zero_level_mesh
+from uagrasp.gpisp import GPISP, zero_level_mesh
 from uagrasp.errors import InputError
 
 C = np.array([0.1, -0.6, 0.8])

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import trimesh
 
-import gpisp
-from gpisp import GPISP, approximation_error, chamfer, evaluate, iou, surface_variance
-from gpisp.metrics import sample_surface, volumes
+from uagrasp import gpisp
+from uagrasp.gpisp import GPISP, approximation_error, chamfer, evaluate, iou, surface_variance
+from uagrasp.gpisp.metrics import sample_surface, volumes
 from uagrasp.errors import InputError
 
 R = 0.05

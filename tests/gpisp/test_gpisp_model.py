@@ -7,10 +7,12 @@ import pytest
 import scipy.linalg
 from gpisp_dense_reference import gram, kstar, posterior
 
-import gpisp
-import gpisp._blas
-import gpisp.model
-from gpisp import GPISP, tangential
+from uagrasp import gpisp
+from uagrasp import gpisp
+import uagrasp.gpisp._blas
+from uagrasp import gpisp
+import uagrasp.gpisp.model
+from uagrasp.gpisp import GPISP, tangential
 from uagrasp.errors import InputError, UagraspError
 
 CENTRE = np.array([0.4, -0.65, 0.75])  # a world position like the experiment's table top
@@ -274,8 +276,16 @@ def test_query_variants_and_chunking_agree(monkeypatch: pytest.MonkeyPatch) -> N
     monkeypatch.setattr(gpisp.model, "_QUERY_CHUNK_BYTES", 8 * 4 * 50 * 100)  # ~100 points
     assert len(gp._chunks(len(x))) > 1
     qc = gp.query(x)
+    # The chunked and the whole query compute the same sums in other BLAS blockings (and, on
+    # another CPU, other kernels), so they agree to rounding, not bit for bit. Each entry is a
+    # sum over the 4N = 200 rows of k*, and V = sigma_p^2 - |L^-1 k*|^2 and grad V are
+    # differences of terms as large as the field itself: rounding is about 4N eps max|field|.
+    # The factor 100 covers the triangular solves' growth; a real bug is orders larger.
+    eps = np.finfo(float).eps
     for name in ("mean", "gradient", "variance", "variance_gradient"):
-        np.testing.assert_allclose(getattr(qc, name), getattr(q, name), rtol=1e-12, atol=1e-14)
+        whole, chunked = getattr(q, name), getattr(qc, name)
+        atol = 100 * 4 * len(pts) * eps * np.abs(whole).max()
+        np.testing.assert_allclose(chunked, whole, rtol=0, atol=atol, err_msg=name)
     np.testing.assert_allclose(gp.query_mean(x), q.mean, atol=1e-12)
 
 

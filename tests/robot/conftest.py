@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from robot import Kinematics, Robot
+from uagrasp.robot import Kinematics, Robot
 
 
 @pytest.fixture(scope="session")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from robot import Box, Capsule, Cylinder, Kinematics, Robot, Sphere
+from uagrasp.robot import Box, Capsule, Cylinder, Kinematics, Robot, Sphere
 
 TOL = 1e-3  # World's default contact tolerance, metres
 

@@ -9,7 +9,7 @@ import pytest
 import trimesh
 from robot_helpers import frame_pose
 
-from robot import (
+from uagrasp.robot import (
     Box,
     ContactSensor,
     HandSpec,
@@ -22,7 +22,7 @@ from robot import (
     default_urdf_path,
     pose,
 )
-from robot.world import check_closed_mesh
+from uagrasp.robot.world import check_closed_mesh
 from uagrasp.errors import InputError
 
 

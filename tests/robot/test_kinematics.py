@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 from robot_helpers import body_transforms
 
-from robot import Kinematics, Robot
+from uagrasp.robot import Kinematics, Robot
 
 H = 1e-6  # finite-difference step, rad
 SEEDS = [21, 22, 23, 24]

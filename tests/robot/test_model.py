@@ -13,7 +13,7 @@ import pinocchio as pin
 import pytest
 from robot_helpers import body_transforms, in_palm
 
-from robot import HandSpec, Kinematics, Robot, default_urdf_path
+from uagrasp.robot import HandSpec, Kinematics, Robot, default_urdf_path
 
 FINGERS = ("f1", "f2", "thumb")
 # schunk.md section 2, palm frame (z = hand axis, out of the palm toward the fingers).
@@ -187,7 +187,7 @@ def tip_position(robot: Robot, q: np.ndarray, frame: str) -> np.ndarray:
 
 
 def test_default_urdf_is_package_data_from_any_working_directory(tmp_path: Path) -> None:
-    code = ("from robot import Robot, default_urdf_path; r = Robot(); "
+    code = ("from uagrasp.robot import Robot, default_urdf_path; r = Robot(); "
             "print(default_urdf_path()); print(r.nq)")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
@@ -300,7 +300,7 @@ def test_self_pairs_include_every_pair_that_meets_within_the_limits(robot: Robot
     Among them the arm's own wrist module and base (m8 folds back onto the base within the
     limits): a pair the hand-only selection once missed.
     """
-    from robot import ProximityModel
+    from uagrasp.robot import ProximityModel
 
     B = len(robot.bodies)
     candidates = [(a, b) for a in range(B) for b in range(a + 1, B)
@@ -322,7 +322,7 @@ def test_self_pairs_include_every_pair_that_meets_within_the_limits(robot: Robot
 def test_pair_reach_bounds_the_gap_change_and_ignores_shared_joints(robot: Robot) -> None:
     """Random straight steps: every self pair's gap changes by at most W @ |dq|; the arm's
     coordinates do not count for two fingers (they move both rigidly)."""
-    from robot import ProximityModel
+    from uagrasp.robot import ProximityModel
 
     pairs = robot.self_pairs
     W = robot.pair_reach(pairs)

@@ -12,7 +12,7 @@ import pinocchio as pin
 import pytest
 from robot_helpers import body_transforms
 
-from robot import Kinematics, ProximityModel, Robot, default_table
+from uagrasp.robot import Kinematics, ProximityModel, Robot, default_table
 
 H = 1e-6
 # A witness point moving faster than this (m per rad) between q - h and q + h has switched

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 import trimesh
 from robot_helpers import (
@@ -17,7 +18,7 @@ from robot_helpers import (
     rotation_with_z,
 )
 
-from robot import (
+from uagrasp.robot import (
     Box,
     ContactSensor,
     Cylinder,
@@ -32,15 +33,27 @@ from robot import (
 )
 
 TARGET = np.array([0.0, -0.8, 0.85])  # in front of the arm, 16 cm above the table
+# The palm's orientation at TARGET: hand axis (z) along -y, away from the robot, fingers' plane
+# vertical. A full pose, so that the fixture does not depend on where a position-only IK drifts
+# in the arm's null space (that drift differs in the last bits between BLAS kernels).
+# (This is the palm's orientation at home, rounded.)
+R_REACH = np.array([[-0.906308, 0.0, 0.422618], [-0.422618, 0.0, -0.906308], [0.0, -1.0, 0.0]])
+
+
+def ik_checked(kin: Kinematics, target: np.ndarray, q0: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The 6-D IK of palm_center to (target, R), asserted to have reached it."""
+    q = ik(kin, target, q0, rotation=R)
+    p, Rq = frame_pose(kin, q, "palm_center")
+    assert np.linalg.norm(p - target) < 1e-6, "IK fixture missed its position"
+    assert np.linalg.norm(pin.log3(R @ Rq.T)) < 1e-6, "IK fixture missed its orientation"
+    return q
 
 
 @pytest.fixture(scope="module")
 def reach(robot: Robot, kin: Kinematics) -> dict:
-    """A configuration with palm_center at TARGET and a 6-knot path from home to it."""
-    qt = ik(kin, TARGET, robot.home)
-    p, R = frame_pose(kin, qt, "palm_center")
-    assert np.linalg.norm(p - TARGET) < 1e-6
-    return {"q": qt, "Q": np.linspace(robot.home, qt, 6), "R": R}
+    """A configuration with palm_center at (TARGET, R_REACH) and a 6-knot path from home to it."""
+    qt = ik_checked(kin, TARGET, robot.home, R_REACH)
+    return {"q": qt, "Q": np.linspace(robot.home, qt, 6), "R": R_REACH}
 
 
 def _check_stop(world: World, Q: np.ndarray, m) -> None:
@@ -170,19 +183,29 @@ def test_fast_sweep_cannot_skip_a_thin_plate(robot: Robot, kin: Kinematics) -> N
 def test_play_on_a_torus_mesh_uses_the_true_nonconvex_surface(robot: Robot, kin: Kinematics,
                                                                reach: dict) -> None:
     """The fingers thread the hole; the palm stops on the ring. Its convex hull stops earlier."""
-    qt, R = reach["q"], reach["R"]
+    # 10 cm further out than TARGET: a ring around the hand at TARGET would touch the fingers at
+    # home, and the world refuses an object that the home posture intersects.
+    R = reach["R"]
     z = R[:, 2]
+    target = TARGET + 0.1 * z
+    qt = ik_checked(kin, target, reach["q"], R)
     wrist, _ = frame_pose(kin, qt, "wrist")
-    qa = ik(kin, TARGET - 0.25 * z, qt, rotation=R)  # 25 cm back along the hand axis
+    # A straight Cartesian approach along the hand axis from 12 cm back (further, joints 3 and 5
+    # reach their limits), as 11 checked IK knots, each from the one before so that the arm
+    # stays on one branch: the stop is then set by the geometry, the last 4 mm of the path, not
+    # by how a joint-space line bends.
+    Q = [qt]
+    for back in np.linspace(0.012, 0.12, 10):
+        Q.insert(0, ik_checked(kin, target - back * z, Q[0], R))
+    Q = np.array(Q)
     torus = trimesh.creation.torus(major_radius=0.085, minor_radius=0.01, major_sections=32,
                                    minor_sections=8)
     center = wrist + (0.074 + 0.01 - 0.004) * z  # the ring dips 4 mm into the palm at qt
     T = pose_matrix(R, center)
     obj = WorldObject("object", MeshShape(torus, "torus"), T)
     world = World(robot, obj)
-    Q = np.array([qa, qt])
     m = world.play(Q)
-    assert m.touched and 0.5 < m.time < 1.0
+    assert m.touched and 9.0 < m.time < 10.0  # within the last 1.2 cm segment
     assert {c.body for c in m.contacts} == {"sdh_palm_0"}
     s = kin.state(m.q)
     for tip in robot.hand.fingertips:  # the fingertips went through the hole
@@ -196,7 +219,7 @@ def test_play_on_a_torus_mesh_uses_the_true_nonconvex_surface(robot: Robot, kin:
         assert 0 <= gap <= TOL + 1e-9
     hull = World(robot, WorldObject("object", MeshShape(torus.convex_hull, "hull"), T))
     mh = hull.play(Q)
-    assert mh.touched and mh.time < m.time - 0.3
+    assert mh.touched and mh.time < m.time - 3  # the tips meet the cap's face 4+ cm earlier
     assert any(c.body.startswith("sdh_f") for c in mh.contacts)  # a finger hit the hull's cap
 
 

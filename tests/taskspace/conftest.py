@@ -10,10 +10,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from gpisp.model import GPISP
-from robot import Kinematics, ProximityModel, Robot, default_table
-from taskspace.surface import read_surface
-from taskspace.tasks import KnotStates, TaskVariable
+from uagrasp.gpisp.model import GPISP
+from uagrasp.robot import Kinematics, ProximityModel, Robot, default_table
+from uagrasp.taskspace.surface import read_surface
+from uagrasp.taskspace.tasks import KnotStates, TaskVariable
 
 # A sphere just in front of the hand at home (the fingertips are 2-5 cm from its surface).
 SPHERE_CENTER = np.array([0.03, -0.73, 0.88])

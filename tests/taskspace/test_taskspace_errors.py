@@ -8,8 +8,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from robot import HandSpec
-from taskspace import (
+from uagrasp.robot import HandSpec
+from uagrasp.taskspace import (
     FingertipVariance,
     GaussNewton,
     GraspSettings,
@@ -23,7 +23,7 @@ from taskspace import (
     TrajectoryProblem,
     assemble,
 )
-from taskspace.qp import QP
+from uagrasp.taskspace.qp import QP
 from uagrasp.errors import ConfigError, InputError, SolverError, UagraspError
 
 HAND = HandSpec()
@@ -234,7 +234,7 @@ def test_gauss_newton_fails_fast_on_non_finite_linearisations(robot, analytic_sp
 
 
 def test_sparse_hessian_rejects_a_qp_outside_the_pattern():
-    from taskspace.qp import sparse_hessian
+    from uagrasp.taskspace.qp import sparse_hessian
     n = 6
     H = np.eye(n)
     H[0, 5] = H[5, 0] = 0.1  # knot 1 coupled to knot 3: not the assembled pattern

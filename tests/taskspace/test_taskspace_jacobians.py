@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import taskspace
-from robot import HandSpec
-from taskspace.surface import read_surface, tangential
-from taskspace.tasks import (
+from uagrasp import taskspace
+from uagrasp.robot import HandSpec
+from uagrasp.taskspace.surface import read_surface, tangential
+from uagrasp.taskspace.tasks import (
     BeliefCollision,
     CollisionAvoidance,
     FingertipVariance,
@@ -254,7 +254,7 @@ def _is_test_local(cls: type) -> bool:
 def uncovered(cases: list[Case], skip_test_local: bool = True) -> list[type]:
     """Concrete TaskVariable subclasses with no FD case."""
     # Import every taskspace module so a TV class in a not-yet-imported file is still seen.
-    for info in pkgutil.walk_packages(taskspace.__path__, "taskspace."):
+    for info in pkgutil.walk_packages(taskspace.__path__, "uagrasp.taskspace."):
         importlib.import_module(info.name)
     covered = {c.cls for c in cases}
     missing = []
@@ -326,7 +326,7 @@ def test_tangential_variance_row_is_the_tangential_gradient(robot, kinematics, s
 def test_on_surface_variance_reads_V_at_the_projection_onto_the_belief(robot, kinematics, sphere_gp):
     """on_surface=True: phi = V(x - psi g/|g|^2) and the row is the tangential part (w.r.t.
     grad psi at the tip) of grad V at that projection; the projection lies closer to psi = 0."""
-    from taskspace.surface import project_to_surface
+    from uagrasp.taskspace.surface import project_to_surface
 
     rng = np.random.default_rng(12)
     tv = FingertipVariance("var_s", target=1.0, points=HAND.fingertips)

@@ -9,8 +9,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from gpisp.model import GPISP
-from robot import (
+from uagrasp.gpisp.model import GPISP
+from uagrasp.robot import (
     HandSpec,
     ProximityModel,
     Sphere,
@@ -19,7 +19,7 @@ from robot import (
     default_table,
     pose,
 )
-from taskspace import (
+from uagrasp.taskspace import (
     CollisionAvoidance,
     GaussNewton,
     GraspSettings,
@@ -31,7 +31,7 @@ from taskspace import (
     TrajectoryProblem,
     grasp_problem,
 )
-from taskspace.surface import SurfaceReading
+from uagrasp.taskspace.surface import SurfaceReading
 from tests.robot.robot_helpers import overlapping_hand_configuration
 
 HAND = HandSpec()

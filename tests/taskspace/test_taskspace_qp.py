@@ -9,8 +9,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from robot import HandSpec
-from taskspace import (
+from uagrasp.robot import HandSpec
+from uagrasp.taskspace import (
     CollisionAvoidance,
     FingertipVariance,
     JointLimits,
@@ -21,7 +21,7 @@ from taskspace import (
     TrajectoryProblem,
     assemble,
 )
-from taskspace.qp import QP, banded_solve, dense_reference
+from uagrasp.taskspace.qp import QP, banded_solve, dense_reference
 
 HAND = HandSpec()
 BACKENDS = ["proxsuite", "proxsuite-sparse", "piqp", "osqp"]
