@@ -30,11 +30,16 @@ from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 METRICS = ("eps", "omega")
+# Read when results.csv has them, and tabulated per object beside eps and omega: eps counts a
+# filled cavity as overestimation (and can exceed 1), IoU and Chamfer do not.
+EXTRA_METRICS = ("iou", "chamfer")
 METRIC_LABELS = {"eps": "approximation error eps", "omega": "variance on the true surface omega"}
 PANELS = {"eps": ("a", "c"), "omega": ("b", "d")}
 PHASES = ("plan", "play", "close", "update", "metrics")
 TABLE_GRASPS = (1, 5, 10, 20)
-CONTROLLER_ORDER = ("naive", "explore", "exploit", "mixed")
+CONTROLLER_ORDER = ("naive", "naive-bias", "explore", "exploit", "mixed")
+# Controllers without the variance TV: the baselines the aware ones are compared with.
+BASELINES = ("naive", "naive-bias")
 SIGNIFICANCE = 0.05
 
 
@@ -56,11 +61,27 @@ class Results:
 
     @property
     def baseline(self) -> str:
-        return "naive" if "naive" in self.controllers else self.controllers[0]
+        """The first baseline run (naive, else naive-bias, else the first controller)."""
+        return self.baselines[0]
+
+    @property
+    def baselines(self) -> list[str]:
+        """naive and naive-bias when run (the fair baseline: naive with explore's bias)."""
+        found = [c for c in BASELINES if c in self.controllers]
+        return found or self.controllers[:1]
 
     @property
     def aware(self) -> list[str]:
-        return [c for c in self.controllers if c != self.baseline]
+        return [c for c in self.controllers if c not in self.baselines]
+
+    @property
+    def comparisons(self) -> list[tuple[str, str]]:
+        """(aware, baseline) pairs: every aware controller against every baseline run, and
+        naive-bias against naive (what the bias alone does)."""
+        pairs = [(a, b) for a in self.aware for b in self.baselines]
+        if len(self.baselines) > 1:
+            pairs.append((self.baselines[1], self.baselines[0]))
+        return pairs
 
 
 def _controller_rank(name: str) -> tuple[int, str]:
@@ -90,15 +111,16 @@ def load_results(path: str | Path) -> Results:
     index = {s: i for i, s in enumerate(samples)}
     objects = {s: r.get("object", "") for s, _, _, r in parsed}
     phases = [p for p in PHASES if f"t_{p}" in (reader.fieldnames or [])]
+    metrics = [*METRICS, *(m for m in EXTRA_METRICS if m in (reader.fieldnames or []))]
     values = {m: {c: np.full((len(samples), n_grasps), np.nan) for c in controllers}
-              for m in METRICS}
+              for m in metrics}
     timings = {p: {c: np.full((len(samples), n_grasps), np.nan) for c in controllers}
                for p in phases}
     for s, c, g, r in parsed:
         if not 1 <= g <= n_grasps:
             raise InputError(f"{path}: grasp numbers start at 1, got {g}")
-        for m in METRICS:
-            values[m][c][index[s], g - 1] = float(r[m])
+        for m in metrics:
+            values[m][c][index[s], g - 1] = float(r[m] or "nan")
         for p in phases:
             timings[p][c][index[s], g - 1] = float(r[f"t_{p}"] or "nan")
     carried = 0
@@ -108,7 +130,7 @@ def load_results(path: str | Path) -> Results:
             have = np.flatnonzero(~np.isnan(eps[i]))
             if len(have) and have[-1] < n_grasps - 1:
                 carried += 1
-                for m in METRICS:
+                for m in metrics:
                     values[m][c][i, have[-1] + 1:] = values[m][c][i, have[-1]]
     return Results(samples, controllers, n_grasps, objects, values, timings, carried)
 
@@ -171,11 +193,10 @@ def curve_rows(res: Results, metric: str) -> list[dict[str, Any]]:
 def difference_rows(res: Results, metric: str) -> list[dict[str, Any]]:
     """Panel (c)/(d) and the paired tests: per grasp, aware controller - baseline."""
     rows = []
-    base = res.values[metric][res.baseline]
-    for c in res.aware:
-        x = res.values[metric][c]
+    for c, b in res.comparisons:
+        x, base = res.values[metric][c], res.values[metric][b]
         for g in range(1, res.n_grasps + 1):
-            rows.append({"metric": metric, "grasp": g, "controller": c, "baseline": res.baseline,
+            rows.append({"metric": metric, "grasp": g, "controller": c, "baseline": b,
                          **paired(x[:, g - 1], base[:, g - 1])})
     return rows
 
@@ -221,9 +242,10 @@ def _save_figure(fig: Any, stem: Path) -> list[Path]:
 
 
 def _plot_curves(ax: Any, rows: list[dict], key_mean: str, key_se: str, label_of: Any) -> None:
-    by: dict[str, list[dict]] = {}
+    by: dict[Any, list[dict]] = {}
     for r in rows:
-        by.setdefault(r["controller"], []).append(r)
+        key = (r["controller"], r["baseline"]) if "baseline" in r else r["controller"]
+        by.setdefault(key, []).append(r)
     for i, (c, rs) in enumerate(by.items()):
         g = np.array([r["grasp"] for r in rs])
         m = np.array([r[key_mean] for r in rs], float)
@@ -270,10 +292,10 @@ def figures(res: Results, out_dir: Path) -> dict[str, list[Path]]:
             ax_a.set_ylabel(f"{metric} (mean \u00b1 1 s.e.)")
             ax_a.set_title(f"({a}) {METRIC_LABELS[metric]}", fontsize=10)
             _plot_curves(ax_d, diffs, "mean_diff", "se_diff",
-                         lambda c: f"{c} - {res.baseline}")
+                         lambda c: f"{c[0]} - {c[1]}")
             ax_d.axhline(0.0, color="k", lw=0.8)
             ax_d.set_ylabel(f"paired difference of {metric} (\u00b1 1 s.e.)")
-            ax_d.set_title(f"({d}) difference in {metric} (aware - {res.baseline})", fontsize=10)
+            ax_d.set_title(f"({d}) paired difference in {metric}", fontsize=10)
             if target == "single":
                 paths[a] += _save_figure(fa, stem_a)
                 paths[d] += _save_figure(fd, stem_d)
@@ -304,7 +326,7 @@ class Headline:
     eps_floor: dict[str, float]
 
 
-def headline(res: Results, aware: str) -> Headline:
+def headline(res: Results, aware: str, baseline: str | None = None) -> Headline:
     """Checks of "after g_half grasps the aware controller beats the baseline after g_end"
     (eps; the paper: 10 vs 20), "its omega reaches the baseline's at g_end after k grasps"
     (paper: 6-7), "eps nearly identical for the first 4 grasps" (no paired t-test with
@@ -312,8 +334,9 @@ def headline(res: Results, aware: str) -> Headline:
     """
     g_end = min(20, res.n_grasps)
     g_half = max(1, g_end // 2)
-    A, B = res.values["eps"][aware], res.values["eps"][res.baseline]
-    oA, oB = res.values["omega"][aware], res.values["omega"][res.baseline]
+    baseline = baseline or res.baseline
+    A, B = res.values["eps"][aware], res.values["eps"][baseline]
+    oA, oB = res.values["omega"][aware], res.values["omega"][baseline]
     _, eps_half_aware, _ = mean_se(A[:, g_half - 1])
     _, eps_end_base, _ = mean_se(B[:, g_end - 1])
     _, omega_end_base, _ = mean_se(oB[:, g_end - 1])
@@ -334,16 +357,16 @@ def headline(res: Results, aware: str) -> Headline:
             break
     floor = {c: float(np.nanmin([mean_se(res.values["eps"][c][:, g])[1]
                                  for g in range(res.n_grasps)]))
-             for c in (res.baseline, aware)}
+             for c in (baseline, aware)}
     return Headline(
-        aware=aware, baseline=res.baseline, n_grasps=res.n_grasps, g_end=g_end, g_half=g_half,
+        aware=aware, baseline=baseline, n_grasps=res.n_grasps, g_end=g_end, g_half=g_half,
         eps_half_aware=eps_half_aware, eps_end_base=eps_end_base,
         eps_beats=bool(eps_half_aware < eps_end_base),
         eps_beats_test=paired(A[:, g_half - 1], B[:, g_end - 1]),
         omega_end_base=omega_end_base, omega_reach=omega_reach, early=early,
         early_identical=early_identical, first_significant=first_significant,
         end={m: paired(res.values[m][aware][:, g_end - 1],
-                       res.values[m][res.baseline][:, g_end - 1]) for m in METRICS},
+                       res.values[m][baseline][:, g_end - 1]) for m in METRICS},
         eps_floor=floor)
 
 
@@ -397,7 +420,16 @@ def _object_tables(res: Results) -> list[str]:
         grasps.append(res.n_grasps)
     objects = sorted(set(res.objects.values()))
     lines = []
-    for m in METRICS:
+    flags = []
+    for obj in objects:
+        c = _convexity(obj)
+        if c is not None and c < 0.95:
+            flags.append(f"- **{obj} is non-convex** (volume {100 * c:.0f} % of its convex hull): "
+                         "the smooth belief fills its concavities, which eps counts as "
+                         "overestimation (eps can exceed 1); read IoU and Chamfer for it.")
+    if flags:
+        lines += flags + [""]
+    for m in [m for m in (*METRICS, *EXTRA_METRICS) if m in res.values]:
         lines += [f"Mean {m} (n runs) at grasps {', '.join(map(str, grasps))}:", "",
                   "| object | controller | " + " | ".join(f"grasp {g}" for g in grasps) + " |",
                   "|---|---|" + "---|" * len(grasps)]
@@ -411,6 +443,103 @@ def _object_tables(res: Results) -> list[str]:
                 lines.append(f"| {obj} | {c} | " + " | ".join(cells) + " |")
         lines.append("")
     return lines
+
+
+# Columns of the per-grasp diagnosis (experiments.loop.GraspRecord), when results.csv has them.
+DIAGNOSIS_COLUMNS = ("first_touch", "self_stop", "top_contacts", "side_contacts",
+                     "bottom_contacts", "v_contact", "d_earlier", "min_height")
+
+
+def diagnosis_rows(path: str | Path, n_knots: int = 20, grasp_knots: int = 5) -> list[dict[str, Any]]:
+    """Where and how each controller's grasps touched (docs/paper/diagnosis.md), from
+    results.csv: one row per controller. Shares are of grasps unless said otherwise."""
+    if not Path(path).is_file():
+        return []
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        if not set(DIAGNOSIS_COLUMNS) <= set(reader.fieldnames or []):
+            return []
+        rows = list(reader)
+    out = []
+    for c in sorted({r["controller"] for r in rows}, key=_controller_rank):
+        rs = [r for r in rows if r["controller"] == c]
+
+        def col(name: str, rs: list[dict] = rs) -> FloatArray:
+            def num(v: str) -> float:
+                low = v.strip().lower()
+                return float(low == "true") if low in ("true", "false") else float(v or "nan")
+            return np.array([num(r[name]) for r in rs])
+
+        obs = col("n_observations")
+        faces = np.array([col("top_contacts").sum(), col("side_contacts").sum(),
+                          col("bottom_contacts").sum()])
+        d = col("d_earlier")
+        touch = col("first_touch")
+        bodies: dict[str, int] = {}
+        for r in rs:
+            for b in filter(None, r["bodies"].split(";")):
+                bodies[b] = bodies.get(b, 0) + 1
+        top_bodies = sorted(bodies.items(), key=lambda kv: -kv[1])[:3]
+        n_b = max(sum(bodies.values()), 1)
+        out.append({
+            "controller": c, "grasps": len(rs),
+            "observations per grasp": float(np.mean(obs)),
+            "grasps with no observation": float(np.mean(obs == 0)),
+            "close() runs": float(np.mean(col("closed"))),
+            "table stops": float(np.mean(col("table_hit") * (obs == 0))),
+            "self stops": float(np.mean(col("self_stop"))),
+            "biased plans": float(np.mean(col("biased"))),
+            "top / side / bottom contacts": faces / max(faces.sum(), 1),
+            "V at the new contact (median)": float(np.nanmedian(col("v_contact"))),
+            "new contact within 5 mm of an earlier one": float(np.mean(d[np.isfinite(d)] < 0.005))
+            if np.any(np.isfinite(d)) else float("nan"),
+            "distance to earlier contacts (median, mm)": 1e3 * float(np.nanmedian(d)),
+            "lowest contact < 3 cm above the table": float(np.mean(
+                col("min_height")[np.isfinite(col("min_height"))] < 0.03)),
+            "first touch knot (median)": float(np.nanmedian(touch)),
+            f"first touch before knot {n_knots - grasp_knots}": float(np.mean(
+                touch[np.isfinite(touch)] < n_knots - grasp_knots)),
+            "touching bodies": ", ".join(f"{b} {100 * k / n_b:.0f} %" for b, k in top_bodies),
+        })
+    return out
+
+
+def _diagnosis_md(rows: list[dict[str, Any]]) -> list[str]:
+    if not rows:
+        return []
+    keys = [k for k in rows[0] if k != "controller"]
+    lines = ["## Where the contacts land (diagnosis)", "",
+             "| | " + " | ".join(r["controller"] for r in rows) + " |",
+             "|---|" + "---|" * len(rows)]
+    for k in keys:
+        cells = []
+        for r in rows:
+            v = r[k]
+            if isinstance(v, np.ndarray):
+                cells.append(" / ".join(f"{100 * x:.0f} %" for x in v))
+            elif isinstance(v, str):
+                cells.append(v)
+            elif isinstance(v, int):
+                cells.append(str(v))
+            elif k.startswith(("grasps with", "close", "table", "self", "biased", "new contact",
+                               "lowest", "first touch before")):
+                cells.append(f"{100 * v:.1f} %")
+            elif "V at" in k:
+                cells.append(f"{v:.2g}")
+            else:
+                cells.append(f"{v:.2f}")
+        lines.append(f"| {k} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
+def _convexity(name: str) -> float | None:
+    """Volume / convex-hull volume of a built-in object or a mesh file; None if unreadable."""
+    from uagrasp.experiments.scenes import convexity, object_shape
+
+    try:
+        return convexity(object_shape(name))
+    except (InputError, OSError, ValueError):
+        return None
 
 
 def _timing_table(res: Results) -> list[str]:
@@ -438,7 +567,7 @@ def summary_markdown(res: Results, directory: Path, paths: dict[str, list[Path]]
     lines += [f"- Directory: `{directory}`",
               f"- Samples with results: {len(res.samples)}; runs per controller: "
               + ", ".join(f"{c} {n}" for c, n in complete.items()),
-              f"- Grasps per run: {res.n_grasps}; baseline: {res.baseline}; aware: "
+              f"- Grasps per run: {res.n_grasps}; baselines: {', '.join(res.baselines)}; aware: "
               + (", ".join(res.aware) or "none"),
               f"- Failed runs: {len(errors)}" + (" (" + ", ".join(
                   f"{e.get('sample')}_{e.get('controller')}: {e.get('error')}" for e in errors[:10])
@@ -450,10 +579,10 @@ def summary_markdown(res: Results, directory: Path, paths: dict[str, list[Path]]
                      f"git {(manifest.get('git') or {}).get('revision', 'n/a')}")
     lines.append("")
     lines += ["## Headline checks (paper V-A)", ""]
-    if not res.aware:
+    if not res.comparisons:
         lines += ["Only one controller: nothing to compare.", ""]
-    for c in res.aware:
-        lines += _headline_md(headline(res, c))
+    for c, b in res.comparisons:
+        lines += _headline_md(headline(res, c, b))
     lines += ["## Figures", "",
               ("Fig. 4: (a) eps and (b) omega per grasp, mean ± 1 standard error; (c), (d) mean "
                "paired difference (aware - baseline, per sample) ± 1 standard error."), ""]
@@ -462,6 +591,7 @@ def summary_markdown(res: Results, directory: Path, paths: dict[str, list[Path]]
             lines.append(f"- `{p.relative_to(directory)}`")
     lines += ["- `paired_tests.csv`: paired t-test and Wilcoxon signed-rank test per grasp", ""]
     lines += ["## Per object", ""] + _object_tables(res)
+    lines += _diagnosis_md(diagnosis_rows(directory / "results.csv"))
     lines += ["## Timing", ""] + _timing_table(res)
     if manifest.get("elapsed") and manifest.get("runs", {}).get("finished"):
         runs = manifest["runs"]["finished"]

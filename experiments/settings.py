@@ -74,6 +74,12 @@ class LoopSettings:
     close_after_contact: beyond the paper, close the fingers after an object contact too (the
     paper closes only when the approach touched nothing), for more contacts per grasp.
     warm_start: start each plan from the previous grasp's trajectory (else from home).
+    home: the configuration every grasp starts from and returns to (experiments.loop.HOMES):
+    "urdf" (q = 0, the paper's q_1 = 0) or "top_down" (the hand pointing down above the
+    object area).
+    candidates: beyond the paper, from the second grasp on, plan this many more times from
+    random biased starts; an aware controller keeps the plan whose fingertips reach the most
+    uncertain belief surface, naive-bias keeps a random one (0: the paper's single plan).
     max_iterations: Gauss-Newton iterations per plan. backend: the QP backend; ProxSuite's
     sparse solver by default, because its dense solver's results differ in the last bits from
     one process to the next, which over 20 grasps changes runs: same seed, same numbers needs
@@ -92,6 +98,8 @@ class LoopSettings:
     warm_start: bool = True
     max_iterations: int = 30
     backend: str = "proxsuite-sparse"
+    home: str = "urdf"
+    candidates: int = 0
 
 
 @dataclass(frozen=True)

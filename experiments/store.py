@@ -46,6 +46,8 @@ RECORD_FIELDS = (
     "grasp", "eps", "omega", "iou", "chamfer", "n_contacts", "n_observations", "bodies",
     "table_hit", "closed", "plan_status", "plan_iterations", "biased",
     "t_plan", "t_play", "t_close", "t_update", "t_metrics",
+    "v_star", "first_touch", "self_stop", "top_contacts", "side_contacts", "bottom_contacts",
+    "v_contact", "d_earlier", "min_height", "candidates",
 )
 """GraspRecord.row() keys, in the order results.csv writes them (unknown extra keys follow)."""
 

@@ -48,6 +48,14 @@ class GraspSettings:
     ``reach_precision`` (per m^2) weakly pulls the palm centre toward the contacts' centroid.
     ``finger_belief_margin`` (psi units, ~m; 0 disables) keeps fingertips and pads out of the
     belief on the approach.
+    ``tips_target``: the fingertips' potential target (psi units, ~m): 0 puts them on the
+    belief surface (the paper's "fingertips to the surface"); > 0 aims a pre-grasp that far
+    outside it, so that a plan that reaches its end without touching leaves close() to find
+    the object (Algorithm 1).
+    ``variance_precision`` is per (V / V* - 1)^2: the variance residual is normalised by the
+    explore target V*, which the loop sets to the largest V on the belief's own surface with a
+    floor ``variance_floor`` (the paper's "V_max"; the prior variance sigma_p^2 = 1 cannot be
+    reached anywhere near the belief, where V is 0.001-0.008, and made the term a constant).
     ``variance_knots``: the last knots the variance TV acts on (at most n_knots; 10 or 20
     instead of 5 made the explore controller no better, 30 samples x 20 grasps).
     ``self_margin`` (m; 0 disables) keeps the robot's own bodies that far apart at the knots
@@ -78,9 +86,11 @@ class GraspSettings:
     palm_target: float = 0.02
     palm_precision: float = 3e2
     palm_alignment_precision: float = 3e1
+    tips_target: float = 0.0
     tips_precision: float = 1e3
     tips_alignment_precision: float = 1e1
-    variance_precision: float = 1e2
+    variance_precision: float = 3.0
+    variance_floor: float = 0.02
     variance_knots: int = 5
     ramp_power: float = 2.0
 
@@ -131,7 +141,7 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
         obstacles: proximities of the robot's bodies to the table and other obstacles.
         settings: weights (default GraspSettings()).
         variance_target: None for the naive controller (no variance TV); else one target per
-            fingertip: belief.max_variance to explore, 0 to exploit (paper IV-C).
+            fingertip: V* to explore (the loop's belief-relative V_max), 0 to exploit (IV-C).
         start: first configuration (default robot.home).
         tangential: the variance TV's Jacobian variant (paper IV-B-2) or the plain eq. 2.
         reach_target: the world point (3,) the palm centre is weakly pulled toward; default the
@@ -188,13 +198,15 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
     a_knots, a_ramp = prob.ramp(s.align_knots, s.ramp_power)
     prob.add(SurfaceAlignment("palm_alignment", precision=s.palm_alignment_precision,
                               points=(hand.palm_center,)), a_knots, a_ramp)
-    prob.add(SurfacePotential("fingertips", precision=s.tips_precision, points=hand.fingertips),
-             knots, ramp)
+    prob.add(SurfacePotential("fingertips", target=s.tips_target, precision=s.tips_precision,
+                              points=hand.fingertips), knots, ramp)
     prob.add(SurfaceAlignment("finger_alignment", precision=s.tips_alignment_precision,
                               points=hand.fingertips), a_knots, a_ramp)
     if variance_target is not None:
         v_knots, v_ramp = prob.ramp(s.variance_knots, s.ramp_power)
+        # Normalised by the largest target: the residual is (V - V*) / V*, of order 1.
+        scale = max(max(float(v) for v in variance_target), s.variance_floor, 1e-12)
         prob.add(FingertipVariance("variance", target=tuple(float(v) for v in variance_target),
-                                   precision=s.variance_precision / max(belief.max_variance, 1e-12) ** 2,
+                                   precision=s.variance_precision / scale ** 2,
                                    points=hand.fingertips, tangential=tangential), v_knots, v_ramp)
     return prob

@@ -67,12 +67,19 @@ class GaussNewton:
     over the whole trajectory and solves it. A step is accepted when it lowers the true cost;
     then damping shrinks, else it grows and the QP is solved again at the same linearisation.
 
-    Converged when the relative cost decrease of an accepted step is below ``rtol`` or the
-    largest joint step is below ``step_tol`` radians.
+    Converged when an accepted step lowers the cost by less than ``rtol`` relative *and* less
+    than ``atol`` absolute (cost units), or when the largest joint step is below ``step_tol``
+    radians. The absolute part matters when a term has a target it cannot reach: its residual
+    is then a near-constant part of the cost, a relative test against that inflated cost fires
+    while the other terms are still far from converged (explore plans stopped after 3-20
+    iterations against 15-30 for naive when V* was the unreachable prior variance), and a
+    constant cannot lower the cost by atol. For costs below atol / rtol (10 by default, the
+    naive grasp problem's scale) the test is the relative one alone.
     """
 
     max_iterations: int = 30
     rtol: float = 1e-3
+    atol: float = 1e-2
     step_tol: float = 1e-4
     damping: float = 1.0
     damping_min: float = 1e-6
@@ -120,11 +127,12 @@ class GaussNewton:
                                      eval_time + t_eval))
             eval_time = 0.0
             if accepted:
-                decrease = (ev.cost - trial.cost) / max(ev.cost, 1e-300)
+                decrease = ev.cost - trial.cost
+                small = decrease < self.rtol * ev.cost and decrease < self.atol
                 ev = trial
                 _check_finite(problem, ev)
                 lam = max(lam / 3.0, self.damping_min)
-                if decrease < self.rtol or step < self.step_tol:
+                if small or step < self.step_tol:
                     status = "converged"
                     break
             else:

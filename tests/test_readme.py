@@ -12,9 +12,10 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 
 def test_readme_task_variable_example_runs_and_converges() -> None:
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
-    assert blocks, "README.md has no python example"
+    examples = [b for b in blocks if "GaussNewton().solve" in b]
+    assert examples, "README.md has no task-variable example"
     namespace: dict = {}
-    exec(compile(blocks[0], "README.md", "exec"), namespace)  # noqa: S102 - our own README
+    exec(compile(examples[0], "README.md", "exec"), namespace)  # noqa: S102 - our own README
     plan, robot = namespace["plan"], namespace["robot"]
     from uagrasp.robot import Kinematics
 
@@ -38,3 +39,16 @@ def test_readme_links_and_pictures_exist() -> None:
     assert local, "README.md links nothing local"
     missing = [t for t in local if not (README.parent / t).exists()]
     assert not missing, missing
+
+
+def test_readme_top_level_api_imports() -> None:
+    """The README's ``from uagrasp import ...`` line works, lazily (no subpackage on import)."""
+    import subprocess
+    import sys
+
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
+    line = next(b for b in blocks if b.startswith("from uagrasp import Robot"))
+    code = ("import sys, uagrasp; assert 'uagrasp.robot' not in sys.modules; "
+            "assert 'pinocchio' not in sys.modules\n" + line +
+            "print(Robot, GPISP, TrajectoryProblem, GaussNewton, grasp_problem, run_episode)")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

@@ -510,7 +510,11 @@ def test_recording_renders_in_a_real_browser(recorded: Path, contents: recording
                                              tmp_path: Path) -> None:
     browser = _chromium()
     if browser is None:
-        pytest.skip("no chromium found (CI installs Debian's chromium)")
+        # CI installs Debian's chromium (.ci/run): there the test must run, never skip.
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail("CI=true but no chromium found: .ci/run installs Debian's chromium")
+        pytest.skip("no chromium found: install Debian's chromium to run the browser test "
+                    "(.ci/run does, and runs it under CI=true)")
     last = len(contents.timeline["grasps"])
     # #grasp=N: the recording's own script pauses the animator at grasp N's belief update.
     at_last = _colour_counts(_screenshot(browser, f"{recorded.as_uri()}#grasp={last}",

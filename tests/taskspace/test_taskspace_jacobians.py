@@ -8,6 +8,8 @@ belief re-read at every perturbed configuration through request() -> read_surfac
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import importlib
 import inspect
 import pkgutil
@@ -160,12 +162,20 @@ CASES = [
          _near_home(2), surface="analytic", rtol=1e-5, atol=1e-7),
     Case("variance_raw", FingertipVariance,
          lambda robot, prox: FingertipVariance("var", target=1.0, points=HAND.fingertips,
-                                               tangential=False),
+                                               tangential=False, on_surface=False),
          _near_home(3)),
     Case("variance_raw_analytic", FingertipVariance,
          lambda robot, prox: FingertipVariance("var_a", target=1.0, points=HAND.fingertips,
-                                               tangential=False),
+                                               tangential=False, on_surface=False),
          _near_home(2), surface="analytic"),
+    # The default variant: V at the Newton projection onto psi = 0, differentiated through the
+    # projection (with read_surface's central-difference Hessian, hence rtol 1e-5).
+    Case("variance_on_surface", FingertipVariance,
+         lambda robot, prox: FingertipVariance("var_s", target=1.0, points=HAND.fingertips),
+         _near_home(3), rtol=1e-5, atol=1e-9),
+    Case("variance_on_surface_analytic", FingertipVariance,
+         lambda robot, prox: FingertipVariance("var_sa", target=1.0, points=HAND.fingertips),
+         _near_home(2), surface="analytic", rtol=1e-5, atol=1e-9),
 ]
 
 
@@ -295,7 +305,8 @@ def test_tangential_variance_row_is_the_tangential_gradient(robot, kinematics, s
     rng = np.random.default_rng(11)
     tv_t = FingertipVariance("var_t", target=1.0, points=HAND.fingertips, tangential=True,
                              on_surface=False)
-    tv_raw = FingertipVariance("var", target=1.0, points=HAND.fingertips, tangential=False)
+    tv_raw = FingertipVariance("var", target=1.0, points=HAND.fingertips, tangential=False,
+                               on_surface=False)
     assert not tv_t.exact_jacobian and tv_raw.exact_jacobian
     for q in _near_home(3)(robot, rng):
         knots = KnotStates.stack([kinematics.state(q)])
@@ -324,13 +335,15 @@ def test_tangential_variance_row_is_the_tangential_gradient(robot, kinematics, s
 
 
 def test_on_surface_variance_reads_V_at_the_projection_onto_the_belief(robot, kinematics, sphere_gp):
-    """on_surface=True: phi = V(x - psi g/|g|^2) and the row is the tangential part (w.r.t.
-    grad psi at the tip) of grad V at that projection; the projection lies closer to psi = 0."""
+    """on_surface=True: phi = V(x - psi g/|g|^2); the projection lies closer to psi = 0; the
+    row (checked against FD in the registry) is grad V(p)^T (I - D) J: on the surface it is
+    the tangential part of grad V, orthogonal to grad psi (paper IV-B-2)."""
     from uagrasp.taskspace.surface import project_to_surface
+    from uagrasp.taskspace.tasks.variance import projection_jacobian
 
     rng = np.random.default_rng(12)
     tv = FingertipVariance("var_s", target=1.0, points=HAND.fingertips)
-    assert tv.on_surface and tv.tangential
+    assert tv.on_surface and tv.exact_jacobian
     for q in _near_home(3)(robot, rng):
         knots = KnotStates.stack([kinematics.state(q)])
         reading = read_surface(sphere_gp, [tv.request(knots)])[0]
@@ -341,6 +354,30 @@ def test_on_surface_variance_reads_V_at_the_projection_onto_the_belief(robot, ki
         at_p = sphere_gp.query(p)
         np.testing.assert_allclose(phi[0], at_p.variance, rtol=1e-12, atol=1e-15)
         assert np.all(np.abs(sphere_gp.query(p).mean) < np.abs(at_x.mean))
-        v_t = tangential(at_p.variance_gradient, at_x.gradient)
-        J_lin = knots.jacobians[0, knots.frame(HAND.fingertips), :3, :]
-        np.testing.assert_allclose(J[0], np.einsum("mi,mij->mj", v_t, J_lin), rtol=1e-10, atol=1e-14)
+        # At psi = 0 the projection's Jacobian is the tangent projector I - g g^T / |g|^2.
+        flat = replace(reading, mean=np.zeros_like(reading.mean))
+        dp = projection_jacobian(flat)[0]
+        g = reading.gradient[0]
+        P = np.eye(3) - np.einsum("mi,mj->mij", g, g) / np.sum(g * g, 1)[:, None, None]
+        np.testing.assert_allclose(dp, P, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.einsum("mij,mj->mi", dp, g), 0.0, atol=1e-12)
+
+
+def test_every_exact_variance_variant_has_its_own_case(robot, table_proximity):
+    """Each variant whose row claims to be d(phi)/dq is checked against the finite
+    differences of its *own* value (the on-surface variant once had the tangential row of the
+    unprojected value, and no case caught it). On the surface, ``tangential`` is moot: the
+    value and its exact row are the same either way."""
+
+    def variant(tv):
+        return ("on_surface",) if tv.on_surface else ("at_tip", tv.tangential)
+
+    covered = {variant(c.make(robot, table_proximity)) for c in CASES
+               if c.cls is FingertipVariance}
+    for tangential_row in (True, False):
+        for on_surface in (True, False):
+            tv = FingertipVariance("v", target=1.0, points=HAND.fingertips,
+                                   tangential=tangential_row, on_surface=on_surface)
+            if tv.exact_jacobian:
+                assert variant(tv) in covered, variant(tv)
+    assert ("at_tip", True) not in covered  # the paper's tangential row is not a gradient

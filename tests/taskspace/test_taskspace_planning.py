@@ -25,6 +25,7 @@ from uagrasp.taskspace import (
     GraspSettings,
     JointLimits,
     KnotStates,
+    PositionTarget,
     Posture,
     SurfacePotential,
     TaskVariable,
@@ -127,13 +128,18 @@ def grasp_plans(robot, make_analytic_sphere):
     side = np.array([1.0, 0.0, 0.3]) / np.linalg.norm([1.0, 0.0, 0.3])
     beliefs = {"large": one_sided_belief(*SPHERES["large"]),
                "small": make_analytic_sphere(center, radius, anchor=center + radius * side, scale=0.04)}
-    vmax = [1.0] * 3
+    # A reachable explore target, as the loop sets it (V* = max V on the belief's surface,
+    # floored at GraspSettings.variance_floor): the floor, since V on these beliefs is lower.
+    vmax = [GraspSettings().variance_floor] * 3
     # Ten knots (half the default) with the alignment over their last half, as by default.
     ten = GraspSettings(n_knots=10, align_knots=5)
     spec = {"naive": ("large", None, ten),
             "explore": ("large", vmax, ten),
             "explore_small": ("small", vmax, ten),
-            "explore_small_no_table": ("small", vmax, replace(ten, table_precision=0.0))}
+            # A strong variance pull (100 per (V/V* - 1)^2), so that without the table term
+            # the tips are drawn into the table toward the unseen lower half.
+            "explore_small_no_table": ("small", vmax, replace(ten, table_precision=0.0,
+                                                               variance_precision=100.0))}
     plans = {}
     for name, (sphere, target, settings) in spec.items():
         belief = beliefs[sphere]
@@ -179,7 +185,8 @@ def test_grasp_plan_is_playable(robot, kinematics, grasp_plans, name):
 
 
 def test_without_the_table_term_the_plan_hits_the_table(grasp_plans):
-    """The table check above can fail: the same plan with table precision 0 goes through it."""
+    """The table check above can fail: the small-sphere explore plan, with a strong variance
+    pull and table precision 0, goes through the table."""
     prox, plans = grasp_plans
     res = plans["explore_small_no_table"][3]
     assert min(prox.distances(q).min() for q in res.trajectory) < 0
@@ -265,3 +272,46 @@ def test_grasp_problem_has_the_self_collision_term_unless_disabled(robot, grasp_
     assert term.tv.proximity.size == len(robot.self_pairs)
     off = grasp_problem(robot, gp, prox, GraspSettings(n_knots=10, self_margin=0.0))
     assert "self_collision" not in {t.tv.name for t in off.terms}
+
+
+# --- convergence is not fooled by an unreachable target -------------------------------------
+
+@dataclass(frozen=True, repr=False)
+class _Unreachable(TaskVariable):
+    """phi = 0 everywhere (J = 0): a target of 1 can never be reached or approached, as the
+    prior variance V_max = 1 could not be on the belief surface."""
+
+    @property
+    def frames(self):
+        return ()
+
+    def dim(self, nv):
+        return 3
+
+    def value(self, knots, reading):
+        K = knots.positions.shape[0]
+        return np.zeros((K, 3)), np.zeros((K, 3, knots.jacobians.shape[-1]))
+
+
+def test_an_unreachable_constant_does_not_stop_the_solver_early(robot, kinematics):
+    """The relative-decrease test alone stops as soon as a step gains little against the
+    inflated cost; with the absolute part the plan converges as it would without the constant."""
+
+    def problem(with_constant: bool):
+        p = TrajectoryProblem(robot, robot.home, n_knots=10)
+        knots, ramp = p.ramp(3)
+        p.add(PositionTarget("reach", target=(0.05, -0.6, 0.8), precision=1e3,
+                             points=("palm_center",)), knots, ramp)
+        if with_constant:
+            p.add(_Unreachable("constant", target=1.0, precision=1e6), knots, ramp)
+        return p
+
+    alone = GaussNewton().solve(problem(False))
+    relative_only = GaussNewton(atol=np.inf).solve(problem(True))
+    default = GaussNewton().solve(problem(True))
+    assert alone.cost_terms["reach"] < 1e-3
+    # relative only: the first step that gains less than 1e-3 of the constant stops the plan
+    assert relative_only.n_iterations <= 2
+    assert relative_only.cost_terms["reach"] > 10 * default.cost_terms["reach"]
+    assert default.cost_terms["reach"] < 1e-4  # a 0.3 mm palm error at precision 1e3
+    assert default.cost_terms["constant"] == pytest.approx(relative_only.cost_terms["constant"])

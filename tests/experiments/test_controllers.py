@@ -1,0 +1,125 @@
+"""Controllers, homes, the belief-relative explore target and the extra objects."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from experiment_helpers import tiny_settings
+
+from uagrasp.errors import InputError
+from uagrasp.experiments.loop import (
+    CONTROLLERS,
+    belief_surface_variance,
+    controller,
+    home_posture,
+    run_episode,
+)
+from uagrasp.experiments.scenes import BUILTIN_OBJECTS, PAPER_OBJECTS, convexity, sample_scene
+from uagrasp.experiments.settings import load_settings
+from uagrasp.gpisp import GPISP
+from uagrasp.robot import Kinematics, Robot, World, default_table
+from uagrasp.robot.world import WorldObject
+
+
+@pytest.fixture(scope="module")
+def robot() -> Robot:
+    return Robot()
+
+
+def test_the_controllers_of_the_comparison():
+    assert {"naive", "naive-bias", "explore", "exploit", "mixed"} <= set(CONTROLLERS)
+    naive, fair, explore = controller("naive"), controller("naive-bias"), controller("explore")
+    assert not naive.aware and not naive.repeat_bias
+    assert not fair.aware and fair.repeat_bias  # naive with explore's random bias
+    assert explore.aware and explore.repeat_bias
+    assert explore.variance_targets(0.03, 3) == [0.03] * 3
+    assert controller("exploit").variance_targets(0.03, 3) == [0.0] * 3
+    assert controller("mixed").variance_targets(0.03, 3) == [0.0, 0.0, 0.03]
+    assert naive.variance_targets(0.03, 3) is None
+    # loop.repeat_bias_naive = true is the older spelling of naive-bias
+    alias = controller("naive", load_settings(None, ["loop.repeat_bias_naive=true"]))
+    assert alias.repeat_bias and not alias.aware
+    with pytest.raises(InputError, match="naive-bias"):
+        controller("naïve")
+
+
+def test_naive_bias_is_naive_with_the_repeat_bias(robot):
+    """naive-bias and naive with loop.repeat_bias_naive = true draw the same biases from the
+    same stream: the same run, grasp for grasp."""
+    scene = sample_scene(load_settings().scene, 0, seed=0)
+    settings = tiny_settings(6)
+    fair = run_episode(settings, scene, "naive-bias", seed=0, robot=robot)
+    alias = run_episode(load_settings(None, [*_tiny(), "loop.grasps=6",
+                                              "loop.repeat_bias_naive=true"]),
+                        scene, "naive", seed=0, robot=robot)
+    assert [r.eps for r in fair.records] == [r.eps for r in alias.records]
+    assert [r.biased for r in fair.records] == [r.biased for r in alias.records]
+
+
+def _tiny():
+    from experiment_helpers import TINY
+
+    return TINY
+
+
+def test_candidates_are_planned_for_controllers_that_take_the_bias(robot):
+    scene = sample_scene(load_settings().scene, 1, seed=0)
+    settings = load_settings(None, [*_tiny(), "loop.grasps=3", "loop.candidates=2"])
+    for name, expect in (("naive", 1), ("naive-bias", 3), ("explore", 3)):
+        ep = run_episode(settings, scene, name, seed=0, robot=robot)
+        # the first grasp has no previous plan to bias from
+        assert [r.candidates for r in ep.records] == [1, expect, expect], name
+
+
+def test_top_down_home_points_the_hand_down_clear_of_the_table(robot):
+    q = home_posture(robot, "top_down")
+    robot.check_q(q)
+    assert np.array_equal(home_posture(robot, "urdf"), robot.home)
+    top = Robot(robot.urdf_path, hand=robot.hand, home=q)
+    s = Kinematics(top).state(q)
+    z = s.rotations[s.index("palm_center")][:, 2]  # the hand axis
+    assert z[2] < -0.95
+    np.testing.assert_allclose(s.positions[s.index("palm_center")], (0.0, -0.66, 1.0), atol=0.01)
+    World(top, None, default_table())  # raises if the home posture touches the table
+    with pytest.raises(InputError, match="home"):
+        home_posture(robot, "sideways")
+
+
+def test_belief_relative_explore_target():
+    """V* reads the belief's own surface near its contacts: positive, below the prior
+    variance, and equal to the largest V over that surface's vertices."""
+    gp = GPISP()
+    assert belief_surface_variance(gp) == 0.0
+    rng = np.random.default_rng(0)
+    n = rng.normal(size=(6, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n[:, 2] = np.abs(n[:, 2])  # a cap: the upper half of a 5 cm sphere
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    gp.add(0.05 * n + (0.0, -0.6, 0.75), n)
+    v = belief_surface_variance(gp)
+    assert 0.0 < v < gp.max_variance
+    # more contacts on the same cap only lower it
+    m = rng.normal(size=(20, 3))
+    m[:, 2] = np.abs(m[:, 2])
+    m /= np.linalg.norm(m, axis=1, keepdims=True)
+    gp.add(0.05 * m + (0.0, -0.6, 0.75), m)
+    assert belief_surface_variance(gp) < v
+
+
+@pytest.mark.parametrize("name", sorted(BUILTIN_OBJECTS))
+def test_every_built_in_object_is_closed_and_can_be_placed(name):
+    shape = BUILTIN_OBJECTS[name]
+    mesh = shape.mesh()
+    assert mesh.is_watertight and mesh.volume > 0
+    c = convexity(shape)
+    assert (c < 0.95) == (name in ("lblock", "bottle")), c
+    settings = load_settings(None, [f"scene.objects={name}"])
+    scene = sample_scene(settings.scene, 0, seed=0)
+    assert scene.object_name == name
+    top = settings.scene.table_top
+    assert abs(scene.true_object.bounds()[0, 2] - top) < 1e-9  # resting on the table
+    assert isinstance(scene.true_object, WorldObject)
+
+
+def test_the_paper_objects_are_the_default():
+    assert tuple(load_settings().scene.objects) == PAPER_OBJECTS
