@@ -397,8 +397,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "scene runs every controller. Resumable: rerun to continue.")
     p.add_argument("--samples", type=_int_at_least(1), default=DEFAULT_SAMPLES,
                    help=f"scene samples (default {DEFAULT_SAMPLES})")
-    p.add_argument("--controllers", type=_controller_list, default=["naive", "explore"],
-                   help="comma list of controllers (default naive,explore; also exploit, mixed)")
+    p.add_argument("--controllers", type=_controller_list,
+                   default=["naive", "naive-bias", "explore"],
+                   help="comma list of controllers (default naive,naive-bias,explore: the paper's "
+                        "two and the fair baseline, naive with explore's random bias; also "
+                        "exploit, mixed)")
     p.add_argument("--workers", type=_int_at_least(0), default=os.cpu_count() or 1,
                    help="worker processes (default: cpu count); 0 or 1 runs in this process")
     p.add_argument("--scheduler", metavar="ADDR", default=None,

@@ -41,8 +41,24 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time these load lazily
     from uagrasp.robot import HandSpec, Robot, World
     from uagrasp.taskspace import GaussNewton, TaskVariable, TrajectoryProblem, grasp_problem
 
-__all__ = ["ConfigError", "InputError", "SolverError", "UagraspError", "__version__",
-           *sorted(_LAZY)]
+__all__ = [
+    "GPISP",
+    "ConfigError",
+    "GaussNewton",
+    "HandSpec",
+    "InputError",
+    "Robot",
+    "Settings",
+    "SolverError",
+    "TaskVariable",
+    "TrajectoryProblem",
+    "UagraspError",
+    "World",
+    "__version__",
+    "grasp_problem",
+    "run_episode",
+]
+assert set(_LAZY) <= set(__all__)
 
 
 def __getattr__(name: str) -> Any:

@@ -66,7 +66,8 @@ def test_experiment_on_a_local_dask_cluster(reference_dir: Path, tmp_path: Path,
     pytest.importorskip("distributed")
     out = tmp_path / "dask"
     code = main(["experiment", "--samples", str(SAMPLES), "--scheduler", "local", "--workers",
-                 "2", "--out", str(out), "--no-progress", "--no-report", *tiny_cli()])
+                 "2", "--controllers", ",".join(CONTROLLERS), "--out", str(out), "--no-progress",
+                 "--no-report", *tiny_cli()])
     stdout = capsys.readouterr().out
     assert code == 0, stdout
     assert "dask (2 workers)" in stdout
@@ -223,3 +224,8 @@ def test_report_of_a_non_experiment_exits_2(tmp_path: Path,
                                             capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["report", str(tmp_path)]) == 2
     assert f"error: {tmp_path}: no results.csv" in capsys.readouterr().err
+
+
+def test_the_experiment_compares_with_the_fair_baseline_by_default() -> None:
+    args = build_parser().parse_args(["experiment"])
+    assert args.controllers == ["naive", "naive-bias", "explore"]

@@ -210,3 +210,40 @@ def test_bad_results_files(tmp_path: Path) -> None:
     (tmp_path / "results.csv").write_text("sample,controller,grasp\n0,naive,1\n")
     with pytest.raises(InputError, match=r"missing column\(s\) \['eps', 'omega'\]"):
         load_results(tmp_path / "results.csv")
+
+
+def test_the_fair_baseline_is_reported_beside_naive(tmp_path: Path) -> None:
+    """With naive-bias in the run, every aware controller is compared with naive and with
+    naive-bias, and naive-bias with naive; the diagnosis section reads the contact columns."""
+    src = tmp_path / "src.csv"
+    write_synthetic(src)
+    with open(src, newline="") as f:
+        rows = list(csv.DictReader(f))
+    fields = list(rows[0])
+    extra = []
+    for r in rows:
+        if r["controller"] == "naive":
+            b = dict(r, controller="naive-bias", eps=str(float(r["eps"]) - 0.01),
+                     side_contacts="1", n_observations="1", first_touch="12.5")
+            extra.append(b)
+    (tmp_path / "exp").mkdir()
+    with open(tmp_path / "exp" / "results.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows + extra)
+    res = load_results(tmp_path / "exp" / "results.csv")
+    assert res.baselines == ["naive", "naive-bias"] and res.aware == ["explore"]
+    assert res.comparisons == [("explore", "naive"), ("explore", "naive-bias"),
+                               ("naive-bias", "naive")]
+    make_report(tmp_path / "exp")
+    text = (tmp_path / "exp" / "summary.md").read_text()
+    for head in ("### explore vs naive\n", "### explore vs naive-bias", "### naive-bias vs naive"):
+        assert head in text, head
+    assert "## Where the contacts land (diagnosis)" in text
+    diag = text.split("## Where the contacts land (diagnosis)")[1]
+    row = next(line for line in diag.splitlines() if line.startswith("| top / side / bottom"))
+    # naive-bias: every grasp one side contact; the synthetic naive and explore have none
+    assert "0 % / 100 % / 0 %" in row
+    with open(tmp_path / "exp" / "paired_tests.csv", newline="") as f:
+        pairs = {(r["controller"], r["baseline"]) for r in csv.DictReader(f)}
+    assert pairs == set(res.comparisons)

@@ -7,11 +7,9 @@ import pytest
 import scipy.linalg
 from gpisp_dense_reference import gram, kstar, posterior
 
-from uagrasp import gpisp
-from uagrasp import gpisp
 import uagrasp.gpisp._blas
+import uagrasp.gpisp.model  # noqa: F401 - monkeypatched below as gpisp.model
 from uagrasp import gpisp
-import uagrasp.gpisp.model
 from uagrasp.gpisp import GPISP, tangential
 from uagrasp.errors import InputError, UagraspError
 

@@ -347,7 +347,7 @@ def test_on_surface_variance_reads_V_at_the_projection_onto_the_belief(robot, ki
     for q in _near_home(3)(robot, rng):
         knots = KnotStates.stack([kinematics.state(q)])
         reading = read_surface(sphere_gp, [tv.request(knots)])[0]
-        phi, J = tv.value(knots, reading)
+        phi, _ = tv.value(knots, reading)
         x = knots.positions[0, knots.frame(HAND.fingertips)]
         at_x = sphere_gp.query(x)
         p = project_to_surface(x, at_x.mean, at_x.gradient)
