@@ -75,8 +75,10 @@ class LoopSettings:
     paper closes only when the approach touched nothing), for more contacts per grasp.
     warm_start: start each plan from the previous grasp's trajectory (else from home).
     home: the configuration every grasp starts from and returns to (experiments.loop.HOMES):
-    "urdf" (q = 0, the paper's q_1 = 0) or "top_down" (the hand pointing down above the
-    object area).
+    "top_down" (the default: the hand pointing down above the object area) or "urdf" (q = 0
+    of our URDF, the hand level just above the objects). The paper's q_1 = 0 is its own
+    robot's, whose posture it does not show; with ours the hand came in level and touched the
+    top face on the way in (docs/paper/variants.md measures both).
     candidates: beyond the paper, from the second grasp on, plan this many more times from
     random biased starts; an aware controller keeps the plan whose fingertips reach the most
     uncertain belief surface, naive-bias keeps a random one (0: the paper's single plan).
@@ -98,7 +100,7 @@ class LoopSettings:
     warm_start: bool = True
     max_iterations: int = 30
     backend: str = "proxsuite-sparse"
-    home: str = "urdf"
+    home: str = "top_down"
     candidates: int = 0
 
 

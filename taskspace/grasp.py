@@ -49,9 +49,11 @@ class GraspSettings:
     ``finger_belief_margin`` (psi units, ~m; 0 disables) keeps fingertips and pads out of the
     belief on the approach.
     ``tips_target``: the fingertips' potential target (psi units, ~m): 0 puts them on the
-    belief surface (the paper's "fingertips to the surface"); > 0 aims a pre-grasp that far
-    outside it, so that a plan that reaches its end without touching leaves close() to find
-    the object (Algorithm 1).
+    belief surface (the paper's "fingertips to the surface"); the default 0.02 aims a
+    pre-grasp 2 cm outside it. The belief lies inside the true object (it is a shrink-wrap of
+    the contacts), so tips aimed at psi = 0 always ran into the object on the way in; aimed
+    outside, 40-60 % of plans reach their end untouched and Algorithm 1's close() finds the
+    object's sides (docs/paper/diagnosis.md).
     ``variance_precision`` is per (V / V* - 1)^2: the variance residual is normalised by the
     explore target V*, which the loop sets to the largest V on the belief's own surface with a
     floor ``variance_floor`` (the paper's "V_max"; the prior variance sigma_p^2 = 1 cannot be
@@ -86,7 +88,7 @@ class GraspSettings:
     palm_target: float = 0.02
     palm_precision: float = 3e2
     palm_alignment_precision: float = 3e1
-    tips_target: float = 0.0
+    tips_target: float = 0.02
     tips_precision: float = 1e3
     tips_alignment_precision: float = 1e1
     variance_precision: float = 3.0
