@@ -30,11 +30,15 @@ def _episode(scene, robot, controller, *overrides):
 
 
 def test_the_naive_controller_gets_the_repeat_bias_only_when_asked(scene, robot):
-    """Paper IV-C adds the bias "for repeating explore cases": by default naive repeats."""
-    plain = _episode(scene, robot, "naive")
+    """Paper IV-C adds the bias "for repeating explore cases": by default naive repeats.
+
+    A repeat tolerance of 10 rad makes every plan after the first a "repeat", so the test does
+    not depend on whether some grasp of a short run happens to repeat its predecessor."""
+    every = "loop.repeat_tolerance=10"
+    plain = _episode(scene, robot, "naive", every)
     assert not any(r.biased for r in plain.records)
-    biased = _episode(scene, robot, "naive", "loop.repeat_bias_naive=true")
-    assert any(r.biased for r in biased.records)
+    biased = _episode(scene, robot, "naive", every, "loop.repeat_bias_naive=true")
+    assert [r.biased for r in biased.records] == [False] + [True] * (GRASPS - 1)
     # Up to the first biased grasp both runs are the same run.
     first = next(i for i, r in enumerate(biased.records) if r.biased)
     for a, b in zip(plain.records[:first], biased.records[:first]):
