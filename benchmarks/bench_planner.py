@@ -44,6 +44,7 @@ import numpy as np
 
 from uagrasp.gpisp.model import GPISP
 from uagrasp.robot import Cylinder, ProximityModel, Robot, WorldObject, default_table, pose
+from uagrasp.experiments.loop import belief_surface_variance
 from uagrasp.taskspace import GaussNewton, GraspSettings, QPSolver, assemble, grasp_problem
 from uagrasp.errors import SolverError
 
@@ -216,8 +217,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         gp = belief(n)
         beliefs[n] = repr(gp)
         for T in knots:
-            problem = grasp_problem(robot, gp, obstacles, GraspSettings(n_knots=T),
-                                    variance_target=[gp.max_variance] * 3)
+            settings = GraspSettings(n_knots=T)
+            # The explore target as the loop sets it: V* = max V on the belief's surface,
+            # floored (experiments.loop.belief_surface_variance).
+            v_star = max(belief_surface_variance(gp), settings.variance_floor)
+            problem = grasp_problem(robot, gp, obstacles, settings,
+                                    variance_target=[v_star] * 3)
             case = f"N={n} T={T}"
             combos = [(b, first) for b in BACKENDS for first in (True, False)]
             runs: dict[tuple[str, bool], list[dict[str, Any]]] = {c: [] for c in combos}
