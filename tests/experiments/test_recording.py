@@ -55,8 +55,10 @@ def robot() -> Robot:
 
 @pytest.fixture(scope="module")
 def episode(robot: Robot) -> Episode:
+    # The URDF home: from the top-down home, 5 Gauss-Newton iterations may not move the first
+    # plan at all (every step rejected), and a grasp without motion has no timeline to check.
     settings = build_settings({
-        "loop": {"grasps": 3, "max_iterations": 5},
+        "loop": {"grasps": 3, "max_iterations": 5, "home": "urdf"},
         "metrics": {"resolution": 16, "surface_samples": 100},
         "planner": {"n_knots": 8},
     })

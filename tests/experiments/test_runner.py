@@ -152,8 +152,9 @@ def test_resume_after_kill_minus_nine(reference_dir: Path, tmp_path: Path) -> No
     """A sweep killed (SIGKILL, whole process group) right after its first run file appears
     resumes to exactly the uninterrupted result."""
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "experiments", "experiment", "--workers", "0", "--samples",
-           str(SAMPLES), "--out", str(out), "--no-report", "--no-progress", *tiny_cli()]
+    cmd = [sys.executable, "-m", "uagrasp", "experiment", "--workers", "0", "--samples",
+           str(SAMPLES), "--controllers", ",".join(CONTROLLERS), "--out", str(out),
+           "--no-report", "--no-progress", *tiny_cli()]
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
@@ -176,8 +177,9 @@ def test_resume_after_kill_minus_nine(reference_dir: Path, tmp_path: Path) -> No
 
     from uagrasp.experiments.cli import main
 
-    assert main(["experiment", "--workers", "0", "--samples", str(SAMPLES), "--out", str(out),
-                 "--no-report", "--no-progress", *tiny_cli()]) == 0
+    assert main(["experiment", "--workers", "0", "--samples", str(SAMPLES), "--controllers",
+                 ",".join(CONTROLLERS), "--out", str(out), "--no-report", "--no-progress",
+                 *tiny_cli()]) == 0
     assert measurements(out / "results.csv") == measurements(reference_dir / "results.csv")
 
 

@@ -169,12 +169,13 @@ def test_grasp_plan_is_playable(robot, kinematics, grasp_plans, name):
     assert _within_limits(robot, X)
     # the table margin keeps every knot clear of the table
     assert min(prox.distances(q).min() for q in X) > 0
-    # the fingertips end near the belief's surface (psi ~ 0)
+    # the fingertips end near their target level of the belief (psi = tips_target, a
+    # pre-grasp 2 cm outside by default)
     tips = kinematics.state(X[-1]).positions[:3]
     # naive: on it; explore trades some contact for variance; on the small sphere the unseen
     # (high-variance) side is its lower half, whose equator is at the table margin (3 cm): the
     # variance term pulls the tips toward it and the table term stops them several cm short.
-    psi = np.abs(gp.query(tips).mean)
+    psi = np.abs(gp.query(tips).mean - GraspSettings().tips_target)
     assert np.all(psi < {"naive": 0.005, "explore": 0.015, "explore_small": 0.1}[name]), psi
     center, radius = SPHERES[sphere]
     world = World(robot, WorldObject("object", Sphere(radius), pose(center)))

@@ -27,7 +27,8 @@ HAND = HandSpec()
 BACKENDS = ["proxsuite", "proxsuite-sparse", "piqp", "osqp"]
 
 
-def small_problem(robot, gp, prox, T: int = 3, tangential: bool = True) -> TrajectoryProblem:
+def small_problem(robot, gp, prox, T: int = 3, tangential: bool = True,
+                  on_surface: bool = True) -> TrajectoryProblem:
     """Every kind of term: hinges (table, limits), posture, belief terms on a ramp."""
     metric = np.linspace(1.0, 0.2, robot.nv)
     prob = TrajectoryProblem(robot, robot.home, T, metric=metric, c_w=2.0, surface=gp)
@@ -40,7 +41,7 @@ def small_problem(robot, gp, prox, T: int = 3, tangential: bool = True) -> Traje
     prob.add(SurfacePotential("tips", precision=1e2, points=HAND.fingertips), knots, ramp)
     prob.add(SurfaceAlignment("align", precision=1e1, points=HAND.fingertips), knots, ramp)
     prob.add(FingertipVariance("var", target=1.0, precision=1e1, points=HAND.fingertips,
-                               tangential=tangential), knots, ramp)
+                               tangential=tangential, on_surface=on_surface), knots, ramp)
     return prob
 
 
@@ -84,12 +85,15 @@ def test_assembly_equals_dense_reference(qp_case):
 
 def test_gradient_is_half_the_cost_slope(robot, sphere_gp, table_proximity):
     """g = J^T r is half the gradient of the total cost: FD of Evaluation.cost along random
-    directions, with every row exact (tangential=False). With the tangential variance row the
-    model's slope differs, by design."""
+    directions, with every row exact (the on-surface variance TV, the default, or the plain
+    row at the tip). With the paper's tangential row at the tip the model's slope differs, by
+    design."""
     rng = np.random.default_rng(5)
     X = trajectory(robot, np.random.default_rng(3), 3)
-    for tangential, exact in ((False, True), (True, False)):
-        prob = small_problem(robot, sphere_gp, table_proximity, tangential=tangential)
+    for tangential, on_surface, exact in ((False, False, True), (True, False, False),
+                                          (True, True, True)):
+        prob = small_problem(robot, sphere_gp, table_proximity, tangential=tangential,
+                             on_surface=on_surface)
         ev = prob.evaluate(X)
         qp = assemble(prob, ev, 0.0)
         for _ in range(3):
