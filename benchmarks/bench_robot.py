@@ -1,4 +1,6 @@
-"""Benchmark of the robot layer: kinematic state, table proximities, play until contact.
+"""Benchmark of the robot layer: kinematic state, table proximities, play until contact
+(against a primitive, a box, and a ~4k-face mesh, whose BVH distances the broad phase skips
+for far bodies: target, play against the mesh at most 3x play against the box).
 
 Writes benchmarks/out/bench_robot.json and prints it. Medians over repeats of a batch of calls,
 in microseconds (state, proximities) and milliseconds (play). Targets are the design's budgets;
@@ -24,7 +26,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+import trimesh
+
 from uagrasp.robot import Kinematics, ProximityModel, Robot, Sphere, World, WorldObject, default_table, pose
+from uagrasp.robot.world import Box, MeshShape
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests" / "robot"))
@@ -76,6 +81,22 @@ def main() -> dict:
     assert motion.touched, "benchmark set-up: play must reach the object"
     play_s, play_all = _median_per_call(lambda: world.play(knots), args.repeats, args.play_calls)
 
+    # The same motion against a box and against a closed mesh of ~4k faces of the same size.
+    box_world = World(robot, WorldObject("object", Box((0.06, 0.06, 0.06)), pose(TARGET)))
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.03)  # 5,120 faces
+    import fast_simplification
+
+    v, f = fast_simplification.simplify(sphere.vertices, sphere.faces,
+                                        target_reduction=1 - 3950 / len(sphere.faces))
+    mesh_shape = MeshShape(trimesh.Trimesh(v, f), "sphere-4k")
+    mesh_world = World(robot, WorldObject("object", mesh_shape, pose(TARGET)))
+    box_motion, mesh_motion = box_world.play(knots), mesh_world.play(knots)
+    assert box_motion.touched and mesh_motion.touched, "benchmark set-up: play must touch"
+    box_s, box_all = _median_per_call(lambda: box_world.play(knots), args.repeats,
+                                      args.play_calls)
+    mesh_s, mesh_all = _median_per_call(lambda: mesh_world.play(knots), args.repeats,
+                                        args.play_calls)
+
     result = {
         "benchmark": "robot",
         "machine": {
@@ -112,6 +133,20 @@ def main() -> dict:
                 "contacts": [c.body for c in motion.contacts],
                 "what": ("World.play of a 50-knot trajectory home -> object until first contact "
                          "(object, table and self pairs)"),
+            },
+            "play_box_ms": {
+                "median": box_s * 1e3, "repeats": [t * 1e3 for t in box_all],
+                "distance_evaluations": box_motion.steps,
+                "what": "the same play() against a 6 cm box",
+            },
+            "play_mesh_4k_ms": {
+                "median": mesh_s * 1e3, "repeats": [t * 1e3 for t in mesh_all],
+                "faces": mesh_shape.collision_faces,
+                "distance_evaluations": mesh_motion.steps,
+                "ratio_to_box": mesh_s / box_s,
+                "target_ratio": 3.0, "within_target": mesh_s / box_s <= 3.0,
+                "what": ("the same play() against a closed 6 cm sphere mesh (BVH; the broad "
+                         "phase skips far pairs with the mesh's convex hull)"),
             },
         },
     }

@@ -2,10 +2,10 @@
 
 Settings come from defaults < ``--config FILE`` (TOML) < ``--set section.key=value`` <
 the dedicated flags (``--grasps``, ``--object``). Any project error (uagrasp.errors.UagraspError:
-a bad setting, an unknown object, a malformed mesh, an unwritable directory) prints
-``error: <message>`` to stderr and exits with status 2, without a traceback; argparse's own
-usage errors exit 2 as well. A sweep with failed runs exits 1; Ctrl-C exits 130 (rerun the same
-command to resume).
+a bad setting, an unknown object, a malformed mesh, an unwritable or locked directory) prints
+``error: <message>`` to stderr and exits with status 2, without a traceback, before anything is
+written; argparse's own usage errors exit 2 as well. A sweep with failed runs exits 1; Ctrl-C
+exits 130 with one line saying what was kept (rerun the same command to resume).
 """
 
 from __future__ import annotations
@@ -26,6 +26,10 @@ from uagrasp.errors import UagraspError
 
 DEFAULT_SAMPLES = 200
 DEFAULT_GRASPS_DEMO = 6
+MAX_SEED = 2**63 - 1
+"""Seeds are non-negative (numpy's SeedSequence refuses negative entropy) 64-bit integers."""
+MAX_SAMPLES = 100_000
+"""Upper bound of --samples (a sweep of 100,000 samples x 2 controllers is months of CPU)."""
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable", "chrome")
 
 
@@ -44,6 +48,17 @@ def _int_at_least(low: int) -> Callable[[str], int]:
     return parse
 
 
+def _int_in(low: int, high: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        value = _int_at_least(low)(text)
+        if value > high:
+            raise argparse.ArgumentTypeError(f"must be <= {high}, got {value}")
+        return value
+
+    parse.__name__ = f"integer in {low}..{high}"
+    return parse
+
+
 def _controller_list(text: str) -> list[str]:
     return [c.strip() for c in text.split(",") if c.strip()]
 
@@ -59,8 +74,13 @@ def _add_settings_arguments(p: argparse.ArgumentParser, grasps_default: str = "2
                    help="a built-in object kind (small, long, big) or a closed mesh file; "
                         "repeatable, samples draw among them (sets scene.objects)")
     g.add_argument("--grasps", type=_int_at_least(1), default=None,
-                   help=f"grasps per run (sets loop.grasps; default {grasps_default})")
-    g.add_argument("--seed", type=int, default=0, help="experiment seed (default 0)")
+                   help=f"grasps per run (sets loop.grasps, at most 10000; default "
+                        f"{grasps_default})")
+    g.add_argument("--repair-mesh", action="store_true",
+                   help="repair nearly closed mesh files (drop degenerate faces, merge vertices,"
+                        " fill small holes) and say what changed (sets scene.repair_mesh)")
+    g.add_argument("--seed", type=_int_in(0, MAX_SEED), default=0,
+                   help=f"experiment seed, an integer in 0..{MAX_SEED} (default 0)")
 
 
 def _grasps_given(args: argparse.Namespace) -> bool:
@@ -68,17 +88,23 @@ def _grasps_given(args: argparse.Namespace) -> bool:
     if any(o.split("=", 1)[0].strip() == "loop.grasps" for o in args.overrides):
         return True
     if args.config and Path(args.config).is_file():
-        from uagrasp.experiments.settings import tomllib
+        from uagrasp.experiments.settings import read_toml
 
-        try:
-            return "grasps" in tomllib.loads(Path(args.config).read_text()).get("loop", {})
-        except (tomllib.TOMLDecodeError, AttributeError):
-            return False  # load_settings reports it
+        loop = read_toml(args.config).get("loop", {})  # ConfigError for a bad file
+        return isinstance(loop, dict) and "grasps" in loop
     return False
 
 
+def _add_overwrite_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--overwrite", action="store_true",
+                   help="first remove what an earlier experiment left in the output directory "
+                        "(config, runs, results, recordings, figures; it says what)")
+
+
 def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None) -> Any:
-    """Settings of the command line; ConfigError / InputError naming the bad input."""
+    """Settings of the command line, every key validated, every object loaded and checked
+    against the size and placement limits (experiments.scenes), before anything is written;
+    ConfigError / InputError naming the bad input."""
     from uagrasp.experiments.runner import check_objects
     from uagrasp.experiments.settings import build_settings, load_settings
 
@@ -91,9 +117,12 @@ def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None
         data["loop"] = {"grasps": grasps}
     if args.objects:
         data["scene"] = {"objects": list(args.objects)}
+    if getattr(args, "repair_mesh", False):
+        data.setdefault("scene", {})["repair_mesh"] = True
     if data:
         settings = build_settings(data, settings)
-    check_objects(settings)
+    for note in check_objects(settings, placement=True):
+        print(f"note: {note}", file=sys.stderr)
     return settings
 
 
@@ -172,22 +201,36 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.record:
         _recording_hooks("record_episode")
     out = Path(args.out)
+    args.out_dir = out
     result = run_sweep(settings, out, samples=args.samples, controllers=controllers,
                        seed=args.seed, workers=args.workers, scheduler=args.scheduler,
                        record=args.record, progress=not args.no_progress,
-                       command=["uagrasp", *sys.argv[1:]] if args.argv is None else args.argv)
+                       command=["uagrasp", *sys.argv[1:]] if args.argv is None else args.argv,
+                       overwrite=args.overwrite)
     print(f"{result.total} runs: {result.finished} ran now, {result.skipped} finished before, "
           f"{len(result.failed)} failed ({result.executor}, {result.elapsed:.1f} s)")
     for key, message in result.failed[:10]:
         print(f"  failed {key.name}: {message.splitlines()[0] if message else ''}")
     if result.failed:
-        print(f"  tracebacks in {out / 'runs'}/*.error.json; rerun the same command to retry")
+        print(f"  tracebacks in {out / 'runs'}/*.error.json")
+        _print_failure_advice(result)
     print(f"results: {out / 'results.csv'}")
     if not args.no_report:
         report = make_report(out)
         print(f"summary: {report.summary}")
         _print_headlines(report.summary)
     return 1 if result.failed else 0
+
+
+def _print_failure_advice(result: Any) -> None:
+    """A rerun retries failed runs: say so only for the failures a rerun can mend."""
+    repeating = set(result.repeating)
+    others = [k for k, _ in result.failed if k not in repeating]
+    if repeating:
+        print(f"  {len(repeating)} failed on their input (InputError): a rerun fails the same "
+              f"way; fix the input named above")
+    if others:
+        print(f"  {len(others)} failed otherwise: rerun the same command to retry them")
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -218,11 +261,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
             path.parent.mkdir(parents=True, exist_ok=True)
             pictures.append(Path(recording.fig3_picture(episode, path)))
 
+    args.out_dir = out
     result = run_sweep(settings, out, samples=1, first_sample=args.sample,
                        controllers=controllers, seed=args.seed, workers=0,
                        record=recording is not None, progress=not args.no_progress,
                        command=["uagrasp", *sys.argv[1:]] if args.argv is None else args.argv,
-                       on_episode=picture)
+                       on_episode=picture, overwrite=args.overwrite)
     report = make_report(out)
     for key, message in result.failed:
         print(f"failed {key.name}: {message}")
@@ -249,17 +293,23 @@ def _grasp_line(r: Any) -> str:
 def cmd_run(args: argparse.Namespace) -> int:
     from uagrasp.experiments.runner import RunTask, check_controllers, run_one, worker_robot
     from uagrasp.experiments.scenes import sample_scene
-    from uagrasp.experiments.store import ExperimentStore, config_digest
+    from uagrasp.experiments.store import ExperimentStore, RunKey, check_writable, config_digest
 
     settings = resolve_settings(args)
     (controller,) = check_controllers([args.controller])
     recording = _recording_hooks("record_episode") if args.record else None
     out = Path(args.out) if args.out else (Path("results/run") if args.record else None)
     store = ExperimentStore(out) if out is not None else None
+    args.out_dir = out
     if store is not None:
-        store.prepare(settings, args.seed)
-    scene = sample_scene(settings.scene, args.sample, args.seed)
+        args.store = store
+        # Every check of the output before the run: its records are never lost to a folder.
+        store.prepare(settings, args.seed, overwrite=args.overwrite)
+        if recording is not None:
+            check_writable(store.recordings_dir)
     robot = worker_robot(None)
+    scene = sample_scene(settings.scene, args.sample, args.seed, robot=robot,
+                         clearance=settings.loop.contact_tolerance)
     callbacks = _live_callbacks(args, robot, scene)
     print(f"sample {args.sample}: {scene.object_name} at "
           f"({scene.true_object.pose[0, 3]:.3f}, {scene.true_object.pose[1, 3]:.3f}) m, "
@@ -272,12 +322,15 @@ def cmd_run(args: argparse.Namespace) -> int:
             cb(r)
 
     digest = config_digest(settings, args.seed)
-    task = RunTask(args.sample, controller, args.seed, settings, digest, args.record)
-    episode, record = run_one(task, keep_traces=args.record or args.viewer is not None,
-                              on_grasp=on_grasp)
+    key = RunKey(args.sample, controller)
+    task = RunTask(args.sample, controller, args.seed, settings, digest, args.record,
+                   grasp_log=str(store.grasp_log_path(key)) if store is not None else None)
+    episode, record, timing = run_one(task, keep_traces=args.record or args.viewer is not None,
+                                      on_grasp=on_grasp)
     if episode.stopped_early:
         print(f"stopped early after {len(episode.records)} grasps (flat variance)")
     if store is not None:
+        store.write_timing(timing)
         store.write_run(record)
         store.write_results(digest)
         print(f"run record: {store.run_path(task.key)}")
@@ -289,6 +342,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             recording.record_episode(episode, robot, path,
                                      title=recording_title(task, scene.object_name))
             print(f"recording: {path}")
+        store.close()
     _finish_live(args, episode, robot)
     return 0
 
@@ -302,7 +356,9 @@ def cmd_objects(args: argparse.Namespace) -> int:
         print(f"  {name:6s} {shape!r}: extents {ext[0]:.3f} x {ext[1]:.3f} x {ext[2]:.3f}, "
               f"volume {shape.volume * 1e6:.1f} cm^3")
     for spec in args.objects:
-        shape = object_shape(spec, args.mesh_scale)
+        shape = object_shape(spec, args.mesh_scale, args.repair_mesh)
+        for note in getattr(shape, "notes", []):
+            print(f"note: {note}")
         mesh = shape.mesh()
         ext = mesh.extents
         kind = "built-in" if spec in BUILTIN_OBJECTS else "mesh file"
@@ -395,8 +451,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("experiment", help="the paired sweep of the paper's experiment (Fig. 4)",
                        description="N samples x controllers x G grasps, paired: each sample's "
                                    "scene runs every controller. Resumable: rerun to continue.")
-    p.add_argument("--samples", type=_int_at_least(1), default=DEFAULT_SAMPLES,
-                   help=f"scene samples (default {DEFAULT_SAMPLES})")
+    p.add_argument("--samples", type=_int_in(1, MAX_SAMPLES), default=DEFAULT_SAMPLES,
+                   help=f"scene samples, at most {MAX_SAMPLES} (default {DEFAULT_SAMPLES})")
     p.add_argument("--controllers", type=_controller_list,
                    default=["naive", "naive-bias", "explore"],
                    help="comma list of controllers (default naive,naive-bias,explore: the paper's "
@@ -413,6 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="record every run as meshcat HTML into OUT/recordings/")
     p.add_argument("--no-report", action="store_true", help="skip figures and summary.md")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_overwrite_argument(p)
     _add_settings_arguments(p)
     p.set_defaults(func=cmd_experiment)
 
@@ -428,6 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-record", action="store_true",
                    help="no meshcat recordings or Fig. 3 pictures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_overwrite_argument(p)
     _add_settings_arguments(p, grasps_default=str(DEFAULT_GRASPS_DEMO))
     p.set_defaults(func=cmd_demo)
 
@@ -438,6 +496,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--record", action="store_true",
                    help="write a meshcat HTML recording to OUT/recordings/ (OUT default "
                         "results/run)")
+    _add_overwrite_argument(p)
     _add_viewer_arguments(p)
     _add_settings_arguments(p)
     p.set_defaults(func=cmd_run)
@@ -446,7 +505,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--object", metavar="KIND|MESH", action="append", default=[], dest="objects",
                    help="a kind or mesh file to validate (repeatable)")
     p.add_argument("--mesh-scale", type=float, default=1.0,
-                   help="factor from mesh units to metres (default 1)")
+                   help="factor from mesh units to metres (default 1; 0.001 for millimetres)")
+    p.add_argument("--repair-mesh", action="store_true",
+                   help="repair nearly closed meshes and say what changed")
     p.set_defaults(func=cmd_objects)
 
     p = sub.add_parser("doctor", help="versions, import paths, URDF, chromium")
@@ -465,9 +526,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted: finished runs are saved; rerun the same command to resume",
-              file=sys.stderr)
+        print(_interrupted_message(args), file=sys.stderr)
         return 130
+    finally:
+        store = getattr(args, "store", None)
+        if store is not None:
+            store.close()
+
+
+def _interrupted_message(args: argparse.Namespace) -> str:
+    """One line: what an interrupted command kept on disk."""
+    out = getattr(args, "out_dir", None)
+    if out is None:
+        return "interrupted: nothing was kept (no --out given)"
+    from uagrasp.experiments.store import ExperimentStore
+
+    try:
+        kept = ExperimentStore(out).kept_summary()
+    except OSError:
+        kept = f"what was written in {out}"
+    return f"interrupted: kept {kept}; rerun the same command to resume"
 
 
 if __name__ == "__main__":  # pragma: no cover

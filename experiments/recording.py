@@ -861,9 +861,34 @@ def recording_html(episode: Episode, robot: Robot, title: str | None = None,
     timeline = build_timeline(episode, robot, max_frames_per_phase)
     beliefs = belief_meshes(episode, belief_resolution, max_faces=max_belief_faces)
     vis = meshcat.Visualizer(window=_InProcessWindow())
-    draw_episode(vis, episode, robot, timeline, beliefs)
+    with _deterministic_ids():
+        draw_episode(vis, episode, robot, timeline, beliefs)
     return _finish_html(vis.static_html(), timeline_manifest(episode, timeline, beliefs, title),
                         title)
+
+
+@contextlib.contextmanager
+def _deterministic_ids() -> Iterator[None]:
+    """meshcat names geometries and materials by time-based uuid1(): while drawing a recording
+    they are numbered instead, so the same run gives the same bytes (ids are only unique within
+    one page, which is all the viewer needs)."""
+    import uuid
+
+    import meshcat.geometry as mg
+
+    counter = iter(range(1, 1 << 62))
+
+    class _Numbered:
+        @staticmethod
+        def uuid1() -> uuid.UUID:
+            return uuid.UUID(int=next(counter))
+
+    saved = mg.uuid
+    mg.uuid = _Numbered  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        mg.uuid = saved
 
 
 def record_episode(episode: Episode, robot: Robot, path: str | os.PathLike[str],
@@ -956,8 +981,16 @@ def scene_commands(page: str) -> list[dict[str, Any]]:
 
 
 # --------------------------------------------------------------------------- live viewer
+# meshcat 0.3.2's bridge binds its zmq socket to ``host`` but its web server (tornado's
+# Application.listen) to every interface, whatever ``host`` says: listen() is made to bind
+# 127.0.0.1 only, so that nothing of the viewer is reachable from another machine.
 _SERVER = (
     "import sys\n"
+    "import tornado.web\n"
+    "_listen = tornado.web.Application.listen\n"
+    "def _loopback_listen(self, port, address='127.0.0.1', **kwargs):\n"
+    "    return _listen(self, port, address='127.0.0.1', **kwargs)\n"
+    "tornado.web.Application.listen = _loopback_listen\n"
     "from meshcat.servers.zmqserver import ZMQWebSocketBridge\n"
     "bridge = ZMQWebSocketBridge(zmq_url=sys.argv[1], host='127.0.0.1', port=int(sys.argv[2]))\n"
     "print('zmq_url=' + bridge.zmq_url, flush=True)\n"
@@ -1040,6 +1073,11 @@ class LiveViewer:
         atexit.register(self.close)  # never leave the server behind, even on an error
         log.info("live viewer at %s", self.url)
         return self
+
+    @property
+    def server_pid(self) -> int | None:
+        """The pid of the meshcat server process (None when stopped)."""
+        return self._proc.pid if self._proc is not None else None
 
     def _read_lines(self, n: int) -> list[str]:
         assert self._proc is not None and self._proc.stdout is not None
@@ -1131,11 +1169,22 @@ def fig3_picture(episode: Episode, path: str | os.PathLike[str],
     Raises:
         InputError: ``path`` cannot be written (before any work), an unknown grasp number.
     """
+    out = check_output_path(path, "picture")
+    fig = fig3_figure(episode, grasps, resolution=resolution, dpi=dpi, title=title)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    _write_atomically(out, buf.getvalue())
+    return out
+
+
+def fig3_figure(episode: Episode, grasps: Sequence[int] | None = None, *,
+                resolution: int | None = None, dpi: int = 110, title: str | None = None) -> Any:
+    """The matplotlib Figure of :func:`fig3_picture` (with its legend: truth, belief,
+    contacts, other contacts)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    out = check_output_path(path, "picture")
     n = len(episode.records)
     if n == 0 or len(episode.traces) != n:
         raise InputError("episode has no traces to draw: run it with keep_traces=True")
@@ -1185,11 +1234,19 @@ def fig3_picture(episode: Episode, path: str | os.PathLike[str],
         ax.view_init(elev=24, azim=-58)
         ax.set_axis_off()
         ax.set_title(f"after grasp {g}", fontsize=10)
-    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.86, wspace=0.0)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    _write_atomically(out, buf.getvalue())
-    return out
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = [Patch(facecolor=grey, label="true object"),
+               Patch(facecolor=blue, label="belief (zero level set)"),
+               Line2D([], [], ls="", marker="o", color=_rgb(OBSERVATION_COLOR),
+                      label="contacts (and the initial observation)"),
+               Line2D([], [], ls="", marker="o", color=_rgb(OTHER_CONTACT_COLOR),
+                      label="table / self contacts")]
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
+               frameon=False)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.08, top=0.86, wspace=0.0)
+    return fig
 
 
 __all__ = [
@@ -1205,6 +1262,7 @@ __all__ = [
     "decimate",
     "default_picture_grasps",
     "draw_episode",
+    "fig3_figure",
     "fig3_picture",
     "read_recording",
     "record_episode",

@@ -90,7 +90,8 @@ def _controller_rank(name: str) -> tuple[int, str]:
 
 
 def load_results(path: str | Path) -> Results:
-    """Read a tidy results.csv (columns sample, object, controller, grasp, eps, omega, ...)."""
+    """Read a tidy results.csv (columns sample, object, controller, grasp, eps, omega, ...);
+    the phase times come from its t_* columns or else from timings.csv beside it."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such results file (is it an experiment directory?)")
@@ -123,6 +124,21 @@ def load_results(path: str | Path) -> Results:
             values[m][c][index[s], g - 1] = float(r[m] or "nan")
         for p in phases:
             timings[p][c][index[s], g - 1] = float(r[f"t_{p}"] or "nan")
+    timing_file = path.parent / "timings.csv"
+    if not phases and timing_file.is_file():  # the timings beside the results (store layout)
+        with open(timing_file, newline="") as f:
+            treader = csv.DictReader(f)
+            phases = [p for p in PHASES if f"t_{p}" in (treader.fieldnames or [])]
+            timings = {p: {c: np.full((len(samples), n_grasps), np.nan) for c in controllers}
+                       for p in phases}
+            for r in treader:
+                try:
+                    s, c, g = int(r["sample"]), r["controller"], int(r["grasp"])
+                except (KeyError, ValueError):
+                    continue
+                if s in index and c in controllers and 1 <= g <= n_grasps:
+                    for p in phases:
+                        timings[p][c][index[s], g - 1] = float(r[f"t_{p}"] or "nan")
     carried = 0
     for c in controllers:  # carry a stopped run's last belief forward
         eps = values["eps"][c]
@@ -261,44 +277,59 @@ def _plot_curves(ax: Any, rows: list[dict], key_mean: str, key_se: str, label_of
 
 
 def figures(res: Results, out_dir: Path) -> dict[str, list[Path]]:
-    """Fig. 4 panels (PNG, SVG, CSV each) and the combined fig4; returns paths by panel."""
+    """Fig. 4 panels (PNG, SVG, CSV each) and the combined fig4; returns paths by panel.
+
+    Panels only for what was run: with one controller there is nothing to pair, so the
+    difference panels (c), (d) are left out (fig4 is then one row), and no stale files of an
+    earlier report stay behind.
+    """
     from matplotlib.figure import Figure
 
     out_dir.mkdir(parents=True, exist_ok=True)
     label = {c: c + (" (aware)" if c in res.aware and c == "explore" else "")
              for c in res.controllers}
+    paired_panels = bool(res.comparisons)
     paths: dict[str, list[Path]] = {}
-    combined = Figure(figsize=(10, 7.5), layout="constrained")
-    axes = combined.subplots(2, 2)
+    combined = Figure(figsize=(10, 7.5 if paired_panels else 3.9), layout="constrained")
+    axes = np.asarray(combined.subplots(2 if paired_panels else 1, 2)).reshape(-1, 2)
     for col, metric in enumerate(METRICS):
         a, d = PANELS[metric]
         curves = curve_rows(res, metric)
-        diffs = difference_rows(res, metric)
         stem_a = out_dir / f"fig4{a}_{metric}"
         stem_d = out_dir / f"fig4{d}_{metric}_diff"
         paths[a] = [_write_csv(stem_a.with_suffix(".csv"), curves,
                                ("grasp", "controller", "n", "mean", "se"))]
-        paths[d] = [_write_csv(stem_d.with_suffix(".csv"), diffs,
-                               ("grasp", "controller", "baseline", "n_pairs", "mean_diff",
-                                "se_diff"))]
-        for ax_pair, target in ((None, "single"), (axes[:, col], "combined")):
+        diffs = difference_rows(res, metric) if paired_panels else []
+        if paired_panels:
+            paths[d] = [_write_csv(stem_d.with_suffix(".csv"), diffs,
+                                   ("grasp", "controller", "baseline", "n_pairs", "mean_diff",
+                                    "se_diff"))]
+        else:
+            for ext in (".csv", ".png", ".svg"):
+                stem_d.with_suffix(ext).unlink(missing_ok=True)
+        for target in ("single", "combined"):
             if target == "single":
                 fa = Figure(figsize=(5, 3.6), layout="constrained")
-                fd = Figure(figsize=(5, 3.6), layout="constrained")
-                ax_a, ax_d = fa.subplots(), fd.subplots()
+                ax_a = fa.subplots()
+                if paired_panels:
+                    fd = Figure(figsize=(5, 3.6), layout="constrained")
+                    ax_d = fd.subplots()
             else:
-                ax_a, ax_d = ax_pair
+                ax_a = axes[0, col]
+                ax_d = axes[1, col] if paired_panels else None
             _plot_curves(ax_a, curves, "mean", "se", lambda c: label[c])
             ax_a.set_ylabel(f"{metric} (mean \u00b1 1 s.e.)")
             ax_a.set_title(f"({a}) {METRIC_LABELS[metric]}", fontsize=10)
-            _plot_curves(ax_d, diffs, "mean_diff", "se_diff",
-                         lambda c: f"{c[0]} - {c[1]}")
-            ax_d.axhline(0.0, color="k", lw=0.8)
-            ax_d.set_ylabel(f"paired difference of {metric} (\u00b1 1 s.e.)")
-            ax_d.set_title(f"({d}) paired difference in {metric}", fontsize=10)
+            if paired_panels:
+                _plot_curves(ax_d, diffs, "mean_diff", "se_diff",
+                             lambda c: f"{c[0]} - {c[1]}")
+                ax_d.axhline(0.0, color="k", lw=0.8)
+                ax_d.set_ylabel(f"paired difference of {metric} (\u00b1 1 s.e.)")
+                ax_d.set_title(f"({d}) paired difference in {metric}", fontsize=10)
             if target == "single":
                 paths[a] += _save_figure(fa, stem_a)
-                paths[d] += _save_figure(fd, stem_d)
+                if paired_panels:
+                    paths[d] += _save_figure(fd, stem_d)
     paths["fig4"] = _save_figure(combined, out_dir / "fig4")
     return paths
 

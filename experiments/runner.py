@@ -10,7 +10,11 @@ scene, initial observation and random streams (paired). Runs are independent tas
   without a scheduler runs in this process (for debugging);
 - written by the parent, atomically, as each finishes (experiments.store), so a sweep can be
   killed at any time and rerun to resume; finished runs are skipped, failed runs (recorded with
-  their traceback) are retried;
+  their traceback) are retried; results.csv is rewritten as each run finishes, and each grasp is
+  appended to runs/<key>.grasps.jsonl as it happens (local runs);
+- guarded against a dead worker (a signal, the out-of-memory killer, a segfault in C code):
+  the local pool is rebuilt, the dead worker's run is retried once in a fresh process and then
+  recorded as failed with the signal, and the sweep goes on (LocalPool, _completed_local);
 - built in the worker from picklable inputs only: the worker rebuilds the Robot from its URDF
   (Pinocchio geometry does not travel), once per process.
 """
@@ -21,7 +25,10 @@ import datetime as _dt
 import functools
 import importlib
 import importlib.metadata
+import json
 import multiprocessing
+import shutil
+import signal
 import os
 import platform
 import socket
@@ -38,8 +45,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from uagrasp.experiments.settings import Settings
-from uagrasp.experiments.store import ExperimentStore, RunKey, config_digest, measurements_digest
+from uagrasp.experiments.settings import Settings, validate_settings
+from uagrasp.experiments.store import (
+    TIMING_FIELDS,
+    ExperimentStore,
+    RunKey,
+    config_digest,
+    measurements_digest,
+)
 import uagrasp
 from uagrasp.errors import InputError
 
@@ -52,6 +65,14 @@ VERSION_PACKAGES = ("numpy", "scipy", "pin", "coal", "proxsuite", "trimesh", "me
 """Distributions whose versions go into manifest.json (None when not installed)."""
 
 DEFAULT_CONTROLLERS = ("naive", "explore")
+
+MAX_SAMPLES = 100_000
+"""Upper bound of a sweep's samples (100,000 samples x 2 controllers is months of CPU)."""
+MAX_SEED = 2**63 - 1
+"""Seeds are integers in 0..MAX_SEED (numpy's SeedSequence refuses negative entropy)."""
+
+REPEATING_ERRORS = ("InputError", "ConfigError")
+"""Errors of a run that a rerun repeats: the same inputs give the same error."""
 
 
 # --- validation ---------------------------------------------------------------------------
@@ -71,12 +92,22 @@ def check_controllers(controllers: Sequence[str]) -> tuple[str, ...]:
     return names
 
 
-def check_objects(settings: Settings) -> None:
-    """Load every object of settings.scene.objects once: unknown kinds and bad meshes fail now."""
-    from uagrasp.experiments.scenes import object_shape
+def check_objects(settings: Settings, placement: bool = False, urdf_path: str | None = None
+                  ) -> list[str]:
+    """Load every object of settings.scene.objects once: unknown kinds, bad meshes and sizes
+    outside the limits fail now; with ``placement``, also objects that cannot be placed on the
+    table, within reach and clear of the robot's home posture (scenes.check_placement).
+    Returns the notes of the meshes (repairs, decimation) for the caller to show."""
+    from uagrasp.experiments.scenes import check_placement, object_shape
 
+    notes: list[str] = []
     for spec in settings.scene.objects:
-        object_shape(spec, settings.scene.mesh_scale)
+        shape = object_shape(spec, settings.scene.mesh_scale, settings.scene.repair_mesh)
+        notes += getattr(shape, "notes", [])
+    if placement:
+        check_placement(settings.scene, worker_robot(urdf_path),
+                        clearance=settings.loop.contact_tolerance)
+    return notes
 
 
 def recording_module() -> Any:
@@ -120,6 +151,7 @@ class RunTask:
     digest: str
     record: bool = False
     urdf_path: str | None = None
+    grasp_log: str | None = None  # a JSON-lines file each grasp's record is appended to
 
     @property
     def key(self) -> RunKey:
@@ -140,10 +172,10 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def episode_record(task: RunTask, episode: Any, started: str, elapsed: float,
-                   cpu: float | None = None) -> dict[str, Any]:
-    """The run record written to runs/<sample>_<controller>.json (elapsed, cpu: seconds of
-    wall and of this process's CPU time for the whole run)."""
+def episode_record(task: RunTask, episode: Any) -> dict[str, Any]:
+    """The run record written to runs/<sample>_<controller>.json: the results only, so that the
+    same seed and settings give the same bytes (timings and host facts: :func:`timing_record`).
+    """
     return {
         "format": 1,
         "sample": task.sample,
@@ -153,13 +185,51 @@ def episode_record(task: RunTask, episode: Any, started: str, elapsed: float,
         "config_digest": task.digest,
         "n_grasps": len(episode.records),
         "stopped_early": bool(episode.stopped_early),
+        "records": [{k: _plain(v) for k, v in r.row().items() if k not in TIMING_FIELDS}
+                    for r in episode.records],
+    }
+
+
+def timing_record(task: RunTask, episode: Any, started: str, elapsed: float,
+                  cpu: float | None = None) -> dict[str, Any]:
+    """What differs between two runs of one seed, written to runs/<key>.timing.json: the
+    start time (UTC), elapsed wall and CPU seconds of the whole run, host, pid, and each
+    grasp's phase times (seconds, store.TIMING_FIELDS)."""
+    return {
+        "format": 1,
+        "sample": task.sample,
+        "controller": task.controller,
+        "config_digest": task.digest,
         "started": started,
         "elapsed": elapsed,
         "cpu": cpu,
         "host": socket.gethostname(),
         "pid": os.getpid(),
-        "records": [{k: _plain(v) for k, v in r.row().items()} for r in episode.records],
+        "records": [{"grasp": r.grasp, **{k: _plain(getattr(r, k)) for k in TIMING_FIELDS}}
+                    for r in episode.records],
     }
+
+
+class GraspLog:
+    """Appends each grasp's record (results and timings) to a JSON-lines file as it happens,
+    one fsynced line per grasp: a run killed or interrupted keeps the grasps it did.
+
+    The file starts empty with each run (a resumed sweep redoes an unfinished run whole).
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.write_text("")
+        self.count = 0
+
+    def __call__(self, record: Any) -> None:
+        line = json.dumps({k: _plain(v) for k, v in record.row().items()}, allow_nan=True)
+        with open(self.path, "a", encoding="utf-8") as f:
+            f.write(line + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        self.count += 1
 
 
 def error_record(task: RunTask, exc: BaseException, tb: str, object_name: str | None = None,
@@ -182,18 +252,31 @@ def error_record(task: RunTask, exc: BaseException, tb: str, object_name: str | 
     }
 
 
-def run_one(task: RunTask, keep_traces: bool = False, on_grasp: Any = None) -> tuple[Any, dict]:
-    """Run one task in this process: (the Episode, its run record). Raises what the loop raises."""
+def run_one(task: RunTask, keep_traces: bool = False, on_grasp: Any = None
+            ) -> tuple[Any, dict, dict]:
+    """Run one task in this process: (the Episode, its run record, its timing record).
+    Each grasp is appended to ``task.grasp_log`` (when set) before ``on_grasp`` sees it.
+    Raises what the loop raises."""
     from uagrasp.experiments.loop import run_episode
     from uagrasp.experiments.scenes import sample_scene
 
     started, t0, c0 = _now(), time.perf_counter(), time.process_time()
-    scene = sample_scene(task.settings.scene, task.sample, task.seed)
     robot = worker_robot(task.urdf_path)
+    scene = sample_scene(task.settings.scene, task.sample, task.seed, robot=robot,
+                         clearance=task.settings.loop.contact_tolerance)
+    log = GraspLog(task.grasp_log) if task.grasp_log else None
+
+    def each(record: Any) -> None:
+        if log is not None:
+            log(record)
+        if on_grasp is not None:
+            on_grasp(record)
+
     episode = run_episode(task.settings, scene, task.controller, task.seed, robot=robot,
-                          keep_traces=keep_traces, on_grasp=on_grasp)
-    return episode, episode_record(task, episode, started, time.perf_counter() - t0,
-                                   time.process_time() - c0)
+                          keep_traces=keep_traces, on_grasp=each)
+    return (episode, episode_record(task, episode),
+            timing_record(task, episode, started, time.perf_counter() - t0,
+                          time.process_time() - c0))
 
 
 def recording_title(task: RunTask, object_name: str) -> str:
@@ -210,7 +293,7 @@ def run_task(task: RunTask, on_episode: Callable[[RunKey, Any], None] | None = N
     """
     object_name = None
     try:
-        episode, record = run_one(task, keep_traces=task.record)
+        episode, record, timing = run_one(task, keep_traces=task.record)
         object_name = record["object"]
     except Exception as exc:  # noqa: BLE001 - every failure of a run is recorded, not raised
         return {"status": "error", "html": None,
@@ -228,7 +311,18 @@ def run_task(task: RunTask, on_episode: Callable[[RunKey, Any], None] | None = N
                 html = Path(path).read_bytes()  # bytes travel back: Dask workers may be remote
     if on_episode is not None:
         on_episode(task.key, episode)
-    return {"status": "ok", "record": record, "html": html}
+    return {"status": "ok", "record": record, "timing": timing, "html": html}
+
+
+def _pool_task(task: RunTask, running_dir: str) -> dict[str, Any]:
+    """run_task in a local pool worker, leaving ``running_dir/<pid>`` (the run's name) while it
+    runs: if the worker dies, the parent knows which run it held (see _completed_local)."""
+    marker = Path(running_dir) / str(os.getpid())
+    marker.write_text(task.key.name)
+    try:
+        return run_task(task)
+    finally:
+        marker.unlink(missing_ok=True)
 
 
 # --- executors ----------------------------------------------------------------------------
@@ -270,13 +364,94 @@ def _dask_client(scheduler: str, workers: int) -> Any:
                          f"({exc})") from None
 
 
+class WorkerDied(Exception):
+    """A run's worker process died (a signal, the out-of-memory killer, a crash in C code)."""
+
+
+def _how_died(exitcode: int | None) -> str:
+    if exitcode is None:
+        return "it ended without an exit status"
+    if exitcode < 0:
+        try:
+            return f"killed by signal {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+    return f"exit status {exitcode}"
+
+
+class LocalPool:
+    """A local process pool ('spawn' context, one BLAS thread per worker) that outlives a dead
+    worker: :meth:`rebuild` replaces a pool broken by a worker's death, and
+    :meth:`dead_runs` names the runs the dead pool's workers held.
+
+    Each worker leaves ``running_dir/<pid>`` (the run's name) while it runs a task, so that
+    after a break the parent knows which run a worker held and how that worker ended (its
+    exit code: -9 for SIGKILL); the other workers of a broken pool are ended by the pool with
+    SIGTERM, and their runs are not charged.
+    """
+
+    def __init__(self, workers: int, running_dir: str | Path):
+        self.workers = int(workers)
+        self.running_dir = Path(running_dir)
+        self.pool: ProcessPoolExecutor | None = None
+        self._procs: dict[int, Any] = {}
+        self.rebuilds = 0
+        self.start()
+
+    def start(self) -> None:
+        shutil.rmtree(self.running_dir, ignore_errors=True)
+        self.running_dir.mkdir(parents=True, exist_ok=True)
+        self._procs = {}
+        self.pool = ProcessPoolExecutor(max_workers=self.workers,
+                                        mp_context=multiprocessing.get_context("spawn"),
+                                        initializer=init_worker)
+
+    def submit(self, task: RunTask) -> Future:
+        assert self.pool is not None
+        future = self.pool.submit(_pool_task, task, str(self.running_dir))
+        self.snapshot()
+        return future
+
+    def snapshot(self) -> None:
+        """Remember the pool's worker processes (the pool forgets them when it breaks)."""
+        self._procs.update(getattr(self.pool, "_processes", None) or {})
+
+    def dead_runs(self) -> dict[str, int | None]:
+        """{run name: exit code of the worker that held it} for the runs in flight when the
+        pool broke."""
+        out: dict[str, int | None] = {}
+        for marker in self.running_dir.iterdir():
+            try:
+                pid, name = int(marker.name), marker.read_text().strip()
+            except (OSError, ValueError):
+                continue
+            proc = self._procs.get(pid)
+            if proc is not None:
+                proc.join(timeout=10)
+            out[name] = proc.exitcode if proc is not None else None
+        return out
+
+    def rebuild(self) -> None:
+        self.shutdown()
+        self.rebuilds += 1
+        self.start()
+
+    def shutdown(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.pool = None
+        shutil.rmtree(self.running_dir, ignore_errors=True)
+
+
 @contextmanager
-def open_executor(workers: int, scheduler: str | None = None,
-                  n_tasks: int | None = None) -> Iterator[tuple[Executor | None, ExecutorInfo]]:
+def open_executor(workers: int, scheduler: str | None = None, n_tasks: int | None = None,
+                  running_dir: str | Path | None = None
+                  ) -> Iterator[tuple[Executor | LocalPool | None, ExecutorInfo]]:
     """An executor for run_task, or None for in-process execution.
 
-    - ``scheduler`` None: ``workers`` <= 1 -> None (in-process); else a ProcessPoolExecutor
-      ('spawn' context; the BLAS variables are set to 1 in this process before spawning).
+    - ``scheduler`` None: ``workers`` <= 1 -> None (in-process); else a :class:`LocalPool`
+      (the BLAS variables are set to 1 in this process before spawning), whose workers mark
+      their runs in ``running_dir`` (default: a temporary folder).
     - ``scheduler`` "local" or "tcp://host:port": a Dask client's concurrent.futures executor.
     """
     single_thread_env()  # inherited by pool processes and Dask nannies started from here
@@ -297,21 +472,34 @@ def open_executor(workers: int, scheduler: str | None = None,
         yield None, ExecutorInfo("in-process", 1)
         return
     n = workers if n_tasks is None else max(1, min(workers, n_tasks))
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=init_worker)
+    tmp = None
+    if running_dir is None:
+        tmp = running_dir = tempfile.mkdtemp(prefix="uagrasp-running-")
+    pool = LocalPool(n, running_dir)
     try:
         yield pool, ExecutorInfo("process-pool", n)
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        pool.shutdown()
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _completed(executor: Executor | None, tasks: Sequence[RunTask],
+def _executor_error(task: RunTask, exc: BaseException) -> dict[str, Any]:
+    return {"status": "error", "html": None,
+            "record": error_record(task, exc, traceback.format_exc(), where="executor")}
+
+
+def _completed(executor: Executor | LocalPool | None, tasks: Sequence[RunTask],
                on_episode: Callable[[RunKey, Any], None] | None = None,
+               say: Callable[[str], None] | None = None,
                ) -> Iterator[tuple[RunTask, dict[str, Any]]]:
     """(task, payload) as tasks finish; failures of the executor itself become error payloads."""
     if executor is None:
         for task in tasks:
             yield task, run_task(task, on_episode)
+        return
+    if isinstance(executor, LocalPool):
+        yield from _completed_local(executor, tasks, say or _warn)
         return
     futures: dict[Future, RunTask] = {executor.submit(run_task, t): t for t in tasks}
     try:
@@ -319,16 +507,75 @@ def _completed(executor: Executor | None, tasks: Sequence[RunTask],
             task = futures[future]
             try:
                 payload = future.result()
-            except Exception as exc:  # noqa: BLE001 - a dead worker, a lost Dask task, pickling
-                hint = (" (a worker process died; rerun to retry)"
-                        if isinstance(exc, BrokenProcessPool) else "")
-                payload = {"status": "error", "html": None,
-                           "record": error_record(task, exc, traceback.format_exc() + hint,
-                                                  where="executor")}
+            except Exception as exc:  # noqa: BLE001 - a lost Dask task, pickling
+                payload = _executor_error(task, exc)
             yield task, payload
     finally:
         for future in futures:
             future.cancel()
+
+
+def _warn(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+MAX_BLIND_REBUILDS = 3
+"""Pool breaks in a row that no run can be blamed for (no worker held a run) before the runs
+still to do are recorded as failed: a pool that cannot even start must not loop forever."""
+
+
+def _completed_local(pool: LocalPool, tasks: Sequence[RunTask], say: Callable[[str], None]
+                     ) -> Iterator[tuple[RunTask, dict[str, Any]]]:
+    """The local pool's results as they finish; a dead worker costs at most the run it held.
+
+    When a worker dies the pool breaks and every unfinished future fails. The run the dead
+    worker held is retried once in a fresh pool, and recorded as failed (with how the worker
+    ended) if its worker dies again; the runs of the other workers, which the broken pool ended
+    itself, and the runs not yet started are resubmitted as they were.
+    """
+    pending = list(tasks)
+    deaths: dict[RunKey, int] = {}
+    blind = 0
+    while pending:
+        futures = {pool.submit(t): t for t in pending}
+        pending, lost = [], []
+        for future in as_completed(futures):
+            task = futures[future]
+            try:
+                payload = future.result()
+            except BrokenProcessPool:
+                lost.append(task)
+                continue
+            except Exception as exc:  # noqa: BLE001 - pickling and other pool failures
+                payload = _executor_error(task, exc)
+            yield task, payload
+        if not lost:
+            break
+        dead = pool.dead_runs()
+        # The pool SIGTERMs its other workers after a death: those runs are not to blame.
+        blamed = {n for n, code in dead.items() if code != -signal.SIGTERM} or set(dead)
+        blind = 0 if blamed else blind + 1
+        for task in lost:
+            name = task.key.name
+            if name in blamed:
+                deaths[task.key] = deaths.get(task.key, 0) + 1
+                how = _how_died(dead[name])
+                if deaths[task.key] >= 2:
+                    exc = WorkerDied(f"the worker process running {name} died twice ({how}), "
+                                     f"on its first try and on its retry in a fresh process")
+                    payload = {"status": "error", "html": None,
+                               "record": {**error_record(task, exc, "", where="worker"),
+                                          "exit": _how_died(dead[name])}}
+                    yield task, payload
+                    continue
+                say(f"warning: the worker process running {name} died ({how}); retrying "
+                    f"{name} once in a fresh process")
+            elif blind > MAX_BLIND_REBUILDS:
+                yield task, _executor_error(task, WorkerDied(
+                    "the process pool broke repeatedly before any run started"))
+                continue
+            pending.append(task)
+        pool.rebuild()
 
 
 # --- the sweep ----------------------------------------------------------------------------
@@ -344,6 +591,8 @@ class SweepResult:
     elapsed: float = 0.0
     executor: str = ""
     status: str = "complete"
+    repeating: list[RunKey] = field(default_factory=list)
+    """The failed runs whose error repeats on a rerun (bad input, not bad luck)."""
 
     @property
     def ok(self) -> bool:
@@ -411,23 +660,34 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
               workers: int | None = None, scheduler: str | None = None, record: bool = False,
               progress: bool = True, command: Sequence[str] | None = None,
               urdf_path: str | None = None, first_sample: int = 0,
-              on_episode: Callable[[RunKey, Any], None] | None = None) -> SweepResult:
+              on_episode: Callable[[RunKey, Any], None] | None = None,
+              overwrite: bool = False) -> SweepResult:
     """Run (or resume) the paired sweep into ``out`` and rebuild results.csv.
 
     Samples are first_sample .. first_sample + samples - 1; every sample runs every controller.
     Controller names are not validated here (see check_controllers): a run of an unknown
     controller fails inside its worker and is recorded as an error like any other failure.
     ``on_episode(key, episode)`` sees every finished Episode; it needs in-process execution.
+    ``overwrite`` clears what an earlier experiment left in ``out`` (saying what) first.
+
+    While it runs, the sweep holds the lock of ``out`` (store.ExperimentStore.lock); results.csv
+    is rewritten as each run finishes, and each grasp is appended to
+    runs/<key>.grasps.jsonl as it happens (local runs; Dask workers may be remote). A worker
+    that dies costs at most the run it held (see _completed_local).
 
     Raises:
-        InputError: samples < 1, no controllers, an unwritable or foreign output directory,
-            --record without experiments.recording, or a Dask scheduler that cannot be reached.
+        InputError: samples or seed out of range, no controllers, an unwritable, locked or
+            foreign output directory, --record without experiments.recording, or a Dask
+            scheduler that cannot be reached; all before anything is written.
         KeyboardInterrupt: after recording what finished (rerun to resume).
     """
     from tqdm import tqdm
 
-    if int(samples) < 1:
-        raise InputError(f"--samples: must be >= 1, got {samples}")
+    if not 1 <= int(samples) <= MAX_SAMPLES:
+        raise InputError(f"--samples: must be in 1..{MAX_SAMPLES}, got {samples}")
+    if not 0 <= int(seed) <= MAX_SEED:
+        raise InputError(f"--seed: must be in 0..{MAX_SEED}, got {seed}")
+    validate_settings(settings)
     controllers = tuple(controllers)
     if not controllers:
         raise InputError("--controllers: no controller given")
@@ -438,14 +698,34 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
     if on_episode is not None and (scheduler or workers > 1):
         raise InputError("on_episode needs in-process execution (workers <= 1, no scheduler)")
     store = ExperimentStore(out)
-    store.prepare(settings, seed)
+    store.prepare(settings, seed, overwrite=overwrite)
+    try:
+        return _sweep(store, settings, samples=samples, controllers=controllers, seed=seed,
+                      workers=workers, scheduler=scheduler, record=record, progress=progress,
+                      command=command, urdf_path=urdf_path, first_sample=first_sample,
+                      on_episode=on_episode)
+    finally:
+        store.close()
+
+
+def _sweep(store: ExperimentStore, settings: Settings, *, samples: int,
+           controllers: Sequence[str], seed: int, workers: int, scheduler: str | None,
+           record: bool, progress: bool, command: Sequence[str] | None, urdf_path: str | None,
+           first_sample: int, on_episode: Callable[[RunKey, Any], None] | None) -> SweepResult:
+    from tqdm import tqdm
+
+    out = store.root
     digest = config_digest(settings, seed)
     keys = [RunKey(s, c) for s in range(int(first_sample), int(first_sample) + int(samples))
             for c in controllers]
     todo = [k for k in keys if not store.is_finished(k, digest)
             or (record and not store.recording_path(k).is_file())]
-    tasks = [RunTask(k.sample, k.controller, int(seed), settings, digest, record, urdf_path)
+    remote = bool(scheduler)  # a Dask worker may not see this machine's disk
+    tasks = [RunTask(k.sample, k.controller, int(seed), settings, digest, record, urdf_path,
+                     None if remote else str(store.grasp_log_path(k)))
              for k in todo]
+    finished = {RunKey(int(r["sample"]), str(r["controller"])): r
+                for r in store.run_records() if r.get("config_digest") == digest}
 
     previous = store.read_manifest()
     history = list(previous.get("history", []))
@@ -484,10 +764,15 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
                disable=not progress, dynamic_ncols=True, file=sys.stderr)
     try:
         if tasks:
-            with open_executor(workers, scheduler, len(tasks)) as (executor, info):
+            with open_executor(workers, scheduler, len(tasks),
+                               running_dir=store.root / ".running") as (executor, info):
                 result.executor = manifest["executor"] = info.describe()
                 for task, payload in _completed(executor, tasks, on_episode):
                     _store_payload(store, task, payload, result)
+                    if payload.get("status") == "ok":
+                        finished[task.key] = payload["record"]
+                        # results.csv grows as runs finish: a sweep can be read while it runs.
+                        store.write_results_of(finished.values())
                     bar.update(1)
                     if result.failed:
                         bar.set_postfix(failed=len(result.failed))
@@ -519,17 +804,24 @@ def _store_payload(store: ExperimentStore, task: RunTask, payload: dict[str, Any
     if payload.get("status") == "ok":
         if payload.get("html") is not None:
             store.write_recording(task.key, payload["html"])
+        if payload.get("timing") is not None:
+            store.write_timing(payload["timing"])
         store.write_run(record)  # last: a run counts as finished only with its recording
         result.finished += 1
     else:
         store.write_error(record)
         result.failed.append((task.key, f"{record['error']}: {record['message']}"))
+        if record["error"] in REPEATING_ERRORS:
+            result.repeating.append(task.key)
 
 
 __all__ = [
     "DEFAULT_CONTROLLERS",
+    "GraspLog",
+    "LocalPool",
     "RunTask",
     "SweepResult",
+    "WorkerDied",
     "check_controllers",
     "check_objects",
     "check_scheduler",
@@ -543,5 +835,6 @@ __all__ = [
     "run_one",
     "run_sweep",
     "run_task",
+    "timing_record",
     "worker_robot",
 ]

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -32,8 +32,10 @@ class SceneSettings:
         draws one uniformly.
     x_range, y_range: the uniform region of the object's centre on the table top.
     yaw_range: uniform yaw about world z.
-    mesh_scale: factor converting mesh file units to metres.
+    mesh_scale: factor converting mesh file units to metres (0.001 for a file in mm).
     table_top: height of the table surface.
+    repair_mesh: repair nearly closed mesh files (drop degenerate and duplicate faces, merge
+        vertices, fix winding, fill small holes) and say what changed; else they are refused.
     """
 
     objects: tuple[str, ...] = ("small", "long", "big")
@@ -42,6 +44,7 @@ class SceneSettings:
     yaw_range: tuple[float, float] = (0.0, 3.141592653589793)
     mesh_scale: float = 1.0
     table_top: float = 0.69
+    repair_mesh: bool = False
 
 
 @dataclass(frozen=True)
@@ -178,8 +181,17 @@ def _coerce(section: str, key: str, default: Any, value: Any) -> Any:
                     raise ConfigError(f"{where}: must not be empty")
             return tuple(items)
         if isinstance(default, int):
+            if isinstance(value, bool):
+                raise ValueError
+            if isinstance(value, int):
+                return value
+            if isinstance(value, str):
+                try:
+                    return int(value.strip())  # exact, however large (the rule bounds it)
+                except ValueError:
+                    pass
             f = float(value)
-            if f != int(f):
+            if not math.isfinite(f) or f != int(f):
                 raise ValueError
             return int(f)
         if isinstance(default, float):
@@ -188,7 +200,7 @@ def _coerce(section: str, key: str, default: Any, value: Any) -> Any:
                 raise ValueError
             return f
         return str(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ConfigError(f"{where}: bad value {value!r} (expected {type(default).__name__})") from None
 
 
@@ -199,30 +211,144 @@ def _section(cls: Any, name: str, data: Mapping[str, Any], base: Any) -> Any:
         raise ConfigError(f"unknown setting(s) {[f'{name}.{k}' for k in unknown]}; "
                           f"known keys of [{name}]: {sorted(known)}")
     values = {k: _coerce(name, k, getattr(base, k), v) for k, v in data.items()}
+    for key, value in values.items():
+        check_value(f"{name}.{key}", value)
     out = dataclasses.replace(base, **values)
     if cls is GraspSettings:
-        out = GraspSettings.from_mapping(dataclasses.asdict(out))
-    _validate(name, out)
+        out = GraspSettings.from_mapping(dataclasses.asdict(out))  # its cross-key checks
+    _validate_section(name, out)
     return out
 
 
-def _validate(name: str, s: Any) -> None:
-    for f in fields(s):
-        v = getattr(s, f.name)
-        if isinstance(v, (int, float)) and not isinstance(v, bool) and v < 0:
-            raise ConfigError(f"{name}.{f.name}: must be >= 0, got {v!r}")
-    if isinstance(s, SceneSettings):
-        for key in ("x_range", "y_range", "yaw_range"):
-            lo, hi = getattr(s, key)
-            if lo > hi:
-                raise ConfigError(f"scene.{key}: lower bound {lo} exceeds upper bound {hi}")
-    if isinstance(s, LoopSettings):
-        if s.grasps < 1:
-            raise ConfigError("loop.grasps: must be >= 1")
-        if not 0 < s.contact_tolerance < 0.05:
-            raise ConfigError("loop.contact_tolerance: must be in (0, 0.05) m")
-    if isinstance(s, MetricSettings) and (s.resolution < 8 or s.surface_samples < 10):
-        raise ConfigError("metrics: resolution must be >= 8 and surface_samples >= 10")
+# --- one rule per key -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class Rule:
+    """What a value of one setting must be: ``text`` is said in the error, ``ok`` checks it."""
+
+    text: str
+    ok: Callable[[Any], bool]
+    hint: Callable[[], str] | None = None  # more said in the error, e.g. what is available
+
+
+def _between(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> Rule:
+    text = f"in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+    def ok(v: Any) -> bool:
+        return (lo < v if lo_open else lo <= v) and (v < hi if hi_open else v <= hi)
+
+    return Rule(text, ok)
+
+
+def _available_backends() -> list[str]:
+    try:
+        import qpsolvers
+
+        others = sorted(qpsolvers.available_solvers)
+    except ImportError:  # pragma: no cover - qpsolvers is a dependency
+        others = []
+    return ["proxsuite", "proxsuite-sparse", *others]
+
+
+_BACKEND = Rule("an installed QP backend", lambda v: v in _available_backends(),
+                lambda: f"available: {', '.join(_available_backends())}")
+_ANY = Rule("any value of its type", lambda v: True)
+_STD = _between(0.0, 1.0)  # a sensor noise std of a metre (or a radian) or more is a typo
+_GP_STD = _between(0.0, 1e3)  # psi units and psi per metre
+_POSITIVE_FINITE = Rule("finite and > 0", lambda v: math.isfinite(v) and v > 0)
+
+MAX_GRASPS = 10_000
+"""Upper bound of loop.grasps: the paper runs 20; 10,000 grasps are ~10 CPU hours per run."""
+MAX_ITERATIONS = 1_000
+"""Upper bound of loop.max_iterations (Gauss-Newton iterations per plan; 30 by default)."""
+MAX_RESOLUTION = 256
+"""Upper bound of metrics.resolution: 256^3 grid cells per metric evaluation (~1 GB)."""
+MAX_SURFACE_SAMPLES = 1_000_000
+"""Upper bound of metrics.surface_samples."""
+MAX_KNOTS = 200
+"""Upper bound of planner.n_knots and the other knot counts (20 by default)."""
+
+RULES: dict[str, Rule] = {
+    "scene.objects": Rule("a non-empty list of kinds or mesh files", lambda v: len(v) > 0),
+    "scene.x_range": Rule("[lo, hi] with lo <= hi, metres", lambda v: v[0] <= v[1]),
+    "scene.y_range": Rule("[lo, hi] with lo <= hi, metres", lambda v: v[0] <= v[1]),
+    "scene.yaw_range": Rule("[lo, hi] with lo <= hi, radians",
+                            lambda v: v[0] <= v[1] and all(abs(x) <= 100 for x in v)),
+    "scene.mesh_scale": _between(1e-6, 1e3, lo_open=False),
+    "scene.table_top": _between(0.3, 1.2),
+    "scene.repair_mesh": _ANY,
+    "belief.length_scale": _between(0.0, 10.0, lo_open=True),
+    "belief.signal_std": _between(0.0, 1e3, lo_open=True),
+    "belief.prior_mean": _between(-1e3, 1e3),
+    "belief.value_noise_std": _GP_STD,
+    "belief.gradient_noise_std": _GP_STD,
+    "loop.grasps": _between(1, MAX_GRASPS),
+    "loop.contact_tolerance": _between(0.0, 0.05, lo_open=True, hi_open=True),
+    "loop.point_noise_std": _STD,
+    "loop.normal_noise_std": _STD,
+    "loop.repeat_tolerance": _between(0.0, 10.0),
+    "loop.repeat_bias": _between(0.0, 10.0),
+    "loop.repeat_bias_naive": _ANY,
+    "loop.stop_on_flat_variance": _between(0.0, 1.0),
+    "loop.close_after_contact": _ANY,
+    "loop.warm_start": _ANY,
+    "loop.max_iterations": _between(1, MAX_ITERATIONS),
+    "loop.backend": _BACKEND,
+    "metrics.resolution": _between(8, MAX_RESOLUTION),
+    "metrics.padding": _between(0.0, 1.0),
+    "metrics.surface_samples": _between(10, MAX_SURFACE_SAMPLES),
+    "planner.n_knots": _between(2, MAX_KNOTS),
+    "planner.grasp_knots": _between(1, MAX_KNOTS),
+    "planner.align_knots": _between(1, MAX_KNOTS),
+    "planner.variance_knots": _between(1, MAX_KNOTS),
+    "planner.c_w": _POSITIVE_FINITE,
+    "planner.arm_metric": _POSITIVE_FINITE,
+    "planner.hand_metric": _POSITIVE_FINITE,
+}
+"""One rule per setting, stated once: errors quote ``Rule.text``. Planner weights, margins and
+precisions not listed follow PLANNER_DEFAULT_RULE (a weight of 0 switches its term off)."""
+
+PLANNER_DEFAULT_RULE = _between(0.0, 1e12)
+
+
+def rule_for(key: str) -> Rule:
+    """The rule of ``section.key`` (ConfigError for a key without one)."""
+    if key in RULES:
+        return RULES[key]
+    if key.startswith("planner.") and key.split(".", 1)[1] in {f.name for f in fields(GraspSettings)}:
+        return PLANNER_DEFAULT_RULE
+    raise ConfigError(f"{key}: unknown setting")
+
+
+def check_value(key: str, value: Any) -> None:
+    """ConfigError naming ``key`` unless ``value`` (already of the key's type) meets its rule."""
+    rule = rule_for(key)
+    try:
+        ok = bool(rule.ok(value))
+    except (TypeError, ValueError, IndexError):
+        ok = False
+    if not ok:
+        hint = f"; {rule.hint()}" if rule.hint is not None else ""
+        raise ConfigError(f"{key}: must be {rule.text}, got {_show(value)}{hint}")
+
+
+def _show(value: Any) -> str:
+    return repr(list(value)) if isinstance(value, tuple) else repr(value)
+
+
+def _validate_section(name: str, s: Any) -> None:
+    """The rules that relate two keys of one section (each key's own rule is in RULES)."""
+    if isinstance(s, GraspSettings) and s.grasp_knots > s.n_knots:
+        raise ConfigError(f"planner.grasp_knots: must be <= planner.n_knots ({s.n_knots}), "
+                          f"got {s.grasp_knots}")
+
+
+def validate_settings(settings: Settings) -> Settings:
+    """Check every key of the resolved settings against its rule (ConfigError naming it)."""
+    for section, values in settings.to_dict().items():
+        for key, value in values.items():
+            check_value(f"{section}.{key}", tuple(value) if isinstance(value, list) else value)
+        _validate_section(section, getattr(settings, section))
+    return settings
 
 
 def build_settings(data: Mapping[str, Any] | None = None, base: Settings | None = None) -> Settings:
@@ -242,6 +368,25 @@ def build_settings(data: Mapping[str, Any] | None = None, base: Settings | None 
     return dataclasses.replace(base, **updates)
 
 
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """The TOML table of a settings file; ConfigError naming the file for unreadable bytes,
+    text that is not UTF-8 (TOML is UTF-8 by definition) or invalid TOML."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"config file {path}: cannot read it ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config file {path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at "
+                          f"offset {exc.start}); save it as UTF-8") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path}: invalid TOML: {exc}") from None
+
+
 def load_settings(path: str | Path | None = None, overrides: list[str] | None = None) -> Settings:
     """Settings from a TOML file (optional) and ``section.key=value`` overrides, in that order."""
     settings = Settings()
@@ -249,10 +394,7 @@ def load_settings(path: str | Path | None = None, overrides: list[str] | None = 
         path = Path(path)
         if not path.is_file():
             raise ConfigError(f"config file not found: {path}")
-        try:
-            data = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"config file {path}: invalid TOML: {exc}") from None
+        data = read_toml(path)
         settings = build_settings(data, settings)
     for item in overrides or []:
         if "=" not in item or "." not in item.split("=", 1)[0]:
@@ -260,4 +402,4 @@ def load_settings(path: str | Path | None = None, overrides: list[str] | None = 
         key, value = item.split("=", 1)
         section, name = key.strip().split(".", 1)
         settings = build_settings({section: {name: value.strip()}}, settings)
-    return settings
+    return validate_settings(settings)

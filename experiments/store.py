@@ -6,7 +6,12 @@ Layout of an experiment directory ``DIR``::
     manifest.json                   versions, git revision, command line, machine, times, seed
     runs/<sample>_<controller>.json        one finished run: its per-grasp records
     runs/<sample>_<controller>.error.json  one failed run: the exception and its traceback
-    results.csv                     tidy: one row per sample x controller x grasp
+    runs/<sample>_<controller>.timing.json what differs between two runs of one seed: times,
+                                    host, pid
+    runs/<sample>_<controller>.grasps.jsonl a run in progress (or interrupted): one line per
+                                    grasp as it happens; removed when the run's record is written
+    results.csv                     tidy: one row per sample x controller x grasp (no timings)
+    timings.csv                     the per-grasp phase times (seconds) of results.csv's rows
     recordings/<sample>_<controller>.html  meshcat recordings (``--record``)
     figures/, paired_tests.csv, summary.md the report (experiments.report)
 
@@ -14,19 +19,24 @@ Every file is written atomically (a temporary file in the same directory, then `
 a sweep killed at any moment leaves only complete files, and the finished runs are exactly the
 ``runs/*.json`` records. ``results.csv`` is always rebuilt from the run records in a fixed order
 (sample, then controller name, then grasp) with exact float formatting, so the same seed and
-settings give the same file, however the runs were scheduled or resumed.
+settings give the same file, however the runs were scheduled or resumed. The run records and
+results.csv hold results only: for the same seed and settings on the same machine they are
+byte-identical (wall-clock times, host and pid are in the timing files).
 """
 
 from __future__ import annotations
 
 import csv
+import fcntl
 import hashlib
 import io
 import json
 import math
 import os
+import shutil
+import sys
 import tempfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -45,14 +55,33 @@ RUN_FIELDS = ("sample", "object", "controller")
 RECORD_FIELDS = (
     "grasp", "eps", "omega", "iou", "chamfer", "n_contacts", "n_observations", "bodies",
     "table_hit", "closed", "plan_status", "plan_iterations", "biased",
-    "t_plan", "t_play", "t_close", "t_update", "t_metrics",
     "v_star", "first_touch", "self_stop", "top_contacts", "side_contacts", "bottom_contacts",
     "v_contact", "d_earlier", "min_height", "candidates",
 )
 """GraspRecord.row() keys, in the order results.csv writes them (unknown extra keys follow)."""
 
 TIMING_FIELDS = ("t_plan", "t_play", "t_close", "t_update", "t_metrics")
-"""Wall-clock columns (seconds): the only columns that differ between two runs of one seed."""
+"""Wall-clock fields of a grasp (seconds): in timings.csv and runs/*.timing.json only."""
+
+
+LOCK_NAME = ".lock"
+"""The directory's lock file (an flock; its content is the holder's pid)."""
+
+EXPERIMENT_ENTRIES = ("config.toml", "manifest.json", "runs", "results.csv", "timings.csv",
+                      "recordings", "figures", "paired_tests.csv", "summary.md")
+"""What an experiment writes into its directory: all that --overwrite removes."""
+
+
+def _say(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def _read_pid(fd: int) -> int | None:
+    try:
+        text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+        return int(text) if text else None
+    except (OSError, ValueError):
+        return None
 
 
 # --- files --------------------------------------------------------------------------------
@@ -152,6 +181,7 @@ class ExperimentStore:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
+        self._lock_fd: int | None = None
 
     def __repr__(self) -> str:
         return f"ExperimentStore({str(self.root)!r})"
@@ -186,17 +216,39 @@ class ExperimentStore:
     def recording_path(self, key: RunKey) -> Path:
         return self.recordings_dir / f"{key.name}.html"
 
+    def timing_path(self, key: RunKey) -> Path:
+        return self.runs_dir / f"{key.name}.timing.json"
+
+    def grasp_log_path(self, key: RunKey) -> Path:
+        return self.runs_dir / f"{key.name}.grasps.jsonl"
+
+    @property
+    def timings_path(self) -> Path:
+        return self.root / "timings.csv"
+
     # set-up and identity
-    def prepare(self, settings: Settings, seed: int) -> None:
-        """Make the directory, check it is writable and belongs to this experiment, write config.
+    def prepare(self, settings: Settings, seed: int, *, overwrite: bool = False,
+                say: Callable[[str], None] | None = None) -> None:
+        """Make the directory, lock it, check it is writable and belongs to this experiment
+        (or clear it: ``overwrite``), and write config.toml. Nothing is written before every
+        check passed. The lock (see :meth:`lock`) is held until :meth:`close`.
 
         Raises:
-            InputError: the directory is not writable, or it holds an experiment with other
-                settings or another seed (naming the differences).
+            InputError: the directory (or runs/) is not writable, another process holds its
+                lock, or it holds an experiment with other settings or another seed (naming
+                the differences and --overwrite).
         """
+        say = say or _say
         check_writable(self.root)
-        self.check_same_experiment(settings, seed)
-        self.runs_dir.mkdir(exist_ok=True)
+        self.lock(say)
+        try:
+            if overwrite:
+                self.clear(say)
+            self.check_same_experiment(settings, seed)
+            check_writable(self.runs_dir)
+        except BaseException:
+            self.close()  # a refused directory stays free for the corrected command
+            raise
         for stale in self.runs_dir.glob(".*.tmp"):  # left by a sweep killed mid-write
             stale.unlink(missing_ok=True)
         atomic_write_text(self.config_path, settings.to_toml())
@@ -213,12 +265,76 @@ class ExperimentStore:
             diff = settings_differences(previous, settings)
             if diff:
                 raise InputError(f"output directory {self.root} holds an experiment with other "
-                                 f"settings ({'; '.join(diff)}); use another --out to start a "
-                                 f"new experiment")
+                                 f"settings ({'; '.join(diff)}); use another --out, or "
+                                 f"--overwrite to clear {self.root} and start anew")
         manifest = self.read_manifest()
         if manifest and "seed" in manifest and int(manifest["seed"]) != int(seed):
             raise InputError(f"output directory {self.root} holds an experiment with seed "
-                             f"{manifest['seed']}, not {seed}; use another --out")
+                             f"{manifest['seed']}, not {seed}; use another --out, or "
+                             f"--overwrite to clear {self.root} and start anew")
+
+    # the lock and --overwrite
+    def lock(self, say: Callable[[str], None] | None = None) -> None:
+        """Take the exclusive lock of the directory (an flock on DIR/.lock holding our pid).
+
+        The kernel drops an flock when its process ends however it ends, so a lock left by a
+        killed sweep is free: it is taken over (and said so). Idempotent.
+
+        Raises:
+            InputError: another live process holds it (naming its pid).
+        """
+        if self._lock_fd is not None:
+            return
+        path = self.root / LOCK_NAME
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, _FILE_MODE)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = _read_pid(fd)
+            os.close(fd)
+            raise InputError(f"output directory {self.root} is in use by another uagrasp run "
+                             f"(pid {holder if holder is not None else 'unknown'}); wait for "
+                             f"it to end, or use another --out") from None
+        previous = _read_pid(fd)
+        if previous is not None and previous != os.getpid():
+            (say or _say)(f"note: took over the lock of {self.root} left by pid {previous}, "
+                          f"which has ended")
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._lock_fd = fd
+
+    def close(self) -> None:
+        """Release the lock (idempotent). The lock file stays: its content is only a hint."""
+        fd, self._lock_fd = self._lock_fd, None
+        if fd is not None:
+            os.ftruncate(fd, 0)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+
+    def __enter__(self) -> ExperimentStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def clear(self, say: Callable[[str], None] | None = None) -> list[str]:
+        """Remove what an experiment wrote here (EXPERIMENT_ENTRIES only: never a user's other
+        files), saying what; returns the names removed. Needs the lock."""
+        if self._lock_fd is None:
+            raise InputError(f"{self.root}: clear() needs the directory's lock")
+        removed = []
+        for name in EXPERIMENT_ENTRIES:
+            path = self.root / name
+            if path.is_dir() and not path.is_symlink():
+                n = sum(1 for p in path.rglob("*") if p.is_file())
+                shutil.rmtree(path)
+                removed.append(f"{name}/ ({n} file{'s' if n != 1 else ''})")
+            elif path.exists() or path.is_symlink():
+                path.unlink()
+                removed.append(name)
+        if removed:
+            (say or _say)(f"--overwrite: removed {', '.join(removed)} from {self.root}")
+        return removed
 
     # run records
     def is_finished(self, key: RunKey, digest: str) -> bool:
@@ -239,7 +355,36 @@ class ExperimentStore:
         key = RunKey(int(record["sample"]), str(record["controller"]))
         path = atomic_write_text(self.run_path(key), _json_dumps(dict(record)))
         self.error_path(key).unlink(missing_ok=True)
+        self.grasp_log_path(key).unlink(missing_ok=True)  # the record holds every grasp now
         return path
+
+    def write_timing(self, timing: Mapping[str, Any]) -> Path:
+        key = RunKey(int(timing["sample"]), str(timing["controller"]))
+        return atomic_write_text(self.timing_path(key), _json_dumps(dict(timing)))
+
+    def partial_runs(self) -> dict[str, int]:
+        """{run name: grasps kept} of the runs interrupted before their record was written."""
+        out = {}
+        if self.runs_dir.is_dir():
+            for path in sorted(self.runs_dir.glob("*.grasps.jsonl")):
+                try:
+                    n = sum(1 for line in path.read_text().splitlines() if line.strip())
+                except OSError:
+                    continue
+                out[path.name[: -len(".grasps.jsonl")]] = n
+        return out
+
+    def kept_summary(self) -> str:
+        """What the directory keeps, in a few words (for the message after an interruption)."""
+        runs = len(self.run_records())
+        partial = self.partial_runs()
+        text = f"{runs} finished run{'s' if runs != 1 else ''}"
+        if partial:
+            grasps = sum(partial.values())
+            text += (f" and {grasps} grasp{'s' if grasps != 1 else ''} of "
+                     f"{len(partial)} unfinished run{'s' if len(partial) != 1 else ''} "
+                     f"(runs/*.grasps.jsonl)")
+        return f"{text} in {self.root}"
 
     def write_error(self, record: Mapping[str, Any]) -> Path:
         key = RunKey(int(record["sample"]), str(record["controller"]))
@@ -254,7 +399,7 @@ class ExperimentStore:
         if not self.runs_dir.is_dir():
             return out
         for path in self.runs_dir.glob("*.json"):
-            if path.name.endswith(".error.json"):
+            if path.name.endswith((".error.json", ".timing.json")):
                 continue
             try:
                 data = json.loads(path.read_text())
@@ -280,10 +425,29 @@ class ExperimentStore:
 
     # results.csv
     def write_results(self, digest: str | None = None) -> Path:
-        """Rebuild results.csv from the run records (those of ``digest`` only, when given)."""
+        """Rebuild results.csv and timings.csv from the run and timing records (those of
+        ``digest`` only, when given)."""
         records = [r for r in self.run_records()
                    if digest is None or r.get("config_digest") == digest]
+        timings = []
+        for r in records:
+            t = self.read_timing(RunKey(int(r["sample"]), str(r["controller"])))
+            if t is not None and t.get("config_digest") == r.get("config_digest"):
+                timings.append(t)
+        atomic_write_text(self.timings_path, timings_csv(timings))
+        return self.write_results_of(records)
+
+    def write_results_of(self, records: Iterable[Mapping[str, Any]]) -> Path:
+        """Write results.csv of these run records (in the file's fixed order)."""
+        records = sorted(records, key=lambda r: (int(r["sample"]), str(r["controller"])))
         return atomic_write_text(self.results_path, results_csv(records))
+
+    def read_timing(self, key: RunKey) -> dict[str, Any] | None:
+        try:
+            data = json.loads(self.timing_path(key).read_text())
+        except (OSError, ValueError):
+            return None
+        return data if isinstance(data, dict) else None
 
     # manifest
     def read_manifest(self) -> dict[str, Any]:
@@ -341,6 +505,18 @@ def results_csv(records: Iterable[Mapping[str, Any]]) -> str:
     return buf.getvalue()
 
 
+def timings_csv(timings: Iterable[Mapping[str, Any]]) -> str:
+    """timings.csv: sample, controller, grasp and the phase times (s) of each grasp."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["sample", "controller", "grasp", *TIMING_FIELDS])
+    for t in sorted(timings, key=lambda t: (int(t["sample"]), str(t["controller"]))):
+        for row in sorted(t.get("records", []), key=lambda x: int(x["grasp"])):
+            writer.writerow([int(t["sample"]), t["controller"], int(row["grasp"]),
+                             *(_cell(row.get(k)) for k in TIMING_FIELDS)])
+    return buf.getvalue()
+
+
 def measurements_digest(path: str | Path) -> str:
     """sha256 of results.csv without its timing columns: equal for equal seeds and settings."""
     with open(path, newline="") as f:
@@ -369,4 +545,5 @@ __all__ = [
     "results_csv",
     "run_name",
     "settings_differences",
+    "timings_csv",
 ]

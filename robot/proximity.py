@@ -21,6 +21,15 @@ from uagrasp.types import FloatArray
 
 _GJK_TOLERANCE = 1e-9  # coal GJK/EPA convergence tolerance (relative); see ProximityModel
 
+BROAD_PHASE_MARGIN = 0.02
+"""Metres, the default of ``ProximityModel(broad_phase_margin=)``. A pair of a robot body and a
+mesh object whose distance to the object's convex hull (MeshShape.broad_phase_geometry) is at
+least the margin reports the hull's distance, a lower bound, instead of the exact (per-triangle
+BVH, ~100x dearer) one; nearer pairs are exact. A contact decision at a gap g needs a margin
+above g (World passes at least twice its contact_tolerance), and play()'s conservative
+advancement stays safe on a lower bound. 2 cm made play() against a 3,950-face sphere 1.8x the
+box's time (5 cm: 3.2x; benchmarks/bench_robot.py)."""
+
 
 @dataclass(frozen=True)
 class Proximities:
@@ -56,11 +65,15 @@ class ProximityModel:
         objects: world objects (static obstacles); each moving robot body is paired with each.
         self_pairs: robot body index pairs to include as well (self-collision).
         bodies: restrict the robot side to these body indices (default: every moving body).
+        broad_phase_margin: metres; see BROAD_PHASE_MARGIN (pairs with a mesh object farther
+            from its convex hull than this report the hull's distance, a lower bound).
     """
 
     def __init__(self, robot: Robot, objects: Sequence[WorldObject] = (),
-                 self_pairs: Sequence[tuple[int, int]] = (), bodies: Sequence[int] | None = None):
+                 self_pairs: Sequence[tuple[int, int]] = (), bodies: Sequence[int] | None = None,
+                 broad_phase_margin: float = BROAD_PHASE_MARGIN):
         self.robot = robot
+        self.broad_phase_margin = float(broad_phase_margin)
         self.objects = list(objects)
         if bodies is None:
             bodies = [k for k, b in enumerate(robot.bodies) if b.joint_id != 0]
@@ -77,6 +90,22 @@ class ProximityModel:
         pairs += [tuple(p) for p in self_pairs]  # type: ignore[misc]
         for a, b in pairs:
             self.geometry.addCollisionPair(pin.CollisionPair(a, b))
+        # Broad phase: each pair with a mesh object gets a shadow pair with the object's convex
+        # hull, after the real pairs; the exact pair is computed only when the hull is near.
+        exact, shadow = [], []
+        for k, wo in enumerate(self.objects):
+            hull = getattr(wo.shape, "broad_phase_geometry", lambda: None)()
+            if hull is None:
+                continue
+            gid = self.geometry.addGeometryObject(pin.GeometryObject(
+                f"{wo.name}#hull", 0, 0, pin.SE3(wo.pose), hull))
+            for i, (a, b) in enumerate(pairs):
+                if b == nb + k:
+                    exact.append(i)
+                    shadow.append(len(self.geometry.collisionPairs))
+                    self.geometry.addCollisionPair(pin.CollisionPair(a, gid))
+        self._exact = np.array(exact, dtype=int)
+        self._shadow = np.array(shadow, dtype=int)
         self.pairs = np.array(pairs, dtype=int).reshape(-1, 2)
         self.body = self.pairs[:, 0].copy()
         self.other_body = np.where(self.pairs[:, 1] < nb, self.pairs[:, 1], -1)
@@ -92,6 +121,11 @@ class ProximityModel:
         for request in self.data.distanceRequests:
             request.gjk_tolerance = _GJK_TOLERANCE
             request.epa_tolerance = _GJK_TOLERANCE
+        if len(self._exact):  # computeDistances skips inactive pairs: the exact ones wait
+            for i in self._exact:
+                self.data.activeCollisionPairs[int(i)] = False
+        # _source[k]: the result that pair k's values come from (its shadow when far).
+        self._source = np.arange(len(pairs))
         self._pdata = robot.model.createData()
         self._model = robot.model
 
@@ -99,15 +133,30 @@ class ProximityModel:
     def size(self) -> int:
         return len(self.pairs)
 
-    def _run(self, q: FloatArray) -> None:
+    def _run(self, q: FloatArray) -> FloatArray:
+        """Distances (P,) at q; pairs with a mesh object beyond broad_phase_margin of its hull
+        get the hull's distance (a lower bound), the others the exact one."""
         pin.forwardKinematics(self._model, self._pdata, q)
         pin.updateGeometryPlacements(self._model, self._pdata, self.geometry, self.data)
         pin.computeDistances(self.geometry, self.data)
+        results = self.data.distanceResults
+        P = len(self.pairs)
+        d = np.array([results[k].min_distance for k in range(P)], dtype=float).reshape(P)
+        if len(self._exact):
+            source = np.arange(P)
+            for i, j in zip(self._exact, self._shadow):
+                hull = results[int(j)].min_distance
+                if hull < self.broad_phase_margin:
+                    d[i] = pin.computeDistance(self.geometry, self.data, int(i)).min_distance
+                else:
+                    d[i], source[i] = hull, j
+            self._source = source
+        return d
 
     def distances(self, q: FloatArray) -> FloatArray:
-        """Signed distances (P,) only: the cheap call used while stepping a motion."""
-        self._run(q)
-        return np.array([r.min_distance for r in self.data.distanceResults])
+        """Signed distances (P,) only: the cheap call used while stepping a motion (beyond
+        broad_phase_margin from a mesh object's hull, a lower bound)."""
+        return self._run(q)
 
     def compute(self, state: KinematicState, gradients: bool = True,
                 within: float | None = None) -> Proximities:
@@ -126,16 +175,15 @@ class ProximityModel:
 
     def _collect(self, q: FloatArray, state: KinematicState | None,
                  within: float | None = None) -> Proximities:
-        self._run(q)
+        d = self._run(q)
         results = self.data.distanceResults
-        P = len(results)
-        d = np.array([r.min_distance for r in results], dtype=float).reshape(P)
+        P = len(d)
         near = np.ones(P, dtype=bool) if within is None else d < within
         p1 = np.full((P, 3), np.nan)
         p2 = np.full((P, 3), np.nan)
         n = np.full((P, 3), np.nan)
         for k in np.flatnonzero(near):
-            r = results[int(k)]
+            r = results[int(self._source[k])]
             p1[k] = r.getNearestPoint1()
             p2[k] = r.getNearestPoint2()
             n[k] = r.normal

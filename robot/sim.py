@@ -20,7 +20,7 @@ import numpy as np
 
 from uagrasp.robot.kinematics import Kinematics
 from uagrasp.robot.model import Robot, coal_transform
-from uagrasp.robot.proximity import Proximities, ProximityModel
+from uagrasp.robot.proximity import BROAD_PHASE_MARGIN, Proximities, ProximityModel
 from uagrasp.robot.world import WorldObject, default_table
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
@@ -142,7 +142,10 @@ class World:
         moving = [k for k, b in enumerate(robot.bodies) if b.joint_id != 0]
         self._moving = np.array(moving)
         # play(): every moving body against everything touchable.
-        self.contact_model = ProximityModel(robot, touchable, bodies=moving)
+        # A mesh object's exact distances are needed within the contact decision's reach only.
+        margin = max(BROAD_PHASE_MARGIN, 2.0 * self.tol)
+        self.contact_model = ProximityModel(robot, touchable, bodies=moving,
+                                            broad_phase_margin=margin)
         # ... and every robot body against the others (a plan may drive two fingers, or the
         # wrist and the base, into each other: the real robot would stop there too).
         self.self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
@@ -150,7 +153,8 @@ class World:
         # close(): finger bodies against everything, and finger self-collisions.
         fingers = [k for k, b in enumerate(robot.bodies) if b.finger >= 0]
         self._finger_bodies = np.array(fingers)
-        self.close_model = ProximityModel(robot, touchable, bodies=fingers)
+        self.close_model = ProximityModel(robot, touchable, bodies=fingers,
+                                          broad_phase_margin=margin)
         self.close_self = ProximityModel(
             robot, (), self_pairs=[(a, b) for a, b in robot.self_pairs
                                    if robot.bodies[a].finger >= 0 or robot.bodies[b].finger >= 0])

@@ -189,23 +189,67 @@ class Capsule(Shape):
         return np.array([self.radius, self.radius, self.length / 2 + self.radius])
 
 
+COLLISION_FACE_LIMIT = 20_000
+"""Meshes with more faces are simulated on a decimated copy of this many faces (quadric
+decimation, checked to stay closed); the metrics keep the original. A 327,680-face sphere cost
+~12 s per grasp in play()/close() before; 20,000 faces keep a 0.1 m object's surface within
+~0.2 mm of the original."""
+
+
 class MeshShape(Shape):
     """A closed triangle mesh (any STL/OBJ/PLY trimesh reads), in metres, in its own frame.
 
     Contact detection is exact for non-convex meshes: coal computes per-triangle distances on a
-    BVH. The outward normal at a surface point is the normal of the nearest face.
+    BVH. The outward normal at a surface point is the normal of the nearest face. Above
+    COLLISION_FACE_LIMIT faces, the BVH is built on a decimated copy (``notes`` says so);
+    ``mesh()``, the normals and volume stay the original's. ``broad_phase_geometry()`` is the
+    convex hull of the collision mesh: a distance to it is a lower bound of the distance to the
+    mesh, which lets a ProximityModel skip the exact BVH distance for far bodies.
+
+    Attributes:
+        notes: what was done to the mesh on loading (repairs, decimation), one line each.
     """
 
     kind = "mesh"
 
-    def __init__(self, mesh: trimesh.Trimesh, source: str = "<mesh>"):
+    def __init__(self, mesh: trimesh.Trimesh, source: str = "<mesh>",
+                 face_limit: int = COLLISION_FACE_LIMIT):
         self.source = source
         self._mesh = check_closed_mesh(mesh, source)
+        self.notes: list[str] = []
+        self._collision = self._mesh
+        if len(self._mesh.faces) > face_limit:
+            self._collision = self._decimated(face_limit)
         self._bvh: Any = None
+        self._hull: Any = None
+
+    def _decimated(self, face_limit: int) -> trimesh.Trimesh:
+        n = len(self._mesh.faces)
+        try:
+            import fast_simplification
+
+            points, faces = fast_simplification.simplify(
+                np.asarray(self._mesh.vertices, dtype=np.float64),
+                np.asarray(self._mesh.faces, dtype=np.int64),
+                target_reduction=1.0 - face_limit / n)
+            copy = check_closed_mesh(trimesh.Trimesh(points, faces, process=False), self.source)
+        except ImportError:
+            self.notes.append(f"mesh {self.source}: {n} faces, and fast-simplification is not "
+                              f"installed: the simulation uses every face (slow)")
+            return self._mesh
+        except InputError:
+            self.notes.append(f"mesh {self.source}: {n} faces; its decimated copy was not a "
+                              f"closed surface, so the simulation uses every face (slow)")
+            return self._mesh
+        self.notes.append(f"mesh {self.source}: {n} faces; the simulation uses a decimated "
+                          f"closed copy of {len(copy.faces)} faces (above "
+                          f"{face_limit}), the metrics the original")
+        return copy
 
     @classmethod
-    def from_file(cls, path: str | Path, scale: float = 1.0) -> MeshShape:
-        """Read a mesh file; ``scale`` converts its units to metres."""
+    def from_file(cls, path: str | Path, scale: float = 1.0, repair: bool = False) -> MeshShape:
+        """Read a mesh file; ``scale`` converts its units to metres. ``repair``: a mesh that is
+        not closed is repaired (see :func:`repair_mesh`) and ``notes`` says what changed."""
         path = Path(path)
         if not path.is_file():
             raise InputError(f"mesh file not found: {path}")
@@ -217,17 +261,44 @@ class MeshShape(Shape):
             raise InputError(f"mesh {path} holds no triangles")
         if scale != 1.0:
             mesh.apply_scale(_positive(scale, "mesh scale"))
-        return cls(mesh, str(path))
+        notes: list[str] = []
+        if repair:
+            mesh, changes = repair_mesh(mesh, str(path))
+            if changes:
+                notes.append(f"mesh {path} repaired: {'; '.join(changes)}")
+        try:
+            shape = cls(mesh, str(path))
+        except InputError as exc:
+            if repair or "not a closed surface" not in str(exc):
+                raise
+            raise InputError(f"{exc}; if it is nearly closed (scanned models often have a few "
+                             f"degenerate faces) try --repair-mesh") from None
+        shape.notes[:0] = notes
+        return shape
 
     def coal_geometry(self) -> Any:
         if self._bvh is None:
+            m = self._collision
             bvh = coal.BVHModelOBBRSS()
-            bvh.beginModel(len(self._mesh.faces), len(self._mesh.vertices))
-            bvh.addVertices(np.ascontiguousarray(self._mesh.vertices, dtype=float))
-            bvh.addTriangles(np.ascontiguousarray(self._mesh.faces, dtype=np.int64))
+            bvh.beginModel(len(m.faces), len(m.vertices))
+            bvh.addVertices(np.ascontiguousarray(m.vertices, dtype=float))
+            bvh.addTriangles(np.ascontiguousarray(m.faces, dtype=np.int64))
             bvh.endModel()
             self._bvh = bvh
         return self._bvh
+
+    def broad_phase_geometry(self) -> Any:
+        """The convex hull (coal.Convex) of the collision mesh: it contains the mesh, so the
+        distance of a body outside it is a lower bound of the body's distance to the mesh."""
+        if self._hull is None:
+            hull = self._collision.convex_hull
+            self._hull = coal.Convex(_vec3s(hull.vertices), _triangles(hull.faces))
+        return self._hull
+
+    @property
+    def collision_faces(self) -> int:
+        """Faces of the mesh the simulation uses (the decimated copy's, if any)."""
+        return len(self._collision.faces)
 
     def mesh(self) -> trimesh.Trimesh:
         return self._mesh.copy()
@@ -261,6 +332,53 @@ def check_closed_mesh(mesh: trimesh.Trimesh, source: str) -> trimesh.Trimesh:
     if mesh.volume <= 1e-12:
         raise InputError(f"mesh {source} encloses no volume")
     return mesh
+
+
+def repair_mesh(mesh: trimesh.Trimesh, source: str = "<mesh>") -> tuple[trimesh.Trimesh, list[str]]:
+    """A repaired copy of a nearly closed mesh and what changed (one phrase each): vertices
+    merged, degenerate (zero-area) and duplicate faces dropped, unreferenced vertices removed,
+    winding made consistent, small holes filled. Non-finite vertices are not repaired."""
+    mesh = mesh.copy()
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise InputError(f"mesh {source}: non-finite vertex coordinates (not repairable)")
+    changes: list[str] = []
+    v0 = len(mesh.vertices)
+    mesh.merge_vertices()
+    if len(mesh.vertices) < v0:
+        changes.append(f"merged {v0 - len(mesh.vertices)} duplicate vertices")
+    f0 = len(mesh.faces)
+    mesh.update_faces(mesh.nondegenerate_faces())
+    if len(mesh.faces) < f0:
+        changes.append(f"dropped {f0 - len(mesh.faces)} degenerate faces")
+    f0 = len(mesh.faces)
+    mesh.update_faces(mesh.unique_faces())
+    if len(mesh.faces) < f0:
+        changes.append(f"dropped {f0 - len(mesh.faces)} duplicate faces")
+    v0 = len(mesh.vertices)
+    mesh.remove_unreferenced_vertices()
+    if len(mesh.vertices) < v0:
+        changes.append(f"removed {v0 - len(mesh.vertices)} unreferenced vertices")
+    if not mesh.is_winding_consistent:
+        trimesh.repair.fix_winding(mesh)
+        changes.append("made the winding consistent")
+    if not mesh.is_watertight:
+        f0 = len(mesh.faces)
+        trimesh.repair.fill_holes(mesh)
+        if len(mesh.faces) > f0:
+            changes.append(f"filled holes with {len(mesh.faces) - f0} faces")
+    return mesh, changes
+
+
+def _vec3s(points: Any) -> Any:
+    out = coal.StdVec_Vec3s()
+    out.extend(np.asarray(p, dtype=float) for p in points)
+    return out
+
+
+def _triangles(faces: Any) -> Any:
+    out = coal.StdVec_Triangle()
+    out.extend(coal.Triangle(int(a), int(b), int(c)) for a, b, c in faces)
+    return out
 
 
 def _unit(v: FloatArray, fallback: FloatArray) -> FloatArray:

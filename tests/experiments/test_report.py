@@ -15,7 +15,7 @@ import pytest
 from scipy import stats
 
 from uagrasp.experiments.report import load_results, make_report, mean_se, paired
-from uagrasp.experiments.store import RECORD_FIELDS
+from uagrasp.experiments.store import RECORD_FIELDS, TIMING_FIELDS
 from uagrasp.errors import InputError
 
 G = 20
@@ -39,7 +39,7 @@ def write_synthetic(path: Path, swap: bool = False) -> None:
     sample 6 stopped after 15 grasps. ``swap`` exchanges the controllers' names."""
     rng = np.random.default_rng(7)
     g = np.arange(1, G + 1)
-    columns = ["sample", "object", "controller", *RECORD_FIELDS]
+    columns = ["sample", "object", "controller", *RECORD_FIELDS, *TIMING_FIELDS]
     rows = []
     for s in range(N):
         curves = _curves(s, g, rng)
