@@ -291,7 +291,13 @@ def _grasp_line(r: Any) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from uagrasp.experiments.runner import RunTask, check_controllers, run_one, worker_robot
+    from uagrasp.experiments.runner import (
+        RunTask,
+        check_controllers,
+        home_robot,
+        run_one,
+        worker_robot,
+    )
     from uagrasp.experiments.scenes import sample_scene
     from uagrasp.experiments.store import ExperimentStore, RunKey, check_writable, config_digest
 
@@ -308,7 +314,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         if recording is not None:
             check_writable(store.recordings_dir)
     robot = worker_robot(None)
-    scene = sample_scene(settings.scene, args.sample, args.seed, robot=robot,
+    scene = sample_scene(settings.scene, args.sample, args.seed,
+                         robot=home_robot(None, settings.loop.home),
                          clearance=settings.loop.contact_tolerance)
     callbacks = _live_callbacks(args, robot, scene)
     print(f"sample {args.sample}: {scene.object_name} at "

@@ -105,7 +105,7 @@ def check_objects(settings: Settings, placement: bool = False, urdf_path: str | 
         shape = object_shape(spec, settings.scene.mesh_scale, settings.scene.repair_mesh)
         notes += getattr(shape, "notes", [])
     if placement:
-        check_placement(settings.scene, worker_robot(urdf_path),
+        check_placement(settings.scene, home_robot(urdf_path, settings.loop.home),
                         clearance=settings.loop.contact_tolerance)
     return notes
 
@@ -138,6 +138,22 @@ def worker_robot(urdf_path: str | None = None) -> Any:
     from uagrasp.robot.model import Robot
 
     return Robot(urdf_path)
+
+
+@functools.lru_cache(maxsize=4)
+def home_robot(urdf_path: str | None, home: str) -> Any:
+    """The Robot standing at the loop's home posture ``home`` (loop.home), against which scenes
+    are placed: the loop starts every grasp there (experiments.loop.home_posture)."""
+    import numpy as np
+
+    from uagrasp.experiments.loop import home_posture
+    from uagrasp.robot.model import Robot
+
+    robot = worker_robot(urdf_path)
+    q = home_posture(robot, home)
+    if np.array_equal(q, robot.home):
+        return robot
+    return Robot(robot.urdf_path, hand=robot.hand, home=q)
 
 
 @dataclass(frozen=True)
@@ -262,7 +278,8 @@ def run_one(task: RunTask, keep_traces: bool = False, on_grasp: Any = None
 
     started, t0, c0 = _now(), time.perf_counter(), time.process_time()
     robot = worker_robot(task.urdf_path)
-    scene = sample_scene(task.settings.scene, task.sample, task.seed, robot=robot,
+    scene = sample_scene(task.settings.scene, task.sample, task.seed,
+                         robot=home_robot(task.urdf_path, task.settings.loop.home),
                          clearance=task.settings.loop.contact_tolerance)
     log = GraspLog(task.grasp_log) if task.grasp_log else None
 

@@ -249,6 +249,14 @@ def _available_backends() -> list[str]:
     return ["proxsuite", "proxsuite-sparse", *others]
 
 
+def _homes() -> list[str]:
+    from uagrasp.experiments.loop import HOMES  # the loop imports these settings: import late
+
+    return list(HOMES)
+
+
+_HOME = Rule("a home posture of experiments.loop.HOMES", lambda v: v in _homes(),
+             lambda: f"homes: {', '.join(_homes())}")
 _BACKEND = Rule("an installed QP backend", lambda v: v in _available_backends(),
                 lambda: f"available: {', '.join(_available_backends())}")
 _ANY = Rule("any value of its type", lambda v: True)
@@ -260,6 +268,8 @@ MAX_GRASPS = 10_000
 """Upper bound of loop.grasps: the paper runs 20; 10,000 grasps are ~10 CPU hours per run."""
 MAX_ITERATIONS = 1_000
 """Upper bound of loop.max_iterations (Gauss-Newton iterations per plan; 30 by default)."""
+MAX_CANDIDATES = 100
+"""Upper bound of loop.candidates (extra plans per grasp; each costs one more plan)."""
 MAX_RESOLUTION = 256
 """Upper bound of metrics.resolution: 256^3 grid cells per metric evaluation (~1 GB)."""
 MAX_SURFACE_SAMPLES = 1_000_000
@@ -292,6 +302,8 @@ RULES: dict[str, Rule] = {
     "loop.close_after_contact": _ANY,
     "loop.warm_start": _ANY,
     "loop.max_iterations": _between(1, MAX_ITERATIONS),
+    "loop.home": _HOME,
+    "loop.candidates": _between(0, MAX_CANDIDATES),
     "loop.backend": _BACKEND,
     "metrics.resolution": _between(8, MAX_RESOLUTION),
     "metrics.padding": _between(0.0, 1.0),

@@ -147,7 +147,7 @@ def test_demo_defaults_to_six_grasps_unless_set() -> None:
     args = parser.parse_args(["experiment", "--object", "small", "--object", "big"])
     settings = resolve_settings(args)
     assert settings.scene.objects == ("small", "big") and settings.loop.grasps == 20
-    assert args.samples == 200 and args.controllers == ["naive", "explore"]
+    assert args.samples == 200 and args.controllers == ["naive", "naive-bias", "explore"]
 
 
 def test_objects(meshes: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
