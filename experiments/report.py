@@ -491,6 +491,17 @@ def diagnosis_rows(path: str | Path, n_knots: int = 20, grasp_knots: int = 5) ->
         if not set(DIAGNOSIS_COLUMNS) <= set(reader.fieldnames or []):
             return []
         rows = list(reader)
+    import warnings
+
+    # A column with no finite value (no contact yet, no first touch) is reported as nan, which
+    # is its meaning: numpy's "All-NaN slice" / "Mean of empty slice" warnings say nothing more.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _diagnosis_rows(rows, n_knots, grasp_knots)
+
+
+def _diagnosis_rows(rows: list[dict[str, str]], n_knots: int, grasp_knots: int
+                    ) -> list[dict[str, Any]]:
     out = []
     for c in sorted({r["controller"] for r in rows}, key=_controller_rank):
         rs = [r for r in rows if r["controller"] == c]

@@ -156,8 +156,9 @@ def test_objects_too_big_or_too_small_are_refused(extents: tuple[float, float, f
 
 
 def test_tall_object_is_placed_clear_of_the_robot(robot) -> None:  # noqa: ANN001
-    """An upright 0.19 m column used to intersect the robot's home posture in 12-13 of 30
-    scenes: now every scene places it clear of the robot (World refuses any other)."""
+    """An upright 0.19 m column used to intersect the robot's home posture (the URDF's, the
+    ``robot`` fixture's) in 12-13 of 30 scenes: now every scene places it clear of the robot
+    (World refuses any other)."""
     from uagrasp.experiments.scenes import HOME_CLEARANCE, sample_scene
     from uagrasp.robot.proximity import ProximityModel
     from uagrasp.robot.sim import World
@@ -187,7 +188,8 @@ def test_object_touching_the_robot_everywhere_is_refused_up_front(
     trimesh.creation.cylinder(radius=0.02, height=0.39).export(column)
     # A region under the arm hanging at home: nowhere clear of it.
     code, _, err = _cli(capsys, "run", "--grasps", "2", "--object", str(column),
-                        "--set", "scene.y_range=[-0.52,-0.50]", "--set", "scene.x_range=[-0.07,-0.05]")
+                        "--set", "scene.y_range=[-0.52,-0.50]", "--set", "scene.x_range=[-0.07,-0.05]",
+                        "--set", "loop.home=urdf")
     assert code == 2, err
     assert err.startswith(f"error: object {column} (height 0.390 m) touches the robot's home "
                           f"posture wherever it is placed")
