@@ -257,7 +257,7 @@ def _closing_fractions(robot: Robot, closing: FloatArray) -> FloatArray | None:
     per_finger = []
     for dofs in robot.finger_dofs:
         dofs = list(dofs)
-        span = robot.upper[dofs] - q0[dofs]
+        span = robot.close_target[dofs] - q0[dofs]
         j = int(np.argmax(np.abs(span)))
         if abs(span[j]) < 1e-9:
             continue

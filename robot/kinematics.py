@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +23,7 @@ class KinematicState:
 
     Attributes:
         q: the configuration, (nq,), radians.
-        frame_names: the task frames, in robot.hand.task_frames order.
+        frame_names: the task frames: robot.task_frames, then the Kinematics' extra frames.
         positions: frame origins, (F, 3), metres.
         rotations: frame orientations R_world_frame, (F, 3, 3).
         jacobians: frame Jacobians, (F, 6, nv).
@@ -62,11 +63,15 @@ class KinematicState:
 class Kinematics:
     """Computes KinematicState for a robot; holds the Pinocchio data buffer (one per thread)."""
 
-    def __init__(self, robot: Robot):
+    def __init__(self, robot: Robot, frames: Sequence[str] = ()):
+        """``frames``: model frames to compute besides ``robot.task_frames`` (any frame of the
+        model may be a task frame; InputError naming an unknown one)."""
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()
-        self._frame_ids = list(robot.task_frame_ids)
+        extra = tuple(f for f in dict.fromkeys(frames) if f not in robot.task_frames)
+        self.frame_names: tuple[str, ...] = (*robot.task_frames, *extra)
+        self._frame_ids = [*robot.task_frame_ids, *(robot.frame_id(f) for f in extra)]
         self._n_ext = int(robot.model.nvExtended)
 
     def state(self, q: FloatArray, check: bool = True) -> KinematicState:
@@ -86,6 +91,6 @@ class Kinematics:
         jacobians = np.array([pin.getFrameJacobian(model, data, f, lwa) for f in self._frame_ids])
         cols = np.zeros((6, self._n_ext + 1))
         cols[:, :self._n_ext] = data.J
-        return KinematicState(np.array(q, dtype=float), self.robot.hand.task_frames,
+        return KinematicState(np.array(q, dtype=float), self.frame_names,
                               H[:, :3, 3].copy(), H[:, :3, :3].copy(), jacobians,
                               cols)

@@ -1,8 +1,12 @@
-"""The robot: URDF -> Pinocchio model + coal capsule collision bodies, hand frame names, limits.
+"""The robot: URDF -> Pinocchio model + coal collision bodies, hand frame names, limits.
 
 The default robot is our Schunk PRL 7-DOF arm with the Schunk Dexterous Hand (``urdf/``, 14 DOF:
 7 arm joints, the coupled knuckle and six finger flexion joints). Any other URDF can be loaded by
-path, together with a :class:`HandSpec` naming its hand frames and finger joints.
+path, together with a :class:`HandSpec` naming its hand frames and finger joints, or as an
+already built Pinocchio model (``uagrasp.robots`` composes the Panda and the Allegro hand so).
+
+Collision geometry is taken as the URDF gives it: cylinders become capsules, spheres and boxes
+stay, and every mesh becomes its convex hull (coal ``Convex``, built once per file and scale).
 """
 
 from __future__ import annotations
@@ -23,6 +27,19 @@ from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 
+NEIGHBOUR_GAP = 5e-3
+"""Body pairs closer than this at home (metres) are neighbours by design, not self pairs."""
+
+HOME_TOUCH = 1e-3
+"""Bodies this close at home (metres, the default contact tolerance) touch."""
+
+SDH_BELIEF_POINTS: tuple[tuple[tuple[float, float, float], float], ...] = (
+    ((0.0, 0.0, -0.08), 0.045), ((0.0, 0.0, 0.0), 0.06), ((0.0, 0.0, 0.04), 0.06))
+"""The SDH's points kept out of the belief: on the hand axis behind and inside the palm (wrist
+frame; the palm housing spans z = 0 .. 0.074 with a ~0.06 m half width), margins ~ the
+housing's radius."""
+
+
 @dataclass(frozen=True)
 class HandSpec:
     """Names of the hand frames and finger joints: the one place where frame names live.
@@ -38,6 +55,11 @@ class HandSpec:
             limits (positive flexion closes a finger).
         knuckle_joints: the hand's other joints (the SDH's base rotation), which the planner
             moves but ``close`` does not.
+        belief_points: points kept out of the belief, each ((x, y, z) in the wrist frame in
+            metres, margin in psi units ~ metres): the palm housing and what is behind it.
+        close_targets: per finger, the joint positions (rad or m) ``close`` drives the finger
+            joints toward; None: their upper limits (positive flexion closes a finger). A
+            gripper whose fingers close toward their lower limit names those here.
     """
 
     fingertips: tuple[str, ...] = ("f1_tip", "f2_tip", "thumb_tip")
@@ -50,6 +72,23 @@ class HandSpec:
         ("sdh_thumb_proximal", "sdh_thumb_distal"),
     )
     knuckle_joints: tuple[str, ...] = ("sdh_f1_knuckle",)
+    belief_points: tuple[tuple[tuple[float, float, float], float], ...] = SDH_BELIEF_POINTS
+    close_targets: tuple[tuple[float, ...], ...] | None = None
+
+    def __post_init__(self) -> None:
+        pts = tuple((tuple(float(v) for v in p), float(m)) for p, m in self.belief_points)
+        if any(len(p) != 3 or not np.all(np.isfinite(p)) or not (np.isfinite(m) and m > 0)
+               for p, m in pts):
+            raise InputError(f"hand config: belief_points must be [[x, y, z], margin > 0] pairs "
+                             f"(metres), got {self.belief_points!r}")
+        object.__setattr__(self, "belief_points", pts)
+        if self.close_targets is not None:
+            targets = tuple(tuple(float(v) for v in f) for f in self.close_targets)
+            if [len(f) for f in targets] != [len(f) for f in self.finger_joints]:
+                raise InputError(f"hand config: close_targets must give one value per finger "
+                                 f"joint {[list(f) for f in self.finger_joints]}, got "
+                                 f"{[list(f) for f in targets]}")
+            object.__setattr__(self, "close_targets", targets)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> HandSpec:
@@ -67,6 +106,12 @@ class HandSpec:
                 kwargs[key] = tuple(_names(finger, key, what) for finger in value)
             elif key in ("fingertips", "proximal_pads", "knuckle_joints"):
                 kwargs[key] = _names(value, key, "a list of names")
+            elif key in ("belief_points", "close_targets"):
+                try:
+                    kwargs[key] = (tuple((tuple(p), float(m)) for p, m in value)
+                                   if key == "belief_points" else tuple(tuple(f) for f in value))
+                except (TypeError, ValueError):
+                    raise InputError(f"hand config: {key} has the wrong shape: {value!r}") from None
             else:
                 kwargs[key] = str(value)
         return cls(**kwargs)
@@ -121,22 +166,37 @@ class Robot:
     """
 
     def __init__(self, urdf_path: str | Path | None = None, hand: HandSpec | None = None,
-                 home: FloatArray | None = None):
+                 home: FloatArray | None = None, *, models: tuple[Any, Any] | None = None,
+                 visual: Any = None, name: str | None = None,
+                 task_frames: Iterable[str] = (), neighbour_gap: float | None = None,
+                 adjacency: int = 2):
+        """Load ``urdf_path`` (default: the bundled Schunk) or take ``models`` = (Pinocchio
+        model, collision GeometryModel) built by the caller (``urdf_path`` then only names the
+        source). ``task_frames``: model frames task variables may read besides the hand's.
+        ``neighbour_gap`` (m, default NEIGHBOUR_GAP) and ``adjacency`` (joints apart): see
+        ``_self_pairs``. ``visual``: an optional visual GeometryModel for recordings."""
         self.urdf_path = Path(urdf_path) if urdf_path is not None else default_urdf_path()
+        self.name = name or self.urdf_path.stem
         self.hand = hand if hand is not None else HandSpec()
-        self.model, self.geometry = _load(self.urdf_path)
+        self.model, self.geometry = models if models is not None else _load(self.urdf_path)
+        self.visual = visual
+        self.neighbour_gap = NEIGHBOUR_GAP if neighbour_gap is None else float(neighbour_gap)
+        self.adjacency = int(adjacency)
+        extra = [f for f in task_frames if f not in self.hand.task_frames]
+        self.task_frames: tuple[str, ...] = (*self.hand.task_frames, *dict.fromkeys(extra))
         self.nq, self.nv = int(self.model.nq), int(self.model.nv)
         self.lower = np.array(self.model.lowerPositionLimit, dtype=float)
         self.upper = np.array(self.model.upperPositionLimit, dtype=float)
         if self.nq != self.nv:
             raise InputError(f"{self.urdf_path}: only revolute/prismatic joints are supported "
                              f"(nq = {self.nq} != nv = {self.nv})")
-        self.task_frame_ids = self._frame_ids(self.hand.task_frames)
+        self.task_frame_ids = self._frame_ids(self.task_frames)
         self.finger_dofs = self._finger_dofs()
         self.hand_dofs  # noqa: B018 - validates knuckle_joints now, not at first use
         self.bodies = self._bodies()
         self.home = self.check_q(np.clip(np.zeros(self.nq), self.lower, self.upper) if home is None
                                  else home, "home")
+        self.close_target = self._close_target()
         self.body_columns = self._body_columns()
         self.self_pairs = self._self_pairs()
         self._dof_reach = self._reach_table()
@@ -149,7 +209,8 @@ class Robot:
     def joint_dof(self, name: str) -> int:
         """Index into q of a named (non-mimic) joint."""
         if not self.model.existJointName(name):
-            raise InputError(f"unknown joint {name!r} in {self.urdf_path.name}; joints: "
+            raise InputError(f"unknown joint {name!r} in {self.urdf_path.name}; nearest: "
+                             f"{nearest_names(name, list(self.model.names)[1:])}; joints: "
                              f"{list(self.model.names)[1:]}")
         joint = self.model.joints[self.model.getJointId(name)]
         if joint.nq != 1:
@@ -161,13 +222,27 @@ class Robot:
         for name in names:
             if not self.model.existFrame(name):
                 known = sorted({f.name for f in self.model.frames})
-                raise InputError(f"unknown frame {name!r} in {self.urdf_path.name}; "
-                                 f"frames: {known}")
+                raise InputError(f"unknown frame {name!r} in {self.urdf_path.name}; nearest: "
+                                 f"{nearest_names(name, known)}; frames: {known}")
             ids.append(int(self.model.getFrameId(name)))
         return tuple(ids)
 
     def _finger_dofs(self) -> tuple[tuple[int, ...], ...]:
         return tuple(tuple(self.joint_dof(j) for j in finger) for finger in self.hand.finger_joints)
+
+    def _close_target(self) -> FloatArray:
+        """Where close() drives every coordinate (nq,): the finger joints' close_targets (or
+        upper limits); the other coordinates keep their value (the entries are unused)."""
+        target = self.upper.copy()
+        if self.hand.close_targets is not None:
+            for f, dofs in enumerate(self.finger_dofs):
+                for d, v in zip(dofs, self.hand.close_targets[f]):
+                    if not self.lower[d] - 1e-9 <= v <= self.upper[d] + 1e-9:
+                        raise InputError(f"hand config: close target {v:.6g} of joint "
+                                         f"{self.dof_names[d]!r} is outside its limits "
+                                         f"[{self.lower[d]:.6g}, {self.upper[d]:.6g}]")
+                    target[d] = v
+        return target
 
     @property
     def hand_dofs(self) -> list[int]:
@@ -255,17 +330,28 @@ class Robot:
             jid = int(self.model.parents[jid])
         return out
 
+    def _joint_hops(self, ja: int, jb: int) -> int:
+        """Edges between two joints in the kinematic tree (0: the same joint)."""
+        a, b = self._ancestors(ja) + [0], self._ancestors(jb) + [0]
+        common = next(j for j in a if j in b)
+        return a.index(common) + b.index(common)
+
     def _self_pairs(self) -> list[tuple[int, int]]:
         """Body pairs checked for self-collision: every pair that is not in contact by design.
 
         Excluded: bodies on the same joint (the fixed base's too) or on parent/child joints
-        (they touch by construction at the joint), and pairs within ``NEIGHBOUR_GAP`` (5 mm) at
-        the home configuration: overlapping capsules at a shared module, or a housing that keeps
+        (they touch by construction at the joint), and pairs at most ``adjacency`` (2) joints
+        apart in the tree that are within ``neighbour_gap`` (default 5 mm) at the home
+        configuration: overlapping capsules at a shared module, or a housing that keeps
         a constant small gap around a joint (the palm and the proximal links, 4 mm whatever the
         fingers do): such a pair would cost play() tiny steps for a contact that cannot happen.
         Arm pairs stay in: within the Schunk arm's limits the wrist module (m8) can fold back
         onto the base, and the hand can reach the base and the lower modules (found by sampling
         random configurations: ``tests/robot/test_model.py``).
+
+        Raises:
+            InputError: naming the pair, when two bodies further apart than ``adjacency``
+                touch (within 1 mm) at home: that is a bad home posture, not a neighbour.
         """
         data = self.model.createData()
         pin.forwardKinematics(self.model, data, self.home)
@@ -278,7 +364,13 @@ class Robot:
                 if int(self.model.parents[ja]) == jb or int(self.model.parents[jb]) == ja:
                     continue
                 d = _body_distance(self.bodies[a], self.bodies[b], data)
-                if d > NEIGHBOUR_GAP:
+                hops = self._joint_hops(ja, jb)
+                if hops > self.adjacency and d <= HOME_TOUCH:
+                    raise InputError(f"{self.name}: the home posture touches itself: bodies "
+                                     f"{self.bodies[a].name} and {self.bodies[b].name} are "
+                                     f"{d * 1000:.1f} mm apart (pair {self.bodies[a].name}|"
+                                     f"{self.bodies[b].name}); change the home posture")
+                if d > self.neighbour_gap or hops > self.adjacency:
                     pairs.append((a, b))
         return pairs
 
@@ -386,7 +478,13 @@ def default_urdf_path() -> Path:
     return Path(str(resources.files("uagrasp.urdf").joinpath("schunk_sdh.urdf")))
 
 
-def _load(path: Path) -> tuple[Any, Any]:
+def _load(path: Path, package_dirs: Iterable[str | Path] = (), mimic: bool = True
+          ) -> tuple[Any, Any]:
+    """Pinocchio model and collision GeometryModel of a URDF file (capsules, convex hulls).
+
+    ``package_dirs``: where ``package://`` mesh names resolve (the URDF's folder is added).
+    ``mimic``: load URDF mimic joints as such (else as independent joints).
+    """
     if not path.is_file():
         raise InputError(f"URDF file not found: {path}")
     try:
@@ -395,6 +493,7 @@ def _load(path: Path) -> tuple[Any, Any]:
         raise InputError(f"malformed URDF {path}: {exc}") from exc
     if root.tag != "robot":
         raise InputError(f"malformed URDF {path}: root element is <{root.tag}>, not <robot>")
+    dirs = [Path(d) for d in package_dirs] + [path.parent]
     for link in root.iter("link"):
         for elem in link.iter("geometry"):
             for shape in elem:
@@ -402,22 +501,91 @@ def _load(path: Path) -> tuple[Any, Any]:
                     # Pinocchio would silently drop every collision element of this link.
                     raise InputError(f"URDF {path}: link {link.get('name')!r} has an unsupported "
                                      f"geometry <{shape.tag}> (use cylinder, sphere, box or mesh)")
+        for elem in link.iter("collision"):
+            for mesh in elem.iter("mesh"):
+                _mesh_file(mesh.get("filename", ""), dirs, path, link.get("name", "?"))
     try:
-        model = pin.buildModelFromUrdf(str(path), mimic=True)
+        model = pin.buildModelFromUrdf(str(path), mimic=mimic)
         geometry = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.COLLISION,
-                                         package_dirs=[str(path.parent)])
+                                         package_dirs=[str(d) for d in dirs])
     except (ValueError, RuntimeError) as exc:
         raise InputError(f"malformed URDF {path}: Pinocchio says: {exc}") from exc
-    for obj in geometry.geometryObjects:
-        # URDF has no capsule: every cylinder becomes the capsule over the same segment, whose
-        # distance is smooth (cylinder rims give non-smooth distance gradients).
-        if isinstance(obj.geometry, coal.Cylinder):
-            obj.geometry = coal.Capsule(float(obj.geometry.radius), 2.0 * float(obj.geometry.halfLength))
+    convexify(geometry)
     return model, geometry
 
 
-NEIGHBOUR_GAP = 5e-3
-"""Body pairs closer than this at home (metres) are neighbours by design, not self pairs."""
+def load_visual(model: Any, path: Path, package_dirs: Iterable[str | Path] = ()) -> Any:
+    """The URDF's visual GeometryModel (meshes as files, for recordings), or None if it has no
+    visual element whose mesh file exists."""
+    dirs = [str(d) for d in package_dirs] + [str(path.parent)]
+    try:
+        return pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, package_dirs=dirs)
+    except (ValueError, RuntimeError):
+        return None
+
+
+def _mesh_file(name: str, dirs: list[Path], urdf: Path, link: str) -> Path:
+    """The file a URDF mesh name refers to; InputError naming it when it does not exist."""
+    if name.startswith("package://"):
+        rel = name[len("package://"):]
+        candidates = [d / rel for d in dirs]
+    elif name.startswith("file://"):
+        candidates = [Path(name[len("file://"):])]
+    else:
+        candidates = [Path(name)] if Path(name).is_absolute() else [urdf.parent / name]
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise InputError(f"URDF {urdf}: link {link!r}: collision mesh file {name!r} not found "
+                     f"(looked in {[str(c) for c in candidates]})")
+
+
+def convexify(geometry: Any) -> None:
+    """Replace, in place, every cylinder by its capsule and every triangle mesh by its hull.
+
+    URDF has no capsule: every cylinder becomes the capsule over the same segment, whose
+    distance is smooth (cylinder rims give non-smooth distance gradients). A mesh (a coal BVH)
+    gives per-triangle distances, ~45x slower and not volumetric: its convex hull (coal
+    ``Convex``) has a signed distance (GJK/EPA) and a normal the gradient can use.
+    """
+    for obj in geometry.geometryObjects:
+        if isinstance(obj.geometry, coal.Cylinder):
+            obj.geometry = coal.Capsule(float(obj.geometry.radius),
+                                        2.0 * float(obj.geometry.halfLength))
+        elif isinstance(obj.geometry, coal.BVHModelBase):
+            obj.geometry = convex_hull(obj.geometry, obj.meshPath,
+                                       tuple(float(v) for v in obj.meshScale))
+
+
+_HULLS: dict[tuple[str, tuple[float, ...]], Any] = {}
+
+
+def convex_hull(mesh: Any, key_path: str = "", scale: tuple[float, ...] = (1.0, 1.0, 1.0)) -> Any:
+    """coal ``Convex`` hull of a coal BVH mesh (vertices in the mesh frame, metres).
+
+    Cached per (mesh file, scale): a robot's hulls are built once per process, and robots
+    loaded again (worker processes, tests) share them. Qhull's "Qt" (triangulated output).
+    """
+    key = (key_path, scale)
+    if key_path and key in _HULLS:
+        return _HULLS[key]
+    if int(mesh.num_vertices) < 4:
+        raise InputError(f"collision mesh {key_path or '<mesh>'} has {mesh.num_vertices} "
+                         f"vertices; a convex hull needs at least 4")
+    mesh.buildConvexHull(False, "Qt")
+    hull = mesh.convex
+    if key_path:
+        _HULLS[key] = hull
+    return hull
+
+
+def nearest_names(name: str, names: Iterable[str], n: int = 5) -> list[str]:
+    """The ``n`` names most similar to ``name`` (for error messages naming a misspelt name)."""
+    import difflib
+
+    names = list(names)
+    close = difflib.get_close_matches(name, names, n=n, cutoff=0.3)
+    return close or names[:n]
 
 
 def _body_distance(a: Body, b: Body, data: Any) -> float:
@@ -433,4 +601,5 @@ def coal_transform(T: FloatArray) -> Any:
     return coal.Transform3s(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
 
 
-__all__ = ["Body", "HandSpec", "Robot", "default_urdf_path"]
+__all__ = ["Body", "HandSpec", "Robot", "convex_hull", "convexify", "default_urdf_path",
+           "load_visual", "nearest_names"]

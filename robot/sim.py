@@ -239,7 +239,8 @@ class World:
     # --- close -------------------------------------------------------------------------
     def close(self, q: object, sensor: ContactSensor | None = None,
               rng: np.random.Generator | None = None) -> Motion:
-        """Close every finger's flexion joints toward their upper limits, all at the same pace.
+        """Close every finger's joints toward their close targets (``Robot.close_target``: the
+        HandSpec's close_targets, by default the upper limits), all at the same pace.
 
         A finger stops when one of its bodies touches the object, the table, an obstacle or
         another robot body (self-collision), or when its joints reach their limits.
@@ -250,7 +251,7 @@ class World:
         n_f = len(robot.finger_dofs)
         direction = np.zeros((n_f, robot.nq))
         for f, dofs in enumerate(robot.finger_dofs):
-            direction[f, list(dofs)] = robot.upper[list(dofs)] - q0[list(dofs)]
+            direction[f, list(dofs)] = robot.close_target[list(dofs)] - q0[list(dofs)]
         finger_of_body = np.array([robot.bodies[b].finger for b in self._finger_bodies])
         body_rate = np.array([robot._dof_reach[b] @ np.abs(direction[robot.bodies[b].finger])
                               for b in self._finger_bodies])

@@ -124,11 +124,6 @@ class GraspSettings:
         return s
 
 
-# Points kept out of the belief: on the hand axis behind and inside the palm (wrist frame; the
-# palm housing spans z = 0 .. 0.074 with a ~0.06 m half width), margins ~ the housing's radius.
-_BELIEF_POINTS = (((0.0, 0.0, -0.08), 0.045), ((0.0, 0.0, 0.0), 0.06), ((0.0, 0.0, 0.04), 0.06))
-
-
 def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
                   settings: GraspSettings | None = None,
                   variance_target: Sequence[float] | None = None,
@@ -168,10 +163,11 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
                          upper=tuple(robot.upper), margin=s.limit_margin))
     prob.add(Posture("posture", precision=s.posture_precision, reference=tuple(robot.home),
                      weights=tuple(np.ones(robot.nv))))
+    # the palm housing and what is behind it (HandSpec.belief_points, wrist frame)
     prob.add(BeliefCollision("belief_collision", precision=s.belief_precision,
-                             point_frames=tuple(hand.wrist for _ in _BELIEF_POINTS),
-                             offsets=tuple(p for p, _ in _BELIEF_POINTS),
-                             margins=tuple(m for _, m in _BELIEF_POINTS)))
+                             point_frames=tuple(hand.wrist for _ in hand.belief_points),
+                             offsets=tuple(p for p, _ in hand.belief_points),
+                             margins=tuple(m for _, m in hand.belief_points)))
     knots, ramp = prob.ramp(s.grasp_knots, s.ramp_power)
     approach = [k for k in range(1, s.n_knots + 1) if k not in knots]
     if approach and s.finger_belief_margin > 0:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uagrasp.robot.kinematics import Kinematics
+from uagrasp.robot.model import nearest_names
 from uagrasp.robot.model import Robot
 from uagrasp.taskspace.surface import SurfaceModel, read_surface
 from uagrasp.taskspace.tasks.base import KnotStates, TaskVariable
@@ -121,11 +122,15 @@ class TrajectoryProblem:
         size = np.size(tv.target)
         if size not in (1, dim):
             raise InputError(f"term {tv.name!r}: target has {size} values, expected 1 or {dim}")
-        known = set(self.robot.hand.task_frames)
-        unknown = [f for f in tv.frames if f not in known]
+        # Any frame of the model may be a task frame: a new one extends the kinematic state.
+        unknown = [f for f in tv.frames if not self.robot.model.existFrame(f)]
         if unknown:
-            raise InputError(f"term {tv.name!r}: unknown frame(s) {unknown}; task frames are "
-                             f"{sorted(known)}")
+            known = sorted({f.name for f in self.robot.model.frames})
+            raise InputError(f"term {tv.name!r}: unknown frame(s) {unknown}; nearest: "
+                             f"{nearest_names(unknown[0], known)}; frames of the model: {known}")
+        extra = [f for f in tv.frames if f not in self.kinematics.frame_names]
+        if extra:
+            self.kinematics = Kinematics(self.robot, (*self.kinematics.frame_names, *extra))
         if tv.request.__func__ is not TaskVariable.request and self.surface is None:  # type: ignore[attr-defined]
             raise InputError(f"term {tv.name!r} reads the belief but the problem has no surface")
         self.terms.append(Term(tv, idx, s))
