@@ -1,10 +1,13 @@
-"""Benchmark of the robot layer: kinematic state, table proximities, play until contact.
+"""Benchmark of the robot layer per robot preset: kinematic state, table proximities, play until
+contact, and one grasp plan (T = 20) whose time is compared with the Schunk's in the same run.
 
 Writes benchmarks/out/bench_robot.json and prints it. Medians over repeats of a batch of calls,
-in microseconds (state, proximities) and milliseconds (play). Targets are the design's budgets;
-the benchmark reports them, it does not fail on them.
+in microseconds (state, proximities) and milliseconds (play, plan). Targets are the design's
+budgets (issue 16 for the Panda and the Allegro hand); the benchmark reports them, it does not
+fail on them.
 
-Run: .venv/bin/python benchmarks/bench_robot.py [--repeats 7] [--calls 1000] [--play-calls 20]
+Run: .venv/bin/python benchmarks/bench_robot.py [--robots schunk_sdh,panda,panda_allegro]
+     [--repeats 7] [--calls 1000] [--play-calls 20] [--plan-repeats 5]
 """
 
 from __future__ import annotations
@@ -24,13 +27,22 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from uagrasp.robot import Kinematics, ProximityModel, Robot, Sphere, World, WorldObject, default_table, pose
+from uagrasp.gpisp.model import GPISP
+from uagrasp.robot import Cylinder, Kinematics, ProximityModel, Sphere, World, WorldObject, default_table, pose
+from uagrasp.robots import load_robot
+from uagrasp.taskspace import GaussNewton, GraspSettings, grasp_problem
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests" / "robot"))
 from robot_helpers import ik
 
 TARGET = np.array([0.0, -0.8, 0.85])  # palm_center goal: the object, 16 cm above the table
+# Per preset: the goal inside its workspace (the Panda stands at the table's near edge).
+TARGETS = {"schunk_sdh": TARGET, "panda": np.array([0.0, -0.55, 0.85]),
+           "panda_allegro": np.array([0.0, -0.55, 0.85])}
+# Issue 16's budgets: (state us, table proximities us, plan ratio to the Schunk's)
+BUDGETS = {"schunk_sdh": (20.0, 150.0, 1.0), "panda": (20.0, 150.0, 1.5),
+           "panda_allegro": (None, None, 2.0)}
 
 
 def _median_per_call(fn, repeats: int, calls: int) -> tuple[float, list[float]]:
@@ -45,20 +57,14 @@ def _median_per_call(fn, repeats: int, calls: int) -> tuple[float, list[float]]:
     return float(np.median(per_call)), per_call
 
 
-def main() -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--calls", type=int, default=1000)
-    parser.add_argument("--play-calls", type=int, default=20)
-    parser.add_argument("--out", type=Path, default=HERE / "out" / "bench_robot.json")
-    args = parser.parse_args()
-
-    robot = Robot()
+def bench_preset(name: str, args: argparse.Namespace) -> dict:
+    robot = load_robot(name)
     kin = Kinematics(robot)
+    target = TARGETS.get(name, TARGET)
     # The IK-to-an-object set-up: 50 knots from home to palm_center at the object.
-    q_goal = ik(kin, TARGET, robot.home)
+    q_goal = ik(kin, target, robot.home, frame=robot.hand.palm_center)
     knots = np.linspace(robot.home, q_goal, 50)
-    world = World(robot, WorldObject("object", Sphere(0.03), pose(TARGET)))
+    world = World(robot, WorldObject("object", Sphere(0.03), pose(target)))
     table_model = ProximityModel(robot, [default_table()])
     states = [kin.state(q) for q in knots]
 
@@ -73,9 +79,77 @@ def main() -> dict:
     prox_s, prox_all = _median_per_call(lambda: table_model.compute(states[next_knot()]),
                                         args.repeats, args.calls)
     motion = world.play(knots)
-    assert motion.touched, "benchmark set-up: play must reach the object"
     play_s, play_all = _median_per_call(lambda: world.play(knots), args.repeats, args.play_calls)
 
+    # One explore grasp plan, T = 20, on a belief of 50 contacts on a cylinder in the workspace.
+    obj = WorldObject("object", Cylinder(0.04, 0.1), pose((0.0, -0.65, 0.74)))
+    points, normals = obj.sample_surface(50, np.random.default_rng(0))
+    gp = GPISP()
+    gp.add(points, normals)
+    problem = grasp_problem(robot, gp, table_model, GraspSettings(n_knots=20),
+                            variance_target=[gp.max_variance] * len(robot.hand.fingertips))
+    solver = GaussNewton(backend="proxsuite-sparse")
+    solver.solve(problem)  # warm-up
+    plans = []
+    for _ in range(args.plan_repeats):
+        t0 = time.perf_counter()
+        res = solver.solve(problem)
+        plans.append(time.perf_counter() - t0)
+    state_budget, prox_budget, _ = BUDGETS.get(name, (None, None, None))
+    return {
+        "nq": robot.nq, "bodies": len(robot.bodies), "self_pairs": len(robot.self_pairs),
+        "task_frames": len(robot.task_frames),
+        "kinematic_state_us": {
+            "median": state_s * 1e6, "repeats": [t * 1e6 for t in state_all],
+            "target": state_budget,
+            "within_target": None if state_budget is None else state_s * 1e6 <= state_budget,
+            "what": f"Kinematics.state(q, check=False): FK, {len(robot.task_frames)} task "
+                    f"frames + Jacobians, joint twists",
+        },
+        "table_proximities_us": {
+            "median": prox_s * 1e6, "repeats": [t * 1e6 for t in prox_all],
+            "target": prox_budget,
+            "within_target": None if prox_budget is None else prox_s * 1e6 <= prox_budget,
+            "pairs": table_model.size,
+            "what": "ProximityModel(robot, [table]).compute(state): distances, witnesses, "
+                    "normals, dd/dq",
+        },
+        "play_50_knots_ms": {
+            "median": play_s * 1e3, "repeats": [t * 1e3 for t in play_all],
+            "touched": motion.touched, "stop_time_knots": motion.time,
+            "distance_evaluations": motion.steps, "contacts": [c.body for c in motion.contacts],
+            "what": ("World.play of a 50-knot trajectory home -> object until first contact "
+                     "(object, table and self pairs)"),
+        },
+        "plan_T20_ms": {
+            "median": float(np.median(plans)) * 1e3, "repeats": [t * 1e3 for t in plans],
+            "iterations": res.n_iterations, "status": res.status,
+            "what": "GaussNewton(proxsuite-sparse).solve(grasp_problem(..., T = 20, explore)), "
+                    "a GPISP of 50 contacts",
+        },
+    }
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", default="schunk_sdh,panda,panda_allegro")
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--calls", type=int, default=1000)
+    parser.add_argument("--play-calls", type=int, default=20)
+    parser.add_argument("--plan-repeats", type=int, default=5)
+    parser.add_argument("--out", type=Path, default=HERE / "out" / "bench_robot.json")
+    args = parser.parse_args()
+
+    names = [n.strip() for n in args.robots.split(",") if n.strip()]
+    if "schunk_sdh" not in names:
+        names.insert(0, "schunk_sdh")  # the reference of the plan-time ratios
+    robots = {n: bench_preset(n, args) for n in names}
+    ref = robots["schunk_sdh"]["plan_T20_ms"]["median"]
+    for name, r in robots.items():
+        budget = BUDGETS.get(name, (None, None, None))[2]
+        ratio = r["plan_T20_ms"]["median"] / ref
+        r["plan_T20_ms"].update({"ratio_to_schunk": ratio, "target_ratio": budget,
+                                 "within_target": None if budget is None else ratio <= budget})
     result = {
         "benchmark": "robot",
         "machine": {
@@ -90,34 +164,14 @@ def main() -> dict:
             "load_average_1min_at_end": os.getloadavg()[0],
         },
         "settings": {"repeats": args.repeats, "calls": args.calls, "play_calls": args.play_calls,
-                     "knots": len(knots), "nq": robot.nq, "bodies": len(robot.bodies)},
-        "results": {
-            "kinematic_state_us": {
-                "median": state_s * 1e6, "repeats": [t * 1e6 for t in state_all],
-                "target": 20.0, "within_target": state_s * 1e6 <= 20.0,
-                "what": "Kinematics.state(q, check=False): FK, 8 task frames + Jacobians, "
-                        "joint twists",
-            },
-            "table_proximities_us": {
-                "median": prox_s * 1e6, "repeats": [t * 1e6 for t in prox_all],
-                "target": 150.0, "within_target": prox_s * 1e6 <= 150.0,
-                "pairs": table_model.size,
-                "what": "ProximityModel(robot, [table]).compute(state): distances, witnesses, "
-                        "normals, dd/dq",
-            },
-            "play_50_knots_ms": {
-                "median": play_s * 1e3, "repeats": [t * 1e3 for t in play_all],
-                "target": 20.0, "within_target": play_s * 1e3 <= 20.0,
-                "stop_time_knots": motion.time, "distance_evaluations": motion.steps,
-                "contacts": [c.body for c in motion.contacts],
-                "what": ("World.play of a 50-knot trajectory home -> object until first contact "
-                         "(object, table and self pairs)"),
-            },
-        },
+                     "plan_repeats": args.plan_repeats, "knots": 50},
+        "robots": robots,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps(result, indent=2))
+    print(json.dumps({n: {k: (v["median"] if isinstance(v, dict) and "median" in v else v)
+                          for k, v in r.items()} | {"plan_ratio": r["plan_T20_ms"]["ratio_to_schunk"]}
+                      for n, r in robots.items()}, indent=2))
     return result
 
 

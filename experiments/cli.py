@@ -61,6 +61,10 @@ def _add_settings_arguments(p: argparse.ArgumentParser, grasps_default: str = "2
     g.add_argument("--grasps", type=_int_at_least(1), default=None,
                    help=f"grasps per run (sets loop.grasps; default {grasps_default})")
     g.add_argument("--seed", type=int, default=0, help="experiment seed (default 0)")
+    g.add_argument("--robot", metavar="NAME|FILE", default=None,
+                   help="robot preset (schunk_sdh, panda, panda_allegro) or a robot TOML file "
+                        "(sets robot.preset; its workspace sets the scene's defaults; "
+                        "default schunk_sdh)")
 
 
 def _grasps_given(args: argparse.Namespace) -> bool:
@@ -79,10 +83,19 @@ def _grasps_given(args: argparse.Namespace) -> bool:
 
 def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None) -> Any:
     """Settings of the command line; ConfigError / InputError naming the bad input."""
-    from uagrasp.experiments.runner import check_objects
-    from uagrasp.experiments.settings import build_settings, load_settings
+    from uagrasp.experiments.runner import check_objects, worker_robot
+    from uagrasp.experiments.settings import Settings, build_settings, load_settings
 
-    settings = load_settings(args.config, args.overrides)
+    base = None
+    if getattr(args, "robot", None) is not None:
+        from uagrasp.robot.presets import get_preset
+
+        # The robot's workspace (table height, object region) is the scene's default; the
+        # config file and --set still override it.
+        preset, _ = get_preset(args.robot)
+        base = build_settings({"robot": {"preset": args.robot}, "scene": preset.scene},
+                              Settings())
+    settings = load_settings(args.config, args.overrides, base)
     data: dict[str, dict[str, Any]] = {}
     grasps = args.grasps
     if grasps is None and default_grasps is not None and not _grasps_given(args):
@@ -94,6 +107,7 @@ def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None
     if data:
         settings = build_settings(data, settings)
     check_objects(settings)
+    worker_robot(settings.robot.preset)  # a bad robot file fails here, before any run
     return settings
 
 
@@ -259,7 +273,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if store is not None:
         store.prepare(settings, args.seed)
     scene = sample_scene(settings.scene, args.sample, args.seed)
-    robot = worker_robot(None)
+    robot = worker_robot(settings.robot.preset)
     callbacks = _live_callbacks(args, robot, scene)
     print(f"sample {args.sample}: {scene.object_name} at "
           f"({scene.true_object.pose[0, 3]:.3f}, {scene.true_object.pose[1, 3]:.3f}) m, "

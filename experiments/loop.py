@@ -102,12 +102,19 @@ HOMES = {
 
 
 def home_posture(robot: Robot, name: str) -> np.ndarray:
-    """The configuration (nq,) named by ``loop.home`` for this robot (hand joints at 0)."""
+    """The configuration (nq,) named by ``loop.home`` for this robot (hand joints at 0).
+
+    "urdf" is the robot's own home (``Robot.home``: for the Schunk q = 0 clipped into the
+    limits, for a preset its home posture); the others are the Schunk arm's."""
     if name not in HOMES:
         raise InputError(f"loop.home: unknown home {name!r}; homes: {list(HOMES)}")
     arm = HOMES[name]
-    if arm is None:
-        return np.clip(np.zeros(robot.nq), robot.lower, robot.upper)
+    if arm is None:  # the robot's own home: q = 0 of the Schunk's URDF, a preset's home posture
+        return robot.home.copy()
+    if getattr(robot, "name", "") != "schunk_sdh":
+        raise InputError(f"loop.home: {name!r} is the Schunk arm's posture; robot "
+                         f"{getattr(robot, 'name', '?')!r} starts from its own home "
+                         f"(loop.home = \"urdf\")")
     q = np.zeros(robot.nq)
     arm_dofs = [k for k in range(robot.nv) if k not in robot.hand_dofs]
     if len(arm_dofs) != len(arm):
@@ -213,7 +220,10 @@ def run_episode(settings: Settings, scene: Scene, controller_name: str, seed: in
     """
     ctrl = controller(controller_name, settings)
     loop = settings.loop
-    robot = robot or Robot()
+    if robot is None:
+        from uagrasp.robot.presets import load_robot
+
+        robot = load_robot(settings.robot.preset)
     home = home_posture(robot, loop.home)
     if not np.array_equal(home, robot.home):
         robot = Robot(robot.urdf_path, hand=robot.hand, home=home)

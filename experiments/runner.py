@@ -102,11 +102,12 @@ def init_worker() -> None:
 
 
 @functools.lru_cache(maxsize=4)
-def worker_robot(urdf_path: str | None = None) -> Any:
-    """The Robot of this process, built once from its URDF (None: the bundled default)."""
-    from uagrasp.robot.model import Robot
+def worker_robot(robot: str | None = None) -> Any:
+    """The Robot of this process, built once from a preset name or robot TOML file (None: the
+    default, schunk_sdh); see ``uagrasp.robots``."""
+    from uagrasp.robot.presets import load_robot
 
-    return Robot(urdf_path)
+    return load_robot(robot)
 
 
 @dataclass(frozen=True)
@@ -119,7 +120,6 @@ class RunTask:
     settings: Settings
     digest: str
     record: bool = False
-    urdf_path: str | None = None
 
     @property
     def key(self) -> RunKey:
@@ -189,7 +189,7 @@ def run_one(task: RunTask, keep_traces: bool = False, on_grasp: Any = None) -> t
 
     started, t0, c0 = _now(), time.perf_counter(), time.process_time()
     scene = sample_scene(task.settings.scene, task.sample, task.seed)
-    robot = worker_robot(task.urdf_path)
+    robot = worker_robot(task.settings.robot.preset)
     episode = run_episode(task.settings, scene, task.controller, task.seed, robot=robot,
                           keep_traces=keep_traces, on_grasp=on_grasp)
     return episode, episode_record(task, episode, started, time.perf_counter() - t0,
@@ -221,7 +221,7 @@ def run_task(task: RunTask, on_episode: Callable[[RunKey, Any], None] | None = N
         # write_recording_safely and costs only the HTML, never the run's records.
         recording = recording_module()
         with tempfile.TemporaryDirectory(prefix="uagrasp-rec-") as tmp:
-            path = recording.write_recording_safely(episode, worker_robot(task.urdf_path),
+            path = recording.write_recording_safely(episode, worker_robot(task.settings.robot.preset),
                                                     Path(tmp) / f"{task.key.name}.html",
                                                     title=recording_title(task, object_name))
             if path is not None:
@@ -410,7 +410,7 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
               controllers: Sequence[str] = DEFAULT_CONTROLLERS, seed: int = 0,
               workers: int | None = None, scheduler: str | None = None, record: bool = False,
               progress: bool = True, command: Sequence[str] | None = None,
-              urdf_path: str | None = None, first_sample: int = 0,
+              first_sample: int = 0,
               on_episode: Callable[[RunKey, Any], None] | None = None) -> SweepResult:
     """Run (or resume) the paired sweep into ``out`` and rebuild results.csv.
 
@@ -444,7 +444,7 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
             for c in controllers]
     todo = [k for k in keys if not store.is_finished(k, digest)
             or (record and not store.recording_path(k).is_file())]
-    tasks = [RunTask(k.sample, k.controller, int(seed), settings, digest, record, urdf_path)
+    tasks = [RunTask(k.sample, k.controller, int(seed), settings, digest, record)
              for k in todo]
 
     previous = store.read_manifest()
@@ -461,6 +461,7 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
         "first_sample": int(first_sample),
         "controllers": list(controllers),
         "grasps": settings.loop.grasps,
+        "robot": settings.robot.preset,
         "objects": list(settings.scene.objects),
         "config_digest": digest,
         "record": bool(record),

@@ -115,9 +115,18 @@ class MetricSettings:
 
 
 @dataclass(frozen=True)
+class RobotSettings:
+    """The robot: a preset name of ``uagrasp.robots`` (schunk_sdh, panda, panda_allegro) or a
+    robot TOML file (docs/robots.md)."""
+
+    preset: str = "schunk_sdh"
+
+
+@dataclass(frozen=True)
 class Settings:
     """All settings of an experiment."""
 
+    robot: RobotSettings = field(default_factory=RobotSettings)
     scene: SceneSettings = field(default_factory=SceneSettings)
     belief: BeliefSettings = field(default_factory=BeliefSettings)
     loop: LoopSettings = field(default_factory=LoopSettings)
@@ -242,9 +251,11 @@ def build_settings(data: Mapping[str, Any] | None = None, base: Settings | None 
     return dataclasses.replace(base, **updates)
 
 
-def load_settings(path: str | Path | None = None, overrides: list[str] | None = None) -> Settings:
-    """Settings from a TOML file (optional) and ``section.key=value`` overrides, in that order."""
-    settings = Settings()
+def load_settings(path: str | Path | None = None, overrides: list[str] | None = None,
+                  base: Settings | None = None) -> Settings:
+    """Settings from a TOML file (optional) and ``section.key=value`` overrides, in that order,
+    over ``base`` (default Settings())."""
+    settings = base or Settings()
     if path is not None:
         path = Path(path)
         if not path.is_file():

@@ -355,8 +355,8 @@ def _keys(data: Mapping[str, Any], known: set[str], where: str) -> None:
 def preset_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> RobotPreset:
     """A preset from a TOML-like mapping (the format of docs/robots.md)."""
     fields = {f.name for f in dataclasses.fields(RobotPreset)} - {"source"}
-    _keys(data, fields | {"base", "workspace"} - {"base_xyz", "base_rpy", "table_top",
-                                                 "x_range", "y_range"}, source)
+    _keys(data, (fields | {"base", "workspace"}) - {"base_xyz", "base_rpy", "table_top",
+                                                   "x_range", "y_range"}, source)
     for key in ("name", "urdf", "hand"):
         if key not in data:
             raise InputError(f"{source}: missing key {key!r}")

@@ -229,3 +229,35 @@ def test_report_of_a_non_experiment_exits_2(tmp_path: Path,
 def test_the_experiment_compares_with_the_fair_baseline_by_default() -> None:
     args = build_parser().parse_args(["experiment"])
     assert args.controllers == ["naive", "naive-bias", "explore"]
+
+
+@pytest.mark.parametrize("robot", ["panda", "panda_allegro"])
+def test_experiment_on_another_robot_records_it(robot: str, tmp_path: Path) -> None:
+    """--robot NAME runs the whole method on that robot: recorded in config.toml and the
+    manifest, the scene's workspace from the preset, every run finished."""
+    out = tmp_path / robot
+    assert main(["experiment", "--robot", robot, "--samples", "1", "--workers", "1",
+                 "--controllers", "naive,explore", "--no-progress", "--no-report",
+                 "--out", str(out), *tiny_cli(2)]) == 0
+    assert f'preset = "{robot}"' in (out / "config.toml").read_text()
+    assert json.loads((out / "manifest.json").read_text())["robot"] == robot
+    rows = measurements(out / "results.csv")
+    assert len(rows) == 2 * 2 and all(r["bodies"] for r in rows)
+
+
+@pytest.mark.parametrize("text,named", [
+    ('name = "x"\nurdf = "nowhere.urdf"\n[hand]\n', "URDF file not found"),
+    ('name = "x"\nurdf = "example-robot-data:panda_description/urdf/panda.urdf"\n[hand]\n'
+     'fingertips = ["left_tip"]\n', "unknown frame 'left_tip'.*nearest"),
+    ('name = "x"\nurdf = "x.urdf"\n', "missing key 'hand'"),
+])
+def test_a_bad_robot_file_exits_2_naming_it(text: str, named: str, tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "robot.toml"
+    path.write_text(text)
+    assert main(["run", "--robot", str(path), *tiny_cli(1)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ")
+    import re
+
+    assert re.search(named, err), err

@@ -29,7 +29,7 @@ def ik(kin: Kinematics, target: np.ndarray, q0: np.ndarray, rotation: np.ndarray
     """
     robot = kin.robot
     q = np.array(q0, dtype=float)
-    i = robot.hand.task_frames.index(frame)
+    i = robot.task_frames.index(frame)
     rows = 3 if rotation is None else 6
     arm = arm_dofs(robot)
     for _ in range(iters):
