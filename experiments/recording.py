@@ -530,10 +530,49 @@ def _mesh_geometry(mesh: trimesh.Trimesh) -> Any:
 
 def _body_geometry(body: Any) -> Any | None:
     """meshcat geometry of a robot body in its own frame (body.placement puts it on its joint)."""
+    return _shape_geometry(body.geometry)
+
+
+VISUAL_CELL = 0.003
+"""Vertex clustering cell of the robot's visual meshes in recordings, metres: a Panda link's
+20 000 triangles become ~1 500, so a recording stays a few MB."""
+
+_VISUAL_CACHE: dict[tuple[str, tuple[float, ...]], Any] = {}
+
+
+def _bvh_mesh(g: Any, key: tuple[str, tuple[float, ...]]) -> Any:
+    """A coal BVH (a visual mesh as Pinocchio loaded it) as decimated meshcat geometry."""
+    if key[0] and key in _VISUAL_CACHE:
+        return _VISUAL_CACHE[key]
+    V = np.asarray(g.vertices(), dtype=float)
+    F = np.array([[g.tri_indices(i)[k] for k in range(3)] for i in range(int(g.num_tris))],
+                 dtype=np.int64).reshape(-1, 3)
+    # Vertex clustering: one vertex per occupied cell, degenerate triangles dropped.
+    cells, inverse = np.unique(np.floor(V / VISUAL_CELL).astype(np.int64), axis=0,
+                               return_inverse=True)
+    inverse = inverse.ravel()
+    sums = np.zeros((len(cells), 3))
+    np.add.at(sums, inverse, V)
+    Vc = sums / np.bincount(inverse, minlength=len(cells))[:, None]
+    Fc = inverse[F]
+    Fc = Fc[(Fc[:, 0] != Fc[:, 1]) & (Fc[:, 1] != Fc[:, 2]) & (Fc[:, 0] != Fc[:, 2])]
+    geometry = _mesh_geometry(trimesh.Trimesh(Vc, np.unique(np.sort(Fc, axis=1), axis=0)
+                                              if len(Fc) else Fc, process=False))
+    if key[0]:
+        _VISUAL_CACHE[key] = geometry
+    return geometry
+
+
+def _shape_geometry(g: Any, key: tuple[str, tuple[float, ...]] = ("", ())) -> Any | None:
+    """meshcat geometry of a coal shape in its own frame (None for a type not drawn)."""
     import coal
     import meshcat.geometry as mg
 
-    g = body.geometry
+    if isinstance(g, coal.BVHModelBase):
+        return _bvh_mesh(g, key)
+    if isinstance(g, coal.ConvexBase):
+        hull = trimesh.Trimesh(np.array(g.points()), process=False).convex_hull
+        return _mesh_geometry(hull)
     if isinstance(g, coal.Capsule):
         return _mesh_geometry(trimesh.creation.capsule(height=2.0 * float(g.halfLength),
                                                        radius=float(g.radius), count=[12, 8]))
@@ -614,7 +653,7 @@ def draw_episode(vis: Any, episode: Episode, robot: Robot, timeline: Timeline | 
     # The robot's joints move (its bodies' geometry was set once, on their joint's node).
     model = robot.model
     data = model.createData()
-    joints = sorted({b.joint_id for b in robot.bodies})
+    joints = _drawn_joints(robot)
     F = len(timeline.times)
     poses = {j: np.zeros((F, 4, 4)) for j in joints}
     for i, q in enumerate(timeline.configurations):
@@ -686,9 +725,21 @@ def draw_scene(vis: Any, scene: Any, robot: Robot, q: FloatArray | None = None) 
     root["initial_observation"].set_object(mg.Sphere(CONTACT_RADIUS),
                                            mg.MeshLambertMaterial(color=OBSERVATION_COLOR))
     root["initial_observation"].set_transform(_translation(scene.initial_point))
-    # The robot: geometry once per body, fixed on its joint's node (only joints move).
+    # The robot: geometry once per body, fixed on its joint's node (only joints move). A robot
+    # with visual meshes (example-robot-data's) is drawn with them instead of its collision
+    # bodies.
     model = robot.model
-    for body in robot.bodies:
+    visual = getattr(robot, "visual", None)
+    if visual is not None:
+        for obj in visual.geometryObjects:
+            geometry = _shape_geometry(obj.geometry, (str(obj.meshPath),
+                                                      tuple(float(v) for v in obj.meshScale)))
+            if geometry is None:
+                continue
+            node = root["robot"][model.names[obj.parentJoint]][obj.name]
+            node.set_object(geometry, mg.MeshLambertMaterial(color=ROBOT_COLOR))
+            node.set_transform(np.asarray(obj.placement.homogeneous, dtype=float))
+    for body in robot.bodies if visual is None else ():
         geometry = _body_geometry(body)
         if geometry is None:
             log.warning("recording: robot body %s has a geometry type (%s) that is not drawn",
@@ -699,9 +750,17 @@ def draw_scene(vis: Any, scene: Any, robot: Robot, q: FloatArray | None = None) 
         node.set_transform(np.asarray(body.placement, dtype=float))
     data = model.createData()
     pin.forwardKinematics(model, data, robot.home if q is None else np.asarray(q, dtype=float))
-    for j in sorted({b.joint_id for b in robot.bodies}):
+    for j in _drawn_joints(robot):
         root["robot"][model.names[j]].set_transform(data.oMi[j].homogeneous)
     return root
+
+
+def _drawn_joints(robot: Any) -> list[int]:
+    """Joints that carry drawn geometry (collision bodies, or visual meshes if any)."""
+    visual = getattr(robot, "visual", None)
+    if visual is not None:
+        return sorted({int(o.parentJoint) for o in visual.geometryObjects})
+    return sorted({b.joint_id for b in robot.bodies})
 
 
 def _belief_owners(beliefs: Sequence[trimesh.Trimesh]) -> list[int]:
