@@ -87,6 +87,9 @@ class RobotPreset:
         task_frames: further model frames task variables may read.
         neighbour_gap, adjacency: self pairs (``Robot._self_pairs``): bodies at most
             ``adjacency`` joints apart and within ``neighbour_gap`` at home are neighbours.
+        self_pair_reach, self_pair_samples: if set (m), only the self pairs that come within
+            this distance at some of ``self_pair_samples`` seeded random configurations inside
+            the limits stay (see :func:`reachable_self_pairs`); None keeps every pair.
         table_top, x_range, y_range: the table height and the region of object centres on it
             (world frame) for this robot; ``scene`` settings of an experiment default to them.
     """
@@ -106,6 +109,8 @@ class RobotPreset:
     task_frames: tuple[str, ...] = ()
     neighbour_gap: float = 5e-3
     adjacency: int = 2
+    self_pair_reach: float | None = None
+    self_pair_samples: int = 2000
     table_top: float = 0.69
     x_range: tuple[float, float] = (-0.10, 0.10)
     y_range: tuple[float, float] = (-0.72, -0.60)
@@ -226,8 +231,33 @@ def build_robot(preset: RobotPreset, base_dir: Path | None = None) -> Robot:
     robot = Robot(path, preset.hand, home, models=(model, geometry), visual=visual,
                   name=preset.name, task_frames=preset.task_frames,
                   neighbour_gap=preset.neighbour_gap, adjacency=preset.adjacency)
+    if preset.self_pair_reach is not None:
+        robot.self_pairs = reachable_self_pairs(robot, preset.self_pair_reach,
+                                                preset.self_pair_samples)
     robot.preset = preset
     return robot
+
+
+def reachable_self_pairs(robot: Robot, reach: float, samples: int = 2000
+                         ) -> list[tuple[int, int]]:
+    """The self pairs that come within ``reach`` (m) at some of ``samples`` random
+    configurations (uniform in the limits, a fixed seed: the same pairs in every process).
+
+    Most pairs of a long chain never meet (the Panda's base and its forearm; one Allegro
+    finger's root and another's tip): each costs the planner one QP row per knot and play()
+    one distance per step. A sampled bound is not a proof, so ``reach`` is kept generous
+    (several centimetres, beyond the planner's self margin plus a step's motion).
+    """
+    from uagrasp.robot.proximity import ProximityModel
+
+    if not robot.self_pairs:
+        return []
+    model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
+    rng = np.random.default_rng(0x5E1F)
+    closest = np.full(model.size, np.inf)
+    for _ in range(int(samples)):
+        closest = np.minimum(closest, model.distances(robot.random_q(rng)))
+    return [pair for pair, d in zip(robot.self_pairs, closest) if d < reach]
 
 
 # --- the built-in presets -------------------------------------------------------------------
@@ -273,6 +303,7 @@ PANDA = RobotPreset(
           ("panda_joint7", 0.785398), ("panda_finger_joint1", 0.04),
           ("panda_finger_joint2", 0.04)),
     neighbour_gap=0.012,
+    self_pair_reach=0.05,
 )
 
 PANDA_ALLEGRO = RobotPreset(
@@ -323,7 +354,10 @@ PANDA_ALLEGRO = RobotPreset(
           ("panda_joint7", 0.785398),
           # the thumb opposed to the fingers, every finger straight
           ("joint_12.0", 1.3), ("joint_13.0", 0.3)),
-    neighbour_gap=0.012,
+    # The finger roots sit 16 mm from each other and the proximal phalanges 14 mm from the
+    # palm by design (they turn about axes at the palm's rim): neighbours, not self pairs.
+    neighbour_gap=0.02,
+    self_pair_reach=0.05,
 )
 
 PRESETS: dict[str, RobotPreset] = {p.name: p for p in (SCHUNK_SDH, PANDA, PANDA_ALLEGRO)}
@@ -411,9 +445,11 @@ def preset_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> R
             kw["home"] = tuple((str(k), float(v)) for k, v in home.items())
         except (TypeError, ValueError):
             raise InputError(f"{source}: [home] values must be numbers, got {dict(home)!r}") from None
-    for key in ("neighbour_gap",):
+    for key in ("neighbour_gap", "self_pair_reach"):
         if key in data:
             kw[key] = float(data[key])
+    if "self_pair_samples" in data:
+        kw["self_pair_samples"] = int(data["self_pair_samples"])
     if "adjacency" in data:
         kw["adjacency"] = int(data["adjacency"])
     if "workspace" in data:
