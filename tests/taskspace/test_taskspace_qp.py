@@ -84,11 +84,11 @@ def test_assembly_equals_dense_reference(qp_case):
 
 def test_gradient_is_half_the_cost_slope(robot, sphere_gp, table_proximity):
     """g = J^T r is half the gradient of the total cost: FD of Evaluation.cost along random
-    directions, with every row exact (tangential=False). With the tangential variance row the
-    model's slope differs, by design."""
+    directions. Every row is exact, the tangential variance row too: since main's bf6e858 it
+    is the exact gradient of its value through the projection."""
     rng = np.random.default_rng(5)
     X = trajectory(robot, np.random.default_rng(3), 3)
-    for tangential, exact in ((False, True), (True, False)):
+    for tangential, exact in ((False, True), (True, True)):
         prob = small_problem(robot, sphere_gp, table_proximity, tangential=tangential)
         ev = prob.evaluate(X)
         qp = assemble(prob, ev, 0.0)
