@@ -48,7 +48,7 @@ BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 VERSION_PACKAGES = ("numpy", "scipy", "pin", "coal", "proxsuite", "trimesh", "meshcat",
                     "qpsolvers", "manifold3d", "scikit-image", "matplotlib", "tqdm", "dask",
-                    "distributed", "uagrasp")
+                    "distributed", "example-robot-data", "uagrasp")
 """Distributions whose versions go into manifest.json (None when not installed)."""
 
 DEFAULT_CONTROLLERS = ("naive", "explore")
