@@ -533,9 +533,9 @@ def _body_geometry(body: Any) -> Any | None:
     return _shape_geometry(body.geometry)
 
 
-VISUAL_CELL = 0.003
-"""Vertex clustering cell of the robot's visual meshes in recordings, metres: a Panda link's
-20 000 triangles become ~1 500, so a recording stays a few MB."""
+MAX_VISUAL_FACES = 1500
+"""Triangles per visual mesh of the robot in recordings: a Panda link's 20 000 become 1 500
+(``decimate``), so a recording stays a few MB."""
 
 _VISUAL_CACHE: dict[tuple[str, tuple[float, ...]], Any] = {}
 
@@ -547,17 +547,7 @@ def _bvh_mesh(g: Any, key: tuple[str, tuple[float, ...]]) -> Any:
     V = np.asarray(g.vertices(), dtype=float)
     F = np.array([[g.tri_indices(i)[k] for k in range(3)] for i in range(int(g.num_tris))],
                  dtype=np.int64).reshape(-1, 3)
-    # Vertex clustering: one vertex per occupied cell, degenerate triangles dropped.
-    cells, inverse = np.unique(np.floor(V / VISUAL_CELL).astype(np.int64), axis=0,
-                               return_inverse=True)
-    inverse = inverse.ravel()
-    sums = np.zeros((len(cells), 3))
-    np.add.at(sums, inverse, V)
-    Vc = sums / np.bincount(inverse, minlength=len(cells))[:, None]
-    Fc = inverse[F]
-    Fc = Fc[(Fc[:, 0] != Fc[:, 1]) & (Fc[:, 1] != Fc[:, 2]) & (Fc[:, 0] != Fc[:, 2])]
-    geometry = _mesh_geometry(trimesh.Trimesh(Vc, np.unique(np.sort(Fc, axis=1), axis=0)
-                                              if len(Fc) else Fc, process=False))
+    geometry = _mesh_geometry(decimate(trimesh.Trimesh(V, F, process=False), MAX_VISUAL_FACES))
     if key[0]:
         _VISUAL_CACHE[key] = geometry
     return geometry
@@ -1251,6 +1241,80 @@ def fig3_picture(episode: Episode, path: str | os.PathLike[str],
     return out
 
 
+def robot_picture(episode: Episode, robot: Robot, path: str | os.PathLike[str],
+                  grasp: int | None = None, *, dpi: int = 110, title: str | None = None) -> Path:
+    """The robot (its visual meshes, else its collision bodies), the table and the true object
+    at the contact configuration of one grasp (1-based; default the last), as a PNG: a still
+    of the recording drawn with matplotlib's Agg canvas (no browser)."""
+    import pinocchio as pin
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    out = check_output_path(path, "picture")
+    if not episode.traces:
+        raise InputError("episode has no traces to draw: run it with keep_traces=True")
+    k = len(episode.traces) - 1 if grasp is None else int(grasp) - 1
+    if not 0 <= k < len(episode.traces):
+        raise InputError(f"grasp {grasp}: the run has grasps 1..{len(episode.traces)}")
+    trace = episode.traces[k]
+    moves = [m for m in (trace.closing, trace.approach) if np.size(m)]
+    q = np.asarray(moves[0], dtype=float).reshape(-1, robot.nq)[-1] if moves else robot.home
+    data = robot.model.createData()
+    pin.forwardKinematics(robot.model, data, q)
+    parts: list[tuple[np.ndarray, Any]] = []
+    visual = getattr(robot, "visual", None)
+    items = ([(o.parentJoint, o.placement.homogeneous, _shape_geometry(
+        o.geometry, (str(o.meshPath), tuple(float(v) for v in o.meshScale))))
+        for o in visual.geometryObjects] if visual is not None else
+        [(b.joint_id, b.placement, _body_geometry(b)) for b in robot.bodies])
+    for joint, placement, geometry in items:
+        if geometry is None or not hasattr(geometry, "vertices"):
+            continue
+        T = data.oMi[int(joint)].homogeneous @ np.asarray(placement, dtype=float)
+        V = np.asarray(geometry.vertices, dtype=float) @ T[:3, :3].T + T[:3, 3]
+        parts.append((V[np.asarray(geometry.faces, dtype=np.int64)], _rgb(ROBOT_COLOR)))
+    truth = episode.scene.true_object.mesh()
+    parts.append((truth.vertices[truth.faces], _rgb(TRUTH_COLOR)))
+    pts = np.concatenate([f.reshape(-1, 3) for f, _ in parts])  # robot and object
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    center, span = 0.5 * (lo + hi), float(np.max(hi - lo))
+    # The table top, cut to the view (mplot3d does not clip what lies beyond the axes).
+    tb = episode.scene.table.bounds()
+    x0, x1 = max(tb[0, 0], center[0] - span / 2), min(tb[1, 0], center[0] + span / 2)
+    y0, y1 = max(tb[0, 1], center[1] - span / 2), min(tb[1, 1], center[1] + span / 2)
+    z = tb[1, 2]
+    if x0 < x1 and y0 < y1:
+        quad = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]])
+        parts.append((np.array([quad[[0, 1, 2]], quad[[0, 2, 3]]]), (0.85, 0.85, 0.85)))
+    fig = Figure(figsize=(5.0, 4.2), dpi=dpi)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    # Lambert-like shading from one light, so the meshes read as solids.
+    light = np.array([0.4, -0.5, 0.75]) / np.linalg.norm([0.4, -0.5, 0.75])
+    faces, colors = [], []
+    for tris, rgb in parts:
+        n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        shade = 0.45 + 0.55 * np.abs(n @ light)
+        faces.append(tris)
+        colors.append(np.clip(np.asarray(rgb)[None] * shade[:, None], 0, 1))
+    ax.add_collection3d(Poly3DCollection(np.concatenate(faces), facecolors=np.concatenate(colors),
+                                         edgecolors="none"))
+    for a, setter in enumerate((ax.set_xlim, ax.set_ylim, ax.set_zlim)):
+        setter(center[a] - span / 2, center[a] + span / 2)
+    ax.set_box_aspect((1, 1, 1), zoom=1.25)
+    ax.view_init(elev=20, azim=25)
+    ax.set_axis_off()
+    ax.set_title(title or f"{getattr(robot, 'name', 'robot')}: grasp {k + 1} of "
+                 f"{episode.controller} on {episode.scene.object_name}", fontsize=10)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.92)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    _write_atomically(out, buf.getvalue())
+    return out
+
+
 __all__ = [
     "TIMELINE_ID",
     "ContactMark",
@@ -1268,6 +1332,7 @@ __all__ = [
     "read_recording",
     "record_episode",
     "recording_html",
+    "robot_picture",
     "scene_commands",
     "timeline_manifest",
     "write_recording_safely",
