@@ -526,3 +526,28 @@ def test_recording_renders_in_a_real_browser(recorded: Path, contents: recording
     assert at_last["blue"] > 300, at_last  # the belief after the last grasp
     assert at_start["blue"] < 20, at_start  # no belief before the first update
     assert at_last["red"] > 60 and at_last["red"] > at_start["red"] + 30, (at_last, at_start)
+
+
+@pytest.mark.parametrize("name", ["panda", "panda_allegro"])
+def test_another_robot_is_recorded_with_its_own_meshes(name: str, tmp_path: Path) -> None:
+    """A preset with visual meshes (example-robot-data's) is drawn with them, decimated, on
+    its joints' nodes, and its still (robot_picture) is a PNG."""
+    from experiment_helpers import tiny_settings
+
+    from uagrasp.robots import load_robot
+
+    robot = load_robot(name)
+    settings = dataclasses.replace(tiny_settings(1), scene=build_settings(
+        {"scene": robot.preset.scene}).scene)
+    scene = sample_scene(settings.scene, 0, 0)
+    episode = run_episode(settings, scene, "explore", 0, robot=robot, keep_traces=True)
+    page = recording.recording_html(episode, robot)
+    path = tmp_path / "rec.html"
+    path.write_text(page)
+    objects = recording.read_recording(path).objects()
+    drawn = [p for p in objects if "/robot/" in p]
+    names = {o.name for o in robot.visual.geometryObjects}
+    assert any(p.rsplit("/", 1)[-1] in names for p in drawn)
+    assert len(page) < 8e6  # decimated meshes: a few MB, not the 10 MB of the Panda's DAEs
+    still = recording.robot_picture(episode, robot, tmp_path / "still.png")
+    assert still.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
