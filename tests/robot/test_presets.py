@@ -19,7 +19,6 @@ import trimesh
 
 from uagrasp.errors import InputError
 from uagrasp.robot import Kinematics, ProximityModel, Robot, World, default_table
-from uagrasp.robot.model import coal_transform
 from uagrasp.robot.world import Sphere, WorldObject, pose
 from uagrasp.robots import PRESETS, build_robot, erd_share, get_preset, load_robot, \
     preset_from_mapping
