@@ -131,7 +131,8 @@ class Body:
         link: the URDF link it belongs to.
         joint_id: Pinocchio joint the body moves with (0 = fixed to the world).
         placement: pose of the body's geometry in the joint frame (4 x 4).
-        geometry: the coal geometry (capsules along local z for every URDF cylinder).
+        geometry: the coal geometry (capsules along local z for every URDF cylinder, boxes and
+            spheres as given, a convex hull for every mesh).
         segment: for capsules, the axis end points (2, 3) in the joint frame, metres; else None.
         radius: capsule radius in metres (0 for other shapes).
         reach: upper bound of the distance from the joint origin to any point of the body, m.
@@ -150,7 +151,8 @@ class Body:
 
 
 class Robot:
-    """A kinematic tree with capsule collision bodies and named hand frames.
+    """A kinematic tree with collision bodies (capsules, primitives, convex hulls) and named
+    hand frames.
 
     Units: metres, radians. ``q`` always means a configuration of shape (nq,); for this robot
     nq = nv (revolute joints only; mimic joints carry no coordinate).
@@ -162,7 +164,11 @@ class Robot:
         hand: the hand frame names.
         lower, upper: joint position limits, shape (nq,).
         home: the home configuration q_1 of every trajectory (zeros clipped into the limits).
-        urdf_path: where the model came from.
+        urdf_path: where the model came from (a preset's arm URDF).
+        name: the robot's name (a preset's, else the URDF's stem).
+        visual: the visual GeometryModel (meshes for recordings), or None (draw the bodies).
+        task_frames: the frames of every KinematicState: the hand's, then any others.
+        close_target: where close() drives each finger joint (nq,), rad or m.
     """
 
     def __init__(self, urdf_path: str | Path | None = None, hand: HandSpec | None = None,
@@ -461,7 +467,7 @@ class Robot:
         return W
 
     def __repr__(self) -> str:
-        return (f"Robot({self.urdf_path.name!r}, nq={self.nq}, bodies={len(self.bodies)}, "
+        return (f"Robot({self.name!r}, nq={self.nq}, bodies={len(self.bodies)}, "
                 f"fingertips={list(self.hand.fingertips)})")
 
 
