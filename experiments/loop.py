@@ -104,17 +104,16 @@ HOMES = {
 def home_posture(robot: Robot, name: str) -> np.ndarray:
     """The configuration (nq,) named by ``loop.home`` for this robot (hand joints at 0).
 
-    "urdf" is the robot's own home (``Robot.home``: for the Schunk q = 0 clipped into the
-    limits, for a preset its home posture); the others are the Schunk arm's."""
+    The homes are the Schunk's: "urdf" is q = 0 clipped into the limits (``Robot.home``),
+    "top_down" an arm posture found for it. Any other robot (a ``uagrasp.robots`` preset or
+    robot file) has one home, its preset's posture (the Panda's and the Allegro's: the hand
+    pointing down above the table), whatever ``loop.home`` names: the Schunk's joint values
+    mean nothing on another arm."""
     if name not in HOMES:
         raise InputError(f"loop.home: unknown home {name!r}; homes: {list(HOMES)}")
     arm = HOMES[name]
-    if arm is None:  # the robot's own home: q = 0 of the Schunk's URDF, a preset's home posture
+    if arm is None or getattr(robot, "name", "schunk_sdh") != "schunk_sdh":
         return robot.home.copy()
-    if getattr(robot, "name", "") != "schunk_sdh":
-        raise InputError(f"loop.home: {name!r} is the Schunk arm's posture; robot "
-                         f"{getattr(robot, 'name', '?')!r} starts from its own home "
-                         f"(loop.home = \"urdf\")")
     q = np.zeros(robot.nq)
     arm_dofs = [k for k in range(robot.nv) if k not in robot.hand_dofs]
     if len(arm_dofs) != len(arm):
