@@ -81,6 +81,10 @@ def _add_settings_arguments(p: argparse.ArgumentParser, grasps_default: str = "2
                         " fill small holes) and say what changed (sets scene.repair_mesh)")
     g.add_argument("--seed", type=_int_in(0, MAX_SEED), default=0,
                    help=f"experiment seed, an integer in 0..{MAX_SEED} (default 0)")
+    g.add_argument("--robot", metavar="NAME|FILE", default=None,
+                   help="robot preset (schunk_sdh, panda, panda_allegro) or a robot TOML file "
+                        "(sets robot.preset; its workspace sets the scene's defaults; "
+                        "default schunk_sdh)")
 
 
 def _grasps_given(args: argparse.Namespace) -> bool:
@@ -105,10 +109,19 @@ def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None
     """Settings of the command line, every key validated, every object loaded and checked
     against the size and placement limits (experiments.scenes), before anything is written;
     ConfigError / InputError naming the bad input."""
-    from uagrasp.experiments.runner import check_objects
-    from uagrasp.experiments.settings import build_settings, load_settings
+    from uagrasp.experiments.runner import check_objects, worker_robot
+    from uagrasp.experiments.settings import Settings, build_settings, load_settings
 
-    settings = load_settings(args.config, args.overrides)
+    base = None
+    if getattr(args, "robot", None) is not None:
+        from uagrasp.robot.presets import get_preset
+
+        # The robot's workspace (table height, object region) is the scene's default; the
+        # config file and --set still override it.
+        preset, _ = get_preset(args.robot)
+        base = build_settings({"robot": {"preset": args.robot}, "scene": preset.scene},
+                              Settings())
+    settings = load_settings(args.config, args.overrides, base)
     data: dict[str, dict[str, Any]] = {}
     grasps = args.grasps
     if grasps is None and default_grasps is not None and not _grasps_given(args):
@@ -123,6 +136,7 @@ def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None
         settings = build_settings(data, settings)
     for note in check_objects(settings, placement=True):
         print(f"note: {note}", file=sys.stderr)
+    worker_robot(settings.robot.preset)  # a bad robot file fails here, before any run
     return settings
 
 
@@ -313,9 +327,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         store.prepare(settings, args.seed, overwrite=args.overwrite)
         if recording is not None:
             check_writable(store.recordings_dir)
-    robot = worker_robot(None)
+    robot = worker_robot(settings.robot.preset)
     scene = sample_scene(settings.scene, args.sample, args.seed,
-                         robot=home_robot(None, settings.loop.home),
+                         robot=home_robot(settings.robot.preset, settings.loop.home),
                          clearance=settings.loop.contact_tolerance)
     callbacks = _live_callbacks(args, robot, scene)
     print(f"sample {args.sample}: {scene.object_name} at "

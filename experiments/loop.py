@@ -102,12 +102,18 @@ HOMES = {
 
 
 def home_posture(robot: Robot, name: str) -> np.ndarray:
-    """The configuration (nq,) named by ``loop.home`` for this robot (hand joints at 0)."""
+    """The configuration (nq,) named by ``loop.home`` for this robot (hand joints at 0).
+
+    The homes are the Schunk's: "urdf" is q = 0 clipped into the limits (``Robot.home``),
+    "top_down" an arm posture found for it. Any other robot (a ``uagrasp.robots`` preset or
+    robot file) has one home, its preset's posture (the Panda's and the Allegro's: the hand
+    pointing down above the table), whatever ``loop.home`` names: the Schunk's joint values
+    mean nothing on another arm."""
     if name not in HOMES:
         raise InputError(f"loop.home: unknown home {name!r}; homes: {list(HOMES)}")
     arm = HOMES[name]
-    if arm is None:
-        return np.clip(np.zeros(robot.nq), robot.lower, robot.upper)
+    if arm is None or getattr(robot, "name", "schunk_sdh") != "schunk_sdh":
+        return robot.home.copy()
     q = np.zeros(robot.nq)
     arm_dofs = [k for k in range(robot.nv) if k not in robot.hand_dofs]
     if len(arm_dofs) != len(arm):
@@ -213,7 +219,10 @@ def run_episode(settings: Settings, scene: Scene, controller_name: str, seed: in
     """
     ctrl = controller(controller_name, settings)
     loop = settings.loop
-    robot = robot or Robot()
+    if robot is None:
+        from uagrasp.robot.presets import load_robot
+
+        robot = load_robot(settings.robot.preset)
     home = home_posture(robot, loop.home)
     if not np.array_equal(home, robot.home):
         robot = Robot(robot.urdf_path, hand=robot.hand, home=home)

@@ -257,7 +257,7 @@ def _closing_fractions(robot: Robot, closing: FloatArray) -> FloatArray | None:
     per_finger = []
     for dofs in robot.finger_dofs:
         dofs = list(dofs)
-        span = robot.upper[dofs] - q0[dofs]
+        span = robot.close_target[dofs] - q0[dofs]
         j = int(np.argmax(np.abs(span)))
         if abs(span[j]) < 1e-9:
             continue
@@ -530,10 +530,39 @@ def _mesh_geometry(mesh: trimesh.Trimesh) -> Any:
 
 def _body_geometry(body: Any) -> Any | None:
     """meshcat geometry of a robot body in its own frame (body.placement puts it on its joint)."""
+    return _shape_geometry(body.geometry)
+
+
+MAX_VISUAL_FACES = 1500
+"""Triangles per visual mesh of the robot in recordings: a Panda link's 20 000 become 1 500
+(``decimate``), so a recording stays a few MB."""
+
+_VISUAL_CACHE: dict[tuple[str, tuple[float, ...]], Any] = {}
+
+
+def _bvh_mesh(g: Any, key: tuple[str, tuple[float, ...]]) -> Any:
+    """A coal BVH (a visual mesh as Pinocchio loaded it) as decimated meshcat geometry."""
+    if key[0] and key in _VISUAL_CACHE:
+        return _VISUAL_CACHE[key]
+    V = np.asarray(g.vertices(), dtype=float)
+    F = np.array([[g.tri_indices(i)[k] for k in range(3)] for i in range(int(g.num_tris))],
+                 dtype=np.int64).reshape(-1, 3)
+    geometry = _mesh_geometry(decimate(trimesh.Trimesh(V, F, process=False), MAX_VISUAL_FACES))
+    if key[0]:
+        _VISUAL_CACHE[key] = geometry
+    return geometry
+
+
+def _shape_geometry(g: Any, key: tuple[str, tuple[float, ...]] = ("", ())) -> Any | None:
+    """meshcat geometry of a coal shape in its own frame (None for a type not drawn)."""
     import coal
     import meshcat.geometry as mg
 
-    g = body.geometry
+    if isinstance(g, coal.BVHModelBase):
+        return _bvh_mesh(g, key)
+    if isinstance(g, coal.ConvexBase):
+        hull = trimesh.Trimesh(np.array(g.points()), process=False).convex_hull
+        return _mesh_geometry(hull)
     if isinstance(g, coal.Capsule):
         return _mesh_geometry(trimesh.creation.capsule(height=2.0 * float(g.halfLength),
                                                        radius=float(g.radius), count=[12, 8]))
@@ -614,7 +643,7 @@ def draw_episode(vis: Any, episode: Episode, robot: Robot, timeline: Timeline | 
     # The robot's joints move (its bodies' geometry was set once, on their joint's node).
     model = robot.model
     data = model.createData()
-    joints = sorted({b.joint_id for b in robot.bodies})
+    joints = _drawn_joints(robot)
     F = len(timeline.times)
     poses = {j: np.zeros((F, 4, 4)) for j in joints}
     for i, q in enumerate(timeline.configurations):
@@ -686,9 +715,21 @@ def draw_scene(vis: Any, scene: Any, robot: Robot, q: FloatArray | None = None) 
     root["initial_observation"].set_object(mg.Sphere(CONTACT_RADIUS),
                                            mg.MeshLambertMaterial(color=OBSERVATION_COLOR))
     root["initial_observation"].set_transform(_translation(scene.initial_point))
-    # The robot: geometry once per body, fixed on its joint's node (only joints move).
+    # The robot: geometry once per body, fixed on its joint's node (only joints move). A robot
+    # with visual meshes (example-robot-data's) is drawn with them instead of its collision
+    # bodies.
     model = robot.model
-    for body in robot.bodies:
+    visual = getattr(robot, "visual", None)
+    if visual is not None:
+        for obj in visual.geometryObjects:
+            geometry = _shape_geometry(obj.geometry, (str(obj.meshPath),
+                                                      tuple(float(v) for v in obj.meshScale)))
+            if geometry is None:
+                continue
+            node = root["robot"][model.names[obj.parentJoint]][obj.name]
+            node.set_object(geometry, mg.MeshLambertMaterial(color=ROBOT_COLOR))
+            node.set_transform(np.asarray(obj.placement.homogeneous, dtype=float))
+    for body in robot.bodies if visual is None else ():
         geometry = _body_geometry(body)
         if geometry is None:
             log.warning("recording: robot body %s has a geometry type (%s) that is not drawn",
@@ -699,9 +740,17 @@ def draw_scene(vis: Any, scene: Any, robot: Robot, q: FloatArray | None = None) 
         node.set_transform(np.asarray(body.placement, dtype=float))
     data = model.createData()
     pin.forwardKinematics(model, data, robot.home if q is None else np.asarray(q, dtype=float))
-    for j in sorted({b.joint_id for b in robot.bodies}):
+    for j in _drawn_joints(robot):
         root["robot"][model.names[j]].set_transform(data.oMi[j].homogeneous)
     return root
+
+
+def _drawn_joints(robot: Any) -> list[int]:
+    """Joints that carry drawn geometry (collision bodies, or visual meshes if any)."""
+    visual = getattr(robot, "visual", None)
+    if visual is not None:
+        return sorted({int(o.parentJoint) for o in visual.geometryObjects})
+    return sorted({b.joint_id for b in robot.bodies})
 
 
 def _belief_owners(beliefs: Sequence[trimesh.Trimesh]) -> list[int]:
@@ -1249,6 +1298,80 @@ def fig3_figure(episode: Episode, grasps: Sequence[int] | None = None, *,
     return fig
 
 
+def robot_picture(episode: Episode, robot: Robot, path: str | os.PathLike[str],
+                  grasp: int | None = None, *, dpi: int = 110, title: str | None = None) -> Path:
+    """The robot (its visual meshes, else its collision bodies), the table and the true object
+    at the contact configuration of one grasp (1-based; default the last), as a PNG: a still
+    of the recording drawn with matplotlib's Agg canvas (no browser)."""
+    import pinocchio as pin
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    out = check_output_path(path, "picture")
+    if not episode.traces:
+        raise InputError("episode has no traces to draw: run it with keep_traces=True")
+    k = len(episode.traces) - 1 if grasp is None else int(grasp) - 1
+    if not 0 <= k < len(episode.traces):
+        raise InputError(f"grasp {grasp}: the run has grasps 1..{len(episode.traces)}")
+    trace = episode.traces[k]
+    moves = [m for m in (trace.closing, trace.approach) if np.size(m)]
+    q = np.asarray(moves[0], dtype=float).reshape(-1, robot.nq)[-1] if moves else robot.home
+    data = robot.model.createData()
+    pin.forwardKinematics(robot.model, data, q)
+    parts: list[tuple[np.ndarray, Any]] = []
+    visual = getattr(robot, "visual", None)
+    items = ([(o.parentJoint, o.placement.homogeneous, _shape_geometry(
+        o.geometry, (str(o.meshPath), tuple(float(v) for v in o.meshScale))))
+        for o in visual.geometryObjects] if visual is not None else
+        [(b.joint_id, b.placement, _body_geometry(b)) for b in robot.bodies])
+    for joint, placement, geometry in items:
+        if geometry is None or not hasattr(geometry, "vertices"):
+            continue
+        T = data.oMi[int(joint)].homogeneous @ np.asarray(placement, dtype=float)
+        V = np.asarray(geometry.vertices, dtype=float) @ T[:3, :3].T + T[:3, 3]
+        parts.append((V[np.asarray(geometry.faces, dtype=np.int64)], _rgb(ROBOT_COLOR)))
+    truth = episode.scene.true_object.mesh()
+    parts.append((truth.vertices[truth.faces], _rgb(TRUTH_COLOR)))
+    pts = np.concatenate([f.reshape(-1, 3) for f, _ in parts])  # robot and object
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    center, span = 0.5 * (lo + hi), float(np.max(hi - lo))
+    # The table top, cut to the view (mplot3d does not clip what lies beyond the axes).
+    tb = episode.scene.table.bounds()
+    x0, x1 = max(tb[0, 0], center[0] - span / 2), min(tb[1, 0], center[0] + span / 2)
+    y0, y1 = max(tb[0, 1], center[1] - span / 2), min(tb[1, 1], center[1] + span / 2)
+    z = tb[1, 2]
+    if x0 < x1 and y0 < y1:
+        quad = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]])
+        parts.append((np.array([quad[[0, 1, 2]], quad[[0, 2, 3]]]), (0.85, 0.85, 0.85)))
+    fig = Figure(figsize=(5.0, 4.2), dpi=dpi)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    # Lambert-like shading from one light, so the meshes read as solids.
+    light = np.array([0.4, -0.5, 0.75]) / np.linalg.norm([0.4, -0.5, 0.75])
+    faces, colors = [], []
+    for tris, rgb in parts:
+        n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        shade = 0.45 + 0.55 * np.abs(n @ light)
+        faces.append(tris)
+        colors.append(np.clip(np.asarray(rgb)[None] * shade[:, None], 0, 1))
+    ax.add_collection3d(Poly3DCollection(np.concatenate(faces), facecolors=np.concatenate(colors),
+                                         edgecolors="none"))
+    for a, setter in enumerate((ax.set_xlim, ax.set_ylim, ax.set_zlim)):
+        setter(center[a] - span / 2, center[a] + span / 2)
+    ax.set_box_aspect((1, 1, 1), zoom=1.25)
+    ax.view_init(elev=20, azim=25)
+    ax.set_axis_off()
+    ax.set_title(title or f"{getattr(robot, 'name', 'robot')}: grasp {k + 1} of "
+                 f"{episode.controller} on {episode.scene.object_name}", fontsize=10)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.92)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    _write_atomically(out, buf.getvalue())
+    return out
+
+
 __all__ = [
     "TIMELINE_ID",
     "ContactMark",
@@ -1267,6 +1390,7 @@ __all__ = [
     "read_recording",
     "record_episode",
     "recording_html",
+    "robot_picture",
     "scene_commands",
     "timeline_manifest",
     "write_recording_safely",

@@ -61,7 +61,7 @@ BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 VERSION_PACKAGES = ("numpy", "scipy", "pin", "coal", "proxsuite", "trimesh", "meshcat",
                     "qpsolvers", "manifold3d", "scikit-image", "matplotlib", "tqdm", "dask",
-                    "distributed", "uagrasp")
+                    "distributed", "example-robot-data", "uagrasp")
 """Distributions whose versions go into manifest.json (None when not installed)."""
 
 DEFAULT_CONTROLLERS = ("naive", "explore")
@@ -92,8 +92,7 @@ def check_controllers(controllers: Sequence[str]) -> tuple[str, ...]:
     return names
 
 
-def check_objects(settings: Settings, placement: bool = False, urdf_path: str | None = None
-                  ) -> list[str]:
+def check_objects(settings: Settings, placement: bool = False) -> list[str]:
     """Load every object of settings.scene.objects once: unknown kinds, bad meshes and sizes
     outside the limits fail now; with ``placement``, also objects that cannot be placed on the
     table, within reach and clear of the robot's home posture (scenes.check_placement).
@@ -105,7 +104,7 @@ def check_objects(settings: Settings, placement: bool = False, urdf_path: str | 
         shape = object_shape(spec, settings.scene.mesh_scale, settings.scene.repair_mesh)
         notes += getattr(shape, "notes", [])
     if placement:
-        check_placement(settings.scene, home_robot(urdf_path, settings.loop.home),
+        check_placement(settings.scene, home_robot(settings.robot.preset, settings.loop.home),
                         clearance=settings.loop.contact_tolerance)
     return notes
 
@@ -133,15 +132,16 @@ def init_worker() -> None:
 
 
 @functools.lru_cache(maxsize=4)
-def worker_robot(urdf_path: str | None = None) -> Any:
-    """The Robot of this process, built once from its URDF (None: the bundled default)."""
-    from uagrasp.robot.model import Robot
+def worker_robot(robot: str | None = None) -> Any:
+    """The Robot of this process, built once from a preset name or robot TOML file (None: the
+    default, schunk_sdh); see ``uagrasp.robots``."""
+    from uagrasp.robot.presets import load_robot
 
-    return Robot(urdf_path)
+    return load_robot(robot)
 
 
 @functools.lru_cache(maxsize=4)
-def home_robot(urdf_path: str | None, home: str) -> Any:
+def home_robot(robot_name: str | None, home: str) -> Any:
     """The Robot standing at the loop's home posture ``home`` (loop.home), against which scenes
     are placed: the loop starts every grasp there (experiments.loop.home_posture)."""
     import numpy as np
@@ -149,7 +149,7 @@ def home_robot(urdf_path: str | None, home: str) -> Any:
     from uagrasp.experiments.loop import home_posture
     from uagrasp.robot.model import Robot
 
-    robot = worker_robot(urdf_path)
+    robot = worker_robot(robot_name)
     q = home_posture(robot, home)
     if np.array_equal(q, robot.home):
         return robot
@@ -166,7 +166,6 @@ class RunTask:
     settings: Settings
     digest: str
     record: bool = False
-    urdf_path: str | None = None
     grasp_log: str | None = None  # a JSON-lines file each grasp's record is appended to
 
     @property
@@ -277,9 +276,9 @@ def run_one(task: RunTask, keep_traces: bool = False, on_grasp: Any = None
     from uagrasp.experiments.scenes import sample_scene
 
     started, t0, c0 = _now(), time.perf_counter(), time.process_time()
-    robot = worker_robot(task.urdf_path)
+    robot = worker_robot(task.settings.robot.preset)
     scene = sample_scene(task.settings.scene, task.sample, task.seed,
-                         robot=home_robot(task.urdf_path, task.settings.loop.home),
+                         robot=home_robot(task.settings.robot.preset, task.settings.loop.home),
                          clearance=task.settings.loop.contact_tolerance)
     log = GraspLog(task.grasp_log) if task.grasp_log else None
 
@@ -321,7 +320,7 @@ def run_task(task: RunTask, on_episode: Callable[[RunKey, Any], None] | None = N
         # write_recording_safely and costs only the HTML, never the run's records.
         recording = recording_module()
         with tempfile.TemporaryDirectory(prefix="uagrasp-rec-") as tmp:
-            path = recording.write_recording_safely(episode, worker_robot(task.urdf_path),
+            path = recording.write_recording_safely(episode, worker_robot(task.settings.robot.preset),
                                                     Path(tmp) / f"{task.key.name}.html",
                                                     title=recording_title(task, object_name))
             if path is not None:
@@ -676,7 +675,7 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
               controllers: Sequence[str] = DEFAULT_CONTROLLERS, seed: int = 0,
               workers: int | None = None, scheduler: str | None = None, record: bool = False,
               progress: bool = True, command: Sequence[str] | None = None,
-              urdf_path: str | None = None, first_sample: int = 0,
+              first_sample: int = 0,
               on_episode: Callable[[RunKey, Any], None] | None = None,
               overwrite: bool = False) -> SweepResult:
     """Run (or resume) the paired sweep into ``out`` and rebuild results.csv.
@@ -719,7 +718,7 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
     try:
         return _sweep(store, settings, samples=samples, controllers=controllers, seed=seed,
                       workers=workers, scheduler=scheduler, record=record, progress=progress,
-                      command=command, urdf_path=urdf_path, first_sample=first_sample,
+                      command=command, first_sample=first_sample,
                       on_episode=on_episode)
     finally:
         store.close()
@@ -727,7 +726,7 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
 
 def _sweep(store: ExperimentStore, settings: Settings, *, samples: int,
            controllers: Sequence[str], seed: int, workers: int, scheduler: str | None,
-           record: bool, progress: bool, command: Sequence[str] | None, urdf_path: str | None,
+           record: bool, progress: bool, command: Sequence[str] | None,
            first_sample: int, on_episode: Callable[[RunKey, Any], None] | None) -> SweepResult:
     from tqdm import tqdm
 
@@ -738,7 +737,7 @@ def _sweep(store: ExperimentStore, settings: Settings, *, samples: int,
     todo = [k for k in keys if not store.is_finished(k, digest)
             or (record and not store.recording_path(k).is_file())]
     remote = bool(scheduler)  # a Dask worker may not see this machine's disk
-    tasks = [RunTask(k.sample, k.controller, int(seed), settings, digest, record, urdf_path,
+    tasks = [RunTask(k.sample, k.controller, int(seed), settings, digest, record,
                      None if remote else str(store.grasp_log_path(k)))
              for k in todo]
     finished = {RunKey(int(r["sample"]), str(r["controller"])): r
@@ -758,6 +757,7 @@ def _sweep(store: ExperimentStore, settings: Settings, *, samples: int,
         "first_sample": int(first_sample),
         "controllers": list(controllers),
         "grasps": settings.loop.grasps,
+        "robot": settings.robot.preset,
         "objects": list(settings.scene.objects),
         "config_digest": digest,
         "record": bool(record),

@@ -118,9 +118,18 @@ class MetricSettings:
 
 
 @dataclass(frozen=True)
+class RobotSettings:
+    """The robot: a preset name of ``uagrasp.robots`` (schunk_sdh, panda, panda_allegro) or a
+    robot TOML file (docs/robots.md)."""
+
+    preset: str = "schunk_sdh"
+
+
+@dataclass(frozen=True)
 class Settings:
     """All settings of an experiment."""
 
+    robot: RobotSettings = field(default_factory=RobotSettings)
     scene: SceneSettings = field(default_factory=SceneSettings)
     belief: BeliefSettings = field(default_factory=BeliefSettings)
     loop: LoopSettings = field(default_factory=LoopSettings)
@@ -399,9 +408,11 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"config file {path}: invalid TOML: {exc}") from None
 
 
-def load_settings(path: str | Path | None = None, overrides: list[str] | None = None) -> Settings:
-    """Settings from a TOML file (optional) and ``section.key=value`` overrides, in that order."""
-    settings = Settings()
+def load_settings(path: str | Path | None = None, overrides: list[str] | None = None,
+                  base: Settings | None = None) -> Settings:
+    """Settings from a TOML file (optional) and ``section.key=value`` overrides, in that order,
+    over ``base`` (default Settings())."""
+    settings = base or Settings()
     if path is not None:
         path = Path(path)
         if not path.is_file():
