@@ -286,7 +286,18 @@ MAX_SURFACE_SAMPLES = 1_000_000
 MAX_KNOTS = 200
 """Upper bound of planner.n_knots and the other knot counts (20 by default)."""
 
+def _robots() -> list[str]:
+    from uagrasp.robot.presets import PRESETS
+
+    return list(PRESETS)
+
+
+_ROBOT = Rule("a preset of uagrasp.robots or a robot .toml file",
+              lambda v: v in _robots() or str(v).lower().endswith(".toml"),
+              lambda: f"presets: {', '.join(_robots())}")
+
 RULES: dict[str, Rule] = {
+    "robot.preset": _ROBOT,
     "scene.objects": Rule("a non-empty list of kinds or mesh files", lambda v: len(v) > 0),
     "scene.x_range": Rule("[lo, hi] with lo <= hi, metres", lambda v: v[0] <= v[1]),
     "scene.y_range": Rule("[lo, hi] with lo <= hi, metres", lambda v: v[0] <= v[1]),
