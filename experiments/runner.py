@@ -697,8 +697,6 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
             scheduler that cannot be reached; all before anything is written.
         KeyboardInterrupt: after recording what finished (rerun to resume).
     """
-    from tqdm import tqdm
-
     if not 1 <= int(samples) <= MAX_SAMPLES:
         raise InputError(f"--samples: must be in 1..{MAX_SAMPLES}, got {samples}")
     if not 0 <= int(seed) <= MAX_SEED:

@@ -394,7 +394,7 @@ def test_overwrite_clears_an_experiment_with_other_settings(
                         "--out", str(out), "--no-progress", "--no-report", "--overwrite",
                         *tiny_cli(3))
     assert code == 0
-    assert f"--overwrite: removed config.toml, manifest.json, runs/" in err
+    assert "--overwrite: removed config.toml, manifest.json, runs/" in err
     assert (out / "notes.txt").read_text() == "the user's own file"  # only ours is removed
     assert load_settings(out / "config.toml").loop.grasps == 3
 
