@@ -306,7 +306,9 @@ def test_interrupted_run_keeps_its_grasps(tmp_path: Path,
     """Ctrl-C (SIGINT) after the second grasp of `run`: the grasps are on disk, and one line
     says what was kept."""
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "uagrasp", "run", "--out", str(out), *tiny_cli(6)]
+    # 200 grasps: the run must still be going when the signal lands, however fast this machine
+    # is (with 6, a fast moment finished the run between the poll and the signal).
+    cmd = [sys.executable, "-m", "uagrasp", "run", "--out", str(out), *tiny_cli(200)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     log = out / "runs" / "0_explore.grasps.jsonl"
     try:
@@ -320,7 +322,7 @@ def test_interrupted_run_keeps_its_grasps(tmp_path: Path,
         proc.kill()
     assert proc.returncode == 130, stderr
     lines = log.read_text().splitlines()
-    assert 2 <= len(lines) < 6
+    assert 2 <= len(lines) < 200
     assert [json.loads(line)["grasp"] for line in lines] == list(range(1, len(lines) + 1))
     assert stderr.strip().splitlines()[-1] == (
         f"interrupted: kept 0 finished runs and {len(lines)} grasp"
