@@ -309,7 +309,10 @@ def test_interrupted_run_keeps_its_grasps(tmp_path: Path,
     # 200 grasps: the run must still be going when the signal lands, however fast this machine
     # is (with 6, a fast moment finished the run between the poll and the signal).
     cmd = [sys.executable, "-m", "uagrasp", "run", "--out", str(out), *tiny_cli(200)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A shell runs background jobs with SIGINT ignored, and the child would inherit that (a
+    # CI started with `&`): give it the default disposition, as a terminal's Ctrl-C finds it.
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     log = out / "runs" / "0_explore.grasps.jsonl"
     try:
         while proc.poll() is None:
