@@ -86,11 +86,6 @@ def controller(name: str, settings: Settings | None = None) -> Controller:
     return c
 
 
-def variance_targets(name: str, v_star: float, n_fingers: int) -> list[float] | None:
-    """Per-fingertip variance targets of the named controller (None: no variance TV)."""
-    return controller(name).variance_targets(v_star, n_fingers)
-
-
 # Home postures the loop can start every grasp from (loop.home). "urdf": q = 0 of the URDF,
 # the hand level, pointing away from the robot, 7-19 cm above the object tops. "top_down": the
 # hand pointing down above the middle of the object area (palm centre at (0, -0.66, 1.00) m),

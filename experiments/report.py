@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from uagrasp.experiments.store import ExperimentStore, atomic_write_bytes, atomic_write_text
-from uagrasp.errors import InputError
+from uagrasp.errors import ConfigError, InputError
 from uagrasp.types import FloatArray
 
 METRICS = ("eps", "omega")
@@ -517,6 +517,7 @@ def _diagnosis_rows(rows: list[dict[str, str]], n_knots: int, grasp_knots: int
                           col("bottom_contacts").sum()])
         d = col("d_earlier")
         touch = col("first_touch")
+        height = col("min_height")
         bodies: dict[str, int] = {}
         for r in rs:
             for b in filter(None, r["bodies"].split(";")):
@@ -537,13 +538,26 @@ def _diagnosis_rows(rows: list[dict[str, str]], n_knots: int, grasp_knots: int
             if np.any(np.isfinite(d)) else float("nan"),
             "distance to earlier contacts (median, mm)": 1e3 * float(np.nanmedian(d)),
             "lowest contact < 3 cm above the table": float(np.mean(
-                col("min_height")[np.isfinite(col("min_height"))] < 0.03)),
+                height[np.isfinite(height)] < 0.03)),
             "first touch knot (median)": float(np.nanmedian(touch)),
             f"first touch before knot {n_knots - grasp_knots}": float(np.mean(
                 touch[np.isfinite(touch)] < n_knots - grasp_knots)),
             "touching bodies": ", ".join(f"{b} {100 * k / n_b:.0f} %" for b, k in top_bodies),
         })
     return out
+
+
+def _knots(directory: Path) -> tuple[int, int]:
+    """(n_knots, grasp_knots) of the experiment's config.toml (the defaults without one), so
+    that "first touch before the grasp knots" counts this run's grasp knots."""
+    from uagrasp.experiments.settings import load_settings
+
+    path = directory / "config.toml"
+    try:
+        planner = load_settings(path if path.is_file() else None).planner
+    except (ConfigError, InputError):
+        planner = load_settings().planner
+    return planner.n_knots, planner.grasp_knots
 
 
 def _diagnosis_md(rows: list[dict[str, Any]]) -> list[str]:
@@ -633,7 +647,7 @@ def summary_markdown(res: Results, directory: Path, paths: dict[str, list[Path]]
             lines.append(f"- `{p.relative_to(directory)}`")
     lines += ["- `paired_tests.csv`: paired t-test and Wilcoxon signed-rank test per grasp", ""]
     lines += ["## Per object", ""] + _object_tables(res)
-    lines += _diagnosis_md(diagnosis_rows(directory / "results.csv"))
+    lines += _diagnosis_md(diagnosis_rows(directory / "results.csv", *_knots(directory)))
     lines += ["## Timing", ""] + _timing_table(res)
     if manifest.get("elapsed") and manifest.get("runs", {}).get("finished"):
         runs = manifest["runs"]["finished"]
