@@ -7,14 +7,19 @@ from __future__ import annotations
 
 from uagrasp.taskspace.grasp import GraspSettings, grasp_problem
 from uagrasp.taskspace.problem import Evaluation, Term, TrajectoryProblem
+from uagrasp.taskspace.tasks.base import Kind
 from uagrasp.taskspace.qp import QP, QPSolver, assemble
-from uagrasp.taskspace.solver import GaussNewton, IterationLog, PlanResult
+from uagrasp.taskspace.solver import GaussNewton, IterationLog, PlanResult, PlanStatus
 from uagrasp.taskspace.surface import SurfaceModel, SurfaceReading, SurfaceRequest, read_surface, tangential
 from uagrasp.taskspace.tasks import (
     BeliefCollision,
     CollisionAvoidance,
     FingertipVariance,
+    FrameAcceleration,
+    FrameVelocity,
+    JointAcceleration,
     JointLimits,
+    JointVelocity,
     KnotStates,
     PositionTarget,
     Posture,
@@ -29,12 +34,18 @@ __all__ = [
     "CollisionAvoidance",
     "Evaluation",
     "FingertipVariance",
+    "FrameAcceleration",
+    "FrameVelocity",
     "GaussNewton",
     "GraspSettings",
     "IterationLog",
+    "JointAcceleration",
     "JointLimits",
+    "JointVelocity",
+    "Kind",
     "KnotStates",
     "PlanResult",
+    "PlanStatus",
     "PositionTarget",
     "Posture",
     "QPSolver",

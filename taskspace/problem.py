@@ -2,18 +2,23 @@
 
 Knot 0 is the fixed start q_1 (paper: the home position); knots 1..T are free. The cost is
 
-    C(Q) = sum_terms sum_{t in knots(term)} s_t rho |phi(q_t) - y*|^2
+    C(Q) = sum_cost_terms sum_{t in knots(term)} s_t rho |phi(q_t) - y*|^2
            + c_w sum_{t=1..T} (q_t - q_{t-1})^T W (q_t - q_{t-1}),
 
 with a per-knot schedule s_t (e.g. grasp terms ramp up toward the last knot). W is a diagonal
 metric (nv,): larger entries make a joint less agile (paper IV-D-2: "c_w W with c_w > 1 makes
 the degrees of freedom less likely to move between time steps").
+
+Terms may also be constraints (KOMO's eq / ineq, ``add(..., kind="eq" | "ineq")``): the rows
+g(q_t) = 0 or g(q_t) <= 0 at their knots. A TV of order k (tasks/motion.py) reads the knots
+t-k..t; before the start the robot rests at knot 0 (KOMO's prefix). Joints named in
+``frozen`` stay at the start: they are not variables of the QP.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -21,7 +26,7 @@ from uagrasp.robot.kinematics import Kinematics
 from uagrasp.robot.model import nearest_names
 from uagrasp.robot.model import Robot
 from uagrasp.taskspace.surface import SurfaceModel, read_surface
-from uagrasp.taskspace.tasks.base import KnotStates, TaskVariable
+from uagrasp.taskspace.tasks.base import Kind, KnotStates, TaskVariable
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
@@ -29,15 +34,27 @@ from uagrasp.types import FloatArray
 
 @dataclass(frozen=True)
 class Term:
-    """A task variable acting at some knots (indices 1..T) with a precision scale per knot."""
+    """A task variable acting at some knots (indices 1..T) with a precision scale per knot,
+    as a cost or as a constraint (``kind``)."""
 
     tv: TaskVariable
     knots: FloatArray
     scale: FloatArray
+    kind: Kind = Kind.COST
 
     @property
     def name(self) -> str:
         return self.tv.name
+
+    @property
+    def order(self) -> int:
+        return self.tv.order
+
+    def window(self) -> FloatArray:
+        """Knot indices (K, order + 1) the TV reads at each of its knots; knots before the
+        start are the start (index 0)."""
+        o = self.order
+        return np.maximum(self.knots[:, None] - o + np.arange(o + 1)[None, :], 0)
 
 
 @dataclass(frozen=True)
@@ -46,10 +63,14 @@ class Evaluation:
 
     Attributes:
         trajectory: (T + 1, nv), knot 0 = start.
-        residuals: per term, r (K, d); jacobians: per term, J (K, d, nv).
+        residuals: per cost term, r (K, d); jacobians: per cost term, J (K, d, nv), or
+            (K, d, order + 1, nv) for a TV over several knots.
         transition: the transition residual sqrt(c_w W) (q_t - q_{t-1}), (T, nv).
-        cost_terms: per term sum of r^2, plus "transition".
-        cost: total.
+        cost_terms: per cost term sum of r^2, plus "transition".
+        cost: total of cost_terms.
+        constraints: per constraint term, g (K, d) and its Jacobian (as ``jacobians``).
+        violations: per constraint term, sum |g| (eq) or sum max(0, g) (ineq), the units of g.
+        violation: the sum of violations (0 when every constraint holds).
     """
 
     trajectory: FloatArray
@@ -58,6 +79,12 @@ class Evaluation:
     transition: FloatArray
     cost_terms: dict[str, float]
     cost: float
+    constraints: dict[str, tuple[FloatArray, FloatArray]] = field(default_factory=dict)
+    violations: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def violation(self) -> float:
+        return float(sum(self.violations.values()))
 
 
 class TrajectoryProblem:
@@ -70,10 +97,13 @@ class TrajectoryProblem:
         metric: diagonal W (nv,), > 0; default ones.
         c_w: the scale of W, > 0.
         surface: the belief the object-centric TVs read (may be None if no TV reads it).
+        frozen: names of joints that stay at ``start`` (e.g. a hand during an arm motion):
+            they are left out of the QP, so no URDF has to be edited.
     """
 
     def __init__(self, robot: Robot, start: object, n_knots: int, metric: object | None = None,
-                 c_w: float = 1.0, surface: SurfaceModel | None = None):
+                 c_w: float = 1.0, surface: SurfaceModel | None = None,
+                 frozen: Sequence[str] = ()):
         if int(n_knots) != n_knots or n_knots < 1:
             raise InputError(f"n_knots must be a positive integer, got {n_knots!r}")
         self.robot = robot
@@ -89,13 +119,34 @@ class TrajectoryProblem:
         self.surface = surface
         self.terms: list[Term] = []
         self.kinematics = Kinematics(robot)
+        if isinstance(frozen, str):
+            frozen = (frozen,)
+        names = robot.dof_names
+        bad = [j for j in frozen if j not in names]
+        if bad:
+            raise InputError(f"frozen: unknown joint(s) {bad}; nearest: "
+                             f"{nearest_names(bad[0], names)}; joints: {names}")
+        self.frozen = tuple(dict.fromkeys(frozen))
+        self.free = np.array([k for k, j in enumerate(names) if j not in self.frozen], dtype=int)
+        if self.free.size == 0:
+            raise InputError("frozen: every joint is frozen; nothing is left to plan")
 
     def add(self, tv: TaskVariable, knots: Sequence[int] | slice | None = None,
-            scale: Sequence[float] | FloatArray | None = None) -> TrajectoryProblem:
+            scale: Sequence[float] | FloatArray | None = None,
+            kind: Kind | str = Kind.COST) -> TrajectoryProblem:
         """Add a task variable at ``knots`` (indices in 1..T; default all) with a precision
-        scale per knot (default 1). Returns self, so calls chain."""
+        scale per knot (default 1), as a cost (default), or as the constraint rows
+        g = 0 (``kind="eq"``) or g <= 0 (``kind="ineq"``; g = ``tv.constraint``). Returns
+        self, so calls chain."""
         if not isinstance(tv, TaskVariable):
             raise InputError(f"add(): expected a TaskVariable, got {type(tv).__name__}")
+        try:
+            kind = Kind(kind)
+        except ValueError:
+            raise InputError(f"term {tv.name!r}: kind must be one of "
+                             f"{[k.value for k in Kind]}, got {kind!r}") from None
+        if tv.order > 0 and tv.request.__func__ is not TaskVariable.request:  # type: ignore[attr-defined]
+            raise InputError(f"term {tv.name!r}: a TV over several knots cannot read the belief")
         if any(t.name == tv.name for t in self.terms):
             raise InputError(f"a term named {tv.name!r} is already in the problem")
         all_knots = np.arange(1, self.T + 1)
@@ -133,8 +184,19 @@ class TrajectoryProblem:
             self.kinematics = Kinematics(self.robot, (*self.kinematics.frame_names, *extra))
         if tv.request.__func__ is not TaskVariable.request and self.surface is None:  # type: ignore[attr-defined]
             raise InputError(f"term {tv.name!r} reads the belief but the problem has no surface")
-        self.terms.append(Term(tv, idx, s))
+        self.terms.append(Term(tv, idx, s, kind))
         return self
+
+    @property
+    def constrained(self) -> bool:
+        """True when any term is a constraint."""
+        return any(t.kind is not Kind.COST for t in self.terms)
+
+    @property
+    def max_order(self) -> int:
+        """The largest order among the terms (the QP's block bandwidth, at least 1 for the
+        transition metric)."""
+        return max([1, *(t.order for t in self.terms)])
 
     def ramp(self, n_last: int, power: float = 2.0) -> tuple[list[int], FloatArray]:
         """Knots and scales of a ramp over the last ``n_last`` knots: ((i/n)^power), ending at 1."""
@@ -154,22 +216,38 @@ class TrajectoryProblem:
             raise InputError(f"trajectory: expected shape {(self.T + 1, self.robot.nv)}, got {X.shape}")
         if not np.all(np.isfinite(X)):
             raise InputError("trajectory: non-finite values (NaN or inf)")
+        # Knot 0 (the start) is needed only by TVs over several knots.
+        first = 0 if any(t.order > 0 for t in self.terms) else 1
         states = KnotStates.stack([self.kinematics.state(X[t], check=False)
-                                   for t in range(1, self.T + 1)])
-        subs = [states.take(term.knots - 1) for term in self.terms]
-        requests = [term.tv.request(sub) for term, sub in zip(self.terms, subs)]
+                                   for t in range(first, self.T + 1)])
+        subs: list = []
+        for term in self.terms:
+            if term.order == 0:
+                subs.append(states.take(term.knots - first))
+            else:
+                w = term.window()
+                subs.append(tuple(states.take(w[:, j] - first) for j in range(term.order + 1)))
+        requests = [term.tv.request(sub) if term.order == 0 else None
+                    for term, sub in zip(self.terms, subs)]
         readings = (read_surface(self.surface, requests) if any(r is not None for r in requests)
                     else [None] * len(requests))
         residuals, jacobians, cost_terms = {}, {}, {}
+        constraints, violations = {}, {}
         for term, sub, reading in zip(self.terms, subs, readings):
-            r, J = term.tv.residual(sub, reading, term.scale)
-            residuals[term.name], jacobians[term.name] = r, J
-            cost_terms[term.name] = float(np.sum(r * r))
+            if term.kind is Kind.COST:
+                r, J = term.tv.residual(sub, reading, term.scale)
+                residuals[term.name], jacobians[term.name] = r, J
+                cost_terms[term.name] = float(np.sum(r * r))
+            else:
+                g, J = term.tv.constraint(sub, reading)
+                constraints[term.name] = (g, J)
+                violations[term.name] = float(np.sum(np.abs(g)) if term.kind is Kind.EQ
+                                              else np.sum(np.maximum(g, 0.0)))
         transition = np.sqrt(self.c_w * self.metric) * np.diff(X, axis=0)
         cost_terms["transition"] = float(np.sum(transition * transition))
         return Evaluation(X.copy(), residuals, jacobians, transition, cost_terms,
-                          float(sum(cost_terms.values())))
+                          float(sum(cost_terms.values())), constraints, violations)
 
     def __repr__(self) -> str:
-        return (f"TrajectoryProblem(T={self.T}, c_w={self.c_w}, terms="
-                f"{[(t.name, type(t.tv).__name__, len(t.knots)) for t in self.terms]})")
+        return (f"TrajectoryProblem(T={self.T}, c_w={self.c_w}, frozen={list(self.frozen)}, terms="
+                f"{[(t.name, type(t.tv).__name__, t.kind.value, len(t.knots)) for t in self.terms]})")

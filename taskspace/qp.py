@@ -1,174 +1,362 @@
-"""The stacked Gauss-Newton QP over the whole trajectory, and the solvers behind it.
+"""The stacked QP over the whole trajectory, assembled sparse, and the solvers behind it.
 
-Variables: the step dq of knots 1..T, stacked (n = T nv). The QP is
+Variables: the step dq of the free coordinates (``TrajectoryProblem.free``, m of nv) at knots
+1..T, stacked knot-major (n = T m). The QP is
 
-    minimise 1/2 dq^T H dq + g^T dq   subject to   lb <= dq <= ub  (joint limits),
+    minimise 1/2 dq^T H dq + g^T dq
+    subject to   A dq = b          (equality terms, linearised: h + J dq = 0),
+                 C dq <= u         (inequality terms, linearised: g + J dq <= 0),
+                 lb <= dq <= ub    (joint limits),
 
-with H = sum J^T J (block diagonal, one GEMM per term over all its knots) + the transition
-metric (block tridiagonal) + lambda I (Levenberg-Marquardt damping). Its sparsity pattern is
-the same block-tridiagonal pattern at every iteration; only the values change, so the solver is
-set up once and warm-started.
+with H = sum J^T J over the cost terms + the transition metric + lambda I (Levenberg-Marquardt
+damping). H is block banded: knot t couples to knots t +- 1 through the transition metric
+(diagonal blocks) and to t +- k through TVs of order k (full blocks). Its CSC pattern is fixed
+per problem (``HessianPattern``); only the values change, so the sparse solver is set up once
+and updated. Constraint rows change with the active set (a collision row exists only while
+its pair is within the TV's activation distance); the solver is set up again when they do.
 """
 
 from __future__ import annotations
 
 import functools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from uagrasp.taskspace.problem import Evaluation, TrajectoryProblem
+from uagrasp.taskspace.problem import Evaluation, Kind, TrajectoryProblem
 from uagrasp.errors import InputError, SolverError
 from uagrasp.types import FloatArray
+
+_INF = 1e20  # ProxSuite's "no bound" (an inf would reach its preconditioner)
+_QPSOLVERS_ELASTIC = ("piqp", "clarabel", "osqp")  # backends that solve the elastic form themselves
+
+
+class HessianPattern:
+    """The fixed sparsity of H for T knots of m free coordinates and block bandwidth ``band``.
+
+    Diagonal blocks are full (m, m). Off-diagonal blocks at distance k = 1..band are full when
+    ``full_off`` (a cost TV over several knots couples all coordinates of two knots), else only
+    their diagonals are stored (the transition metric alone). The values are kept as one flat
+    vector of the upper blocks (``size`` entries); ``csc_index`` maps the CSC data of the whole
+    symmetric H onto it, ``band_index`` the upper band form of scipy's solveh_banded.
+    """
+
+    def __init__(self, n_knots: int, m: int, band: int, full_off: bool):
+        self.T, self.m, self.band, self.full_off = n_knots, m, band, full_off
+        n = n_knots * m
+        index = np.full((n, n), -1, dtype=np.int64)
+        self.offsets: dict[int, int] = {}  # block distance k -> start of its values
+        pos = 0
+        eye = np.arange(m)
+        for k in range(0, min(band, n_knots - 1) + 1):
+            self.offsets[k] = pos
+            for t in range(n_knots - k):
+                r0, c0 = t * m, (t + k) * m
+                if k == 0 or full_off:
+                    vals = pos + np.arange(m * m).reshape(m, m)
+                    index[r0:r0 + m, c0:c0 + m] = vals
+                    if k:
+                        index[c0:c0 + m, r0:r0 + m] = vals.T
+                    pos += m * m
+                else:
+                    vals = pos + eye
+                    index[r0 + eye, c0 + eye] = vals
+                    index[c0 + eye, r0 + eye] = vals
+                    pos += m
+        self.size = pos
+        cols, rows = np.nonzero(index.T >= 0)  # column-major: rows ascending in each column
+        self.rows = rows
+        self.indptr = np.concatenate([[0], np.cumsum(np.count_nonzero(index >= 0, axis=0))])
+        self.csc_index = index[rows, cols]
+        self.diagonal_index = index[np.arange(n), np.arange(n)]
+        self.n = n
+        # upper band: ab[u + i - j, j] = H[i, j] for i <= j
+        self.u = min((band + 1) * m - 1, n - 1) if full_off else min(band * m, n - 1)
+        i, j = np.nonzero((index >= 0) & (np.arange(n)[:, None] <= np.arange(n)[None, :]))
+        self.band_pos = (self.u + i - j) * n + j
+        self.band_index = index[i, j]
+
+    def csc(self, values: FloatArray) -> sp.csc_matrix:
+        """H as CSC (explicit zeros kept: the pattern must not depend on values, since
+        ProxSuite's sparse ``update`` silently keeps the old H when the pattern differs)."""
+        return sp.csc_matrix((values[self.csc_index], self.rows, self.indptr), shape=(self.n, self.n))
+
+    def banded(self, values: FloatArray) -> FloatArray:
+        ab = np.zeros((self.u + 1) * self.n)
+        ab[self.band_pos] = values[self.band_index]
+        return ab.reshape(self.u + 1, self.n)
+
+
+@functools.lru_cache(maxsize=16)
+def hessian_pattern(n_knots: int, m: int, band: int, full_off: bool) -> HessianPattern:
+    return HessianPattern(n_knots, m, band, full_off)
 
 
 @dataclass(frozen=True)
 class QP:
-    """One stacked QP in the solver's language: H (n, n) dense, g (n,), box lb <= x <= ub."""
+    """One stacked QP (see the module docstring).
 
-    H: FloatArray
+    Attributes:
+        values: the upper blocks of H in ``pattern``'s layout; ``H`` is its CSC matrix (n, n).
+        g: (n,). lb, ub: (n,) box on dq.
+        A, b: equality rows A dq = b, A (n_eq, n) CSC. C, u: inequality rows C dq <= u.
+        n_knots, nv: T and the number m of free coordinates per knot.
+        pattern: the fixed pattern of H.
+    """
+
+    values: FloatArray
     g: FloatArray
     lb: FloatArray
     ub: FloatArray
+    A: sp.csc_matrix
+    b: FloatArray
+    C: sp.csc_matrix
+    u: FloatArray
     n_knots: int
     nv: int
+    pattern: HessianPattern
+
+    @property
+    def H(self) -> sp.csc_matrix:
+        return self.pattern.csc(self.values)
+
+    @property
+    def n(self) -> int:
+        return self.n_knots * self.nv
+
+    @property
+    def constrained(self) -> bool:
+        return self.A.shape[0] + self.C.shape[0] > 0
+
+
+@dataclass(frozen=True)
+class ElasticQP:
+    """The l1-elastic form of a constrained QP (Fletcher's Sl1QP), always feasible:
+
+        minimise 1/2 dq^T H dq + g^T dq + mu sum(s)
+        subject to  A dq - s+ + s- = b,  C dq - s_in <= u,  lb <= dq <= ub,  s >= 0,
+
+    over x = (dq, s+, s-, s_in). Its optimum minimises the QP model of the merit function
+    C / 2 + mu * violation, so it has a solution even where the linearised constraints
+    cannot all hold within the joint box (far from a reach target, at a penetration).
+    """
+
+    H: sp.csc_matrix
+    g: FloatArray
+    lb: FloatArray
+    ub: FloatArray
+    A: sp.csc_matrix
+    b: FloatArray
+    C: sp.csc_matrix
+    u: FloatArray
+    n: int  # the step's part of x
+
+    @classmethod
+    def of(cls, qp: QP, mu: float) -> ElasticQP:
+        n, r_eq, r_in = qp.n, qp.A.shape[0], qp.C.shape[0]
+        ns = 2 * r_eq + r_in
+        H = sp.block_diag((qp.H, sp.csc_matrix((ns, ns))), format="csc")
+        g = np.concatenate([qp.g, np.full(ns, mu)])
+        lb = np.concatenate([qp.lb, np.zeros(ns)])
+        ub = np.concatenate([qp.ub, np.full(ns, np.inf)])
+        eye_eq = sp.identity(r_eq, format="csc")
+        A = sp.hstack([qp.A, -eye_eq, eye_eq, sp.csc_matrix((r_eq, r_in))], format="csc")
+        C = sp.hstack([qp.C, sp.csc_matrix((r_in, 2 * r_eq)), -sp.identity(r_in, format="csc")],
+                      format="csc")
+        A.sort_indices()
+        C.sort_indices()
+        return cls(H, g, lb, ub, A, qp.b, C, qp.u, n)
+
+
+def _blocks(J: FloatArray, order: int) -> FloatArray:
+    """J as (K, d, order + 1, m): one block per knot of the window."""
+    return J[:, :, None, :] if order == 0 and J.ndim == 3 else J
 
 
 def assemble(problem: TrajectoryProblem, ev: Evaluation, damping: float) -> QP:
     """Stack the Gauss-Newton QP at an evaluation (see module docstring)."""
-    T, nv = problem.T, problem.robot.nv
-    Hd = np.zeros((T, nv, nv))
-    gd = np.zeros((T, nv))
+    T, free = problem.T, problem.free
+    m = free.size
+    # Constraint terms do not enter H: its bandwidth is set by the cost terms' orders.
+    cost_orders = [t.order for t in problem.terms if t.kind is Kind.COST]
+    band = max([1, *cost_orders])
+    full_off = any(o > 0 for o in cost_orders)
+    pat = hessian_pattern(T, m, band, full_off)
+    D = np.zeros((T, m, m))  # diagonal blocks
+    O = {k: np.zeros((T - k, m, m)) for k in range(1, min(band, T - 1) + 1)}  # upper blocks
+    gd = np.zeros((T, m))
     for term in problem.terms:
-        r, J = ev.residuals[term.name], ev.jacobians[term.name]
-        t = term.knots - 1
-        # Distinct knots within a term, so plain fancy-index accumulation is exact.
-        Hd[t] += np.einsum("kdi,kdj->kij", J, J)
-        gd[t] += np.einsum("kdi,kd->ki", J, r)
-    s2 = problem.c_w * problem.metric
-    res = ev.transition * np.sqrt(problem.c_w * problem.metric)  # = s2 (q_t - q_{t-1})
+        if term.kind is not Kind.COST:
+            continue
+        r = ev.residuals[term.name]
+        J = _blocks(ev.jacobians[term.name], term.order)[..., free]
+        win = term.window() - 1  # 0-based free knot per window slot; -1 = the fixed start
+        for a in range(term.order + 1):
+            ka = win[:, a]
+            ok = ka >= 0
+            np.add.at(gd, ka[ok], np.einsum("kdi,kd->ki", J[ok, :, a], r[ok]))
+            for c in range(a, term.order + 1):
+                kc = win[:, c]
+                both = ok & (kc >= 0)
+                if not both.any():
+                    continue
+                blk = np.einsum("kdi,kdj->kij", J[both, :, a], J[both, :, c])
+                # Window slots can coincide at the start's prefix (knots clamped to 0 are
+                # dropped) but never for free knots: kc - ka = c - a.
+                if c == a:
+                    np.add.at(D, ka[both], blk)
+                else:
+                    np.add.at(O[c - a], ka[both], blk)
+    s2 = (problem.c_w * problem.metric)[free]
+    res = ev.transition[:, free] * np.sqrt(s2)  # = s2 (q_t - q_{t-1})
     gd += res
     gd[:-1] -= res[1:]
-    diag = np.full((T, nv), 2.0) * s2
+    diag = np.full((T, m), 2.0) * s2
     diag[-1] = s2
-    diag += damping
-    H = np.zeros((T, nv, T, nv))
-    k = np.arange(T)
-    H[k, :, k, :] = Hd
-    ii = np.arange(nv)
-    H[k[:, None], ii[None, :], k[:, None], ii[None, :]] += diag
-    if T > 1:
-        H[k[1:, None], ii[None, :], k[:-1, None], ii[None, :]] = -s2
-        H[k[:-1, None], ii[None, :], k[1:, None], ii[None, :]] = -s2
-    X = ev.trajectory[1:]
-    lb = (problem.robot.lower - X).ravel()
-    ub = (problem.robot.upper - X).ravel()
+    ii = np.arange(m)
+    D[:, ii, ii] += diag + damping
+    values = np.empty(pat.size)
+    values[pat.offsets[0]:pat.offsets[0] + T * m * m] = D.ravel()
+    for k, Ok in O.items():
+        if full_off:
+            Ok[:, ii, ii] -= s2 if k == 1 else 0.0
+            values[pat.offsets[k]:pat.offsets[k] + Ok.size] = Ok.ravel()
+        else:
+            off = np.zeros((T - k, m)) - (s2 if k == 1 else 0.0)
+            values[pat.offsets[k]:pat.offsets[k] + off.size] = off.ravel()
+    X = ev.trajectory[1:, free]
+    lb = (problem.robot.lower[free] - X).ravel()
+    ub = (problem.robot.upper[free] - X).ravel()
     # Knots exactly at a limit would give lb > 0 by roundoff; the step must stay feasible.
     lb = np.minimum(lb, 0.0)
     ub = np.maximum(ub, 0.0)
-    return QP(H.reshape(T * nv, T * nv), gd.ravel(), lb, ub, T, nv)
+    A, b = _constraint_rows(problem, ev, Kind.EQ)
+    C, u = _constraint_rows(problem, ev, Kind.INEQ)
+    return QP(values, gd.ravel(), lb, ub, A, b, C, u, T, m, pat)
 
 
-def dense_reference(problem: TrajectoryProblem, ev: Evaluation, damping: float) -> tuple[FloatArray, FloatArray]:
-    """H and g from one big stacked Jacobian (naive dense build; for tests on small T)."""
-    T, nv = problem.T, problem.robot.nv
-    rows, rhs = [], []
-    for term in problem.terms:
-        r, J = ev.residuals[term.name], ev.jacobians[term.name]
-        for k, t in enumerate(term.knots):
-            block = np.zeros((J.shape[1], T * nv))
-            block[:, (t - 1) * nv:t * nv] = J[k]
-            rows.append(block)
-            rhs.append(r[k])
-    S = np.sqrt(problem.c_w * problem.metric)
-    for t in range(1, T + 1):
-        block = np.zeros((nv, T * nv))
-        block[:, (t - 1) * nv:t * nv] = np.diag(S)
-        if t > 1:
-            block[:, (t - 2) * nv:(t - 1) * nv] = -np.diag(S)
-        rows.append(block)
-        rhs.append(ev.transition[t - 1])
-    A = np.vstack(rows)
-    b = np.concatenate(rhs)
-    return A.T @ A + damping * np.eye(T * nv), A.T @ b
+def _constraint_rows(problem: TrajectoryProblem, ev: Evaluation, kind: Kind
+                     ) -> tuple[sp.csc_matrix, FloatArray]:
+    """The linearised rows J dq (= or <=) -g of every term of ``kind``, CSC (rows, n).
 
-
-@functools.lru_cache(maxsize=8)
-def _pattern(n_knots: int, nv: int) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The fixed CSC pattern of H: full nv x nv diagonal blocks and diagonal off-diagonal
-    blocks (the transition metric is diagonal). Returns (flat indices into the C-ordered dense
-    H, row indices, column pointers), columns in order and rows sorted within each column."""
-    n = n_knots * nv
-    block = np.arange(n) // nv
-    offset = np.arange(n) % nv
-    mask = (block[:, None] == block[None, :]) | (
-        (np.abs(block[:, None] - block[None, :]) == 1) & (offset[:, None] == offset[None, :]))
-    cols, rows = np.nonzero(mask.T)  # column-major: for each column, its rows ascending
-    indptr = np.concatenate([[0], np.cumsum(mask.sum(axis=0))])
-    return rows * n + cols, rows, indptr
-
-
-def sparse_hessian(qp: QP) -> sp.csc_matrix:
-    """H as CSC with the same pattern at every iteration, explicit zeros included.
-
-    ProxSuite's sparse ``update`` silently keeps the previous H when the pattern of the new
-    one differs, and ``csc_matrix(dense)`` drops entries that happen to be exactly zero (a
-    hinge row that is inactive at this iteration), so the pattern must not depend on values.
+    Rows whose Jacobian is zero are left out: an inactive collision row (its pair beyond the
+    activation distance) constrains nothing, and a violated row with no gradient cannot be
+    helped by any step (it stays in the violation the merit function counts).
     """
-    flat, rows, indptr = _pattern(qp.n_knots, qp.nv)
-    n = qp.H.shape[0]
-    if n != qp.n_knots * qp.nv:
-        raise InputError(f"QP: H is {qp.H.shape}, expected n_knots * nv = {qp.n_knots * qp.nv}")
-    data = np.ascontiguousarray(qp.H).ravel()[flat]
-    if np.count_nonzero(data) != np.count_nonzero(qp.H):
-        raise InputError("QP: H has entries outside the block-tridiagonal pattern of assemble()")
-    return sp.csc_matrix((data, rows, indptr), shape=(n, n))
+    free, m, n = problem.free, problem.free.size, problem.T * problem.free.size
+    rows, cols, vals, rhs = [], [], [], []
+    count = 0
+    for term in problem.terms:
+        if term.kind is not kind:
+            continue
+        g, J = ev.constraints[term.name]
+        J = _blocks(J, term.order)[..., free]  # (K, d, o + 1, m)
+        win = term.window() - 1
+        keep = np.any(J != 0, axis=(2, 3))  # (K, d)
+        k_idx, d_idx = np.nonzero(keep)
+        if k_idx.size == 0:
+            continue
+        R = k_idx.size
+        blocks = J[k_idx, d_idx]  # (R, o + 1, m)
+        knots = win[k_idx]  # (R, o + 1)
+        ok = np.broadcast_to((knots >= 0)[:, :, None], blocks.shape)
+        r_id = np.broadcast_to((count + np.arange(R))[:, None, None], blocks.shape)
+        c_id = knots[:, :, None] * m + np.arange(m)[None, None, :]
+        rows.append(r_id[ok])
+        cols.append(c_id[ok])
+        vals.append(blocks[ok])
+        rhs.append(-g[k_idx, d_idx])
+        count += R
+    if not count:
+        return sp.csc_matrix((0, n)), np.zeros(0)
+    M = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(count, n))
+    M.sort_indices()
+    return M, np.concatenate(rhs)
+
+
+def linear_violation(qp: QP, x: FloatArray) -> float:
+    """sum |A x - b| + sum max(0, C x - u): the linearised rows' violation at the step x."""
+    out = 0.0
+    if qp.A.shape[0]:
+        out += float(np.sum(np.abs(qp.A @ x - qp.b)))
+    if qp.C.shape[0]:
+        out += float(np.sum(np.maximum(qp.C @ x - qp.u, 0.0)))
+    return out
+
+
+def relax(qp: QP, radius: float) -> QP:
+    """The rows relaxed so that the correction of the current violation fits in ``radius``.
+
+    The least-norm step that removes the violation of the equality rows and of the violated
+    inequality rows (d = -J^T (J J^T)^-1 v) is computed; if its largest entry exceeds
+    ``radius``, only the fraction theta = radius / |d|_inf of each violation is asked for:
+    A dq = theta b, C dq <= u + (1 - theta) max(-u, 0). A QP in a trust region then stays
+    feasible, where the full rows (a reach target 0.5 m away) would not be.
+    """
+    violated = qp.u < 0
+    if qp.A.shape[0] == 0 and not violated.any():
+        return qp
+    J = sp.vstack([qp.A, qp.C[violated]], format="csr")
+    v = np.concatenate([qp.b, qp.u[violated]])
+    G = (J @ J.T).toarray()
+    G[np.diag_indices_from(G)] += 1e-12 * max(1.0, float(np.trace(G)))
+    try:
+        d = J.T @ np.linalg.solve(G, v)
+    except np.linalg.LinAlgError:
+        return qp
+    norm = float(np.max(np.abs(d), initial=0.0))
+    if norm <= radius:
+        return qp
+    theta = radius / norm
+    return replace(qp, b=theta * qp.b, u=qp.u + (1.0 - theta) * np.maximum(-qp.u, 0.0))
 
 
 def banded_solve(qp: QP) -> FloatArray | None:
-    """The unconstrained minimiser by a banded Cholesky of H (bandwidth 2 nv - 1).
+    """The unconstrained minimiser by a banded Cholesky of H.
 
-    If it satisfies the box it is the QP's solution (the QP is convex), and no iterative solve
-    is needed. Returns None if H is not positive definite.
+    If it satisfies the box and the constraint rows it is the QP's solution (the QP is
+    convex), and no iterative solve is needed. Returns None if H is not positive definite.
     """
-    n, u = qp.H.shape[0], 2 * qp.nv - 1
-    u = min(u, n - 1)
-    ab = np.zeros((u + 1, n))
-    for k in range(u + 1):
-        ab[u - k, k:] = np.diagonal(qp.H, k)
     try:
-        return scipy.linalg.solveh_banded(ab, -qp.g, check_finite=False)
+        return scipy.linalg.solveh_banded(qp.pattern.banded(qp.values), -qp.g, check_finite=False)
     except np.linalg.LinAlgError:
         return None
 
 
 @dataclass(frozen=True)
 class QPSolution:
+    """x (n,); status; iterations; seconds; multiplier: the largest |dual| of the equality
+    and inequality rows (not the box), in the QP's cost units per unit of g (0 if none);
+    slack: the linearised violation the elastic QP leaves."""
+
     x: FloatArray
     status: str
     iterations: int
     seconds: float
+    multiplier: float = 0.0
+    slack: float = 0.0  # sum of the elastic slacks: the linearised violation left (0: none)
 
 
 class QPSolver:
-    """Solves the stacked QP with a fixed pattern; one instance per trajectory problem size.
+    """Solves the stacked QP; one instance per trajectory problem.
 
     Args:
-        backend: "proxsuite-sparse" (ProxSuite's sparse solver on the fixed block-tridiagonal
-            pattern; the default: 1.25 vs 4.3 ms per QP at T = 20 and 3.5 vs 26.5 ms at T = 50
-            against the dense one in benchmarks/bench_planner.py, and bit-identical from one
-            process to the next, which the dense solver is not), "proxsuite" (ProxSuite dense
-            with box constraints), or any qpsolvers solver name ("piqp", "osqp", "clarabel",
-            "proxqp", ...).
+        backend: "proxsuite-sparse" (ProxSuite's sparse solver on the fixed banded pattern
+            plus the constraint rows; the default: 1.25 vs 4.3 ms per QP at T = 20 and 3.5 vs
+            26.5 ms at T = 50 against the dense one in benchmarks/bench_planner.py, and
+            bit-identical from one process to the next, which the dense solver is not),
+            "proxsuite" (ProxSuite dense with box constraints), or any qpsolvers solver name
+            ("piqp", "osqp", "clarabel", "proxqp", ...).
         eps_abs: absolute tolerance handed to the solver.
-        max_iter: iteration bound of the QP solver (ProxSuite does not detect infeasibility on
-            its own; our box always contains dq = 0, so it is never infeasible).
+        max_iter: iteration bound of the QP solver.
         unconstrained_first: try the banded Cholesky minimiser first and return it when it is
-            inside the box (exact, and ~50x cheaper than an iterative solve).
+            inside the box and satisfies every constraint row, with no equality rows (exact,
+            and ~50x cheaper than an iterative solve).
     """
 
     def __init__(self, backend: str = "proxsuite-sparse", eps_abs: float = 1e-7, max_iter: int = 2000,
@@ -178,7 +366,7 @@ class QPSolver:
         self.max_iter = int(max_iter)
         self.unconstrained_first = unconstrained_first
         self._qp: Any = None
-        self._n = -1
+        self._key: Any = None
         if backend not in ("proxsuite", "proxsuite-sparse"):
             import qpsolvers
 
@@ -186,93 +374,154 @@ class QPSolver:
                 raise InputError(f"QP backend {backend!r} is not installed; available: "
                                  f"proxsuite, proxsuite-sparse, {sorted(qpsolvers.available_solvers)}")
 
-    def solve(self, qp: QP) -> QPSolution:
+    def solve(self, qp: QP, penalty: float = 1e3) -> QPSolution:
+        """Solve ``qp``; if its constraint rows cannot all hold, its l1-elastic form
+        (ElasticQP) with slack price ``penalty`` (the QP's cost units per unit of g)."""
         t0 = time.perf_counter()
-        if self.unconstrained_first:
+        if self.unconstrained_first and qp.A.shape[0] == 0:
             x = banded_solve(qp)
-            if x is not None and np.all(x >= qp.lb - 1e-12) and np.all(x <= qp.ub + 1e-12):
+            if x is not None and np.all(x >= qp.lb - 1e-12) and np.all(x <= qp.ub + 1e-12) \
+                    and (qp.C.shape[0] == 0 or np.all(qp.C @ x <= qp.u + 1e-12)):
                 return QPSolution(x, "unconstrained", 0, time.perf_counter() - t0)
-        if self.backend == "proxsuite":
-            x, status, it = self._proxsuite_dense(qp)
-        elif self.backend == "proxsuite-sparse":
-            x, status, it = self._proxsuite_sparse(qp)
-        else:
-            x, status, it = self._qpsolvers(qp)
+        x, status, it, mult = self._backend(qp)
+        if x is None and qp.constrained:
+            # The linearised rows cannot all hold in the box (or the solver says so): the
+            # elastic form is always feasible and minimises the merit's model instead. Its
+            # slack columns make it LP-like, where ProxSuite's proximal method needs
+            # thousands of iterations or fails (PROXQP_MAX_ITER_REACHED on KOMO's reach
+            # problem) and the interior-point PIQP takes 5 ms: the elastic fallback is PIQP's.
+            elastic = ElasticQP.of(qp, penalty)
+            x, status, it, _ = (self._backend(elastic) if self.backend in _QPSOLVERS_ELASTIC
+                                else self._qpsolvers(elastic, "piqp"))
+            # The elastic rows' multipliers are the price itself wherever slack is left:
+            # they say nothing about the price exactness needs (mu would chase itself).
+            status, mult = f"elastic {status}", 0.0
         if x is None or not np.all(np.isfinite(x)):
             raise SolverError(f"QP backend {self.backend!r} failed: {status}", status=status,
-                              details={"n": qp.H.shape[0]})
+                              details={"n": qp.n, "n_eq": qp.A.shape[0], "n_in": qp.C.shape[0]})
+        n = qp.n
+        slack = float(np.sum(np.maximum(x[n:], 0.0)))
         # Tolerance-level violations of the box are clipped (the step must keep q in limits).
-        return QPSolution(np.clip(x, qp.lb, qp.ub), status, it, time.perf_counter() - t0)
+        return QPSolution(np.clip(x[:n], qp.lb, qp.ub), status, it, time.perf_counter() - t0,
+                          mult, slack)
 
-    def _proxsuite_dense(self, qp: QP) -> tuple[FloatArray | None, str, int]:
+    def _backend(self, qp: QP | ElasticQP) -> tuple[FloatArray | None, str, int, float]:
+        if self.backend == "proxsuite":
+            return self._proxsuite_dense(qp)
+        if self.backend == "proxsuite-sparse":
+            return self._proxsuite_sparse(qp)
+        return self._qpsolvers(qp)
+
+    def _proxsuite_dense(self, qp: QP | ElasticQP) -> tuple[FloatArray | None, str, int, float]:
         import proxsuite
 
-        n = qp.H.shape[0]
-        if self._qp is None or self._n != n:
-            self._qp = proxsuite.proxqp.dense.QP(n, 0, 0, box_constraints=True)
-            self._set(self._qp)
-            self._qp.init(H=qp.H, g=qp.g, l_box=qp.lb, u_box=qp.ub)
-            self._n = n
+        n, n_eq, n_in = qp.g.size, qp.A.shape[0], qp.C.shape[0]
+        H = qp.H.toarray()
+        A = qp.A.toarray() if n_eq else None
+        C = qp.C.toarray() if n_in else None
+        args = dict(H=H, g=qp.g, A=A, b=qp.b if n_eq else None, C=C,
+                    l=np.full(n_in, -_INF) if n_in else None, u=qp.u if n_in else None,
+                    l_box=qp.lb, u_box=np.minimum(qp.ub, _INF))
+        key = ("dense", n, n_eq, n_in)
+        if self._qp is None or self._key != key:
+            self._qp = proxsuite.proxqp.dense.QP(n, n_eq, n_in, box_constraints=True)
+            self._set(self._qp, isinstance(qp, ElasticQP))
+            self._qp.init(**args)
+            self._key = key
         else:
             self._qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            self._qp.update(H=qp.H, g=qp.g, l_box=qp.lb, u_box=qp.ub, update_preconditioner=True)
+            self._qp.update(**args, update_preconditioner=True)
         self._qp.solve()
-        return self._prox_result(self._qp)
+        return self._prox_result(self._qp, n_in)
 
-    def _proxsuite_sparse(self, qp: QP) -> tuple[FloatArray | None, str, int]:
+    def _proxsuite_sparse(self, qp: QP | ElasticQP, fresh: bool = False
+                          ) -> tuple[FloatArray | None, str, int, float]:
         import proxsuite
 
-        n = qp.H.shape[0]
-        H = sparse_hessian(qp)
-        C = sp.identity(n, format="csc")
-        if self._qp is None or self._n != n:
-            self._qp = proxsuite.proxqp.sparse.QP(n, 0, n)
-            self._set(self._qp)
-            self._qp.init(H=H, g=qp.g, C=C, l=qp.lb, u=qp.ub)
-            self._n = n
+        n, n_eq, n_in = qp.g.size, qp.A.shape[0], qp.C.shape[0]
+        H = qp.H
+        # The box as identity rows in front of the constraint rows (ProxSuite's sparse solver
+        # has no separate box).
+        C = sp.vstack([sp.identity(n, format="csc"), qp.C], format="csc") if n_in else \
+            sp.identity(n, format="csc")
+        C.sort_indices()
+        l = np.concatenate([qp.lb, np.full(n_in, -_INF)])
+        u = np.concatenate([np.minimum(qp.ub, _INF), qp.u])
+        A = qp.A if n_eq else None
+        b = qp.b if n_eq else None
+        # Same pattern (H's is fixed; the rows' is compared exactly): update and warm start.
+        key = ("sparse", n, n_eq, n_in, qp.A.indptr.tobytes(), qp.A.indices.tobytes(),
+               qp.C.indptr.tobytes(), qp.C.indices.tobytes())
+        warm = not (fresh or self._qp is None or self._key != key)
+        if not warm:
+            self._qp = proxsuite.proxqp.sparse.QP(n, n_eq, n + n_in)
+            self._set(self._qp, isinstance(qp, ElasticQP))
+            self._qp.init(H=H, g=qp.g, A=A, b=b, C=C, l=l, u=u)
+            self._key = key
         else:
             self._qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            self._qp.update(H=H, g=qp.g, l=qp.lb, u=qp.ub)
+            self._qp.update(H=H, g=qp.g, A=A, b=b, C=C, l=l, u=u)
         self._qp.solve()
-        return self._prox_result(self._qp)
+        result = self._prox_result(self._qp, n_in, skip=n)
+        if result[0] is None and warm:
+            # A warm start from a far previous solution can end in a false infeasibility
+            # verdict: set the solver up afresh once before giving up.
+            return self._proxsuite_sparse(qp, fresh=True)
+        return result
 
-    def _set(self, solver: Any) -> None:
-        solver.settings.eps_abs = self.eps_abs
+    def _set(self, solver: Any, elastic: bool = False) -> None:
+        # The elastic form's slack columns make it LP-like, on which ProxSuite's proximal
+        # method converges slowly to 1e-7 (1,200 iterations on a grasp QP against 32 at 1e-6).
+        solver.settings.eps_abs = max(self.eps_abs, 1e-6) if elastic else self.eps_abs
         solver.settings.eps_rel = 0.0
         solver.settings.max_iter = self.max_iter
         solver.settings.verbose = False
+        # ProxSuite's infeasibility test misfires on these QPs (relaxed rows in a trust
+        # region, and the elastic form, are feasible by construction): it is kept off.
+        solver.settings.eps_primal_inf = 1e-14
+        solver.settings.eps_dual_inf = 1e-14
 
     @staticmethod
-    def _prox_result(solver: Any) -> tuple[FloatArray | None, str, int]:
+    def _prox_result(solver: Any, n_in: int, skip: int = 0
+                     ) -> tuple[FloatArray | None, str, int, float]:
         import proxsuite
 
         status = solver.results.info.status
         ok = status in (proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED,
                         proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE)
         name = str(status).split(".")[-1]
-        return (np.array(solver.results.x) if ok else None), name, int(solver.results.info.iter)
+        duals = [np.abs(np.asarray(solver.results.y)),
+                 np.abs(np.asarray(solver.results.z)[skip:skip + n_in])]
+        mult = max((float(d.max()) for d in duals if d.size), default=0.0)
+        return (np.array(solver.results.x) if ok else None), name, int(solver.results.info.iter), mult
 
-    def _qpsolvers(self, qp: QP) -> tuple[FloatArray | None, str, int]:
+    def _qpsolvers(self, qp: QP | ElasticQP, backend: str | None = None
+                   ) -> tuple[FloatArray | None, str, int, float]:
         import qpsolvers
 
-        P = sparse_hessian(qp)  # sorted, duplicate-free indices (PIQP silently fails otherwise)
-        problem = qpsolvers.Problem(P, qp.g, lb=qp.lb, ub=qp.ub)
+        backend = backend or self.backend
+        n_eq, n_in = qp.A.shape[0], qp.C.shape[0]
+        problem = qpsolvers.Problem(qp.H, qp.g, G=qp.C if n_in else None, h=qp.u if n_in else None,
+                                    A=qp.A if n_eq else None, b=qp.b if n_eq else None,
+                                    lb=qp.lb, ub=qp.ub)
         kwargs: dict[str, Any] = {}
-        if self.backend == "osqp":
+        if backend == "osqp":
             import osqp
 
             # OSQP 1.x renamed "polish" (the old name still works but warns).
             polish = "polish" if int(osqp.__version__.split(".")[0]) < 1 else "polishing"
             kwargs = {"eps_abs": self.eps_abs, "eps_rel": 0.0, "max_iter": self.max_iter * 10,
                       polish: True}
-        elif self.backend == "piqp":
+        elif backend == "piqp":
             # Same tolerance as the other backends (PIQP's defaults are 1e-8 abs / 1e-9 rel).
             kwargs = {"eps_abs": self.eps_abs, "eps_rel": 0.0, "max_iter": self.max_iter}
-        sol = qpsolvers.solve_problem(problem, solver=self.backend, **kwargs)
+        sol = qpsolvers.solve_problem(problem, solver=backend, **kwargs)
         extras = getattr(sol, "extras", None) or {}
         info = extras.get("info")
         status = str(getattr(info, "status", extras.get("status", ""))).split(".")[-1]
         iterations = int(getattr(info, "iter", 0) or 0)
         if not sol.found:
-            return None, f"not found ({status})" if status else "not found", iterations
-        return np.asarray(sol.x), status or "solved", iterations
+            return None, f"not found ({status})" if status else "not found", iterations, 0.0
+        duals = [np.abs(np.asarray(v)) for v in (sol.y, sol.z) if v is not None]
+        mult = max((float(d.max()) for d in duals if d.size), default=0.0)
+        return np.asarray(sol.x), status or "solved", iterations, mult

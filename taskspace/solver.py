@@ -1,22 +1,35 @@
-"""Gauss-Newton (Levenberg-Marquardt damped) over all knots, one stacked QP per step."""
+"""Gauss-Newton (Levenberg-Marquardt damped) SQP over all knots, one stacked QP per step."""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from enum import Enum
 
 import numpy as np
 
 from uagrasp.taskspace.problem import Evaluation, TrajectoryProblem
-from uagrasp.taskspace.qp import QPSolver, assemble
+from uagrasp.taskspace.qp import QP, QPSolver, assemble, linear_violation, relax
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError, SolverError
 from uagrasp.types import FloatArray
 
 
+class PlanStatus(str, Enum):
+    """How a plan ended. A str, so ``status == "converged"`` reads as before."""
+
+    CONVERGED = "converged"
+    MAX_ITERATIONS = "max_iterations"
+    STALLED = "stalled"  # no descent of the merit even with the largest damping
+
+    def __str__(self) -> str:
+        return self.value
+
+
 @dataclass(frozen=True)
 class IterationLog:
-    """One Gauss-Newton iteration: cost before/after, step, QP status and times (seconds)."""
+    """One Gauss-Newton iteration: merit (= cost + penalty x violation; the cost alone for an
+    unconstrained problem) before and after, step, QP status and times (seconds)."""
 
     iteration: int
     cost: float
@@ -29,6 +42,8 @@ class IterationLog:
     qp_iterations: int
     qp_time: float
     eval_time: float
+    violation: float = 0.0
+    penalty: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -40,9 +55,12 @@ class PlanResult:
         cost: final total cost; cost_terms: per term (and "transition").
         residuals: per term, the final residuals r (K, d) at the term's knots.
         term_knots: per term, its knots.
-        status: "converged", "max_iterations" or "stalled" (damping exhausted).
+        status: a PlanStatus (converged, max_iterations, or stalled: damping exhausted).
         iterations: the per-iteration log.
         seconds: wall time of the whole plan.
+        violation: the constraints' total violation at the result (0 when all hold; units of
+            the constraint rows, e.g. metres of penetration of a clearance).
+        violations: per constraint term.
     """
 
     trajectory: FloatArray
@@ -50,9 +68,16 @@ class PlanResult:
     cost_terms: dict[str, float]
     residuals: dict[str, FloatArray]
     term_knots: dict[str, FloatArray]
-    status: str
+    status: PlanStatus
     iterations: list[IterationLog] = field(default_factory=list)
     seconds: float = 0.0
+    violation: float = 0.0
+    violations: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def feasible(self) -> bool:
+        """True when every constraint holds to 1e-6 (of its own units) in total."""
+        return self.violation <= 1e-6
 
     @property
     def n_iterations(self) -> int:
@@ -61,11 +86,26 @@ class PlanResult:
 
 @dataclass(frozen=True)
 class GaussNewton:
-    """Levenberg-Marquardt damped Gauss-Newton on a TrajectoryProblem.
+    """Levenberg-Marquardt damped Gauss-Newton SQP on a TrajectoryProblem.
 
     Each iteration linearises every TV at every knot (belief read in one batch), stacks one QP
-    over the whole trajectory and solves it. A step is accepted when it lowers the true cost;
-    then damping shrinks, else it grows and the QP is solved again at the same linearisation.
+    over the whole trajectory (the cost terms' Gauss-Newton model, the constraint terms as
+    linearised rows, the joint limits as its box) and solves it. A step is accepted when it
+    lowers the exact l1 merit
+
+        M(Q) = C(Q) + mu (sum |h| + sum max(0, g)),
+
+    which is the cost when the problem has no constraints; then damping shrinks, else it grows
+    and the QP is solved again at the same linearisation. With constraints the step is bounded
+    by an infinity-norm trust region (``trust_radius``, radians) instead, sized by the ratio
+    of the actual to the predicted merit decrease, and the rows the current point violates
+    are relaxed to the fraction of their correction that fits in 80 % of the region
+    (``qp.relax``, Vardi's / Omojokun's relaxation), so the QP stays feasible. mu only grows, to ``penalty_factor``
+    times twice the QP's largest multiplier (the QP models C / 2): above the multipliers M is
+    exact, its minimisers are the constrained problem's KKT points, and the constraints hold at
+    convergence instead of being traded against the cost as a penalty's are. Where the
+    linearised rows cannot all hold in the joint box, the QP is solved in its l1-elastic form
+    (qp.ElasticQP) at price mu.
 
     Converged when an accepted step lowers the cost by less than ``rtol`` relative *and* less
     than ``atol`` absolute (cost units), or when the largest joint step is below ``step_tol``
@@ -74,7 +114,9 @@ class GaussNewton:
     while the other terms are still far from converged (explore plans stopped after 3-20
     iterations against 15-30 for naive when V* was the unreachable prior variance), and a
     constant cannot lower the cost by atol. For costs below atol / rtol (10 by default, the
-    naive grasp problem's scale) the test is the relative one alone.
+    naive grasp problem's scale) the test is the relative one alone. A constrained problem
+    converges only when its violation is at most ``feasibility_tol`` as well; a short step
+    counts only while the damping is at most its initial value.
     """
 
     max_iterations: int = 30
@@ -87,10 +129,20 @@ class GaussNewton:
     backend: str = "proxsuite-sparse"
     eps_abs: float = 1e-7
     unconstrained_first: bool = True
+    penalty: float = 1e2
+    penalty_factor: float = 1.5
+    penalty_max: float = 1e8
+    feasibility_tol: float = 1e-6
+    trust_radius: float = 0.3
+    trust_radius_max: float = 2.0
 
     def __post_init__(self) -> None:
         if self.max_iterations < 1:
             raise InputError("max_iterations must be >= 1")
+        if not (np.isfinite(self.penalty) and 0 < self.penalty <= self.penalty_max
+                and self.penalty_factor >= 1):
+            raise InputError("penalty must be finite, 0 < penalty <= penalty_max, and "
+                             "penalty_factor >= 1")
 
     def solve(self, problem: TrajectoryProblem, initial: FloatArray | None = None) -> PlanResult:
         """Plan from ``initial`` (T + 1, nv; default: every knot at the start)."""
@@ -102,62 +154,128 @@ class GaussNewton:
                              f"got {X.shape}")
         X[0] = problem.start
         X = np.clip(X, problem.robot.lower, problem.robot.upper)
-        qp_solver = QPSolver(self.backend, eps_abs=self.eps_abs,
-                             unconstrained_first=self.unconstrained_first)
+        frozen = np.setdiff1d(np.arange(problem.robot.nv), problem.free)
+        X[:, frozen] = problem.start[frozen]
         t0 = time.perf_counter()
         ev = problem.evaluate(X)
         eval_time = time.perf_counter() - t0
         _check_finite(problem, ev)
-        lam = self.damping
-        logs: list[IterationLog] = []
-        status = "max_iterations"
+        run = _Run(self, problem, QPSolver(self.backend, eps_abs=self.eps_abs,
+                                           unconstrained_first=self.unconstrained_first))
+        status = PlanStatus.MAX_ITERATIONS
         for it in range(self.max_iterations):
-            qp = assemble(problem, ev, lam)
-            sol = qp_solver.solve(qp)
-            dq = sol.x.reshape(problem.T, problem.robot.nv)
-            X_new = ev.trajectory.copy()
-            X_new[1:] = np.clip(X_new[1:] + dq, problem.robot.lower, problem.robot.upper)
-            t0 = time.perf_counter()
-            trial = problem.evaluate(X_new)
-            t_eval = time.perf_counter() - t0
-            step = float(np.max(np.abs(dq))) if dq.size else 0.0
-            accepted = trial.cost < ev.cost
-            logs.append(IterationLog(it, ev.cost, trial.cost, dict(trial.cost_terms), step, lam,
-                                     accepted, sol.status, sol.iterations, sol.seconds,
-                                     eval_time + t_eval))
+            ev, done = run.iterate(it, ev, eval_time)
             eval_time = 0.0
-            if accepted:
-                decrease = ev.cost - trial.cost
-                small = decrease < self.rtol * ev.cost and decrease < self.atol
-                ev = trial
-                _check_finite(problem, ev)
-                lam = max(lam / 3.0, self.damping_min)
-                if small or step < self.step_tol:
-                    status = "converged"
-                    break
+            if done is not None:
+                status = done
+                break
+        return _result(problem, ev, status, run.logs, time.perf_counter() - t_start)
+
+
+class _Run:
+    """The state of one solve. Unconstrained problems: Levenberg-Marquardt damping lambda.
+    Constrained problems: an infinity-norm trust region Delta (radians) on the step instead
+    (damping cannot shorten a step that equality rows force, as a reach target far from the
+    start does), the rows relaxed to what the region allows, and the merit's price mu."""
+
+    def __init__(self, gn: GaussNewton, problem: TrajectoryProblem, qp_solver: QPSolver):
+        self.gn, self.problem, self.qp_solver = gn, problem, qp_solver
+        self.constrained = problem.constrained
+        self.lam = gn.damping_min if self.constrained else gn.damping
+        self.radius = gn.trust_radius
+        self.mu = gn.penalty
+        self.logs: list[IterationLog] = []
+
+    def _qp(self, ev: Evaluation) -> tuple[QP, QP]:
+        """The QP to solve and the unrelaxed one (the same without constraints)."""
+        qp = assemble(self.problem, ev, self.lam)
+        if not self.constrained:
+            return qp, qp
+        box = replace(qp, lb=np.maximum(qp.lb, -self.radius), ub=np.minimum(qp.ub, self.radius))
+        return relax(box, 0.8 * self.radius), box
+
+    def iterate(self, it: int, ev: Evaluation, eval_time: float
+                ) -> tuple[Evaluation, PlanStatus | None]:
+        gn, problem, free = self.gn, self.problem, self.problem.free
+        qp, plain = self._qp(ev)
+        sol = self.qp_solver.solve(qp, self.mu)
+        # Exactness of the l1 merit needs mu above the multipliers (x 2: the QP models C / 2).
+        self.mu = min(max(self.mu, gn.penalty_factor * 2.0 * sol.multiplier), gn.penalty_max)
+        merit = ev.cost + self.mu * ev.violation
+        dq = sol.x.reshape(problem.T, free.size)
+        X_new = ev.trajectory.copy()
+        X_new[1:, free] = np.clip(X_new[1:, free] + dq, problem.robot.lower[free],
+                                  problem.robot.upper[free])
+        t0 = time.perf_counter()
+        trial = problem.evaluate(X_new)
+        t_eval = time.perf_counter() - t0
+        trial_merit = trial.cost + self.mu * trial.violation
+        step = float(np.max(np.abs(dq))) if dq.size else 0.0
+        decrease = merit - trial_merit
+        predicted = _predicted_decrease(plain, sol.x, self.mu) if self.constrained else decrease
+        accepted = decrease > 0 and decrease >= 1e-4 * predicted
+        self.logs.append(IterationLog(it, merit, trial_merit, dict(trial.cost_terms), step,
+                                      self.radius if self.constrained else self.lam, accepted,
+                                      sol.status, sol.iterations, sol.seconds, eval_time + t_eval,
+                                      trial.violation, self.mu))
+        small = lambda d: d < gn.rtol * merit and d < gn.atol  # noqa: E731
+        if accepted:
+            _check_finite(problem, trial)
+            if self.constrained:
+                self._resize(decrease / max(predicted, 1e-300), step)
+                short = step < gn.step_tol
             else:
-                lam *= 5.0
-                if lam > self.damping_max or step < self.step_tol:
-                    # No descent even with a tiny or heavily damped step: a stall, not a
-                    # convergence (the last accepted trajectory is returned).
-                    status = "stalled"
-                    break
-        return _result(problem, ev, status, logs, time.perf_counter() - t_start)
+                # A short step is convergence only when damping is not what made it short.
+                short = step < gn.step_tol and self.lam <= gn.damping
+                self.lam = max(self.lam / 3.0, gn.damping_min)
+            if (small(decrease) or short) and trial.violation <= gn.feasibility_tol:
+                return trial, PlanStatus.CONVERGED
+            return trial, None
+        if self.constrained:
+            if small(max(predicted, 0.0)) and ev.violation <= gn.feasibility_tol:
+                return ev, PlanStatus.CONVERGED  # the model promises no further decrease
+            self.radius = 0.25 * max(step, 1e-12)
+            return ev, (PlanStatus.STALLED if self.radius < gn.step_tol * 1e-2 else None)
+        self.lam *= 5.0
+        if self.lam > gn.damping_max or step < gn.step_tol * 1e-3:
+            # No descent even with a tiny or heavily damped step: a stall, not a
+            # convergence (the last accepted trajectory is returned).
+            return ev, PlanStatus.STALLED
+        return ev, None
+
+    def _resize(self, ratio: float, step: float) -> None:
+        """Trust-region update from the ratio of the actual to the predicted merit decrease."""
+        if ratio < 0.25:
+            self.radius = max(0.25 * step, self.gn.step_tol)
+        elif ratio > 0.75 and step >= 0.99 * self.radius:
+            self.radius = min(2.0 * self.radius, self.gn.trust_radius_max)
+
+
+def _predicted_decrease(qp: QP, x: FloatArray, mu: float) -> float:
+    """The merit decrease the QP model predicts for the step x, in the merit's units:
+    -2 (g^T x + x^T H x / 2) + mu (violation of the linearised rows at 0 - at x)."""
+    model = float(qp.g @ x + 0.5 * x @ (qp.H @ x))
+    return -2.0 * model + mu * (linear_violation(qp, np.zeros_like(x)) - linear_violation(qp, x))
 
 
 def _check_finite(problem: TrajectoryProblem, ev: Evaluation) -> None:
     """A NaN in a linearisation would reach the QP (where ProxSuite spins to max_iter):
     fail at once, naming the term and knots. A non-finite *trial* cost is just rejected."""
     for term in problem.terms:
-        r, J = ev.residuals[term.name], ev.jacobians[term.name]
-        bad = ~(np.all(np.isfinite(r), axis=1) & np.all(np.isfinite(J), axis=(1, 2)))
+        r, J = (ev.residuals[term.name], ev.jacobians[term.name]) if term.name in ev.residuals \
+            else ev.constraints[term.name]
+        bad = ~(np.all(np.isfinite(r), axis=1)
+                & np.all(np.isfinite(J), axis=tuple(range(1, J.ndim))))
         if bad.any():
             knots = term.knots[bad].tolist()
             raise SolverError(f"term {term.name!r}: non-finite residual or Jacobian at knots {knots}",
                               status="non-finite", details={"term": term.name, "knots": knots})
 
 
-def _result(problem: TrajectoryProblem, ev: Evaluation, status: str, logs: list[IterationLog],
-            seconds: float) -> PlanResult:
-    return PlanResult(ev.trajectory, ev.cost, dict(ev.cost_terms), dict(ev.residuals),
-                      {t.name: t.knots for t in problem.terms}, status, logs, seconds)
+def _result(problem: TrajectoryProblem, ev: Evaluation, status: PlanStatus,
+            logs: list[IterationLog], seconds: float) -> PlanResult:
+    residuals = dict(ev.residuals)
+    residuals.update({name: g for name, (g, _) in ev.constraints.items()})
+    return PlanResult(ev.trajectory, ev.cost, dict(ev.cost_terms), residuals,
+                      {t.name: t.knots for t in problem.terms}, status, logs, seconds,
+                      ev.violation, dict(ev.violations))

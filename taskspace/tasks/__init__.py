@@ -1,8 +1,9 @@
 """The task-variable catalogue (paper III-B, IV-B, IV-D-3). Subclass TaskVariable for your own."""
 
-from uagrasp.taskspace.tasks.base import KnotStates, TaskVariable
+from uagrasp.taskspace.tasks.base import Kind, KnotStates, TaskVariable
 from uagrasp.taskspace.tasks.collision import BeliefCollision, CollisionAvoidance
 from uagrasp.taskspace.tasks.limits import JointLimits, Posture
+from uagrasp.taskspace.tasks.motion import FrameAcceleration, FrameVelocity, JointAcceleration, JointVelocity
 from uagrasp.taskspace.tasks.position import PositionTarget
 from uagrasp.taskspace.tasks.surface_tasks import SurfaceAlignment, SurfacePotential
 from uagrasp.taskspace.tasks.variance import FingertipVariance
@@ -11,7 +12,12 @@ __all__ = [
            "BeliefCollision",
            "CollisionAvoidance",
            "FingertipVariance",
+           "FrameAcceleration",
+           "FrameVelocity",
+           "JointAcceleration",
            "JointLimits",
+           "JointVelocity",
+           "Kind",
            "KnotStates",
            "PositionTarget",
            "Posture",

@@ -11,6 +11,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 
@@ -85,6 +86,19 @@ def check_target(value: object, name: str) -> FloatArray:
     return arr
 
 
+class Kind(str, Enum):
+    """How a term enters the trajectory problem (KOMO's sos / eq / ineq).
+
+    COST: the sum of squares sum rho s_t |phi - y*|^2. EQ: the rows phi - y* = 0. INEQ: the rows
+    g <= 0, where g = ``TaskVariable.constraint`` (phi - y* unless the TV defines its own
+    unhinged form, as the collision and limit TVs do). Constraints ignore precision and scale.
+    """
+
+    COST = "cost"
+    EQ = "eq"
+    INEQ = "ineq"
+
+
 @dataclass(frozen=True)
 class TaskVariable(ABC):
     """Base of every task variable.
@@ -117,6 +131,14 @@ class TaskVariable(ABC):
         """Task frames this TV reads (checked against the robot when added to a problem)."""
         return ()
 
+    @property
+    def order(self) -> int:
+        """KOMO's order: how many knots before the current one the TV reads (0: one knot;
+        1: a velocity over knots t-1, t; 2: an acceleration). A TV of order k > 0 gets a
+        window of k + 1 KnotStates (``window[-1]`` the current knots) and returns Jacobians
+        (K, d, k + 1, nv), one block per knot of the window; see tasks/motion.py."""
+        return 0
+
     @abstractmethod
     def dim(self, nv: int) -> int:
         """Dimension d of phi."""
@@ -130,14 +152,25 @@ class TaskVariable(ABC):
               ) -> tuple[FloatArray, FloatArray]:
         """phi (K, d) and its Jacobian (K, d, nv) at every knot of the batch."""
 
+    def constraint(self, knots: KnotStates, reading: SurfaceReading | None
+                   ) -> tuple[FloatArray, FloatArray]:
+        """The rows g (K, d) and Jacobian of the TV as a constraint: g = 0 (Kind.EQ) or
+        g <= 0 (Kind.INEQ). Default: phi - y*. Hinge TVs (whose phi is max(0, .), with a zero
+        Jacobian while inactive) override it with the unhinged form, so that the QP sees a
+        constraint before it is violated."""
+        phi, J = self.value(knots, reading)
+        return phi - np.broadcast_to(np.asarray(self.target, dtype=float), phi.shape[1:]), J
+
     def residual(self, knots: KnotStates, reading: SurfaceReading | None,
                  scale: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
-        """r = sqrt(rho s_k) (phi - y*) (K, d) and J = dr/dq (K, d, nv); s_k = per-knot scale."""
+        """r = sqrt(rho s_k) (phi - y*) (K, d) and J = dr/dq (K, d, nv), or (K, d, order + 1,
+        nv) for a TV over several knots (``knots`` is then its window); s_k = per-knot scale."""
         phi, J = self.value(knots, reading)
-        w = np.full(len(knots), self.precision) if scale is None else self.precision * scale
-        sw = np.sqrt(w)[:, None]
+        K = phi.shape[0]
+        w = np.full(K, self.precision) if scale is None else self.precision * scale
+        sw = np.sqrt(w)
         y = np.broadcast_to(np.asarray(self.target, dtype=float), phi.shape[1:])
-        return sw * (phi - y), sw[:, :, None] * J
+        return sw[:, None] * (phi - y), sw.reshape((K,) + (1,) * (J.ndim - 1)) * J
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, target={self.target}, precision={self.precision})"

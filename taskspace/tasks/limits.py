@@ -53,6 +53,19 @@ class JointLimits(TaskVariable):
         J = active[:, :, None] * np.eye(knots.nv)[None]
         return phi, J
 
+    def constraint(self, knots: KnotStates, reading: SurfaceReading | None
+                   ) -> tuple[FloatArray, FloatArray]:
+        """g_j = max(lo_j + m_j - q_j, q_j - up_j + m_j) <= 0: inside the band-shrunk range.
+        At most one side is positive; the nearer side gives the row (the switch is at
+        mid-range, far from either band)."""
+        lo, up = np.asarray(self.lower), np.asarray(self.upper)
+        m = self.margin * (up - lo)
+        low = lo + m - knots.q
+        high = knots.q - (up - m)
+        g = np.maximum(low, high)
+        sign = np.where(high >= low, 1.0, -1.0)
+        return g, sign[:, :, None] * np.eye(knots.nv)[None]
+
 
 @dataclass(frozen=True, repr=False)
 class Posture(TaskVariable):

@@ -231,12 +231,3 @@ def test_gauss_newton_fails_fast_on_non_finite_linearisations(robot, analytic_sp
     with pytest.raises(SolverError, match="tips") as info:
         GaussNewton(unconstrained_first=False, max_iterations=3).solve(prob)
     assert info.value.status == "non-finite" and info.value.details["knots"] == [2, 3]
-
-
-def test_sparse_hessian_rejects_a_qp_outside_the_pattern():
-    from uagrasp.taskspace.qp import sparse_hessian
-    n = 6
-    H = np.eye(n)
-    H[0, 5] = H[5, 0] = 0.1  # knot 1 coupled to knot 3: not the assembled pattern
-    with pytest.raises(InputError, match="pattern"):
-        sparse_hessian(QP(H, np.ones(n), -np.ones(n), np.ones(n), 3, 2))

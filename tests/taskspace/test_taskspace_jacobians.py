@@ -24,11 +24,17 @@ import pytest
 from uagrasp import taskspace
 from uagrasp.robot import HandSpec
 from uagrasp.taskspace.surface import read_surface, tangential
+from uagrasp.robot import ProximityModel
+from uagrasp.robot.kinematics import Kinematics
 from uagrasp.taskspace.tasks import (
     BeliefCollision,
     CollisionAvoidance,
     FingertipVariance,
+    FrameAcceleration,
+    FrameVelocity,
+    JointAcceleration,
     JointLimits,
+    JointVelocity,
     KnotStates,
     PositionTarget,
     Posture,
@@ -277,7 +283,7 @@ def uncovered(cases: list[Case], skip_test_local: bool = True) -> list[type]:
 
 
 def test_every_task_variable_class_has_a_case():
-    missing = uncovered(CASES)
+    missing = uncovered(CASES + WINDOW_CASES)
     assert not missing, f"task variables without a finite-difference case: {missing}"
 
 
@@ -381,3 +387,155 @@ def test_every_exact_variance_variant_has_its_own_case(robot, table_proximity):
             if tv.exact_jacobian:
                 assert variant(tv) in covered, variant(tv)
     assert ("at_tip", True) not in covered  # the paper's tangential row is not a gradient
+
+
+# --- constraint forms and TVs over several knots --------------------------------------------------
+
+def _window_configs(n_windows: int, spread: float = 0.15, step: float = 0.05, lower: bool = False):
+    """Windows of 3 configurations near home (or with the arm lowered toward the table),
+    consecutive knots ``step`` rad apart per coordinate at most."""
+    def configs(robot, rng):
+        span = robot.upper - robot.lower
+        lo, up = robot.lower + 0.06 * span, robot.upper - 0.06 * span
+        out = []
+        for _ in range(n_windows):
+            q = robot.home + rng.uniform(-spread, spread, robot.nv)
+            if lower:
+                q[1], q[3] = 0.3, -0.9
+            qs = [np.clip(q + rng.uniform(-step, step, robot.nv) * j, lo, up) for j in range(3)]
+            out.append(qs)
+        return out
+    return configs
+
+
+def _self_proximity(robot):
+    return ProximityModel(robot, (), self_pairs=robot.self_pairs)
+
+
+WINDOW_CASES = [
+    Case("joint_velocity", JointVelocity,
+         lambda robot, prox: JointVelocity("qdot", weights=tuple(np.linspace(0.5, 2, robot.nv)),
+                                           dt=0.1),
+         _window_configs(2), surface=None),
+    Case("joint_acceleration", JointAcceleration,
+         lambda robot, prox: JointAcceleration("qddot", dt=0.1), _window_configs(2), surface=None),
+    Case("frame_velocity", FrameVelocity,
+         lambda robot, prox: FrameVelocity("palm_v", frame=HAND.palm_center, dt=0.05),
+         _window_configs(2), surface=None),
+    # Any frame of the model is a task frame: a link frame that is not in the HandSpec.
+    Case("frame_acceleration", FrameAcceleration,
+         lambda robot, prox: FrameAcceleration("link_a", frame="m6"),
+         _window_configs(2), surface=None),
+    Case("swept_table", CollisionAvoidance,
+         lambda robot, prox: CollisionAvoidance("swept", proximity=prox, margin=0.2, swept=True,
+                                                swept_margin=0.1),
+         _window_configs(2, lower=True), surface=None, eps=1e-5, rtol=1e-5, atol=1e-7,
+         min_active=6),
+    Case("swept_self", CollisionAvoidance,
+         lambda robot, prox: CollisionAvoidance("swept_self", proximity=_self_proximity(robot),
+                                                margin=0.05, swept=True, swept_margin=0.05),
+         _window_configs(2, spread=0.4), surface=None, eps=1e-5, rtol=1e-5, atol=1e-7,
+         min_active=2),
+]
+
+
+def _window(kin, qs):
+    return tuple(KnotStates.stack([kin.state(q, check=False)]) for q in qs)
+
+
+def _window_value(tv, kin, qs, form):
+    phi, J = getattr(tv, form)(_window(kin, qs), None)
+    return phi[0], J[0]
+
+
+@pytest.mark.parametrize("form", ["value", "constraint"])
+@pytest.mark.parametrize("case", WINDOW_CASES, ids=[c.id for c in WINDOW_CASES])
+def test_window_jacobian_matches_finite_differences(case, form, robot, table_proximity):
+    """A TV of order k: J (d, k + 1, nv) is the derivative of phi (or of its constraint
+    rows g) with respect to each knot of the window, by central differences."""
+    tv = case.make(robot, table_proximity)
+    assert tv.order >= 1
+    names = tuple(f for f in tv.frames if f not in robot.task_frames)
+    kin = Kinematics(robot, names)
+    rng = np.random.default_rng(zlib.crc32(case.id.encode()))
+    active = 0
+    for window in case.configs(robot, rng):
+        qs = window[-(tv.order + 1):]
+        phi, J = _window_value(tv, kin, qs, form)
+        assert J.shape == (tv.dim(robot.nv), tv.order + 1, robot.nv)
+        J_fd = np.zeros_like(J)
+        for a in range(tv.order + 1):
+            for j in range(robot.nv):
+                plus = [q.copy() for q in qs]
+                minus = [q.copy() for q in qs]
+                plus[a][j] += case.eps
+                minus[a][j] -= case.eps
+                J_fd[:, a, j] = (_window_value(tv, kin, plus, form)[0]
+                                 - _window_value(tv, kin, minus, form)[0]) / (2 * case.eps)
+        # rows whose hinge or activation switches inside the stencil are left out
+        smooth = np.all(np.abs(J_fd - J) < 1e-2 * max(1.0, np.abs(J_fd).max()), axis=(1, 2)) \
+            if isinstance(tv, CollisionAvoidance) else np.ones(len(phi), bool)
+        assert smooth.mean() > 0.9, f"{case.id}: too many rows switch within the stencil"
+        err = np.abs(J - J_fd)[smooth]
+        tol = case.atol + case.rtol * np.max(np.abs(J_fd))
+        assert err.max() <= tol, f"{case.id} {form}: max |J - J_fd| = {err.max():.3g} > {tol:.3g}"
+        active += int(np.count_nonzero(np.any(J[smooth] != 0, axis=(1, 2))))
+        assert np.max(np.abs(J_fd)) > 1e-3
+    assert active >= case.min_active, f"{case.id}: only {active} active rows were checked"
+
+
+CONSTRAINT_CASES = [c for c in CASES if c.id in ("joint_limits", "table_collision",
+                                                 "table_collision_penetrating",
+                                                 "belief_collision_active")]
+
+
+@pytest.mark.parametrize("case", CONSTRAINT_CASES, ids=[c.id for c in CONSTRAINT_CASES])
+def test_constraint_rows_match_finite_differences(case, request, robot, kinematics,
+                                                  table_proximity):
+    """The unhinged constraint rows g of the hinge TVs: J is dg/dq (inside the activation
+    distance of a collision TV, where g is smooth) and g <= 0 exactly where the hinge phi = 0."""
+    tv = case.make(robot, table_proximity)
+    if isinstance(tv, CollisionAvoidance):
+        tv = replace(tv, activation=tv.margin + 0.3)
+    surface = _surface(case.surface, request)
+
+    def rows(q):
+        knots = KnotStates.stack([kinematics.state(q, check=False)])
+        req = tv.request(knots)
+        reading = read_surface(surface, [req])[0] if req is not None else None
+        g, J = tv.constraint(knots, reading)
+        phi, _ = tv.value(knots, reading)
+        return g[0], J[0], phi[0]
+
+    rng = np.random.default_rng(zlib.crc32(case.id.encode()) + 1)
+    for q in case.configs(robot, rng):
+        g, J, phi = rows(q)
+        np.testing.assert_array_equal(g > 0, phi != 0)
+        J_fd = np.stack([(rows(q + case.eps * e)[0] - rows(q - case.eps * e)[0]) / (2 * case.eps)
+                         for e in np.eye(robot.nv)], axis=-1)
+        live = np.any(J != 0, axis=1) & (_switch_gap(tv, kinematics, q, surface) > 1e-3)
+        assert live.sum() >= 3
+        tol = case.atol + case.rtol * np.max(np.abs(J_fd))
+        assert np.abs(J - J_fd)[live].max() <= tol
+
+
+def test_swept_rows_bound_the_distance_along_the_segment(robot):
+    """The swept row is a sound bound: for random segments near home, the sampled minimum
+    distance of every self pair along the straight segment is at least the bound
+    (d0 + d1 - W a(dq)) / 2 the row keeps above the swept margin."""
+    prox = _self_proximity(robot)
+    tv = CollisionAvoidance("swept", proximity=prox, margin=0.01, swept=True, swept_margin=0.0)
+    kin = Kinematics(robot)
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(6):
+        q0 = np.clip(robot.home + rng.uniform(-0.6, 0.6, robot.nv), robot.lower, robot.upper)
+        q1 = np.clip(q0 + rng.uniform(-0.3, 0.3, robot.nv), robot.lower, robot.upper)
+        g, _ = tv.constraint(_window(kin, [q0, q1]), None)
+        P = prox.size
+        bound = tv.swept_margin - g[0, P:]  # = (d0 + d1 - W a) / 2 where the row is live
+        live = g[0, P:] > tv.margin - tv.reach
+        d_min = np.min([prox.distances(q0 + s * (q1 - q0)) for s in np.linspace(0, 1, 41)], axis=0)
+        assert np.all(d_min[live] >= bound[live] - 1e-9)
+        checked += int(live.sum())
+    assert checked > 10

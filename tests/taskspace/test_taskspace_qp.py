@@ -21,7 +21,9 @@ from uagrasp.taskspace import (
     TrajectoryProblem,
     assemble,
 )
-from uagrasp.taskspace.qp import QP, banded_solve, dense_reference
+from uagrasp.taskspace.qp import QP, banded_solve
+
+from qp_reference import dense_reference
 
 HAND = HandSpec()
 BACKENDS = ["proxsuite", "proxsuite-sparse", "piqp", "osqp"]
@@ -71,11 +73,12 @@ def test_assembly_equals_dense_reference(qp_case):
         qp = assemble(prob, ev, damping)
         H, g = dense_reference(prob, ev, damping)
         n = prob.T * prob.robot.nv
-        assert qp.H.shape == (n, n) and qp.g.shape == (n,)
+        Hq = qp.H.toarray()
+        assert Hq.shape == (n, n) and qp.g.shape == (n,)
         scale = np.abs(H).max()
-        np.testing.assert_allclose(qp.H, H, rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(Hq, H, rtol=0, atol=1e-12 * scale)
         np.testing.assert_allclose(qp.g, g, rtol=0, atol=1e-12 * np.abs(g).max())
-        np.testing.assert_array_equal(qp.H, qp.H.T)
+        np.testing.assert_array_equal(Hq, Hq.T)
     # the box keeps every knot in limits and always contains dq = 0
     X = ev.trajectory[1:].ravel()
     assert np.all(qp.lb <= 0) and np.all(qp.ub >= 0)
@@ -112,7 +115,7 @@ def test_gradient_is_half_the_cost_slope(robot, sphere_gp, table_proximity):
 
 def _kkt_violation(qp: QP, x: np.ndarray) -> float:
     """Largest violation of the box-QP optimality conditions (projected gradient)."""
-    grad = qp.H @ x + qp.g
+    grad = qp.H.toarray() @ x + qp.g
     at_lb = x - qp.lb <= 1e-6
     at_ub = qp.ub - x <= 1e-6
     free = ~at_lb & ~at_ub
@@ -128,7 +131,7 @@ def boxed_qp(qp_case):
     """The real assembled QP with its box shrunk to half the unconstrained step."""
     prob, ev = qp_case
     qp = assemble(prob, ev, 1e-2)
-    x_free = np.linalg.solve(qp.H, -qp.g)
+    x_free = np.linalg.solve(qp.H.toarray(), -qp.g)
     half = 0.5 * np.abs(x_free) + 1e-3
     qp = dataclasses.replace(qp, lb=np.maximum(qp.lb, -half), ub=np.minimum(qp.ub, half))
     return qp, x_free
@@ -155,7 +158,7 @@ def test_backends_agree_when_the_box_binds(boxed_qp, backend):
 def test_unconstrained_shortcut_equals_dense_solve(qp_case):
     prob, ev = qp_case
     qp = assemble(prob, ev, 1e-2)
-    x_ref = np.linalg.solve(qp.H, -qp.g)
+    x_ref = np.linalg.solve(qp.H.toarray(), -qp.g)
     wide = dataclasses.replace(qp, lb=np.full_like(qp.lb, -1e3), ub=np.full_like(qp.ub, 1e3))
     x = banded_solve(wide)
     np.testing.assert_allclose(x, x_ref, rtol=1e-9, atol=1e-12 * np.abs(x_ref).max())
@@ -170,7 +173,9 @@ def test_unconstrained_shortcut_equals_dense_solve(qp_case):
 def test_banded_solve_rejects_an_indefinite_hessian(qp_case):
     prob, ev = qp_case
     qp = assemble(prob, ev, 0.0)
-    bad = dataclasses.replace(qp, H=qp.H - 2 * np.abs(qp.H).max() * np.eye(qp.H.shape[0]))
+    values = qp.values.copy()
+    values[qp.pattern.diagonal_index] -= 2 * np.abs(values).max()
+    bad = dataclasses.replace(qp, values=values)
     assert banded_solve(bad) is None
 
 
@@ -184,7 +189,7 @@ def test_reused_solver_sees_every_new_hessian(robot, sphere_gp, table_proximity,
     X1 = np.tile(robot.home, (prob.T + 1, 1))  # nothing near the table: hinge rows zero
     qp1 = assemble(prob, prob.evaluate(X1), 1e-2)
     qp2 = assemble(prob, prob.evaluate(trajectory(robot, rng, prob.T)), 1e-2)
-    assert np.any((qp1.H == 0) & (qp2.H != 0)), "the zero patterns do not differ"
+    assert np.any((qp1.H.toarray() == 0) & (qp2.H.toarray() != 0)), "the zero patterns do not differ"
     solver = QPSolver(backend, unconstrained_first=False)
     for qp in (qp1, qp2, qp1):
         x = solver.solve(qp).x
