@@ -66,6 +66,11 @@ class GraspSettings:
     robot went through the arm's base. 1 cm leaves room for the straight joint-space segments
     between knots, on which play() stops at a self-contact: at 3 mm 2.7 % of the paper run's
     grasps did, at 1 cm 1.5 % (two fingers crossing between knots).
+    ``collision_constraints`` (0 or 1): 1 states the table and self clearances as inequality
+    rows of the QP (d + J dq >= margin for the pairs within ``collision_activation`` m beyond
+    their margin) instead of penalties, and keeps the straight segments between knots clear
+    of self-contact by ``self_swept_margin`` m (CollisionAvoidance(swept=True)); 0, the
+    default, the penalties at table_precision / self_precision.
     """
 
     n_knots: int = 20
@@ -95,6 +100,9 @@ class GraspSettings:
     variance_floor: float = 0.02
     variance_knots: int = 5
     ramp_power: float = 2.0
+    collision_constraints: int = 0
+    collision_activation: float = 0.05
+    self_swept_margin: float = 0.002
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> GraspSettings:
@@ -121,6 +129,9 @@ class GraspSettings:
                 or s.variance_knots < 1:
             raise ConfigError("planner: need n_knots >= 2, 1 <= grasp_knots <= n_knots, and "
                               "align_knots, variance_knots >= 1")
+        if s.collision_constraints not in (0, 1) or s.collision_activation <= 0:
+            raise ConfigError("planner: collision_constraints must be 0 or 1, and "
+                              "collision_activation > 0 m")
         return s
 
 
@@ -152,13 +163,18 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
     metric[robot.hand_dofs] = s.hand_metric
     prob = TrajectoryProblem(robot, robot.home if start is None else start, s.n_knots, metric,
                              s.c_w, belief)
+    hard = bool(s.collision_constraints)
+    kind = "ineq" if hard else "cost"
     prob.add(CollisionAvoidance("table", precision=s.table_precision, proximity=obstacles,
-                                margin=s.table_margin))
+                                margin=s.table_margin,
+                                activation=s.table_margin + s.collision_activation), kind=kind)
     if s.self_margin > 0 and robot.self_pairs:
         if self_proximity is None:
             self_proximity = ProximityModel(robot, (), self_pairs=robot.self_pairs)
         prob.add(CollisionAvoidance("self_collision", precision=s.self_precision,
-                                    proximity=self_proximity, margin=s.self_margin))
+                                    proximity=self_proximity, margin=s.self_margin,
+                                    activation=s.self_margin + s.collision_activation,
+                                    swept=hard, swept_margin=s.self_swept_margin), kind=kind)
     prob.add(JointLimits("limits", precision=s.limit_precision, lower=tuple(robot.lower),
                          upper=tuple(robot.upper), margin=s.limit_margin))
     prob.add(Posture("posture", precision=s.posture_precision, reference=tuple(robot.home),

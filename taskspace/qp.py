@@ -289,6 +289,23 @@ def linear_violation(qp: QP, x: FloatArray) -> float:
     return out
 
 
+def least_norm_correction(qp: QP) -> FloatArray | None:
+    """d = J^T (J J^T)^-1 v, the least-norm step that satisfies the equality rows and the
+    violated inequality rows as equalities (J, v: those rows of A, C and b, u); None when
+    there are none or J J^T is singular."""
+    violated = qp.u < 0
+    if qp.A.shape[0] == 0 and not violated.any():
+        return None
+    J = sp.vstack([qp.A, qp.C[violated]], format="csr")
+    v = np.concatenate([qp.b, qp.u[violated]])
+    G = (J @ J.T).toarray()
+    G[np.diag_indices_from(G)] += 1e-12 * max(1.0, float(np.trace(G)))
+    try:
+        return J.T @ np.linalg.solve(G, v)
+    except np.linalg.LinAlgError:
+        return None
+
+
 def relax(qp: QP, radius: float) -> QP:
     """The rows relaxed so that the correction of the current violation fits in ``radius``.
 
@@ -298,16 +315,8 @@ def relax(qp: QP, radius: float) -> QP:
     A dq = theta b, C dq <= u + (1 - theta) max(-u, 0). A QP in a trust region then stays
     feasible, where the full rows (a reach target 0.5 m away) would not be.
     """
-    violated = qp.u < 0
-    if qp.A.shape[0] == 0 and not violated.any():
-        return qp
-    J = sp.vstack([qp.A, qp.C[violated]], format="csr")
-    v = np.concatenate([qp.b, qp.u[violated]])
-    G = (J @ J.T).toarray()
-    G[np.diag_indices_from(G)] += 1e-12 * max(1.0, float(np.trace(G)))
-    try:
-        d = J.T @ np.linalg.solve(G, v)
-    except np.linalg.LinAlgError:
+    d = least_norm_correction(qp)
+    if d is None:
         return qp
     norm = float(np.max(np.abs(d), initial=0.0))
     if norm <= radius:
@@ -357,22 +366,31 @@ class QPSolver:
         unconstrained_first: try the banded Cholesky minimiser first and return it when it is
             inside the box and satisfies every constraint row, with no equality rows (exact,
             and ~50x cheaper than an iterative solve).
+        constrained_backend: the backend of QPs with constraint rows (None: ``backend``).
+            Default "piqp": on the 46 QPs of a reach-with-clearance plan (T = 20, 140
+            variables, 3 equality and 20-50 inequality rows) PIQP's interior point took a
+            median 1.1 ms against ProxSuite sparse 10.4, dense 12.7, Clarabel 10.8 and OSQP
+            37.9 (which failed 3 of 16); ProxSuite re-sets up its sparse solver whenever the
+            active rows change, and converges slowly on the elastic form.
     """
 
     def __init__(self, backend: str = "proxsuite-sparse", eps_abs: float = 1e-7, max_iter: int = 2000,
-                 unconstrained_first: bool = True):
+                 unconstrained_first: bool = True, constrained_backend: str | None = "piqp"):
         self.backend = backend
+        self.constrained_backend = constrained_backend or backend
         self.eps_abs = float(eps_abs)
         self.max_iter = int(max_iter)
         self.unconstrained_first = unconstrained_first
         self._qp: Any = None
         self._key: Any = None
-        if backend not in ("proxsuite", "proxsuite-sparse"):
-            import qpsolvers
+        for name in {backend, self.constrained_backend}:
+            if name not in ("proxsuite", "proxsuite-sparse"):
+                import qpsolvers
 
-            if backend not in qpsolvers.available_solvers:
-                raise InputError(f"QP backend {backend!r} is not installed; available: "
-                                 f"proxsuite, proxsuite-sparse, {sorted(qpsolvers.available_solvers)}")
+                if name not in qpsolvers.available_solvers:
+                    raise InputError(f"QP backend {name!r} is not installed; available: "
+                                     f"proxsuite, proxsuite-sparse, "
+                                     f"{sorted(qpsolvers.available_solvers)}")
 
     def solve(self, qp: QP, penalty: float = 1e3) -> QPSolution:
         """Solve ``qp``; if its constraint rows cannot all hold, its l1-elastic form
@@ -383,7 +401,8 @@ class QPSolver:
             if x is not None and np.all(x >= qp.lb - 1e-12) and np.all(x <= qp.ub + 1e-12) \
                     and (qp.C.shape[0] == 0 or np.all(qp.C @ x <= qp.u + 1e-12)):
                 return QPSolution(x, "unconstrained", 0, time.perf_counter() - t0)
-        x, status, it, mult = self._backend(qp)
+        backend = self.constrained_backend if qp.constrained else self.backend
+        x, status, it, mult = self._backend(qp, backend)
         if x is None and qp.constrained:
             # The linearised rows cannot all hold in the box (or the solver says so): the
             # elastic form is always feasible and minimises the merit's model instead. Its
@@ -391,13 +410,13 @@ class QPSolver:
             # thousands of iterations or fails (PROXQP_MAX_ITER_REACHED on KOMO's reach
             # problem) and the interior-point PIQP takes 5 ms: the elastic fallback is PIQP's.
             elastic = ElasticQP.of(qp, penalty)
-            x, status, it, _ = (self._backend(elastic) if self.backend in _QPSOLVERS_ELASTIC
-                                else self._qpsolvers(elastic, "piqp"))
+            x, status, it, _ = self._backend(
+                elastic, backend if backend in _QPSOLVERS_ELASTIC else "piqp")
             # The elastic rows' multipliers are the price itself wherever slack is left:
             # they say nothing about the price exactness needs (mu would chase itself).
             status, mult = f"elastic {status}", 0.0
         if x is None or not np.all(np.isfinite(x)):
-            raise SolverError(f"QP backend {self.backend!r} failed: {status}", status=status,
+            raise SolverError(f"QP backend {backend!r} failed: {status}", status=status,
                               details={"n": qp.n, "n_eq": qp.A.shape[0], "n_in": qp.C.shape[0]})
         n = qp.n
         slack = float(np.sum(np.maximum(x[n:], 0.0)))
@@ -405,12 +424,13 @@ class QPSolver:
         return QPSolution(np.clip(x[:n], qp.lb, qp.ub), status, it, time.perf_counter() - t0,
                           mult, slack)
 
-    def _backend(self, qp: QP | ElasticQP) -> tuple[FloatArray | None, str, int, float]:
-        if self.backend == "proxsuite":
+    def _backend(self, qp: QP | ElasticQP, backend: str
+                 ) -> tuple[FloatArray | None, str, int, float]:
+        if backend == "proxsuite":
             return self._proxsuite_dense(qp)
-        if self.backend == "proxsuite-sparse":
+        if backend == "proxsuite-sparse":
             return self._proxsuite_sparse(qp)
-        return self._qpsolvers(qp)
+        return self._qpsolvers(qp, backend)
 
     def _proxsuite_dense(self, qp: QP | ElasticQP) -> tuple[FloatArray | None, str, int, float]:
         import proxsuite
@@ -495,11 +515,10 @@ class QPSolver:
         mult = max((float(d.max()) for d in duals if d.size), default=0.0)
         return (np.array(solver.results.x) if ok else None), name, int(solver.results.info.iter), mult
 
-    def _qpsolvers(self, qp: QP | ElasticQP, backend: str | None = None
+    def _qpsolvers(self, qp: QP | ElasticQP, backend: str
                    ) -> tuple[FloatArray | None, str, int, float]:
         import qpsolvers
 
-        backend = backend or self.backend
         n_eq, n_in = qp.A.shape[0], qp.C.shape[0]
         problem = qpsolvers.Problem(qp.H, qp.g, G=qp.C if n_in else None, h=qp.u if n_in else None,
                                     A=qp.A if n_eq else None, b=qp.b if n_eq else None,

@@ -9,7 +9,14 @@ from enum import Enum
 import numpy as np
 
 from uagrasp.taskspace.problem import Evaluation, TrajectoryProblem
-from uagrasp.taskspace.qp import QP, QPSolver, assemble, linear_violation, relax
+from uagrasp.taskspace.qp import (
+    QP,
+    QPSolver,
+    assemble,
+    least_norm_correction,
+    linear_violation,
+    relax,
+)
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError, SolverError
 from uagrasp.types import FloatArray
@@ -127,6 +134,7 @@ class GaussNewton:
     damping_min: float = 1e-6
     damping_max: float = 1e6
     backend: str = "proxsuite-sparse"
+    constrained_backend: str | None = "piqp"
     eps_abs: float = 1e-7
     unconstrained_first: bool = True
     penalty: float = 1e2
@@ -161,7 +169,8 @@ class GaussNewton:
         eval_time = time.perf_counter() - t0
         _check_finite(problem, ev)
         run = _Run(self, problem, QPSolver(self.backend, eps_abs=self.eps_abs,
-                                           unconstrained_first=self.unconstrained_first))
+                                           unconstrained_first=self.unconstrained_first,
+                                           constrained_backend=self.constrained_backend))
         status = PlanStatus.MAX_ITERATIONS
         for it in range(self.max_iterations):
             ev, done = run.iterate(it, ev, eval_time)
@@ -214,6 +223,17 @@ class _Run:
         decrease = merit - trial_merit
         predicted = _predicted_decrease(plain, sol.x, self.mu) if self.constrained else decrease
         accepted = decrease > 0 and decrease >= 1e-4 * predicted
+        if not accepted and self.constrained and trial.violation > ev.violation:
+            # The Maratos effect: near the constraints a good step is rejected because the
+            # rows curve away from their linearisation. A second-order correction (the
+            # least-norm step back onto the rows at the trial point, Nocedal & Wright 18.3)
+            # is tried before the region shrinks.
+            corrected = self._correction(trial)
+            if corrected is not None:
+                soc_merit = corrected.cost + self.mu * corrected.violation
+                if merit - soc_merit > max(0.0, 1e-4 * predicted):
+                    trial, trial_merit = corrected, soc_merit
+                    decrease, accepted = merit - soc_merit, True
         self.logs.append(IterationLog(it, merit, trial_merit, dict(trial.cost_terms), step,
                                       self.radius if self.constrained else self.lam, accepted,
                                       sol.status, sol.iterations, sol.seconds, eval_time + t_eval,
@@ -242,6 +262,18 @@ class _Run:
             # convergence (the last accepted trajectory is returned).
             return ev, PlanStatus.STALLED
         return ev, None
+
+    def _correction(self, trial: Evaluation) -> Evaluation | None:
+        """The trial point moved by d = J^T (J J^T)^-1 v onto the equality rows and the
+        violated inequality rows linearised at it (None if there are none)."""
+        problem, free = self.problem, self.problem.free
+        d = least_norm_correction(assemble(problem, trial, self.lam))
+        if d is None:
+            return None
+        X = trial.trajectory.copy()
+        X[1:, free] = np.clip(X[1:, free] + d.reshape(problem.T, free.size),
+                              problem.robot.lower[free], problem.robot.upper[free])
+        return problem.evaluate(X)
 
     def _resize(self, ratio: float, step: float) -> None:
         """Trust-region update from the ratio of the actual to the predicted merit decrease."""

@@ -25,6 +25,29 @@ def test_readme_task_variable_example_runs_and_converges() -> None:
     assert np.all(plan.trajectory >= robot.lower - 1e-9) and np.all(plan.trajectory <= robot.upper + 1e-9)
 
 
+def test_readme_constrained_example_holds_its_constraints() -> None:
+    """The constrained continuation: the reach equality and the height and clearance
+    inequalities hold at the plan, and the frozen hand never moved."""
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
+    examples = [b for b in blocks if "GaussNewton().solve" in b]
+    assert len(examples) >= 2, "README.md has no constrained example"
+    namespace: dict = {}
+    for block in examples[:2]:
+        exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - our own README
+    plan, robot, obstacles = namespace["plan"], namespace["robot"], namespace["obstacles"]
+    from uagrasp.robot import Kinematics
+
+    assert plan.status == "converged" and plan.feasible
+    kin = Kinematics(robot)
+    for q in plan.trajectory[1:]:
+        state = kin.state(q)
+        assert state.positions[state.index("palm_center"), 2] >= 0.76 - 1e-6
+        assert obstacles.distances(q).min() >= 0.03 - 1e-6
+    reached = kin.state(plan.trajectory[-1]).positions[kin.frame_names.index("palm_center")]
+    assert np.linalg.norm(reached - np.array([0.2, -0.7, 0.85])) < 1e-5
+    np.testing.assert_array_equal(plan.trajectory[:, 7:], np.tile(robot.home[7:], (21, 1)))
+
+
 def test_readme_starts_with_the_two_make_commands() -> None:
     text = README.read_text()
     first_block = text.split("```sh\n", 1)[1].split("```", 1)[0]

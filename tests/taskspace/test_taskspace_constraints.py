@@ -109,8 +109,9 @@ def test_backends_agree_on_a_qp_whose_rows_bind(robot, obstacles, backend):
     ev = prob.evaluate(lowered(robot, 4, np.random.default_rng(2)))
     qp = assemble(prob, ev, 1e-2)
     qp = relax(qp, 0.1)
-    reference = QPSolver("clarabel", eps_abs=1e-10, unconstrained_first=False).solve(qp)
-    sol = QPSolver(backend, unconstrained_first=False).solve(qp)
+    reference = QPSolver("clarabel", eps_abs=1e-10, unconstrained_first=False,
+                         constrained_backend=None).solve(qp)
+    sol = QPSolver(backend, unconstrained_first=False, constrained_backend=None).solve(qp)
     assert np.abs(qp.A @ sol.x - qp.b).max() < 1e-5
     assert np.max(qp.C @ sol.x - qp.u) < 1e-5
     np.testing.assert_allclose(sol.x, reference.x, rtol=0, atol=2e-3)

@@ -263,6 +263,43 @@ def test_self_collision_term_keeps_the_fingers_apart(robot):
     assert with_term > 0.5 * s.self_margin, with_term  # a soft hinge: near the margin
 
 
+def test_swept_self_constraint_keeps_the_segments_clear(robot):
+    """The same pull toward overlapping fingers with the self pairs as a swept inequality:
+    every knot keeps the margin exactly, and no point of the straight segments between knots
+    comes nearer than the swept margin (sampled at 41 points per segment)."""
+    self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
+    q_bad = overlapping_hand_configuration(robot, self_model, seed=5)
+    prob = TrajectoryProblem(robot, robot.home, n_knots=6)
+    prob.add(Posture("pre_shape", precision=10.0, reference=tuple(q_bad),
+                     weights=tuple(np.ones(robot.nv))), knots=[6])
+    prob.add(CollisionAvoidance("self_collision", proximity=self_model, margin=0.01,
+                                swept=True, swept_margin=0.002), kind="ineq")
+    res = GaussNewton(max_iterations=80).solve(prob)
+    X = res.trajectory
+    assert res.feasible, res.violations
+    assert min(self_model.distances(q).min() for q in X[1:]) > 0.01 - 1e-6
+    along = min(self_model.distances(X[t] + s * (X[t + 1] - X[t])).min()
+                for t in range(prob.T) for s in np.linspace(0, 1, 41))
+    assert along > 0.002 - 1e-6
+    # and the pull was real: the hand moved toward the pre-shape
+    assert np.linalg.norm(X[-1] - q_bad) < 0.8 * np.linalg.norm(robot.home - q_bad)
+
+
+def test_grasp_problem_with_collision_constraints_plans_feasibly(robot, grasp_plans):
+    """planner.collision_constraints = 1: the table and self clearances are inequality rows
+    (self with swept segments); the plan ends with both holding."""
+    prox, plans = grasp_plans
+    _, gp, _, _ = plans["naive"]
+    s = GraspSettings(n_knots=10, align_knots=5, collision_constraints=1)
+    prob = grasp_problem(robot, gp, prox, s)
+    kinds = {t.name: t.kind.value for t in prob.terms}
+    assert kinds["table"] == "ineq" and kinds["self_collision"] == "ineq"
+    assert prob.terms[[t.name for t in prob.terms].index("self_collision")].tv.swept
+    res = GaussNewton().solve(prob)
+    assert res.violation < 1e-5, res.violations
+    assert min(prox.distances(q).min() for q in res.trajectory[1:]) > s.table_margin - 1e-5
+
+
 def test_grasp_problem_has_the_self_collision_term_unless_disabled(robot, grasp_plans):
     prox, plans = grasp_plans
     _, gp, prob, _ = plans["naive"]
