@@ -122,8 +122,7 @@ class GaussNewton:
     iterations against 15-30 for naive when V* was the unreachable prior variance), and a
     constant cannot lower the cost by atol. For costs below atol / rtol (10 by default, the
     naive grasp problem's scale) the test is the relative one alone. A constrained problem
-    converges only when its violation is at most ``feasibility_tol`` as well; a short step
-    counts only while the damping is at most its initial value.
+    converges only when its violation is at most ``feasibility_tol`` as well.
     """
 
     max_iterations: int = 30
@@ -245,8 +244,7 @@ class _Run:
                 self._resize(decrease / max(predicted, 1e-300), step)
                 short = step < gn.step_tol
             else:
-                # A short step is convergence only when damping is not what made it short.
-                short = step < gn.step_tol and self.lam <= gn.damping
+                short = step < gn.step_tol
                 self.lam = max(self.lam / 3.0, gn.damping_min)
             if (small(decrease) or short) and trial.violation <= gn.feasibility_tol:
                 return trial, PlanStatus.CONVERGED
@@ -257,7 +255,7 @@ class _Run:
             self.radius = 0.25 * max(step, 1e-12)
             return ev, (PlanStatus.STALLED if self.radius < gn.step_tol * 1e-2 else None)
         self.lam *= 5.0
-        if self.lam > gn.damping_max or step < gn.step_tol * 1e-3:
+        if self.lam > gn.damping_max or step < gn.step_tol:
             # No descent even with a tiny or heavily damped step: a stall, not a
             # convergence (the last accepted trajectory is returned).
             return ev, PlanStatus.STALLED
