@@ -473,25 +473,45 @@ def plan_ours(robot: Robot, T: int, obstacles: ProximityModel, formulation: str)
     t0 = time.perf_counter()
     problem = uagrasp_problem(robot, T, obstacles, formulation)
     solver = GaussNewton()
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     res = solver.solve(problem)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     return {"trajectory": res.trajectory, "setup_s": t1 - t0, "solve_s": t2 - t1,
+            "solve_cpu_s": c2 - c1,
             "info": {"status": str(res.status), "iterations": res.n_iterations,
                      "rejected": sum(not lg.accepted for lg in res.iterations), "cost": res.cost}}
+
+
+def komo_request(robot: Robot, T: int, pairs: list[list[str]]) -> dict[str, Any]:
+    return {"T": T, "frame": FRAME, "target": list(TARGET), "margin": MARGIN, "pairs": pairs,
+            "home": robot.home[free_dofs(robot)].tolist(), "scales": KOMO_SCALES}
+
+
+def verify_komo(robot: Robot, driver: KomoDriver, T: int, pairs: list[list[str]],
+                path: FloatArray) -> dict[str, Any]:
+    """KOMO's start is home exactly, its sos cost at ``path`` (T + 1, nv) is sum dq^2, its
+    bounds are our joint limits; raises if not."""
+    free = free_dofs(robot)
+    reply = driver.request("verify", **komo_request(robot, T, pairs), path=path[1:, free].tolist())
+    checks = {"start_max_deviation_rad": reply["start_max_deviation"],
+              "control_cost": reply["sos"], "sum_dq2": reply["sum_dq2"],
+              "bounds_are_limits": bool(np.allclose(reply["bounds_lower"], robot.lower[free])
+                                        and np.allclose(reply["bounds_upper"], robot.upper[free]))}
+    if (checks["start_max_deviation_rad"] > 0 or not checks["bounds_are_limits"]
+            or abs(reply["sos"] - reply["sum_dq2"]) > 1e-9 * max(1.0, reply["sum_dq2"])):
+        raise RuntimeError(f"KOMO's problem is not the common one: {checks}")
+    return checks
 
 
 def plan_komo(robot: Robot, driver: KomoDriver, T: int, pairs: list[list[str]],
               options: dict[str, Any] | None = None) -> dict[str, Any]:
     free = free_dofs(robot)
-    reply = driver.request("solve", T=T, frame=FRAME, target=list(TARGET), margin=MARGIN,
-                           pairs=pairs, home=robot.home[free].tolist(), scales=KOMO_SCALES,
-                           options=options or {})
+    reply = driver.request("solve", **komo_request(robot, T, pairs), options=options or {})
     path = np.asarray(reply["path"], dtype=float)
     if path.shape != (T, len(free)):
         raise RuntimeError(f"KOMO returned a path of shape {path.shape}, expected {(T, len(free))}")
     return {"trajectory": full_trajectory(robot, path), "setup_s": reply["setup_s"],
-            "solve_s": reply["solve_s"], "info": reply["ret"]}
+            "solve_s": reply["solve_s"], "solve_cpu_s": reply["solve_cpu_s"], "info": reply["ret"]}
 
 
 # --- the run -----------------------------------------------------------------------------
@@ -506,6 +526,7 @@ def compare(ours: dict[str, Any], komo: dict[str, Any]) -> dict[str, Any]:
     ratio = ours["plan_ms"] / komo["plan_ms"]
     checks = {
         "plan_time_ratio": ratio,
+        "plan_cpu_ratio": ours["plan_cpu_ms"] / komo["plan_cpu_ms"],
         "time": ratio <= TARGETS["time_ratio_max"],
         "reach_error": qo["reach_error"] <= qk["reach_error"],
         "clearance_knots": qo["clearance_knots"] >= qk["clearance_knots"],
@@ -520,12 +541,18 @@ def compare(ours: dict[str, Any], komo: dict[str, Any]) -> dict[str, Any]:
 
 def summarise(runs: list[dict[str, Any]], quality: Quality) -> dict[str, Any]:
     solve = [1e3 * r["solve_s"] for r in runs]
+    cpu = [1e3 * r["solve_cpu_s"] for r in runs]
     setup = [1e3 * r["setup_s"] for r in runs]
     first = runs[0]["trajectory"]
     spread = max(float(np.max(np.abs(r["trajectory"] - first))) for r in runs)
+    steps = np.linalg.norm(np.diff(runs[-1]["trajectory"], axis=0), axis=1)
     return {"plan_ms": median(solve), "plan_ms_min": min(solve), "plan_ms_max": max(solve),
-            "setup_ms": median(setup), "repeats": len(runs), "info": runs[-1]["info"],
-            "repeat_spread_rad": spread, "quality": quality_dict(quality)}
+            "plan_cpu_ms": median(cpu), "setup_ms": median(setup), "repeats": len(runs),
+            "info": runs[-1]["info"],
+            "repeat_spread_rad": spread, "quality": quality_dict(quality),
+            # A plan stuck near its first damped step moves only its last knots.
+            "idle_segments": int(np.sum(steps < 1e-3)),
+            "step_norms_rad": steps.round(6).tolist()}
 
 
 def provenance(komo_hello: dict[str, Any], komo_version: str) -> dict[str, Any]:
@@ -550,13 +577,13 @@ def mm(x: float) -> str:
 
 
 def table(results: dict[str, Any]) -> str:
-    head = ("| T | planner | plan ms | reach err | clearance at knots | between knots "
+    head = ("| T | planner | plan ms (CPU) | reach err | clearance at knots | between knots "
             "(bound) | limits | sum dq^2 |")
     lines = [head, "|" + "---|" * 8]
     for case, per in results.items():
         for planner, r in per["planners"].items():
             q = r["quality"]
-            lines.append(f"| {per['T']} | {planner} | {r['plan_ms']:.0f} | {mm(q['reach_error'])} | "
+            lines.append(f"| {per['T']} | {planner} | {r['plan_ms']:.0f} ({r['plan_cpu_ms']:.0f}) | {1e3 * q['reach_error']:.3f} mm | "
                          f"{mm(q['clearance_knots'])} | {mm(q['clearance_between'])} "
                          f"({mm(q['clearance_bound'])}) | {q['limit_violation']:.1e} | "
                          f"{q['sum_dq2']:.4f} |")
@@ -602,6 +629,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         for T in knots:
             X = np.linspace(robot.home, q_goal, T + 1)
             straight[T] = evaluate_trajectory(robot, obstacles, X)
+            komo_checks = verify_komo(robot, driver, T, pairs, X)
             planners: dict[str, Any] = {f"uagrasp {f}": (lambda T=T, f=f: plan_ours(robot, T, obstacles, f))
                                         for f in formulations}
             planners["KOMO"] = lambda T=T: plan_komo(robot, driver, T, pairs)
@@ -620,7 +648,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                     [tight], evaluate_trajectory(robot, obstacles, tight["trajectory"]))
             results[f"T={T}"] = {
                 "T": T, "planners": per,
-                "straight_path": quality_dict(straight[T]),
+                "straight_path": quality_dict(straight[T]), "komo_checks": komo_checks,
                 "targets": {f: compare(per[f"uagrasp {f}"], per["KOMO"]) for f in formulations},
             }
             print(f"[bench_komo] T={T} done at {time.perf_counter() - t_start:.0f} s",
@@ -658,7 +686,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     for case, per in results.items():
         for f, c in per["targets"].items():
             flags = ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in c.items() if isinstance(v, bool))
-            print(f"{case} uagrasp {f} vs KOMO: time ratio {c['plan_time_ratio']:.2f}, "
+            print(f"{case} uagrasp {f} vs KOMO: time ratio {c['plan_time_ratio']:.2f} "
+                  f"(CPU {c['plan_cpu_ratio']:.2f}), "
                   f"sum dq^2 ratio {c['sum_dq2_ratio']:.2f}; {flags}")
     print(f"KOMO process start {1e3 * driver.start_s:.0f} ms (import {1e3 * driver.hello['import_s']:.0f} ms); "
           f"box blocking depth {mm(box_info['blocking_depth_m'])}; wrote {args.out}")

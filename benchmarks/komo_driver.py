@@ -13,6 +13,8 @@ Requests ("cmd"):
     solve   {"T", "frame", "target", "margin", "pairs", "home", "scales", "options"}: builds
             the KOMO problem and solves it; only the solve is timed ("solve_s"), the setup is
             timed separately ("setup_s").
+    verify  the same problem plus {"path"}: the solver's first iterate against home, the NLP's
+            sum-of-squares part at ``path`` against its sum dq^2, the NLP's bounds.
     quit
 """
 
@@ -70,12 +72,11 @@ def check(C: ry.Config, req: dict) -> dict:
     return {"positions": positions, "distances": distances, "joints": list(C.getJointNames())}
 
 
-def solve(C: ry.Config, req: dict) -> dict:
+def build_komo(C: ry.Config, req: dict) -> tuple[ry.KOMO, np.ndarray]:
     """KOMO on the common problem: T slices after the fixed start (the config's joint state),
     order-1 control cost scaled to sum |q_t+1 - q_t|^2, reach as eq at the last slice, every
     (body, obstacle) pair's distance >= margin as ineq at every slice, joint limits as the NLP's
-    bounds (KOMO adds them itself), every slice initialised at home."""
-    t0 = time.perf_counter()
+    bounds (KOMO adds them itself), every slice initialised at home. Returns KOMO and x0."""
     T = int(req["T"])
     home = np.asarray(req["home"], dtype=float)
     scales = req.get("scales", {})
@@ -88,30 +89,59 @@ def solve(C: ry.Config, req: dict) -> dict:
     komo.addObjective([1.0], ry.FS.position, [req["frame"]], ry.OT.eq, [reach], req["target"])
     collision = float(scales.get("collision", 1e1))
     for a, b in req["pairs"]:
-        komo.addObjective([], ry.FS.distance, [a, b], ry.OT.ineq, [collision], [-float(req["margin"])])
-    if req.get("joint_limits_feature"):
-        komo.addObjective([], ry.FS.jointLimits, [], ry.OT.ineq)
+        # FS.distance is -d: ineq scale (-d - (-margin)) <= 0 is d >= margin.
+        komo.addObjective([], ry.FS.distance, [a, b], ry.OT.ineq, [collision],
+                          [-float(req["margin"])])
     komo.initWithConstant(home)
+    return komo, np.tile(home, T)
+
+
+def make_solver(komo: ry.KOMO, x0: np.ndarray, options: dict) -> ry.NLP_Solver:
     solver = ry.NLP_Solver(komo.nlp(), verbose=0)
-    options = dict(req.get("options", {}))
     if options:
         solver.setOptions(**options)
-    # The solver's own default start adds noise (KOMO's run_prepare(.01)): start exactly at home.
-    x0 = np.tile(home, T)
+    # The solver's own default start adds noise (KOMO's run_prepare(.01)): start exactly at x0.
     solver.setInitialization(x0)
+    return solver
+
+
+def solve(C: ry.Config, req: dict) -> dict:
+    t0 = time.perf_counter()
+    komo, x0 = build_komo(C, req)
+    solver = make_solver(komo, x0, dict(req.get("options", {})))
     setup_s = time.perf_counter() - t0
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     ret = solver.solve(0)
-    solve_s = time.perf_counter() - t1
+    solve_s, solve_cpu_s = time.perf_counter() - t1, time.process_time() - c1
     path = np.asarray(komo.getPath(), dtype=float)
-    info = {}
     try:
         info = {k: (v if isinstance(v, (int, float, bool, str)) else str(v))
                 for k, v in ret.dict().items() if k != "x"}
     except Exception as exc:  # noqa: BLE001 - the report is informational only
         info = {"error": repr(exc)}
-    return {"path": path.tolist(), "setup_s": setup_s, "solve_s": solve_s, "ret": info,
-            "start_was_home": bool(np.allclose(x0, np.tile(home, T)))}
+    return {"path": path.tolist(), "setup_s": setup_s, "solve_s": solve_s,
+            "solve_cpu_s": solve_cpu_s, "ret": info}
+
+
+def verify(C: ry.Config, req: dict) -> dict:
+    """What the benchmark relies on: the solver starts at x0 (its traced first iterate), the
+    NLP's sos part at a given path equals that path's sum dq^2, and the NLP's bounds are the
+    joint limits."""
+    komo, x0 = build_komo(C, req)
+    solver = make_solver(komo, x0, {})
+    solver.setTracing(True, False, False, False)
+    solver.solve(0)
+    first = np.asarray(solver.getTrace_x(), dtype=float)[0]
+    nlp = komo.nlp()
+    path = np.asarray(req["path"], dtype=float)
+    phi, _ = nlp.evaluate(path.ravel())
+    sos = float(sum(p * p for p, ty in zip(np.asarray(phi), nlp.getTypes()) if ty == ry.OT.sos))
+    full = np.vstack([np.asarray(req["home"], dtype=float), path])
+    bounds = np.asarray(nlp.getBounds(), dtype=float)
+    return {"start_max_deviation": float(np.max(np.abs(first - x0))),
+            "sos": sos, "sum_dq2": float(np.sum(np.diff(full, axis=0) ** 2)),
+            "bounds_lower": bounds[0, :full.shape[1]].tolist(),
+            "bounds_upper": bounds[1, :full.shape[1]].tolist()}
 
 
 def main() -> None:
@@ -136,6 +166,8 @@ def main() -> None:
                 reply = {"ok": True, **check(C, req)}
             elif cmd == "solve":
                 reply = {"ok": True, **solve(C, req)}
+            elif cmd == "verify":
+                reply = {"ok": True, **verify(C, req)}
             else:
                 reply = {"ok": False, "error": f"unknown cmd {cmd!r}"}
         except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises
