@@ -65,10 +65,10 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
-
-from uagrasp.errors import InputError
 from uagrasp.robot import Box, ProximityModel, Robot, WorldObject, default_table, pose
 from uagrasp.taskspace import CollisionAvoidance, GaussNewton, PositionTarget, TrajectoryProblem
+
+from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 HERE = Path(__file__).resolve().parent
@@ -153,7 +153,7 @@ def place_box(robot: Robot, table: WorldObject, q_goal: FloatArray, depth: float
     """The box under palm_center at the straight path's midpoint, shifted along -y by bisection
     until it blocks the path by ``depth`` metres (penetration is largest with no shift here)."""
     mid = frame_position(robot, 0.5 * (robot.home + q_goal))
-    at = lambda dy: box_at((mid[0], mid[1] - dy), table)  # noqa: E731
+    at = lambda dy: box_at((mid[0], mid[1] - dy), table)
     lo, hi = 0.0, 0.2
     if blocking_depth(robot, at(lo), q_goal)[0] < depth or blocking_depth(robot, at(hi), q_goal)[0] > depth:
         raise InputError("place_box: the requested depth is not bracketed by the shifts 0..0.2 m")
@@ -276,7 +276,7 @@ def evaluate_trajectory(robot: Robot, proximity: ProximityModel, trajectory: Flo
 
 def ensure_liblapack() -> None:
     """robotic's wheel links liblapack.so.3 (Debian's liblapack3): install it if missing."""
-    found = subprocess.run(["ldconfig", "-p"], capture_output=True, text=True).stdout
+    found = subprocess.run(["ldconfig", "-p"], capture_output=True, text=True, check=False).stdout
     if "liblapack.so.3" in found:
         return
     if shutil.which("apt-get") is None or os.geteuid() != 0:
@@ -293,7 +293,7 @@ def ensure_komo_venv(venv: Path = KOMO_VENV) -> Path:
     ensure_liblapack()
     python = venv / "bin" / "python"
     probe = [str(python), "-c", "import importlib.metadata as m; print(m.version('robotic'))"]
-    if python.exists() and subprocess.run(probe, capture_output=True).returncode == 0:
+    if python.exists() and subprocess.run(probe, capture_output=True, check=False).returncode == 0:
         return python
     print(f"[bench_komo] creating {venv} with {ROBOTIC} (once)", file=sys.stderr, flush=True)
     subprocess.run([sys.executable, "-m", "venv", "--clear", str(venv)], check=True)
@@ -580,7 +580,7 @@ def table(results: dict[str, Any]) -> str:
     head = ("| T | planner | plan ms (CPU) | reach err | clearance at knots | between knots "
             "(bound) | limits | sum dq^2 |")
     lines = [head, "|" + "---|" * 8]
-    for case, per in results.items():
+    for per in results.values():
         for planner, r in per["planners"].items():
             q = r["quality"]
             lines.append(f"| {per['T']} | {planner} | {r['plan_ms']:.0f} ({r['plan_cpu_ms']:.0f}) | {1e3 * q['reach_error']:.3f} mm | "
@@ -605,9 +605,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     t_start = time.perf_counter()
     python = ensure_komo_venv()
-    komo_version = subprocess.run([str(python), "-c", "import importlib.metadata as m; "
-                                   "print(m.version('robotic'))"], capture_output=True,
-                                  text=True, check=True).stdout.strip()
+    probe = "import importlib.metadata as m; print(m.version('robotic'))"
+    komo_version = subprocess.run([str(python), "-c", probe], capture_output=True, text=True,
+                                  check=True).stdout.strip()
     robot = Robot()
     table_obj = default_table()
     q_goal = nearest_ik(robot)
@@ -667,13 +667,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                      "komo_solver": "NLP_Solver defaults (augmented Lagrangian, stopTolerance 1e-2)",
                      "komo_tight": KOMO_TIGHT, "substeps": SUBSTEPS, "repeats": repeats,
                      "formulations": formulations},
-        "notes": ["plan_ms: medians over repeats after one warm-up; planners alternate within a "
-                  "repeat, the order flips each repeat; KOMO timed inside its process around "
-                  "NLP_Solver.solve; setup_ms: building the problem (ours) / KOMO + objectives",
-                  "clearance_between: min over 49 interior samples per segment; clearance_bound: "
-                  "certified lower bound over the continuous path (see Quality)",
-                  "targets: plan time <= 0.5 x KOMO's, reach error <= KOMO's, clearances >= "
-                  "KOMO's, limit violation <= KOMO's, sum dq^2 <= 1.1 x KOMO's"],
+        "notes": [("plan_ms: medians over repeats after one warm-up; planners alternate within "
+                   "a repeat, the order flips each repeat; KOMO timed inside its process around "
+                   "NLP_Solver.solve; setup_ms: building the problem (ours) / KOMO + objectives"),
+                  ("clearance_between: min over 49 interior samples per segment; "
+                   "clearance_bound: certified lower bound over the continuous path (Quality)"),
+                  ("targets: plan time <= 0.5 x KOMO's, reach error <= KOMO's, clearances >= "
+                   "KOMO's, limit violation <= KOMO's, sum dq^2 <= 1.1 x KOMO's")],
         "komo": {"process_start_ms": 1e3 * driver.start_s, "import_ms": 1e3 * driver.hello["import_s"],
                  "venv": str(KOMO_VENV), "left_in_working_dir": left},
         "scene_check": scene_check, "results": results,

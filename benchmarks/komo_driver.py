@@ -30,8 +30,8 @@ _T_START = time.perf_counter()
 _REPLY = os.fdopen(os.dup(1), "w", buffering=1)
 os.dup2(2, 1)
 
-import numpy as np  # noqa: E402
-import robotic as ry  # noqa: E402
+import numpy as np
+import robotic as ry
 
 _IMPORT_S = time.perf_counter() - _T_START
 
