@@ -386,9 +386,11 @@ class KomoDriver:
         env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
                "MKL_NUM_THREADS": "1"}
         env.pop("PYTHONPATH", None)
+        # rai's prints go to a file: a pipe nobody reads would fill and stall the driver.
+        self.log = open(self.cwd / "driver.stderr", "w+")  # noqa: SIM115 - closed in close()
         t0 = time.perf_counter()
         self.proc = subprocess.Popen([str(python), str(DRIVER)], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     stdout=subprocess.PIPE, stderr=self.log, text=True,
                                      cwd=self.cwd, env=env)
         self.hello = self._read()
         self.start_s = time.perf_counter() - t0
@@ -396,8 +398,9 @@ class KomoDriver:
     def _read(self) -> dict[str, Any]:
         line = self.proc.stdout.readline() if self.proc.stdout else ""
         if not line:
-            err = self.proc.stderr.read() if self.proc.stderr else ""
-            raise RuntimeError(f"komo_driver exited: {err[-2000:]}")
+            self.proc.wait(timeout=10)
+            self.log.seek(0)
+            raise RuntimeError(f"komo_driver exited ({self.proc.returncode}): {self.log.read()[-2000:]}")
         return json.loads(line)
 
     def request(self, cmd: str, **kwargs: Any) -> dict[str, Any]:
@@ -418,7 +421,8 @@ class KomoDriver:
         finally:
             if self.proc.poll() is None:
                 self.proc.kill()
-            left = sorted(p.name for p in self.cwd.iterdir())
+            self.log.close()
+            left = sorted(p.name for p in self.cwd.iterdir() if p.name != "driver.stderr")
             shutil.rmtree(self.cwd, ignore_errors=True)
         return left
 
