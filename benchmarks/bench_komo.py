@@ -197,7 +197,29 @@ def uagrasp_problem(robot: Robot, T: int, obstacles: ProximityModel, formulation
         problem.add(CollisionAvoidance("clearance", proximity=obstacles, margin=MARGIN),  # type: ignore[call-arg]
                     kind="ineq")
         return problem
-    raise InputError(f"unknown formulation {formulation!r}; known: 'penalty', 'constrained'")
+    if formulation == "constrained-swept":
+        # The same, with the clearance also kept along each straight segment between knots
+        # (CollisionAvoidance(swept=True), a bound from the bodies' motion), which KOMO's
+        # knot-wise distance constraints do not state.
+        if not swept_available():
+            raise InputError("formulation 'constrained-swept' needs CollisionAvoidance(swept=...)")
+        frozen = tuple(robot.dof_names[k] for k in robot.hand_dofs)
+        problem = TrajectoryProblem(robot, robot.home, T, frozen=frozen)  # type: ignore[call-arg]
+        problem.add(PositionTarget("reach", points=(FRAME,), target=TARGET), knots=[T],  # type: ignore[call-arg]
+                    kind="eq")
+        problem.add(CollisionAvoidance("clearance", proximity=obstacles, margin=MARGIN,  # type: ignore[call-arg]
+                                       swept=True), kind="ineq")
+        return problem
+    raise InputError(f"unknown formulation {formulation!r}; known: {FORMULATIONS}")
+
+
+FORMULATIONS = ("penalty", "constrained", "constrained-swept")
+
+
+def swept_available() -> bool:
+    import dataclasses
+
+    return constrained_available() and "swept" in {f.name for f in dataclasses.fields(CollisionAvoidance)}
 
 
 def constrained_available() -> bool:
@@ -599,13 +621,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--repeats", type=int, default=7, help="timed plans per planner and T (>= 3)")
     parser.add_argument("--quick", action="store_true", help="T = 20 only, 2 repeats, no tight KOMO run")
     parser.add_argument("--formulations", default="auto",
-                        help="comma list of ours: penalty, constrained (auto: every available one)")
+                        help="comma list of ours: penalty, constrained, constrained-swept "
+                             "(auto: every one this taskspace supports)")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
     knots = (20,) if args.quick else KNOTS
     repeats = 2 if args.quick else max(args.repeats, 3)
-    formulations = (["penalty"] + (["constrained"] if constrained_available() else [])
-                    if args.formulations == "auto" else args.formulations.split(","))
+    available = {"penalty": True, "constrained": constrained_available(),
+                 "constrained-swept": swept_available()}
+    formulations = ([f for f in FORMULATIONS if available[f]] if args.formulations == "auto"
+                    else args.formulations.split(","))
 
     t_start = time.perf_counter()
     python = ensure_komo_venv()
