@@ -504,8 +504,13 @@ def plan_ours(robot: Robot, T: int, obstacles: ProximityModel, formulation: str)
     t2, c2 = time.perf_counter(), time.process_time()
     return {"trajectory": res.trajectory, "setup_s": t1 - t0, "solve_s": t2 - t1,
             "solve_cpu_s": c2 - c1,
-            "info": {"status": str(res.status), "iterations": res.n_iterations,
-                     "rejected": sum(not lg.accepted for lg in res.iterations), "cost": res.cost}}
+            "info": {"status": str(getattr(res.status, "value", res.status)),
+                     "iterations": res.n_iterations,
+                     "rejected": sum(not lg.accepted for lg in res.iterations), "cost": res.cost,
+                     "violation": float(getattr(res, "violation", 0.0)),
+                     "qp_ms": 1e3 * sum(lg.qp_time for lg in res.iterations),
+                     "eval_ms": 1e3 * sum(lg.eval_time for lg in res.iterations),
+                     "qp_statuses": sorted({str(lg.qp_status) for lg in res.iterations})}}
 
 
 def komo_request(robot: Robot, T: int, pairs: list[list[str]]) -> dict[str, Any]:
