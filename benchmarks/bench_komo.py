@@ -628,8 +628,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--formulations", default="auto",
                         help="comma list of ours: penalty, constrained, constrained-swept "
                              "(auto: every one this taskspace supports)")
+    parser.add_argument("--komo-scale", type=float, default=KOMO_SCALES["reach"],
+                        help="scale of KOMO's eq and ineq objectives (10, its tutorials' value, "
+                             "was its fastest here; 1 is slower and closer to the optimum)")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
+    if not (np.isfinite(args.komo_scale) and args.komo_scale > 0):
+        parser.error("--komo-scale must be a positive number")
+    KOMO_SCALES.update(reach=args.komo_scale, collision=args.komo_scale)
     knots = (20,) if args.quick else KNOTS
     repeats = 2 if args.quick else max(args.repeats, 3)
     available = {"penalty": True, "constrained": constrained_available(),
