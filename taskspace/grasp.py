@@ -153,7 +153,7 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
         start: first configuration (default robot.home).
         tangential: the variance TV's Jacobian variant (paper IV-B-2) or the plain eq. 2.
         reach_target: the world point (3,) the palm centre is weakly pulled toward; default the
-            centroid of the belief's contacts when it has ``observations`` (a GPISP), else none.
+            centroid of the belief's ``observations`` (SurfaceModel) when it has any, else none.
         self_proximity: the robot's self pairs (default: built from ``robot.self_pairs``; pass
             one to reuse it across plans).
     """
@@ -196,7 +196,7 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
                                  offsets=tuple((0.0, 0.0, 0.0) for _ in fingers),
                                  margins=tuple(s.finger_belief_margin for _ in fingers)),
                  approach)
-    if reach_target is None and getattr(belief, "observations", None) is not None:
+    if reach_target is None and belief.observations is not None:
         pts = np.asarray(belief.observations.points)
         reach_target = pts.mean(axis=0) if len(pts) else None
     if reach_target is not None and s.reach_precision > 0:

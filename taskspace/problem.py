@@ -145,7 +145,7 @@ class TrajectoryProblem:
         except ValueError:
             raise InputError(f"term {tv.name!r}: kind must be one of "
                              f"{[k.value for k in Kind]}, got {kind!r}") from None
-        if tv.order > 0 and tv.request.__func__ is not TaskVariable.request:  # type: ignore[attr-defined]
+        if tv.order > 0 and tv.reads_belief:
             raise InputError(f"term {tv.name!r}: a TV over several knots cannot read the belief")
         if any(t.name == tv.name for t in self.terms):
             raise InputError(f"a term named {tv.name!r} is already in the problem")
@@ -182,7 +182,7 @@ class TrajectoryProblem:
         extra = [f for f in tv.frames if f not in self.kinematics.frame_names]
         if extra:
             self.kinematics = Kinematics(self.robot, (*self.kinematics.frame_names, *extra))
-        if tv.request.__func__ is not TaskVariable.request and self.surface is None:  # type: ignore[attr-defined]
+        if tv.reads_belief and self.surface is None:
             raise InputError(f"term {tv.name!r} reads the belief but the problem has no surface")
         self.terms.append(Term(tv, idx, s, kind))
         return self

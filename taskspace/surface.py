@@ -3,7 +3,7 @@
 ``taskspace`` does not import ``gpisp``: any object with ``query(points)`` returning ``.mean``
 (m,), ``.gradient`` (m, 3), ``.variance`` (m,) and ``.variance_gradient`` (m, 3), and a property
 ``max_variance`` serves (a GPISP does; so does an analytic shape in the tests). A cheaper
-``query_mean_gradient(points)`` with ``.mean`` and ``.gradient`` is used when present.
+``query_mean_gradient(points)`` (``.mean`` and ``.gradient`` only) serves the cheap batch.
 """
 
 from __future__ import annotations
@@ -23,12 +23,26 @@ _STENCIL = np.vstack([np.eye(3), -np.eye(3)]) * HESSIAN_STEP
 
 
 class SurfaceModel(Protocol):
-    """What the planner needs of a belief: psi, grad psi, V, grad V at a batch of points."""
+    """Everything taskspace may ask of a belief (a GPISP, or any object with these members).
+
+    - ``max_variance``: the prior variance (V far from every contact).
+    - ``query(points (M, 3))``: an object with ``mean`` (M,) psi, ``gradient`` (M, 3),
+      ``variance`` (M,) V and ``variance_gradient`` (M, 3).
+    - ``query_mean_gradient(points (M, 3))``: the same without the variance (``mean`` and
+      ``gradient`` only), the cheap call most TVs need.
+    - ``observations``: the contacts the belief was fitted to, with ``points`` (N, 3) world
+      metres, or None for an analytic surface (the grasp problem's reach centroid reads it).
+    """
 
     @property
     def max_variance(self) -> float: ...
 
     def query(self, points: FloatArray) -> Any: ...
+
+    def query_mean_gradient(self, points: FloatArray) -> Any: ...
+
+    @property
+    def observations(self) -> Any | None: ...
 
 
 @dataclass(frozen=True)
@@ -94,9 +108,8 @@ def read_surface(model: SurfaceModel, requests: Sequence[SurfaceRequest | None]
         cheap.append(pts)
         if req.hessian:
             cheap.append((pts[:, None, :] + _STENCIL[None]).reshape(-1, 3))
-    mean_grad = getattr(model, "query_mean_gradient", None) or model.query
     if cheap:
-        res = mean_grad(np.concatenate(cheap))
+        res = model.query_mean_gradient(np.concatenate(cheap))
         c_mean, c_grad = np.asarray(res.mean), np.asarray(res.gradient)
     partial: list[tuple[FloatArray, FloatArray, FloatArray | None] | None] = []
     full: list[FloatArray] = []

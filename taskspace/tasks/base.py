@@ -12,6 +12,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
+from typing import ClassVar
 
 import numpy as np
 
@@ -68,6 +69,14 @@ class KnotStates:
         return int(self.q.shape[0])
 
 
+def need_reading(reading: SurfaceReading | None, name: str) -> SurfaceReading:
+    """The reading a belief TV asked for; a clear error if the caller skipped request()."""
+    if reading is None:
+        raise InputError(f"task variable {name!r} reads the belief: evaluate it through "
+                         f"TrajectoryProblem (request -> read_surface -> value), not without a reading")
+    return reading
+
+
 def check_precision(value: float, name: str) -> float:
     value = float(value)
     if not np.isfinite(value) or value < 0:
@@ -115,10 +124,15 @@ class TaskVariable(ABC):
     name: str
     target: float | tuple[float, ...] = 0.0
     precision: float = 1.0
+    reads_belief: ClassVar[bool] = False
+    """True for TVs that read the belief: they define ``request`` and get a SurfaceReading."""
 
     def __post_init__(self) -> None:
         check_precision(self.precision, f"task variable {self.name!r}")
         check_target(self.target, f"task variable {self.name!r}")
+        if self.reads_belief == (type(self).request is TaskVariable.request):
+            raise InputError(f"task variable {self.name!r}: reads_belief = {self.reads_belief} "
+                             f"but request() is {'not ' if self.reads_belief else ''}defined")
 
     @property
     def exact_jacobian(self) -> bool:

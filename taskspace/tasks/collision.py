@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from uagrasp.taskspace.surface import SurfaceReading, SurfaceRequest
-from uagrasp.taskspace.tasks.base import KnotStates, TaskVariable
+from uagrasp.taskspace.tasks.base import need_reading, KnotStates, TaskVariable
 from uagrasp.taskspace.tasks.points import frame_points
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
@@ -175,6 +175,8 @@ class BeliefCollision(TaskVariable):
     distance (its gradient is the unit normal at contacts), so margins are roughly metres.
     """
 
+    reads_belief = True
+
     point_frames: tuple[str, ...] = ()
     offsets: tuple[tuple[float, float, float], ...] = ()
     margins: tuple[float, ...] = ()
@@ -202,7 +204,7 @@ class BeliefCollision(TaskVariable):
 
     def value(self, knots: KnotStates, reading: SurfaceReading | None
               ) -> tuple[FloatArray, FloatArray]:
-        assert reading is not None
+        reading = need_reading(reading, self.name)
         _, Jx = frame_points(knots, knots.frame(self.point_frames), np.asarray(self.offsets, float))
         gap = np.asarray(self.margins)[None, :] - reading.mean
         active = gap > 0
@@ -214,7 +216,7 @@ class BeliefCollision(TaskVariable):
                    ) -> tuple[FloatArray, FloatArray]:
         """g_i = margin_i - psi(x_i) <= 0, unhinged (psi flattens to the prior mean far from
         the contacts, so the row fades out by itself)."""
-        assert reading is not None
+        reading = need_reading(reading, self.name)
         _, Jx = frame_points(knots, knots.frame(self.point_frames), np.asarray(self.offsets, float))
         g = np.asarray(self.margins)[None, :] - reading.mean
         return g, -np.einsum("kmi,kmij->kmj", reading.gradient, Jx)

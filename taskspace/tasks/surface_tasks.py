@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from uagrasp.taskspace.surface import SurfaceReading, SurfaceRequest
-from uagrasp.taskspace.tasks.base import FramePointsTaskVariable, KnotStates
+from uagrasp.taskspace.tasks.base import need_reading, FramePointsTaskVariable, KnotStates
+from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 
@@ -20,12 +21,14 @@ class SurfacePotential(FramePointsTaskVariable):
     Units: psi is dimensionless, ~ signed distance in metres near the surface.
     """
 
+    reads_belief = True
+
     def request(self, knots: KnotStates) -> SurfaceRequest:
         return SurfaceRequest(self.positions(knots))
 
     def value(self, knots: KnotStates, reading: SurfaceReading | None
               ) -> tuple[FloatArray, FloatArray]:
-        assert reading is not None
+        reading = need_reading(reading, self.name)
         return reading.mean, np.einsum("kmi,kmij->kmj", reading.gradient,
                                        self.linear_jacobians(knots))
 
@@ -40,6 +43,8 @@ class SurfaceAlignment(FramePointsTaskVariable):
     J_i = (a x n)^T J_ang + a^T (dn/dx) J_lin with dn/dx = (I - n n^T) Hess(psi) / |grad psi|.
     """
 
+    reads_belief = True
+
     target: float | tuple[float, ...] = -1.0
 
     def request(self, knots: KnotStates) -> SurfaceRequest:
@@ -47,7 +52,9 @@ class SurfaceAlignment(FramePointsTaskVariable):
 
     def value(self, knots: KnotStates, reading: SurfaceReading | None
               ) -> tuple[FloatArray, FloatArray]:
-        assert reading is not None and reading.hessian is not None
+        reading = need_reading(reading, self.name)
+        if reading.hessian is None:
+            raise InputError(f"{self.name}: needs a belief reading with the Hessian of psi")
         idx = knots.frame(self.points)
         a = knots.rotations[:, idx][..., 2]  # (K, m, 3): the frame z axes
         g = reading.gradient

@@ -43,6 +43,8 @@ class FingertipVariance(FramePointsTaskVariable):
     (exploit-grasp); mixing them gives the mixed grasps of paper IV-C.
     """
 
+    reads_belief = True
+
     tangential: bool = True
     on_surface: bool = True
 

@@ -45,6 +45,11 @@ class AnalyticSphere:
     def max_variance(self) -> float:
         return self.vmax
 
+    observations = None  # an analytic surface has no contacts
+
+    def query_mean_gradient(self, points: np.ndarray) -> Reading:
+        return self.query(points)
+
     def query(self, points: np.ndarray) -> Reading:
         x = np.asarray(points, float).reshape(-1, 3)
         d = x - self.c

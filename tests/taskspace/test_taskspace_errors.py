@@ -220,10 +220,13 @@ def test_gauss_newton_fails_fast_on_non_finite_linearisations(robot, analytic_sp
     before the NaN reaches the QP (where ProxSuite would spin to max_iter)."""
     class NaNGradient:
         max_variance = 1.0
+        observations = None
 
         def query(self, points):
             r = analytic_sphere.query(points)
             return dataclasses.replace(r, gradient=np.full_like(r.gradient, np.nan))
+
+        query_mean_gradient = query
 
     prob = TrajectoryProblem(robot, robot.home, n_knots=3, surface=NaNGradient())
     prob.add(posture(robot))
