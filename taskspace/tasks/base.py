@@ -190,7 +190,7 @@ class TaskVariable(ABC):
         return f"{type(self).__name__}(name={self.name!r}, target={self.target}, precision={self.precision})"
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class FramePointsTaskVariable(TaskVariable):
     """Base of TVs measured at the origins of named task frames ``points``: one row each.
 
@@ -198,7 +198,7 @@ class FramePointsTaskVariable(TaskVariable):
         points: the task frames (e.g. the fingertips), at least one.
     """
 
-    points: tuple[str, ...] = ()
+    points: tuple[str, ...]
 
     def __post_init__(self) -> None:
         super().__post_init__()

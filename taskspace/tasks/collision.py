@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
+from uagrasp.robot.proximity import ProximityModel
 from uagrasp.taskspace.surface import SurfaceReading, SurfaceRequest
 from uagrasp.taskspace.tasks.base import need_reading, KnotStates, TaskVariable
 from uagrasp.taskspace.tasks.points import frame_points
@@ -14,7 +14,7 @@ from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class CollisionAvoidance(TaskVariable):
     """Clearance of a fixed set of pairs (paper IV-D-3), at the knots and, if ``swept``, along
     the straight joint-space segments between them.
@@ -41,7 +41,7 @@ class CollisionAvoidance(TaskVariable):
     knot-wise row cannot promise (two fingers can cross between two knots that are clear).
     """
 
-    proximity: Any = field(default=None, compare=False)
+    proximity: ProximityModel = field(compare=False)  # its coal buffers are scratch space
     margin: float = 0.03
     activation: float | None = None
     swept: bool = False
@@ -165,7 +165,7 @@ class CollisionAvoidance(TaskVariable):
 _EPS = 1e-4  # rad: the smoothing of |dq| in the swept bound (a(x) = sqrt(x^2 + eps^2))
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class BeliefCollision(TaskVariable):
     """Keep points of the arm and palm out of the belief object: psi(x_i) >= margin_i.
 
@@ -177,9 +177,9 @@ class BeliefCollision(TaskVariable):
 
     reads_belief = True
 
-    point_frames: tuple[str, ...] = ()
-    offsets: tuple[tuple[float, float, float], ...] = ()
-    margins: tuple[float, ...] = ()
+    point_frames: tuple[str, ...]
+    offsets: tuple[tuple[float, float, float], ...]
+    margins: tuple[float, ...]
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -17,7 +17,7 @@ def _check_length(name: str, n: int, nv: int) -> None:
         raise InputError(f"{name}: {n} joint values given, the robot has nv = {nv}")
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class JointLimits(TaskVariable):
     """Penalise coordinates that come within ``margin`` (fraction of the range) of a limit.
 
@@ -26,8 +26,8 @@ class JointLimits(TaskVariable):
     bound the QP; this TV keeps the plan away from them (paper IV-D-3).
     """
 
-    lower: tuple[float, ...] = ()
-    upper: tuple[float, ...] = ()
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
     margin: float = 0.05
 
     def __post_init__(self) -> None:
@@ -67,12 +67,12 @@ class JointLimits(TaskVariable):
         return g, sign[:, :, None] * np.eye(knots.nv)[None]
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class Posture(TaskVariable):
     """A mild pull toward a reference posture: phi = w * (q - q_ref), dimension nv, radians."""
 
-    reference: tuple[float, ...] = ()
-    weights: tuple[float, ...] = ()
+    reference: tuple[float, ...]
+    weights: tuple[float, ...]
 
     def __post_init__(self) -> None:
         super().__post_init__()

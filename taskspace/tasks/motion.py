@@ -23,7 +23,7 @@ from uagrasp.types import FloatArray
 _STENCILS = {1: np.array([-1.0, 1.0]), 2: np.array([1.0, -2.0, 1.0])}
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class _Difference(TaskVariable):
     """phi = sum_j c_j x(q_{t-k+j}) / dt^k for the stencil c of order k."""
 
@@ -50,7 +50,7 @@ class _Difference(TaskVariable):
         return phi, J
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class JointVelocity(_Difference):
     """phi = (q_t - q_{t-1}) / dt (weighted by ``weights``, default 1), dimension nv, rad/s.
 
@@ -75,7 +75,7 @@ class JointVelocity(_Difference):
         return knots.q * w, np.broadcast_to(np.diag(w), (len(knots), knots.nv, knots.nv))
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class JointAcceleration(JointVelocity):
     """phi = (q_t - 2 q_{t-1} + q_{t-2}) / dt^2 (weighted), dimension nv, rad/s^2."""
 
@@ -84,12 +84,12 @@ class JointAcceleration(JointVelocity):
         return 2
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class FrameVelocity(_Difference):
     """phi = (p_t - p_{t-1}) / dt for the origin p of ``frame`` (any frame of the model, by
     name), world coordinates, dimension 3, m/s. J = the frame origin's linear Jacobian."""
 
-    frame: str = ""
+    frame: str
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -112,7 +112,7 @@ class FrameVelocity(_Difference):
         return knots.positions[:, i], knots.jacobians[:, i, :3, :]
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class FrameAcceleration(FrameVelocity):
     """phi = (p_t - 2 p_{t-1} + p_{t-2}) / dt^2 for the origin of ``frame``, m/s^2."""
 

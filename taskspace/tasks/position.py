@@ -9,7 +9,7 @@ from uagrasp.taskspace.tasks.base import FramePointsTaskVariable, KnotStates
 from uagrasp.types import FloatArray
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class PositionTarget(FramePointsTaskVariable):
     """phi = the frame origins stacked, (x_1, y_1, z_1, x_2, ...) in world metres; dim = 3 m.
 

@@ -12,7 +12,7 @@ from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class SurfacePotential(FramePointsTaskVariable):
     """The belief potential at frame origins: phi_i = psi(x_i), dimension = len(frames).
 
@@ -33,7 +33,7 @@ class SurfacePotential(FramePointsTaskVariable):
                                        self.linear_jacobians(knots))
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class SurfaceAlignment(FramePointsTaskVariable):
     """Align a frame axis with the belief's unit normal: phi_i = a_i . n_i, n = grad psi / |grad psi|.
 

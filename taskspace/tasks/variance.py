@@ -17,7 +17,7 @@ from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class FingertipVariance(FramePointsTaskVariable):
     """phi_i = V at fingertip x_i = phi_i(q), the belief's variance (psi^2, dimensionless);
     dimension = fingers.
