@@ -92,8 +92,9 @@ def plan_once(problem: Any, backend: str, unconstrained_first: bool) -> dict[str
     seconds = time.perf_counter() - t0
     logs = res.iterations
     return {
-        "failed": False, "seconds": seconds, "iterations": res.n_iterations, "status": res.status,
-        "cost": res.cost, "qp_seconds": sum(lg.qp_time for lg in logs),
+        "failed": False, "seconds": seconds, "iterations": res.n_iterations,
+        "status": str(res.status), "cost": res.cost, "violation": res.violation,
+        "qp_seconds": sum(lg.qp_time for lg in logs),
         "eval_seconds": sum(lg.eval_time for lg in logs),
         "unconstrained": sum(lg.qp_status == "unconstrained" for lg in logs),
         "rejected": sum(not lg.accepted for lg in logs),
@@ -117,6 +118,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "iteration_ms": median(it), "qp_ms_per_iteration": median(qp),
         "eval_ms_per_iteration": median(ev),
         "iterations": last["iterations"], "status": last["status"], "final_cost": last["cost"],
+        "final_violation": last["violation"],
         "unconstrained_steps": last["unconstrained"], "rejected_steps": last["rejected"],
         "qp_iterations": last["qp_iterations"],
     }
@@ -151,10 +153,34 @@ def iteration_breakdown(problem: Any, repeats: int) -> dict[str, Any]:
                 qp_ms[key] = {"ms": median(times), "status": status}
             except SolverError as exc:
                 qp_ms[key] = {"failed": True, "status": str(exc.status)}
-    box_binds = not bool(np.all((np.linalg.solve(qp.H, -qp.g) >= qp.lb) &
-                                (np.linalg.solve(qp.H, -qp.g) <= qp.ub)))
+    x_free = np.linalg.solve(qp.H.toarray(), -qp.g)
+    box_binds = not bool(np.all((x_free >= qp.lb) & (x_free <= qp.ub)))
     return {"evaluate_ms": median(t_eval), "assemble_ms": median(t_asm), "qp": qp_ms,
-            "qp_size": int(qp.H.shape[0]), "box_binds_at_first_step": box_binds}
+            "qp_size": int(qp.n), "box_binds_at_first_step": box_binds}
+
+
+def constrained_collisions(robot: Robot, obstacles: ProximityModel, gp: GPISP, repeats: int
+                           ) -> dict[str, Any]:
+    """The default grasp problem with its table and self clearances as inequality rows (self
+    with swept segments, planner.collision_constraints = 1) against the penalties, round
+    robin: plan time, iterations, QP and evaluation parts, and the violation left."""
+    out: dict[str, Any] = {}
+    runs: dict[int, list[dict[str, Any]]] = {0: [], 1: []}
+    problems = {}
+    for hard in (0, 1):
+        settings = GraspSettings(collision_constraints=hard)
+        v_star = max(belief_surface_variance(gp), settings.variance_floor)
+        problems[hard] = grasp_problem(robot, gp, obstacles, settings, variance_target=[v_star] * 3)
+        plan_once(problems[hard], DEFAULT["backend"], True)  # warm-up
+    for _ in range(repeats):
+        for hard in (0, 1):
+            runs[hard].append(plan_once(problems[hard], DEFAULT["backend"], True))
+    for hard in (0, 1):
+        out["constraints" if hard else "penalties"] = summarise(runs[hard])
+    a, b = out["constraints"], out["penalties"]
+    if not a.get("failed") and not b.get("failed"):
+        out["plan_ratio_constraints_over_penalties"] = a["plan_ms"] / b["plan_ms"]
+    return out
 
 
 def ratios(results: dict[str, Any]) -> dict[str, Any]:
@@ -240,6 +266,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             print(f"[bench_planner] {case} done at {time.perf_counter() - t_start:.0f} s",
                   file=sys.stderr, flush=True)
 
+    n_default = DEFAULT["n_contacts"] if DEFAULT["n_contacts"] in contacts else contacts[-1]
+    collisions = constrained_collisions(robot, obstacles, belief(n_default), repeats)
     default = None
     key = f"N={DEFAULT['n_contacts']} T={DEFAULT['n_knots']}"
     if key in results:
@@ -262,6 +290,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                   "eps_abs = 1e-7 (GaussNewton default) for every backend, eps_rel = 0"],
         "repeats": repeats, "beliefs": beliefs, "default": default, "results": results,
         "ratios": ratios(results), "iteration_breakdown": breakdown,
+        "collision_constraints": collisions,
         "total_seconds": time.perf_counter() - t_start, "provenance": provenance(),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -68,7 +68,8 @@ class GraspSettings:
     grasps did, at 1 cm 1.5 % (two fingers crossing between knots).
     ``collision_constraints`` (0 or 1): 1 states the table and self clearances as inequality
     rows of the QP (d + J dq >= margin for the pairs within ``collision_activation`` m beyond
-    their margin) instead of penalties, and keeps the straight segments between knots clear
+    their margin; 2 cm: at 5 cm the SDH's neighbouring finger links gave 780 rows at home and a
+    30 ms QP, at 2 cm 40 rows and 3-13 ms) instead of penalties, and keeps the straight segments between knots clear
     of self-contact by ``self_swept_margin`` m (CollisionAvoidance(swept=True)); 0, the
     default, the penalties at table_precision / self_precision.
     """
@@ -101,7 +102,7 @@ class GraspSettings:
     variance_knots: int = 5
     ramp_power: float = 2.0
     collision_constraints: int = 0
-    collision_activation: float = 0.05
+    collision_activation: float = 0.02
     self_swept_margin: float = 0.002
 
     @classmethod

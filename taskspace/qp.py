@@ -392,16 +392,20 @@ class QPSolver:
                                      f"proxsuite, proxsuite-sparse, "
                                      f"{sorted(qpsolvers.available_solvers)}")
 
-    def solve(self, qp: QP, penalty: float = 1e3) -> QPSolution:
+    def solve(self, qp: QP, penalty: float = 1e3, constrained: bool | None = None) -> QPSolution:
         """Solve ``qp``; if its constraint rows cannot all hold, its l1-elastic form
-        (ElasticQP) with slack price ``penalty`` (the QP's cost units per unit of g)."""
+        (ElasticQP) with slack price ``penalty`` (the QP's cost units per unit of g).
+        ``constrained`` (default: whether ``qp`` has rows) picks ``constrained_backend``: a
+        constrained problem's QPs without active rows still have its trust region as box and
+        no damping, on which ProxSuite took 50-140 ms where PIQP takes a few."""
         t0 = time.perf_counter()
         if self.unconstrained_first and qp.A.shape[0] == 0:
             x = banded_solve(qp)
             if x is not None and np.all(x >= qp.lb - 1e-12) and np.all(x <= qp.ub + 1e-12) \
                     and (qp.C.shape[0] == 0 or np.all(qp.C @ x <= qp.u + 1e-12)):
                 return QPSolution(x, "unconstrained", 0, time.perf_counter() - t0)
-        backend = self.constrained_backend if qp.constrained else self.backend
+        rows = qp.constrained if constrained is None else constrained
+        backend = self.constrained_backend if rows else self.backend
         x, status, it, mult = self._backend(qp, backend)
         if x is None and qp.constrained:
             # The linearised rows cannot all hold in the box (or the solver says so): the

@@ -206,7 +206,7 @@ class _Run:
                 ) -> tuple[Evaluation, PlanStatus | None]:
         gn, problem, free = self.gn, self.problem, self.problem.free
         qp, plain = self._qp(ev)
-        sol = self.qp_solver.solve(qp, self.mu)
+        sol = self.qp_solver.solve(qp, self.mu, constrained=self.constrained)
         # Exactness of the l1 merit needs mu above the multipliers (x 2: the QP models C / 2).
         self.mu = min(max(self.mu, gn.penalty_factor * 2.0 * sol.multiplier), gn.penalty_max)
         merit = ev.cost + self.mu * ev.violation
