@@ -1,0 +1,98 @@
+"""Planner speed against another checkout, in the same run: the ratios issue 14 asks for.
+
+bench_planner's default grasp problem (explore, N = 200 contacts, T = 20, proxsuite-sparse) is
+planned in this checkout and in ``--base`` (e.g. a worktree of an older commit with its own
+``make`` venv), alternating between the two, each plan in a fresh process of that checkout's
+own interpreter, so that load from elsewhere on the machine falls on both alike. Reports the
+medians of plan time and time per Gauss-Newton iteration and their ratios (this / base).
+
+    git worktree add /tmp/base <commit> && make -C /tmp/base .venv/.installed-run
+    .venv/bin/python benchmarks/bench_against.py --base /tmp/base [--repeats 5]
+
+Writes benchmarks/out/bench_against.json and prints it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from statistics import median
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE / "out" / "bench_against.json"
+
+# Runs inside the checkout under test (its own package and bench_planner's belief).
+SNIPPET = r"""
+import json, sys, time
+sys.path.insert(0, "benchmarks")
+from bench_planner import belief
+from uagrasp.robot import ProximityModel, Robot, default_table
+from uagrasp.taskspace import GaussNewton, GraspSettings, grasp_problem
+from uagrasp.experiments.loop import belief_surface_variance
+robot = Robot()
+gp = belief(200)
+obstacles = ProximityModel(robot, [default_table()])
+settings = GraspSettings(n_knots=20)
+v_star = max(belief_surface_variance(gp), settings.variance_floor)
+problem = grasp_problem(robot, gp, obstacles, settings, variance_target=[v_star] * 3)
+solver = GaussNewton(backend="proxsuite-sparse")
+solver.solve(problem)  # warm-up
+t0 = time.perf_counter()
+res = solver.solve(problem)
+seconds = time.perf_counter() - t0
+print(json.dumps({"plan_ms": 1e3 * seconds, "iterations": res.n_iterations,
+                  "iteration_ms": 1e3 * seconds / res.n_iterations, "cost": res.cost,
+                  "status": str(res.status)}))
+"""
+
+
+def plan_in(checkout: Path) -> dict[str, Any]:
+    python = checkout / ".venv" / "bin" / "python"
+    if not python.exists():
+        raise SystemExit(f"error: {checkout} has no .venv (run make .venv/.installed-run there)")
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    out = subprocess.run([str(python), "-c", SNIPPET], cwd=checkout, env=env, check=True,
+                         capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--base", type=Path, required=True, help="the other checkout")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--out", type=Path, default=OUT)
+    args = parser.parse_args(argv)
+    here = HERE.parent
+    runs: dict[str, list[dict[str, Any]]] = {"this": [], "base": []}
+    for _ in range(max(args.repeats, 3)):
+        runs["this"].append(plan_in(here))
+        runs["base"].append(plan_in(args.base.resolve()))
+    summary = {k: {"plan_ms": median(r["plan_ms"] for r in v),
+                   "iteration_ms": median(r["iteration_ms"] for r in v),
+                   "iterations": v[-1]["iterations"], "cost": v[-1]["cost"],
+                   "status": v[-1]["status"]} for k, v in runs.items()}
+    base_commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=args.base,
+                                 capture_output=True, text=True, check=False).stdout.strip()
+    this_commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here,
+                                 capture_output=True, text=True, check=False).stdout.strip()
+    report = {"benchmark": "bench_against", "this": this_commit, "base": base_commit,
+              "summary": summary,
+              "plan_ratio": summary["this"]["plan_ms"] / summary["base"]["plan_ms"],
+              "iteration_ratio": summary["this"]["iteration_ms"] / summary["base"]["iteration_ms"],
+              "targets": {"plan_ms": 40.0, "iteration_ms": 2.0,
+                          "as_ratios_of_the_issue's_161_ms_and_7.3_ms": [40 / 161, 2 / 7.3]},
+              "load_average": list(os.getloadavg()), "runs": runs}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2) + "\n")
+    print(json.dumps({k: report[k] for k in ("this", "base", "summary", "plan_ratio",
+                                             "iteration_ratio")}, indent=2))
+    return report
+
+
+if __name__ == "__main__":
+    sys.exit(0 if main() else 1)
