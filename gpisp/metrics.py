@@ -21,8 +21,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from uagrasp.gpisp.meshing import zero_level_mesh
-from uagrasp.checks import as_finite_array
-from uagrasp.checks import check_closed_mesh as check_closed
+from uagrasp.checks import as_finite_array, check_closed_mesh
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
@@ -60,18 +59,6 @@ def _rng(rng: np.random.Generator | int) -> np.random.Generator:
     if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
         return np.random.default_rng(int(rng))
     raise InputError(f"rng: expected a numpy.random.Generator or an int seed, got {type(rng).__name__}")
-
-
-def check_closed_mesh(mesh: object, name: str, allow_empty: bool = False) -> trimesh.Trimesh:
-    """Return ``mesh`` if it is a closed (watertight), consistently wound, outward mesh.
-
-    Raises:
-        InputError: naming ``name`` otherwise.
-    """
-    mesh = check_closed(mesh, name, allow_empty)
-    if len(mesh.faces) and mesh.volume <= 0.0:
-        raise InputError(f"{name}: the mesh is inside out (negative volume); use mesh.invert()")
-    return mesh
 
 
 def _manifold(mesh: trimesh.Trimesh, name: str) -> manifold3d.Manifold:

@@ -21,10 +21,11 @@ from uagrasp.robot.world import (
     Shape,
     Sphere,
     WorldObject,
-    check_closed_mesh,
     default_table,
     pose,
 )
+
+from uagrasp.checks import check_closed_mesh
 
 __all__ = [
     "Body",

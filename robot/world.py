@@ -17,8 +17,7 @@ import coal
 import numpy as np
 import trimesh
 
-from uagrasp.checks import as_finite_array
-from uagrasp.checks import check_closed_mesh as check_closed
+from uagrasp.checks import as_finite_array, check_closed_mesh
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
@@ -215,7 +214,7 @@ class MeshShape(Shape):
     def __init__(self, mesh: trimesh.Trimesh, source: str = "<mesh>",
                  face_limit: int = COLLISION_FACE_LIMIT):
         self.source = source
-        self._mesh = check_closed_mesh(mesh, source)
+        self._mesh = check_closed_mesh(mesh, f"mesh {source}", orient=True)
         self.notes: list[str] = []
         self._collision = self._mesh
         if len(self._mesh.faces) > face_limit:
@@ -232,7 +231,8 @@ class MeshShape(Shape):
                 np.asarray(self._mesh.vertices, dtype=np.float64),
                 np.asarray(self._mesh.faces, dtype=np.int64),
                 target_reduction=1.0 - face_limit / n)
-            copy = check_closed_mesh(trimesh.Trimesh(points, faces, process=False), self.source)
+            copy = check_closed_mesh(trimesh.Trimesh(points, faces, process=False),
+                                     f"mesh {self.source}", orient=True)
         except ImportError:
             self.notes.append(f"mesh {self.source}: {n} faces, and fast-simplification is not "
                               f"installed: the simulation uses every face (slow)")
@@ -317,21 +317,6 @@ class MeshShape(Shape):
 
     def __repr__(self) -> str:
         return f"MeshShape({self.source!r}, faces={len(self._mesh.faces)})"
-
-
-def check_closed_mesh(mesh: trimesh.Trimesh, source: str) -> trimesh.Trimesh:
-    """Return a copy of ``mesh`` with merged vertices and outward normals; InputError if it is
-    not a closed surface enclosing a volume."""
-    if isinstance(mesh, trimesh.Trimesh) and np.all(np.isfinite(mesh.vertices)):
-        # Files store triangles with their own vertex copies: merge before judging closure.
-        mesh = mesh.copy()
-        mesh.merge_vertices()
-    mesh = check_closed(mesh, f"mesh {source}")
-    if mesh.volume < 0:
-        mesh.invert()
-    if mesh.volume <= 1e-12:
-        raise InputError(f"mesh {source} encloses no volume")
-    return mesh
 
 
 def repair_mesh(mesh: trimesh.Trimesh, source: str = "<mesh>") -> tuple[trimesh.Trimesh, list[str]]:

@@ -32,12 +32,28 @@ def as_finite_array(value: object, name: str, shape: tuple[int | None, ...] | No
     return arr
 
 
-def check_closed_mesh(mesh: Any, name: str, allow_empty: bool = False) -> Any:
-    """Return ``mesh`` if it is a trimesh.Trimesh bounding a closed surface: finite vertices,
-    watertight, consistently wound. Orientation is the caller's to check or repair.
+MIN_VOLUME = 1e-12
+"""Smallest volume (m^3) a closed mesh must enclose: below it, a flat or collapsed surface."""
+
+
+def check_closed_mesh(mesh: Any, name: str, *, allow_empty: bool = False,
+                      orient: bool = False) -> Any:
+    """Return ``mesh`` if it is a trimesh.Trimesh bounding a solid: finite vertices, watertight,
+    consistently wound, outward (positive volume of at least MIN_VOLUME m^3).
+
+    The one closed-mesh rule of the project: object files, decimated copies, the truth and the
+    belief of the metrics all pass through it.
+
+    Args:
+        mesh: the mesh to check (not modified).
+        name: what the error messages call it, e.g. "mesh box.stl" or "belief".
+        allow_empty: an empty mesh (no triangles; an empty belief) passes as it is.
+        orient: return an outward copy instead of refusing an inside-out mesh: its vertices
+            merged first (files store each triangle with its own vertex copies, which would
+            look open) and the winding inverted if its volume is negative.
 
     Raises:
-        InputError: naming ``name`` otherwise (an empty mesh passes with ``allow_empty``).
+        InputError: naming ``name`` otherwise.
     """
     import trimesh  # only the mesh-handling callers pay for the import
 
@@ -49,7 +65,16 @@ def check_closed_mesh(mesh: Any, name: str, allow_empty: bool = False) -> Any:
         raise InputError(f"{name}: the mesh is empty (no triangles)")
     if not np.all(np.isfinite(mesh.vertices)):
         raise InputError(f"{name}: non-finite vertex coordinates")
+    if orient:
+        mesh = mesh.copy()
+        mesh.merge_vertices()
     if not mesh.is_watertight or not mesh.is_winding_consistent:
         raise InputError(f"{name}: the mesh is not a closed surface (boundary or non-manifold "
                          f"edges, or inconsistent winding); objects must be watertight solids")
+    if orient and mesh.volume < 0:
+        mesh.invert()
+    if mesh.volume < -MIN_VOLUME:
+        raise InputError(f"{name}: the mesh is inside out (negative volume); use mesh.invert()")
+    if mesh.volume < MIN_VOLUME:
+        raise InputError(f"{name}: the mesh encloses no volume")
     return mesh

@@ -22,7 +22,7 @@ from uagrasp.robot import (
     default_urdf_path,
     pose,
 )
-from uagrasp.robot.world import check_closed_mesh
+from uagrasp.checks import check_closed_mesh
 from uagrasp.errors import InputError
 
 
