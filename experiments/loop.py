@@ -5,11 +5,28 @@
            if not contacts: (Q_p, contacts) = close()
            GP = update(contacts); backw(Q_p)
 
+:func:`run_episode` is that loop, one named step a line (:class:`GraspLoop`: ``plan``,
+``play``, ``close``, ``update``, ``backw``, then ``measure``, the metrics after the grasp).
+
 Controllers differ in the variance task variable (paper V-A) and, by default, in the repeat
 bias of IV-C, which the paper gives to "repeating explore cases" (every controller gets it
 after a grasp that stopped at a self-contact, see LoopSettings): "naive" has neither,
 "explore" targets V_max at every fingertip (the paper's uncertainty-aware controller),
 "exploit" targets 0, "mixed" lets the thumb explore while fingers 1 and 2 exploit.
+
+Your own controller: a :class:`Controller` (or a subclass overriding ``variance_targets``),
+passed to :func:`run_episode` as it is, or registered by name with
+:func:`register_controller` for ``--controllers`` and sweeps (a sweep's tasks carry the
+controller object to their workers, so its class must be importable there: define it in a
+module, not in an interactive session). The loop reads only ``variance_targets``, ``aware``
+and ``repeat_bias``::
+
+    @dataclass(frozen=True)
+    class ThumbAndIndex(Controller):
+        def variance_targets(self, v_star, n_fingers):
+            return [v_star] + [0.0] * (n_fingers - 2) + [v_star]
+
+    register_controller(ThumbAndIndex("thumb-index", variance="custom", repeat_bias=True))
 """
 
 from __future__ import annotations
@@ -23,12 +40,12 @@ import numpy as np
 
 from uagrasp.experiments.scenes import Scene
 from uagrasp.experiments.settings import Settings
-from uagrasp.gpisp import GPISP
+from uagrasp.gpisp import GPISP, Observations
 from uagrasp.gpisp.metrics import evaluate as shape_metrics
 from uagrasp.robot.kinematics import Kinematics
 from uagrasp.robot.model import Robot
 from uagrasp.robot.proximity import ProximityModel
-from uagrasp.robot.sim import Contact, ContactSensor, World
+from uagrasp.robot.sim import Contact, ContactSensor, Motion, World
 from uagrasp.taskspace.grasp import grasp_problem
 from uagrasp.taskspace.solver import GaussNewton
 from uagrasp.errors import InputError, SolverError
@@ -40,7 +57,8 @@ class Controller:
     Attributes:
         name: as on the command line.
         variance: None (no variance TV: naive), "explore" (V* at every fingertip), "exploit"
-            (0 at every fingertip) or "mixed" (thumb explores, fingers 1 and 2 exploit).
+            (0 at every fingertip) or "mixed" (thumb explores, fingers 1 and 2 exploit); a
+            subclass that overrides :meth:`variance_targets` names its own kind here.
         repeat_bias: takes the random approach bias of IV-C when its plan repeats the last one.
     """
 
@@ -54,33 +72,64 @@ class Controller:
         return self.variance is not None
 
     def variance_targets(self, v_star: float, n_fingers: int) -> list[float] | None:
-        """Per-fingertip targets of the variance TV (None: no variance TV)."""
+        """Per-fingertip targets of the variance TV, in the order of ``HandSpec.fingertips``
+        (the thumb last), psi^2 units (None: no variance TV). ``v_star``: the explore target
+        of this grasp (nan for a controller that is not aware)."""
         if self.variance is None:
             return None
         if self.variance == "explore":
             return [v_star] * n_fingers
         if self.variance == "exploit":
             return [0.0] * n_fingers
-        return [0.0] * (n_fingers - 1) + [v_star]
+        if self.variance == "mixed":
+            return [0.0] * (n_fingers - 1) + [v_star]
+        raise InputError(f"controller {self.name!r}: unknown variance kind {self.variance!r}; "
+                         f"override Controller.variance_targets for a kind of your own")
 
 
-_CONTROLLERS = {c.name: c for c in (
+_CONTROLLERS: dict[str, Controller] = {}
+
+
+def register_controller(c: Controller) -> Controller:
+    """Make ``c`` known by its name to :func:`controller`, ``--controllers`` and sweeps.
+
+    Raises:
+        InputError: the name is empty, has a comma or a path separator (names become file
+            names of the runs), or is taken by another controller.
+    """
+    if not c.name or any(ch in c.name for ch in ",/\\ ") or c.name.startswith("."):
+        raise InputError(f"controller name {c.name!r}: must be non-empty, without commas, "
+                         f"slashes or spaces")
+    if _CONTROLLERS.get(c.name, c) != c:
+        raise InputError(f"controller {c.name!r} is already registered as {_CONTROLLERS[c.name]}")
+    _CONTROLLERS[c.name] = c
+    return c
+
+
+for _c in (
     Controller("naive", None, False),
     # The fair baseline: naive with exactly explore's random bias, from the same draws.
     Controller("naive-bias", None, True),
     Controller("explore", "explore", True),
     Controller("exploit", "exploit", True),
     Controller("mixed", "mixed", True),
-)}
+):
+    register_controller(_c)
 CONTROLLERS = tuple(_CONTROLLERS)
+"""The built-in controllers' names (:func:`controller_names` includes registered ones)."""
 
 
-def controller(name: str, settings: Settings | None = None) -> Controller:
-    """The named controller; ``loop.repeat_bias_naive = true`` makes "naive" take the bias
-    (the older spelling of "naive-bias")."""
-    c = _CONTROLLERS.get(name)
+def controller_names() -> tuple[str, ...]:
+    """Every known controller's name: the built-in ones, then those registered."""
+    return tuple(_CONTROLLERS)
+
+
+def controller(name: str | Controller, settings: Settings | None = None) -> Controller:
+    """The named controller (a Controller passes as it is); ``loop.repeat_bias_naive = true``
+    makes "naive" take the bias (the older spelling of "naive-bias")."""
+    c = name if isinstance(name, Controller) else _CONTROLLERS.get(name)
     if c is None:
-        raise InputError(f"unknown controller {name!r}; controllers: {list(CONTROLLERS)}")
+        raise InputError(f"unknown controller {name!r}; controllers: {list(_CONTROLLERS)}")
     if c.name == "naive" and settings is not None and settings.loop.repeat_bias_naive:
         c = Controller("naive", None, True)
     return c
@@ -176,13 +225,19 @@ class GraspRecord:
 
 @dataclass
 class GraspTrace:
-    """The motion of one grasp, for recordings: configurations (M, nq) per phase, contacts."""
+    """What recordings need of one grasp: the robot's configurations (M, nq) per phase
+    (approach, closing, back), its contacts (world frame), the belief mesh its metrics were
+    computed from (``belief_mesh``, world frame, may be empty) and the belief's observations
+    after it (``observations``, as ``GPISP.observations``: the initial one, then every grasp's
+    object contacts in order), from which recordings mesh the belief after each grasp at any
+    resolution without running anything again."""
 
     approach: np.ndarray
     closing: np.ndarray
     back: np.ndarray
     contacts: list[Contact]
     belief_mesh: Any = None
+    observations: Observations | None = None
 
 
 @dataclass
@@ -203,168 +258,283 @@ def make_belief(settings: Settings) -> GPISP:
                  value_noise_std=b.value_noise_std, gradient_noise_std=b.gradient_noise_std)
 
 
-def run_episode(settings: Settings, scene: Scene, controller_name: str, seed: int = 0,
-                robot: Robot | None = None, keep_traces: bool = False,
+@dataclass(frozen=True)
+class Planned:
+    """What plan() chose: the plan (a taskspace Plan), the explore target V* (nan: not aware),
+    whether its start was biased (IV-C), how many plans were considered, and seconds spent."""
+
+    plan: Any
+    v_star: float
+    biased: bool
+    candidates: int
+    seconds: float
+
+
+@dataclass
+class Touched:
+    """What play() and close() did: play's motion, every contact (play's, then close's new
+    ones), the closing path (M, nq; empty when the fingers did not close), and seconds."""
+
+    motion: Motion
+    contacts: list[Contact]
+    closing: np.ndarray
+    self_stop: bool
+    t_play: float
+    closed: bool = False
+    t_close: float = 0.0
+
+
+class GraspLoop:
+    """The steps of Algorithm 1 on one scene, for one controller, with their shared state:
+    the world (the hidden truth), the belief ``gp`` and the run's random stream ``rng``.
+
+    Made by :func:`run_episode`; each method is one step of the paper's loop, in its order.
+    """
+
+    def __init__(self, settings: Settings, scene: Scene, ctrl: Controller, seed: int,
+                 robot: Robot):
+        loop = settings.loop
+        self.settings, self.scene, self.ctrl, self.robot = settings, scene, ctrl, robot
+        # Paired: seeded from (seed, sample) only, so every controller of a pair sees the same
+        # sensor noise and bias draws.
+        self.rng = np.random.default_rng([seed, scene.sample, 0x6A5])
+        self.world = World(robot, scene.true_object, scene.table,
+                           contact_tolerance=loop.contact_tolerance)
+        self.env = ProximityModel(robot, [scene.table])
+        self.self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
+        self.kin = Kinematics(robot)
+        self.sensor = ContactSensor(loop.point_noise_std, loop.normal_noise_std)
+        self.solver = GaussNewton(max_iterations=loop.max_iterations, backend=loop.backend)
+        self.gp = make_belief(settings)
+        self.gp.add(scene.initial_point[None], scene.initial_normal[None])
+        self.truth = scene.true_object.mesh()
+        self.lower, self.upper = scene.metric_box(settings.metrics.padding)
+        self.spacing = float(np.max(self.upper - self.lower)) / settings.metrics.resolution
+        # The same surface samples after every grasp, so omega's changes are the belief's alone.
+        self.metric_seed = [seed, scene.sample, 0x3E7]
+        self.table_top = float(scene.table.bounds()[1, 2])
+        self.robot_bodies = {b.name for b in robot.bodies}
+        self.arm = [k for k in range(robot.nv) if k not in robot.hand_dofs]
+        self.previous: np.ndarray | None = None  # the last grasp's trajectory
+        self.self_stopped = False  # the last approach stopped at a self-contact only
+        self.omega_hat: list[float] = []
+
+    # --- Q = plan(GP) -------------------------------------------------------------------
+    def plan(self) -> Planned:
+        """Plan the next grasp on the belief (never the truth), with the controller's variance
+        targets, and the random approach bias of IV-C when the plan repeats the last one."""
+        t0 = time.perf_counter()
+        loop, planner, ctrl = self.settings.loop, self.settings.planner, self.ctrl
+        # V* relative to the belief (its largest V on its own surface, with a floor), so that
+        # the explore target can be reached (the prior variance cannot be, on the belief).
+        v_star = max(belief_surface_variance(self.gp), planner.variance_floor) if ctrl.aware \
+            else float("nan")
+        targets = ctrl.variance_targets(v_star, len(self.robot.hand.fingertips))
+        problem = grasp_problem(self.robot, self.gp, self.env, planner, targets,
+                                self_proximity=self.self_model)
+        plan = _plan(self.solver, problem, self.previous if loop.warm_start else None)
+        plan, n_candidates = self._best_candidate(plan, problem)
+        biased = False
+        # After a self-stopped grasp the belief is unchanged, so the plan would repeat and
+        # fail the same way: every controller gets the bias then (a recovery, not exploration).
+        if (ctrl.repeat_bias or self.self_stopped) and self._repeats(plan):
+            plan = _plan(self.solver, problem, self._biased_start(plan, problem))
+            biased = True
+        self.previous = plan.trajectory
+        return Planned(plan, v_star, biased, n_candidates, time.perf_counter() - t0)
+
+    def _repeats(self, plan: Any) -> bool:
+        """The plan ends within loop.repeat_tolerance (rad, max abs) of the last one."""
+        return self.previous is not None and bool(
+            np.max(np.abs(plan.trajectory[-1] - self.previous[-1]))
+            < self.settings.loop.repeat_tolerance)
+
+    def _best_candidate(self, plan: Any, problem: Any) -> tuple[Any, int]:
+        """Beyond the paper (loop.candidates): plans from biased starts besides the plain one.
+
+        An aware controller keeps the one whose fingertips reach the most uncertain belief
+        surface; a controller without the variance TV keeps a random one, drawn from the same
+        stream (the fair baseline sees the same candidates). Returns (plan, plans considered).
+        """
+        if self.settings.loop.candidates <= 0 or not self.ctrl.repeat_bias \
+                or self.previous is None:
+            return plan, 1
+        plans = [plan] + [_plan(self.solver, problem, self._biased_start(plan, problem))
+                          for _ in range(self.settings.loop.candidates)]
+        pick = int(self.rng.integers(len(plans)))
+        if self.ctrl.aware:
+            pick = int(np.argmax([self._tip_variance(p) for p in plans]))
+        return plans[pick], len(plans)
+
+    def _biased_start(self, plan: Any, problem: Any) -> np.ndarray:
+        """Paper IV-C, against repeating the same grasp: the plan with a slight random bias of
+        the arm joints (std loop.repeat_bias, rad) growing along the knots, (T + 1, nq)."""
+        robot = self.robot
+        bias = np.zeros(robot.nv)
+        bias[self.arm] = self.rng.normal(0.0, self.settings.loop.repeat_bias, len(self.arm))
+        ramp = np.linspace(0.0, 1.0, problem.T + 1)[:, None]
+        return np.clip(plan.trajectory + ramp * bias, robot.lower, robot.upper)
+
+    def _tip_variance(self, plan: Any) -> float:
+        """Mean V at the planned fingertips' projections onto the belief, over the grasp
+        knots (psi^2 units)."""
+        from uagrasp.taskspace.surface import project_to_surface
+
+        tips = self.robot.hand.fingertips
+        pts = []
+        for q in plan.trajectory[-self.settings.planner.grasp_knots:]:
+            st = self.kin.state(q, check=False)
+            pts.extend(st.positions[st.index(t)] for t in tips)
+        pts = np.array(pts)
+        mg = self.gp.query_mean_gradient(pts)
+        return float(np.mean(self.gp.query(project_to_surface(pts, mg.mean,
+                                                              mg.gradient)).variance))
+
+    # --- (Q_p, contacts) = play(GP, real) -----------------------------------------------
+    def play(self, planned: Planned) -> Touched:
+        """Follow the plan until any robot body touches something (the truth, the table or
+        itself)."""
+        t0 = time.perf_counter()
+        motion = self.world.play(planned.plan.trajectory, self.sensor, self.rng)
+        t_play = time.perf_counter() - t0
+        contacts = list(motion.contacts)
+        self.self_stopped = bool(contacts) and all(c.other in self.robot_bodies
+                                                   for c in contacts)
+        return Touched(motion, contacts, np.zeros((0, self.robot.nq)), self.self_stopped, t_play)
+
+    # --- if not contacts: (Q_p, contacts) = close() ---------------------------------------
+    def close(self, touched: Touched) -> Touched:
+        """Close the fingers from where play() stopped. Algorithm 1 closes them only when
+        play() touched nothing; loop.close_after_contact (beyond the paper) also after an
+        object contact, for more contacts per grasp. A closing contact within 2 mm of one of
+        play's is the same contact and is not counted twice."""
+        if touched.contacts and not (self.settings.loop.close_after_contact
+                                     and touched.motion.touched):
+            return touched
+        t0 = time.perf_counter()
+        fingers = self.world.close(touched.motion.q, self.sensor, self.rng)
+        touched.t_close = time.perf_counter() - t0
+        known = [c.true_point for c in touched.contacts]
+        touched.contacts += [c for c in fingers.contacts
+                             if all(np.linalg.norm(c.true_point - p) > 2e-3 for p in known)]
+        touched.closing = fingers.path
+        touched.closed = True
+        return touched
+
+    # --- GP = update(contacts) ------------------------------------------------------------
+    def update(self, touched: Touched) -> tuple[list[Contact], dict[str, Any], float]:
+        """Add each object contact to the belief as a surface point and normal.
+
+        Returns (the observations added, the diagnosis read before adding them (see
+        :func:`_diagnose`), seconds)."""
+        obs = [c for c in touched.contacts if c.observation]
+        diag = _diagnose(self.gp, obs, self.table_top)
+        t0 = time.perf_counter()
+        if obs:
+            self.gp.add(np.array([c.point for c in obs]), np.array([c.normal for c in obs]))
+        return obs, diag, time.perf_counter() - t0
+
+    # --- backw(Q_p) -----------------------------------------------------------------------
+    def backw(self, touched: Touched) -> np.ndarray:
+        """The way home (M, nq): open the fingers along the closing path, then play the
+        approach backwards."""
+        return np.vstack([touched.closing[::-1], self.world.backw(touched.motion)])
+
+    # --- the metrics after the grasp --------------------------------------------------------
+    def measure(self) -> tuple[Any, float]:
+        """eps, omega, IoU and Chamfer of the belief against the truth (gpisp.metrics), in
+        the metric box, with the same surface samples after every grasp; and seconds."""
+        t0 = time.perf_counter()
+        metrics = self.settings.metrics
+        m = shape_metrics(self.gp, self.truth, lower=self.lower, upper=self.upper,
+                          spacing=self.spacing, n_samples=metrics.surface_samples,
+                          rng=np.random.default_rng(self.metric_seed))
+        return m, time.perf_counter() - t0
+
+    def variance_flat(self, m: Any) -> bool:
+        """Paper IV-C's stopping criterion (loop.stop_on_flat_variance > 0): omega-hat fell
+        by less than that fraction over the last 3 grasps. The robot cannot see the true
+        surface: omega-hat is the variance on its belief's own zero-level surface."""
+        fraction = self.settings.loop.stop_on_flat_variance
+        if fraction <= 0:
+            return False
+        mesh = getattr(m, "mesh", None)
+        verts = np.asarray(mesh.vertices) if mesh is not None else np.zeros((0, 3))
+        self.omega_hat.append(
+            float(np.mean(self.gp.query(verts[:: max(1, len(verts) // 500)]).variance))
+            if len(verts) else self.gp.max_variance)
+        w = self.omega_hat
+        return len(w) > 3 and (w[-4] - w[-1]) < fraction * max(w[-4], 1e-300)
+
+
+def run_episode(settings: Settings, scene: Scene, controller_name: str | Controller,
+                seed: int = 0, robot: Robot | None = None, keep_traces: bool = False,
                 on_grasp: Callable[[GraspRecord], None] | None = None) -> Episode:
     """Run up to settings.loop.grasps grasps of one controller on one scene (Algorithm 1).
+
+    Args:
+        controller_name: a name of :func:`controller_names`, or a :class:`Controller`.
+        keep_traces: keep each grasp's :class:`GraspTrace` (motions, contacts, belief) in
+            ``Episode.traces``, for recordings.
+        on_grasp: called with each grasp's record as soon as it is made.
 
     The run's generator is seeded from (seed, scene.sample) only, so every controller of a
     pair sees the same sensor noise stream and bias draws: paired. Controllers that take the
     bias draw the same numbers in the same order (naive-bias and explore see the same biases).
     """
     ctrl = controller(controller_name, settings)
-    loop = settings.loop
+    run = GraspLoop(settings, scene, ctrl, seed, _robot_at_home(settings, robot))
+    episode = Episode(scene, ctrl.name)
+    for g in range(1, settings.loop.grasps + 1):
+        planned = run.plan()                       # Q = plan(GP)
+        touched = run.play(planned)                # (Q_p, contacts) = play(GP, real)
+        touched = run.close(touched)               # if not contacts: (Q_p, contacts) = close()
+        obs, diag, t_update = run.update(touched)  # GP = update(contacts)
+        back = run.backw(touched)                  # backw(Q_p)
+        m, t_metrics = run.measure()
+        record = _record(g, planned, touched, obs, diag, m, t_update, t_metrics,
+                         scene.table.name)
+        episode.records.append(record)
+        if keep_traces:
+            episode.traces.append(GraspTrace(touched.motion.path, touched.closing, back,
+                                             touched.contacts, getattr(m, "mesh", None),
+                                             run.gp.observations))
+        if on_grasp is not None:
+            on_grasp(record)
+        if run.variance_flat(m):
+            episode.stopped_early = True
+            break
+    episode.belief = run.gp
+    return episode
+
+
+def _robot_at_home(settings: Settings, robot: Robot | None) -> Robot:
+    """The robot (default: settings.robot.preset's) standing at loop.home."""
     if robot is None:
         from uagrasp.robot.presets import load_robot
 
         robot = load_robot(settings.robot.preset)
-    home = home_posture(robot, loop.home)
+    home = home_posture(robot, settings.loop.home)
     if not np.array_equal(home, robot.home):
         robot = Robot(robot.urdf_path, hand=robot.hand, home=home)
-    rng = np.random.default_rng([seed, scene.sample, 0x6A5])
-    world = World(robot, scene.true_object, scene.table, contact_tolerance=loop.contact_tolerance)
-    env = ProximityModel(robot, [scene.table])
-    self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
-    kin = Kinematics(robot)
-    sensor = ContactSensor(loop.point_noise_std, loop.normal_noise_std)
-    gp = make_belief(settings)
-    gp.add(scene.initial_point[None], scene.initial_normal[None])
-    truth = scene.true_object.mesh()
-    bounds = scene.true_object.bounds()
-    table_top = float(scene.table.bounds()[1, 2])
-    lower = bounds[0] - settings.metrics.padding
-    upper = bounds[1] + settings.metrics.padding
-    # The table is known and solid: belief volume below its top is not counted as object.
-    lower[2] = max(lower[2], table_top)
-    spacing = float(np.max(upper - lower)) / settings.metrics.resolution
-    # The same surface samples after every grasp, so omega's changes are the belief's alone.
-    metric_rng_seed = [seed, scene.sample, 0x3E7]
-    solver = GaussNewton(max_iterations=loop.max_iterations, backend=loop.backend)
-    episode = Episode(scene, controller_name)
-    previous = None
-    robot_bodies = {b.name for b in robot.bodies}
-    arm = [k for k in range(robot.nv) if k not in robot.hand_dofs]
-    self_stopped = False  # the last approach stopped at a self-contact only
-    omega_hat: list[float] = []
-    planner = settings.planner
+    return robot
 
-    def biased_start(plan: Any, problem: Any) -> np.ndarray:
-        # Paper IV-C: against repeating the same grasp, a slight random bias of the approach.
-        bias = np.zeros(robot.nv)
-        bias[arm] = rng.normal(0.0, loop.repeat_bias, len(arm))
-        ramp = np.linspace(0.0, 1.0, problem.T + 1)[:, None]
-        return np.clip(plan.trajectory + ramp * bias, robot.lower, robot.upper)
 
-    def tip_variance(plan: Any) -> float:
-        # V at the planned fingertips' projections onto the belief, over the grasp knots.
-        from uagrasp.taskspace.surface import project_to_surface
-
-        tips = robot.hand.fingertips
-        pts = []
-        for q in plan.trajectory[-planner.grasp_knots:]:
-            st = kin.state(q, check=False)
-            pts.extend(st.positions[st.index(t)] for t in tips)
-        pts = np.array(pts)
-        mg = gp.query_mean_gradient(pts)
-        return float(np.mean(gp.query(project_to_surface(pts, mg.mean, mg.gradient)).variance))
-
-    for g in range(1, loop.grasps + 1):
-        t0 = time.perf_counter()
-        # plan(): V* relative to the belief (its largest V on its own surface, with a floor),
-        # so that the explore target can be reached (the prior variance cannot be, on the belief).
-        v_star = max(belief_surface_variance(gp), planner.variance_floor) if ctrl.aware \
-            else float("nan")
-        targets = ctrl.variance_targets(v_star, len(robot.hand.fingertips))
-        problem = grasp_problem(robot, gp, env, planner, targets, self_proximity=self_model)
-        plan = _plan(solver, problem, previous if loop.warm_start else None)
-        n_candidates = 1
-        if loop.candidates > 0 and ctrl.repeat_bias and previous is not None:
-            # Beyond the paper: plans from `candidates` biased starts besides the plain one. An
-            # aware controller keeps the one whose fingertips reach the most uncertain belief
-            # surface; a controller without the variance TV keeps a random one, drawn from the
-            # same stream (the fair baseline sees the same candidates).
-            plans = [plan] + [_plan(solver, problem, biased_start(plan, problem))
-                              for _ in range(loop.candidates)]
-            pick = int(rng.integers(len(plans)))
-            if ctrl.aware:
-                pick = int(np.argmax([tip_variance(p) for p in plans]))
-            plan = plans[pick]
-            n_candidates = len(plans)
-        biased = False
-        # After a self-stopped grasp the belief is unchanged, so the plan would repeat and
-        # fail the same way: every controller gets the bias then (a recovery, not exploration).
-        if (ctrl.repeat_bias or self_stopped) and previous is not None and \
-                np.max(np.abs(plan.trajectory[-1] - previous[-1])) < loop.repeat_tolerance:
-            plan = _plan(solver, problem, biased_start(plan, problem))
-            biased = True
-        t_plan = time.perf_counter() - t0
-        previous = plan.trajectory
-
-        # play(): follow the plan until any robot body touches something.
-        t0 = time.perf_counter()
-        motion = world.play(plan.trajectory, sensor, rng)
-        t_play = time.perf_counter() - t0
-        contacts = list(motion.contacts)
-        self_stopped = bool(contacts) and all(c.other in robot_bodies for c in contacts)
-        closing = np.zeros((0, robot.nq))
-        t_close = 0.0
-        closed = False
-        # close(): Algorithm 1 closes the fingers only when play() touched nothing; optionally
-        # (beyond the paper) also after an object contact, for more contacts per grasp.
-        if not contacts or (loop.close_after_contact and motion.touched):
-            t0 = time.perf_counter()
-            fingers = world.close(motion.q, sensor, rng)
-            t_close = time.perf_counter() - t0
-            known = [c.true_point for c in contacts]
-            contacts += [c for c in fingers.contacts
-                         if all(np.linalg.norm(c.true_point - p) > 2e-3 for p in known)]
-            closing = fingers.path
-            closed = True
-        # backw(): open the fingers along the closing path, then play the approach backwards.
-        back = np.vstack([closing[::-1], world.backw(motion)])
-
-        # update(): each object contact is a surface point and normal.
-        obs = [c for c in contacts if c.observation]
-        diag = _diagnose(gp, obs, table_top)
-        t0 = time.perf_counter()
-        if obs:
-            gp.add(np.array([c.point for c in obs]), np.array([c.normal for c in obs]))
-        t_update = time.perf_counter() - t0
-
-        t0 = time.perf_counter()
-        m = shape_metrics(gp, truth, lower=lower, upper=upper, spacing=spacing,
-                          n_samples=settings.metrics.surface_samples,
-                          rng=np.random.default_rng(metric_rng_seed))
-        t_metrics = time.perf_counter() - t0
-        record = GraspRecord(
-            grasp=g, eps=float(m.approximation_error), omega=float(m.surface_variance),
-            iou=float(m.iou),
-            chamfer=float(m.chamfer), n_contacts=len(contacts), n_observations=len(obs),
-            bodies=";".join(sorted({c.body for c in contacts})),
-            table_hit=any(c.other == scene.table.name for c in contacts), closed=closed,
-            plan_status=plan.status, plan_iterations=plan.n_iterations, biased=biased,
-            t_plan=t_plan, t_play=t_play, t_close=t_close, t_update=t_update, t_metrics=t_metrics,
-            v_star=v_star, first_touch=float(motion.time) if motion.contacts else float("nan"),
-            self_stop=self_stopped, candidates=n_candidates, **diag)
-        episode.records.append(record)
-        if keep_traces:
-            episode.traces.append(GraspTrace(motion.path, closing, back, contacts,
-                                             getattr(m, "mesh", None)))
-        if on_grasp is not None:
-            on_grasp(record)
-        if loop.stop_on_flat_variance > 0:
-            # The robot cannot see the true surface: it judges by the variance on its belief's
-            # own zero-level surface (paper IV-C's stopping criterion).
-            mesh = getattr(m, "mesh", None)
-            verts = np.asarray(mesh.vertices) if mesh is not None else np.zeros((0, 3))
-            omega_hat.append(float(np.mean(gp.query(verts[:: max(1, len(verts) // 500)]).variance))
-                             if len(verts) else gp.max_variance)
-            if len(omega_hat) > 3 and (omega_hat[-4] - omega_hat[-1]) < \
-                    loop.stop_on_flat_variance * max(omega_hat[-4], 1e-300):
-                episode.stopped_early = True
-                break
-    episode.belief = gp
-    return episode
+def _record(g: int, planned: Planned, touched: Touched, obs: list[Contact],
+            diag: dict[str, Any], m: Any, t_update: float, t_metrics: float,
+            table: str) -> GraspRecord:
+    """The record of grasp ``g`` (1-based) from its steps' results."""
+    plan, motion, contacts = planned.plan, touched.motion, touched.contacts
+    return GraspRecord(
+        grasp=g, eps=float(m.approximation_error), omega=float(m.surface_variance),
+        iou=float(m.iou), chamfer=float(m.chamfer), n_contacts=len(contacts),
+        n_observations=len(obs), bodies=";".join(sorted({c.body for c in contacts})),
+        table_hit=any(c.other == table for c in contacts), closed=touched.closed,
+        plan_status=plan.status, plan_iterations=plan.n_iterations, biased=planned.biased,
+        t_plan=planned.seconds, t_play=touched.t_play, t_close=touched.t_close,
+        t_update=t_update, t_metrics=t_metrics, v_star=planned.v_star,
+        first_touch=float(motion.time) if motion.contacts else float("nan"),
+        self_stop=touched.self_stop, candidates=planned.candidates, **diag)
 
 
 def _diagnose(gp: GPISP, obs: list[Contact], table_top: float) -> dict[str, Any]:

@@ -250,6 +250,17 @@ class Scene:
     initial_point: FloatArray
     initial_normal: FloatArray
 
+    def metric_box(self, padding: float) -> tuple[FloatArray, FloatArray]:
+        """The box (lower (3,), upper (3,)), world frame, metres, in which the belief's
+        zero-level mesh is built for the metrics and the recordings: the true object's
+        bounding box grown by ``padding`` m, cut at the table top (the table is known and
+        solid: belief volume below its top is not counted as object)."""
+        bounds = self.true_object.bounds()
+        lower = bounds[0] - padding
+        upper = bounds[1] + padding
+        lower[2] = max(lower[2], float(self.table.bounds()[1, 2]))
+        return lower, upper
+
 
 def sample_scene(settings: SceneSettings, sample: int, seed: int = 0, robot: Any = None,
                  clearance: float = HOME_CLEARANCE) -> Scene:
