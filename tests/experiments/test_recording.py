@@ -268,10 +268,16 @@ def test_belief_meshes_are_the_loop_meshes_or_rebuilt(episode: Episode) -> None:
     for mesh, own in zip(belief_meshes(episode), kept):
         if own is not None:
             np.testing.assert_array_equal(mesh.faces, own.faces)
-    # Rebuilt grasp by grasp from the final belief's observations: the last equals the final.
+    # The episode keeps the belief's observations after each grasp: they grow by each grasp's
+    # object contacts, and the last are the final belief's.
+    counts = [len(t.observations.points) for t in episode.traces]
+    assert np.diff([1, *counts]).tolist() == [r.n_observations for r in episode.records]
+    np.testing.assert_array_equal(episode.traces[-1].observations.points,
+                                  episode.belief.observations.points)
+    # Rebuilt grasp by grasp from those observations: the last equals the final belief's.
     meshes = belief_meshes(episode, resolution=20, max_faces=None)
     assert len(meshes) == len(episode.traces)
-    lower, upper = recording._belief_box(episode, recording.BELIEF_PADDING)
+    lower, upper = episode.scene.metric_box(recording.BELIEF_PADDING)
     final = zero_level_mesh(episode.belief, lower, upper, 20)
     np.testing.assert_allclose(meshes[-1].vertices, final.vertices, atol=1e-9)
     # A belief that disagrees with the traces is refused, not drawn wrong.
@@ -279,6 +285,11 @@ def test_belief_meshes_are_the_loop_meshes_or_rebuilt(episode: Episode) -> None:
         dataclasses.replace(r, n_observations=0) for r in episode.records])
     with pytest.raises(InputError, match="observations"):
         belief_meshes(tampered, resolution=20)
+    # A trace without observations (made by hand) is refused when a mesh must be rebuilt.
+    bare = dataclasses.replace(episode, traces=[
+        dataclasses.replace(t, observations=None) for t in episode.traces])
+    with pytest.raises(InputError, match="grasp 1: no belief observations kept"):
+        belief_meshes(bare, resolution=20)
 
 
 def test_decimate_keeps_the_shape() -> None:
@@ -332,8 +343,9 @@ def test_unwritable_output_path_fails_before_any_work(episode: Episode, robot: R
     def expensive(*args: object, **kwargs: object) -> None:
         raise AssertionError("the path must be checked before any work")
 
-    monkeypatch.setattr(recording, "build_timeline", expensive)
-    monkeypatch.setattr(recording, "belief_meshes", expensive)
+    monkeypatch.setattr(recording.page, "build_timeline", expensive)
+    monkeypatch.setattr(recording.page, "belief_meshes", expensive)
+    monkeypatch.setattr(recording.stills, "belief_meshes", expensive)
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
     bad = blocker / "run.html"  # its "folder" is a file: unwritable even for root
@@ -357,7 +369,7 @@ def test_recording_errors_never_cost_the_run(episode: Episode, robot: Robot, tmp
     def broken(*args: object, **kwargs: object) -> None:
         raise RuntimeError("drawing exploded")
 
-    monkeypatch.setattr(recording, "draw_episode", broken)
+    monkeypatch.setattr(recording.page, "draw_episode", broken)
     with caplog.at_level(logging.WARNING, logger="uagrasp.experiments.recording"):
         assert write_recording_safely(episode, robot, target) is None
     assert str(target) in caplog.text and "drawing exploded" in caplog.text
@@ -394,7 +406,7 @@ def test_viewer_port_taken_after_the_check_is_named(monkeypatch: pytest.MonkeyPa
         s.bind(("127.0.0.1", 0))
         s.listen(1)
         port = s.getsockname()[1]
-        monkeypatch.setattr(recording, "_check_port", lambda *args: None)
+        monkeypatch.setattr(recording.live, "_check_port", lambda *args: None)
         viewer = LiveViewer(port=port)
         with pytest.raises(InputError, match=rf"port {port}\b"):
             viewer.start()
@@ -453,7 +465,7 @@ def test_cli_viewer_shows_the_run(capsys: pytest.CaptureFixture[str],
 
 def timeline_contacts(timeline: recording.Timeline) -> list[dict]:
     n = len(timeline.grasps)
-    return [m.to_json(f"/meshcat/uagrasp/{recording._grasp_name(w.grasp, n)}/contact_{m.index:02d}")
+    return [m.to_json(f"/meshcat/uagrasp/{recording.scene._grasp_name(w.grasp, n)}/contact_{m.index:02d}")
             for w in timeline.grasps for m in w.contacts]
 
 
