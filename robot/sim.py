@@ -111,6 +111,20 @@ class Motion:
         return tuple(c for c in self.contacts if c.observation)
 
 
+@dataclass(frozen=True)
+class _ClosingRates:
+    """What close() steps with, from its start: direction (n_f, nq) of each finger's joints to
+    their close targets; finger_of_body (F,) of the finger bodies; body_rate (F,) and
+    pair_rate (P,), metres per unit of closing progress of a finger body and of a self-pair
+    with a finger body; pair_fingers (P, 2), the fingers of each pair's bodies (-1: none)."""
+
+    direction: FloatArray
+    finger_of_body: np.ndarray
+    body_rate: FloatArray
+    pair_fingers: np.ndarray
+    pair_rate: FloatArray
+
+
 class World:
     """The robot, a table, optional obstacles and the hidden true object.
 
@@ -197,7 +211,6 @@ class World:
             self.robot.check_q(Q[k], f"trajectory knot {k}", tol=1e-6)
         model, selfm = self.contact_model, self.self_model
         n_obj = len(self._touchable)
-        reach = self.robot._dof_reach
         moving = self._moving
         pair_reach = self._self_reach
         path = [Q[0]]
@@ -218,7 +231,7 @@ class World:
         d = None  # distances at the current configuration, once evaluated
         for k in range(len(Q) - 1):
             dq = Q[k + 1] - Q[k]
-            rate = reach @ np.abs(dq)  # metres per unit path parameter, per body
+            rate = self.robot.motion_bound(dq)  # metres per unit path parameter, per body
             # Conservative advancement: a gap to an obstacle closes at most at the body's rate,
             # a gap between two bodies at their relative rate (Robot.pair_reach).
             rates = np.concatenate([np.tile(rate[moving], n_obj), pair_reach @ np.abs(dq)])
@@ -251,78 +264,107 @@ class World:
         """
         q0 = self.robot.check_q(q, "close start configuration", tol=1e-6)
         _check_sensor(sensor, rng)
-        robot = self.robot
-        n_f = len(robot.finger_dofs)
-        direction = np.zeros((n_f, robot.nq))
-        for f, dofs in enumerate(robot.finger_dofs):
-            direction[f, list(dofs)] = robot.close_target[list(dofs)] - q0[list(dofs)]
-        finger_of_body = np.array([robot.bodies[b].finger for b in self._finger_bodies])
-        body_rate = np.array([robot._dof_reach[b] @ np.abs(direction[robot.bodies[b].finger])
-                              for b in self._finger_bodies])
-        pairs = self.close_self.pairs
-        pair_fingers = np.array([[robot.bodies[a].finger, robot.bodies[b].finger] for a, b in pairs]
-                                ).reshape(-1, 2)
-        pair_rate = np.array([sum(robot._dof_reach[b] @ np.abs(direction[robot.bodies[b].finger])
-                                  for b in (a, c) if robot.bodies[b].finger >= 0)
-                              for a, c in pairs])
-        progress = np.zeros(n_f)
+        rates = self._closing_rates(q0)
+        n_f = len(self.robot.finger_dofs)
+        progress = np.zeros(n_f)  # per finger, fraction of the way to its close target
         active = np.ones(n_f, dtype=bool)
         stops = ["limit"] * n_f
         contacts: list[Contact] = []
         steps = 0
-        n_obj = len(self._touchable)
         path = [q0]
         while active.any():
-            qc = q0 + progress @ direction
-            d_env = self.close_model.distances(qc).reshape(n_obj, len(self._finger_bodies))
-            d_self = self.close_self.distances(qc) if len(pairs) else np.zeros(0)
+            qc = q0 + progress @ rates.direction
+            d_env = self.close_model.distances(qc).reshape(len(self._touchable),
+                                                           len(self._finger_bodies))
+            d_self = self.close_self.distances(qc) if len(rates.pair_fingers) else np.zeros(0)
             steps += 1
-            hit_env = d_env <= self.tol
-            hit_self = d_self <= self.tol
-            new_stop = np.zeros(n_f, dtype=bool)
-            for f in np.flatnonzero(active):
-                mine = finger_of_body == f
-                env = hit_env[:, mine].any(axis=1)
-                slf = hit_self & (pair_fingers == f).any(axis=1)
-                if env.any() or slf.any():
-                    new_stop[f] = True
-                    first = int(np.flatnonzero(env)[0]) if env.any() else -1
-                    if first >= 0:
-                        other = self._touchable[first]
-                        stops[f] = ("object" if other is self.true_object else
-                                    "table" if other is self.table else "obstacle")
-                    else:
-                        stops[f] = "self"
+            new_stop = self._finger_stops(d_env, d_self, active, stops, rates)
             if new_stop.any():
                 time = float(progress[new_stop].max())
-                found = self._contacts(self.close_model, qc, "close", time, sensor, rng)
-                if len(pairs):
-                    found += self._contacts(self.close_self, qc, "close", time, sensor, rng)
-                stopped_bodies = {robot.bodies[b].name for b in self._finger_bodies
-                                  if new_stop[robot.bodies[b].finger]}
-                contacts += [c for c in found if c.body in stopped_bodies or c.other in stopped_bodies]
+                contacts += self._stop_contacts(qc, new_stop, time, sensor, rng)
                 active &= ~new_stop
                 path.append(qc)
                 if not active.any():
                     break
             if np.all(progress[active] >= 1.0):
                 break
-            # Safe step for the fingers still moving.
-            moving_body = active[finger_of_body]
-            gap = d_env.min(axis=0, initial=np.inf)  # (finger bodies,); inf: nothing touchable
-            cand = [(gap[moving_body] - 0.5 * self.tol) / np.maximum(body_rate[moving_body], 1e-12)]
-            if len(pairs):
-                pm = np.array([(f0 >= 0 and active[f0]) or (f1 >= 0 and active[f1])
-                               for f0, f1 in pair_fingers])
-                if pm.any():
-                    cand.append((d_self[pm] - 0.5 * self.tol) / np.maximum(pair_rate[pm], 1e-12))
-            ds = float(min(np.min(c) for c in cand if len(c)))
+            ds = self._closing_step(d_env, d_self, active, rates)
             progress[active] = np.minimum(1.0, progress[active] + ds)
-        qf = q0 + progress @ direction
+        qf = q0 + progress @ rates.direction
         if not np.array_equal(path[-1], qf):
             path.append(qf)
         return Motion(np.array(path), qf, tuple(contacts), float(progress.max()), steps,
                       tuple(stops))
+
+    def _closing_rates(self, q0: FloatArray) -> _ClosingRates:
+        """Each finger's closing direction from q0 and the rates at which the finger bodies
+        (and the self-pairs with a finger body) can close a gap per unit of closing."""
+        robot = self.robot
+        direction = np.zeros((len(robot.finger_dofs), robot.nq))
+        for f, dofs in enumerate(robot.finger_dofs):
+            direction[f, list(dofs)] = robot.close_target[list(dofs)] - q0[list(dofs)]
+
+        def rate(b: int) -> float:
+            return robot.body_motion_bound(b, direction[robot.bodies[b].finger])
+
+        pairs = self.close_self.pairs
+        return _ClosingRates(
+            direction=direction,
+            finger_of_body=np.array([robot.bodies[b].finger for b in self._finger_bodies]),
+            body_rate=np.array([rate(b) for b in self._finger_bodies]),
+            pair_fingers=np.array([[robot.bodies[a].finger, robot.bodies[b].finger]
+                                   for a, b in pairs]).reshape(-1, 2),
+            pair_rate=np.array([sum(rate(b) for b in (a, c) if robot.bodies[b].finger >= 0)
+                                for a, c in pairs]))
+
+    def _finger_stops(self, d_env: FloatArray, d_self: FloatArray, active: np.ndarray,
+                      stops: list[str], rates: _ClosingRates) -> np.ndarray:
+        """Which active fingers touch something now (n_f,); their ``stops`` entry says what
+        ("object", "table", "obstacle" or "self")."""
+        hit_env = d_env <= self.tol
+        hit_self = d_self <= self.tol
+        new_stop = np.zeros(len(active), dtype=bool)
+        for f in np.flatnonzero(active):
+            env = hit_env[:, rates.finger_of_body == f].any(axis=1)
+            slf = hit_self & (rates.pair_fingers == f).any(axis=1)
+            if not (env.any() or slf.any()):
+                continue
+            new_stop[f] = True
+            if env.any():
+                other = self._touchable[int(np.flatnonzero(env)[0])]
+                stops[f] = ("object" if other is self.true_object else
+                            "table" if other is self.table else "obstacle")
+            else:
+                stops[f] = "self"
+        return new_stop
+
+    def _stop_contacts(self, qc: FloatArray, new_stop: np.ndarray, time: float,
+                       sensor: ContactSensor | None,
+                       rng: np.random.Generator | None) -> list[Contact]:
+        """The contacts at qc of the fingers that stopped there."""
+        robot = self.robot
+        found = self._contacts(self.close_model, qc, "close", time, sensor, rng)
+        if len(self.close_self.pairs):
+            found += self._contacts(self.close_self, qc, "close", time, sensor, rng)
+        stopped = {robot.bodies[b].name for b in self._finger_bodies
+                   if new_stop[robot.bodies[b].finger]}
+        return [c for c in found if c.body in stopped or c.other in stopped]
+
+    def _closing_step(self, d_env: FloatArray, d_self: FloatArray, active: np.ndarray,
+                      rates: _ClosingRates) -> float:
+        """The safe step of closing progress for the fingers still moving: no gap closes
+        below half the tolerance (conservative advancement)."""
+        moving_body = active[rates.finger_of_body]
+        gap = d_env.min(axis=0, initial=np.inf)  # (finger bodies,); inf: nothing touchable
+        cand = [(gap[moving_body] - 0.5 * self.tol)
+                / np.maximum(rates.body_rate[moving_body], 1e-12)]
+        if len(rates.pair_fingers):
+            pm = np.array([(f0 >= 0 and active[f0]) or (f1 >= 0 and active[f1])
+                           for f0, f1 in rates.pair_fingers])
+            if pm.any():
+                cand.append((d_self[pm] - 0.5 * self.tol)
+                            / np.maximum(rates.pair_rate[pm], 1e-12))
+        return float(min(np.min(c) for c in cand if len(c)))
 
     def backw(self, motion: Motion) -> FloatArray:
         """The path back home: the configurations of a motion, in reverse order (M, nq)."""

@@ -260,6 +260,14 @@ def test_motion_bound_bounds_every_body_point_path_length(robot: Robot) -> None:
     _check_motion_bound(robot, np.random.default_rng(13), random_trials=4)
 
 
+def test_one_body_motion_bound_is_its_row(robot: Robot) -> None:
+    dq = np.random.default_rng(5).normal(0.0, 0.3, robot.nv)
+    bound = robot.motion_bound(dq)
+    for b in range(len(robot.bodies)):
+        assert robot.body_motion_bound(b, dq) == pytest.approx(bound[b], rel=1e-12, abs=1e-15)
+    assert robot.body_motion_bound(0, -dq) == robot.body_motion_bound(0, dq) >= 0.0
+
+
 def test_motion_bound_holds_for_a_user_urdf_with_a_slide_and_a_mimic_gain(tmp_path: Path) -> None:
     """A slide changes the distance between joint origins (the bound must cover the limits); a
     mimic multiplier of 2 doubles the mimicking joint's speed."""
