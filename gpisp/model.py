@@ -20,14 +20,14 @@ batches are stored planar (see _append_block).
 
 from __future__ import annotations
 
-import math
 import os
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from uagrasp.gpisp import kernel
+from uagrasp.gpisp.data import MeanGradient, Observations, Query, _noise, _positive
+from uagrasp.gpisp.data import tangential  # noqa: F401 - importable from here, as before
 from uagrasp.gpisp._blas import append_rows, append_rows_via_upper, chol_inv_lower, trmm_lower
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
@@ -58,131 +58,25 @@ _PASS_BLOCK_ELEMS = 1 << 16
 PLANAR_MIN_BATCH = 16
 """Batches of at least this many contacts are stored planar (see GPISP._append_block)."""
 
-_FILE_FORMAT = 1
-
-
-@dataclass(frozen=True)
-class Query:
-    """Posterior at M query points (world frame, metres).
-
-    Attributes:
-        mean: (M,) psi(x), the posterior mean of f (negative inside the belief).
-        gradient: (M, 3) grad psi(x), in 1/m (f is unitless, ~ metres near the surface).
-        variance: (M,) V(x) = sp^2 - k*^T G^-1 k*, in [0, sp^2].
-        variance_gradient: (M, 3) grad V(x) = -2 (dk*/dx)^T G^-1 k*, per metre.
-    """
-
-    mean: FloatArray
-    gradient: FloatArray
-    variance: FloatArray
-    variance_gradient: FloatArray
-
-
-@dataclass(frozen=True)
-class MeanGradient:
-    """Posterior mean psi (M,) and its gradient (M, 3) at M points: the planner's hot path."""
-
-    mean: FloatArray
-    gradient: FloatArray
-
-
-@dataclass(frozen=True)
-class Observations:
-    """The contacts a GPISP holds, in the order they were added (arrays are copies).
-
-    Attributes:
-        points: (N, 3) contact points, world frame, metres.
-        normals: (N, 3) outward unit normals (normalised on input).
-        value_noise_std: (N,) noise std of each value observation (as given, before the floor).
-        gradient_noise_std: (N,) noise std of each gradient component (as given).
-    """
-
-    points: FloatArray
-    normals: FloatArray
-    value_noise_std: FloatArray
-    gradient_noise_std: FloatArray
-
-
-def tangential(v: FloatArray, n: FloatArray, min_norm: float = 1e-12) -> FloatArray:
-    """The paper's tangential projection (IV-B): v_t = v - ((n . v) / |n|^2) n, row-wise.
-
-    Used by the variance task variable with v = grad V and n = grad psi: "maximise variance,
-    keeping constant distance to the surface". v_t is orthogonal to n.
-
-    Args:
-        v: (M, 3) or (3,) vectors to project (e.g. variance gradients).
-        n: same shape, the directions to remove (e.g. mean gradients; need not be unit).
-        min_norm: where |n| <= min_norm there is no surface direction to keep: v is returned
-            unchanged at those rows (far from all contacts grad psi -> 0).
-
-    Returns:
-        v_t with the shape of v.
-    """
-    v = as_finite_array(v, "v")
-    n = as_finite_array(n, "n")
-    if v.shape != n.shape or v.shape[-1:] != (3,) or v.ndim > 2:
-        raise InputError(f"tangential: v and n must both be (M, 3) or (3,), got {v.shape} and {n.shape}")
-    nn = np.sum(n * n, axis=-1, keepdims=True)
-    ok = nn > min_norm * min_norm
-    coef = np.where(ok, np.sum(n * v, axis=-1, keepdims=True) / np.where(ok, nn, 1.0), 0.0)
-    return v - coef * n
-
-
-def _positive(value: Any, name: str) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: expected a number, got {value!r}") from exc
-    if not (math.isfinite(x) and x > 0.0):
-        raise InputError(f"{name}: must be finite and > 0, got {value!r}")
-    return x
-
-
-def _noise(value: Any, name: str, count: int | None = None) -> float | FloatArray:
-    """A noise std: finite and >= 0; a scalar, or (count,) when count is given."""
-    arr = as_finite_array(value, name)
-    if count is None or arr.ndim == 0:
-        if arr.ndim != 0:
-            raise InputError(f"{name}: expected a scalar, got shape {arr.shape}")
-        if arr < 0.0:
-            raise InputError(f"{name}: a noise std must be >= 0, got {float(arr)!r}")
-        return float(arr)
-    if arr.shape != (count,):
-        raise InputError(f"{name}: expected a scalar or shape ({count},), got {arr.shape}")
-    if np.any(arr < 0.0):
-        raise InputError(f"{name}: a noise std must be >= 0, got min {float(arr.min())!r}")
-    return arr
-
 
 class GPISP:
     """Gaussian-process implicit surface potential conditioned on surface contacts.
 
     Args:
-        length_scale: sigma_w, metres. Default 0.1 m, for objects of ~5-20 cm (the experiment's
-            small 6 x 8 cm cylinder, long 25 x 5 x 6 cm box, big 16 x 14 x 12 cm box, and a
-            20 cm cube). With mu0 = 1 the posterior mean relaxes to the prior (+1, "outside")
-            within a few length scales of the contacts, so a point of the interior reads as
-            inside (psi < 0) only if contacts lie within about sigma_w of it: at 0.08 m a
-            20 cm cube's centre read psi = +0.03..+0.06 (a hollow belief), at 0.05 m an 8 cm
-            object's centre was already positive (reference notes). Longer scales over-smooth
-            the small object (a 6 cm cube's eps grows from 0.15 at 0.1 m to 0.3 at 0.12 m) and
-            raise cond(G). Objects much larger than ~2 sigma_w across need a longer scale.
+        length_scale: sigma_w, metres. Default 0.1 m, for objects of ~5-20 cm: interior points
+            read as inside (psi < 0) only within about sigma_w of a contact, and longer scales
+            over-smooth small objects and raise cond(G) (docs/gpisp.md, "Defaults").
         signal_std: sigma_p, prior std of f. Default 1, the scale of the prior mean: a priori
             the surface (f = 0) is one standard deviation away, and V_max = sigma_p^2 = 1.
         prior_mean: mu0, the constant prior mean (the paper's 1: "nothing there").
         value_noise_std: default noise std of value observations (default 0.01).
         gradient_noise_std: default noise std per gradient component (default 1.5).
 
-    Why the noise defaults are large: unit normals say that f rises by 1 per metre at the
-    surface, while the prior wants f to reach mu0 = 1 within ~sigma_w = 0.1 m (a natural slope
-    of ~10 per metre). Enforced tightly (value noise 1e-3, gradient noise 0.05), that mismatch
-    makes the posterior mean overshoot and ring: measured with 150 contacts, spurious
-    negative lobes 10-30 cm from the object gave eps = 3..50 (4 % of the outside space read as
-    inside). With soft normals (gradient noise 1.5, still 15 % of the prior gradient std
-    sigma_p / sigma_w) and 1 cm value noise, eps was 0.05-0.19 on the objects above, psi < 0 at
-    every centre and no outside point within 30 cm read as inside (tests/gpisp/
-    test_gpisp_defaults.py). Sensor-specific precision goes in per observation through
-    :meth:`add`.
+    The noise defaults are large on purpose: unit normals (a slope of 1 per metre) clash with
+    the prior's natural slope (mu0 / sigma_w = 10 per metre), and enforced tightly they make
+    the posterior ring into spurious inside-lobes; soft normals remove them (docs/gpisp.md,
+    "Defaults"; tests/gpisp/test_gpisp_defaults.py). Sensor-specific precision goes in per
+    observation through :meth:`add`.
 
     A floor of 1e-5 times the prior std applies to every observation's noise (see
     ``NOISE_FLOOR_REL``) so that duplicate or coincident contacts never make G singular.
@@ -688,49 +582,15 @@ class GPISP:
         return new
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write hyperparameters and contacts to ``path`` as .npz (exactly that path, no pickle).
+        """Write hyperparameters and contacts to ``path`` as .npz (gpisp.storage.save)."""
+        from uagrasp.gpisp.storage import save
 
-        Loading refits from the contacts, which reproduces the posterior to round-off.
-        """
-        obs = self.observations
-        with open(path, "wb") as fh:
-            np.savez(
-                fh,
-                format_version=np.int64(_FILE_FORMAT),
-                hyper=np.array([self._l, self._sp, self._mu0, self._vnoise_default,
-                                self._gnoise_default]),
-                points=obs.points,
-                normals=obs.normals,
-                value_noise_std=obs.value_noise_std,
-                gradient_noise_std=obs.gradient_noise_std,
-            )
+        save(self, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> GPISP:
-        """Read a model written by :meth:`save` (refits from the stored contacts).
+        """Read a model written by :meth:`save`, refitted from its contacts (InputError for a
+        missing or malformed file; gpisp.storage.load)."""
+        from uagrasp.gpisp.storage import load
 
-        Raises:
-            InputError: the file is missing, not an .npz from :meth:`save`, or malformed.
-        """
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError) as exc:
-            raise InputError(f"{os.fspath(path)}: cannot read a GPISP .npz file ({exc})") from exc
-        need = {"format_version", "hyper", "points", "normals", "value_noise_std",
-                "gradient_noise_std"}
-        missing = need - set(arrays)
-        if missing:
-            raise InputError(f"{os.fspath(path)}: not a GPISP file (missing {sorted(missing)})")
-        if int(arrays["format_version"]) != _FILE_FORMAT:
-            raise InputError(
-                f"{os.fspath(path)}: unsupported GPISP file format {int(arrays['format_version'])}"
-            )
-        hyper = arrays["hyper"]
-        if hyper.shape != (5,):
-            raise InputError(f"{os.fspath(path)}: malformed hyperparameters {hyper.shape}")
-        gp = cls(*[float(h) for h in hyper])
-        if arrays["points"].shape[0]:
-            gp.add(arrays["points"], arrays["normals"], arrays["value_noise_std"],
-                   arrays["gradient_noise_std"])
-        return gp
+        return load(path, cls)

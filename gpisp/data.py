@@ -1,0 +1,107 @@
+"""What a GPISP holds and returns (its observations, the posterior at query points), the
+tangential projection of paper IV-B, and the checks of its numeric inputs."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from uagrasp.checks import as_finite_array
+from uagrasp.errors import InputError
+from uagrasp.types import FloatArray
+
+
+@dataclass(frozen=True)
+class Query:
+    """Posterior at M query points (world frame, metres).
+
+    Attributes:
+        mean: (M,) psi(x), the posterior mean of f (negative inside the belief).
+        gradient: (M, 3) grad psi(x), in 1/m (f is unitless, ~ metres near the surface).
+        variance: (M,) V(x) = sp^2 - k*^T G^-1 k*, in [0, sp^2].
+        variance_gradient: (M, 3) grad V(x) = -2 (dk*/dx)^T G^-1 k*, per metre.
+    """
+
+    mean: FloatArray
+    gradient: FloatArray
+    variance: FloatArray
+    variance_gradient: FloatArray
+
+
+@dataclass(frozen=True)
+class MeanGradient:
+    """Posterior mean psi (M,) and its gradient (M, 3) at M points: the planner's hot path."""
+
+    mean: FloatArray
+    gradient: FloatArray
+
+
+@dataclass(frozen=True)
+class Observations:
+    """The contacts a GPISP holds, in the order they were added (arrays are copies).
+
+    Attributes:
+        points: (N, 3) contact points, world frame, metres.
+        normals: (N, 3) outward unit normals (normalised on input).
+        value_noise_std: (N,) noise std of each value observation (as given, before the floor).
+        gradient_noise_std: (N,) noise std of each gradient component (as given).
+    """
+
+    points: FloatArray
+    normals: FloatArray
+    value_noise_std: FloatArray
+    gradient_noise_std: FloatArray
+
+
+def tangential(v: FloatArray, n: FloatArray, min_norm: float = 1e-12) -> FloatArray:
+    """The paper's tangential projection (IV-B): v_t = v - ((n . v) / |n|^2) n, row-wise.
+
+    Used by the variance task variable with v = grad V and n = grad psi: "maximise variance,
+    keeping constant distance to the surface". v_t is orthogonal to n.
+
+    Args:
+        v: (M, 3) or (3,) vectors to project (e.g. variance gradients).
+        n: same shape, the directions to remove (e.g. mean gradients; need not be unit).
+        min_norm: where |n| <= min_norm there is no surface direction to keep: v is returned
+            unchanged at those rows (far from all contacts grad psi -> 0).
+
+    Returns:
+        v_t with the shape of v.
+    """
+    v = as_finite_array(v, "v")
+    n = as_finite_array(n, "n")
+    if v.shape != n.shape or v.shape[-1:] != (3,) or v.ndim > 2:
+        raise InputError(f"tangential: v and n must both be (M, 3) or (3,), got {v.shape} and {n.shape}")
+    nn = np.sum(n * n, axis=-1, keepdims=True)
+    ok = nn > min_norm * min_norm
+    coef = np.where(ok, np.sum(n * v, axis=-1, keepdims=True) / np.where(ok, nn, 1.0), 0.0)
+    return v - coef * n
+
+
+def _positive(value: Any, name: str) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: expected a number, got {value!r}") from exc
+    if not (math.isfinite(x) and x > 0.0):
+        raise InputError(f"{name}: must be finite and > 0, got {value!r}")
+    return x
+
+
+def _noise(value: Any, name: str, count: int | None = None) -> float | FloatArray:
+    """A noise std: finite and >= 0; a scalar, or (count,) when count is given."""
+    arr = as_finite_array(value, name)
+    if count is None or arr.ndim == 0:
+        if arr.ndim != 0:
+            raise InputError(f"{name}: expected a scalar, got shape {arr.shape}")
+        if arr < 0.0:
+            raise InputError(f"{name}: a noise std must be >= 0, got {float(arr)!r}")
+        return float(arr)
+    if arr.shape != (count,):
+        raise InputError(f"{name}: expected a scalar or shape ({count},), got {arr.shape}")
+    if np.any(arr < 0.0):
+        raise InputError(f"{name}: a noise std must be >= 0, got min {float(arr.min())!r}")
+    return arr
