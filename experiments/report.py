@@ -19,136 +19,30 @@ import io
 import math
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from uagrasp.experiments.diagnosis import DIAGNOSIS_COLUMNS, _diagnosis_md, _knots, diagnosis_rows
+from uagrasp.experiments.results import (
+    BASELINES,
+    CONTROLLER_ORDER,
+    EXTRA_METRICS,
+    METRICS,
+    PHASES,
+    Results,
+    load_results,
+)
 from uagrasp.experiments.store import ExperimentStore, atomic_write_bytes, atomic_write_text
-from uagrasp.errors import ConfigError, InputError
+from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
-METRICS = ("eps", "omega")
-# Read when results.csv has them, and tabulated per object beside eps and omega: eps counts a
-# filled cavity as overestimation (and can exceed 1), IoU and Chamfer do not.
-EXTRA_METRICS = ("iou", "chamfer")
 METRIC_LABELS = {"eps": "approximation error eps", "omega": "variance on the true surface omega"}
 PANELS = {"eps": ("a", "c"), "omega": ("b", "d")}
-PHASES = ("plan", "play", "close", "update", "metrics")
 TABLE_GRASPS = (1, 5, 10, 20)
-CONTROLLER_ORDER = ("naive", "naive-bias", "explore", "exploit", "mixed")
-# Controllers without the variance TV: the baselines the aware ones are compared with.
-BASELINES = ("naive", "naive-bias")
 SIGNIFICANCE = 0.05
-
-
-# --- data ---------------------------------------------------------------------------------
-@dataclass
-class Results:
-    """results.csv as arrays: values[metric][controller] has shape (n_samples, n_grasps).
-
-    Rows are ``samples`` (sorted), columns grasps 1..n_grasps; NaN where a run is missing.
-    """
-
-    samples: list[int]
-    controllers: list[str]
-    n_grasps: int
-    objects: dict[int, str]
-    values: dict[str, dict[str, FloatArray]]
-    timings: dict[str, dict[str, FloatArray]] = field(default_factory=dict)
-    carried: int = 0
-
-    @property
-    def baseline(self) -> str:
-        """The first baseline run (naive, else naive-bias, else the first controller)."""
-        return self.baselines[0]
-
-    @property
-    def baselines(self) -> list[str]:
-        """naive and naive-bias when run (the fair baseline: naive with explore's bias)."""
-        found = [c for c in BASELINES if c in self.controllers]
-        return found or self.controllers[:1]
-
-    @property
-    def aware(self) -> list[str]:
-        return [c for c in self.controllers if c not in self.baselines]
-
-    @property
-    def comparisons(self) -> list[tuple[str, str]]:
-        """(aware, baseline) pairs: every aware controller against every baseline run, and
-        naive-bias against naive (what the bias alone does)."""
-        pairs = [(a, b) for a in self.aware for b in self.baselines]
-        if len(self.baselines) > 1:
-            pairs.append((self.baselines[1], self.baselines[0]))
-        return pairs
-
-
-def _controller_rank(name: str) -> tuple[int, str]:
-    return (CONTROLLER_ORDER.index(name) if name in CONTROLLER_ORDER else len(CONTROLLER_ORDER),
-            name)
-
-
-def load_results(path: str | Path) -> Results:
-    """Read a tidy results.csv (columns sample, object, controller, grasp, eps, omega, ...);
-    the phase times come from its t_* columns or else from timings.csv beside it."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such results file (is it an experiment directory?)")
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        missing = [c for c in ("sample", "controller", "grasp", *METRICS)
-                   if c not in (reader.fieldnames or [])]
-        if missing:
-            raise InputError(f"{path}: missing column(s) {missing}")
-        rows = list(reader)
-    try:
-        parsed = [(int(r["sample"]), r["controller"], int(r["grasp"]), r) for r in rows]
-    except ValueError as exc:
-        raise InputError(f"{path}: bad sample or grasp number ({exc})") from None
-    samples = sorted({s for s, _, _, _ in parsed})
-    controllers = sorted({c for _, c, _, _ in parsed}, key=_controller_rank)
-    n_grasps = max((g for _, _, g, _ in parsed), default=0)
-    index = {s: i for i, s in enumerate(samples)}
-    objects = {s: r.get("object", "") for s, _, _, r in parsed}
-    phases = [p for p in PHASES if f"t_{p}" in (reader.fieldnames or [])]
-    metrics = [*METRICS, *(m for m in EXTRA_METRICS if m in (reader.fieldnames or []))]
-    values = {m: {c: np.full((len(samples), n_grasps), np.nan) for c in controllers}
-              for m in metrics}
-    timings = {p: {c: np.full((len(samples), n_grasps), np.nan) for c in controllers}
-               for p in phases}
-    for s, c, g, r in parsed:
-        if not 1 <= g <= n_grasps:
-            raise InputError(f"{path}: grasp numbers start at 1, got {g}")
-        for m in metrics:
-            values[m][c][index[s], g - 1] = float(r[m] or "nan")
-        for p in phases:
-            timings[p][c][index[s], g - 1] = float(r[f"t_{p}"] or "nan")
-    timing_file = path.parent / "timings.csv"
-    if not phases and timing_file.is_file():  # the timings beside the results (store layout)
-        with open(timing_file, newline="") as f:
-            treader = csv.DictReader(f)
-            phases = [p for p in PHASES if f"t_{p}" in (treader.fieldnames or [])]
-            timings = {p: {c: np.full((len(samples), n_grasps), np.nan) for c in controllers}
-                       for p in phases}
-            for r in treader:
-                try:
-                    s, c, g = int(r["sample"]), r["controller"], int(r["grasp"])
-                except (KeyError, ValueError):
-                    continue
-                if s in index and c in controllers and 1 <= g <= n_grasps:
-                    for p in phases:
-                        timings[p][c][index[s], g - 1] = float(r[f"t_{p}"] or "nan")
-    carried = 0
-    for c in controllers:  # carry a stopped run's last belief forward
-        eps = values["eps"][c]
-        for i in range(len(samples)):
-            have = np.flatnonzero(~np.isnan(eps[i]))
-            if len(have) and have[-1] < n_grasps - 1:
-                carried += 1
-                for m in metrics:
-                    values[m][c][i, have[-1] + 1:] = values[m][c][i, have[-1]]
-    return Results(samples, controllers, n_grasps, objects, values, timings, carried)
 
 
 # --- statistics ---------------------------------------------------------------------------
@@ -476,118 +370,6 @@ def _object_tables(res: Results) -> list[str]:
     return lines
 
 
-# Columns of the per-grasp diagnosis (experiments.loop.GraspRecord), when results.csv has them.
-DIAGNOSIS_COLUMNS = ("first_touch", "self_stop", "top_contacts", "side_contacts",
-                     "bottom_contacts", "v_contact", "d_earlier", "min_height")
-
-
-def diagnosis_rows(path: str | Path, n_knots: int = 20, grasp_knots: int = 5) -> list[dict[str, Any]]:
-    """Where and how each controller's grasps touched (docs/paper/diagnosis.md), from
-    results.csv: one row per controller. Shares are of grasps unless said otherwise."""
-    if not Path(path).is_file():
-        return []
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        if not set(DIAGNOSIS_COLUMNS) <= set(reader.fieldnames or []):
-            return []
-        rows = list(reader)
-    import warnings
-
-    # A column with no finite value (no contact yet, no first touch) is reported as nan, which
-    # is its meaning: numpy's "All-NaN slice" / "Mean of empty slice" warnings say nothing more.
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return _diagnosis_rows(rows, n_knots, grasp_knots)
-
-
-def _diagnosis_rows(rows: list[dict[str, str]], n_knots: int, grasp_knots: int
-                    ) -> list[dict[str, Any]]:
-    out = []
-    for c in sorted({r["controller"] for r in rows}, key=_controller_rank):
-        rs = [r for r in rows if r["controller"] == c]
-
-        def col(name: str, rs: list[dict] = rs) -> FloatArray:
-            def num(v: str) -> float:
-                low = v.strip().lower()
-                return float(low == "true") if low in ("true", "false") else float(v or "nan")
-            return np.array([num(r[name]) for r in rs])
-
-        obs = col("n_observations")
-        faces = np.array([col("top_contacts").sum(), col("side_contacts").sum(),
-                          col("bottom_contacts").sum()])
-        d = col("d_earlier")
-        touch = col("first_touch")
-        height = col("min_height")
-        bodies: dict[str, int] = {}
-        for r in rs:
-            for b in filter(None, r["bodies"].split(";")):
-                bodies[b] = bodies.get(b, 0) + 1
-        top_bodies = sorted(bodies.items(), key=lambda kv: -kv[1])[:3]
-        n_b = max(sum(bodies.values()), 1)
-        out.append({
-            "controller": c, "grasps": len(rs),
-            "observations per grasp": float(np.mean(obs)),
-            "grasps with no observation": float(np.mean(obs == 0)),
-            "close() runs": float(np.mean(col("closed"))),
-            "table stops": float(np.mean(col("table_hit") * (obs == 0))),
-            "self stops": float(np.mean(col("self_stop"))),
-            "biased plans": float(np.mean(col("biased"))),
-            "top / side / bottom contacts": faces / max(faces.sum(), 1),
-            "V at the new contact (median)": float(np.nanmedian(col("v_contact"))),
-            "new contact within 5 mm of an earlier one": float(np.mean(d[np.isfinite(d)] < 0.005))
-            if np.any(np.isfinite(d)) else float("nan"),
-            "distance to earlier contacts (median, mm)": 1e3 * float(np.nanmedian(d)),
-            "lowest contact < 3 cm above the table": float(np.mean(
-                height[np.isfinite(height)] < 0.03)),
-            "first touch knot (median)": float(np.nanmedian(touch)),
-            f"first touch before knot {n_knots - grasp_knots}": float(np.mean(
-                touch[np.isfinite(touch)] < n_knots - grasp_knots)),
-            "touching bodies": ", ".join(f"{b} {100 * k / n_b:.0f} %" for b, k in top_bodies),
-        })
-    return out
-
-
-def _knots(directory: Path) -> tuple[int, int]:
-    """(n_knots, grasp_knots) of the experiment's config.toml (the defaults without one), so
-    that "first touch before the grasp knots" counts this run's grasp knots."""
-    from uagrasp.experiments.settings import load_settings
-
-    path = directory / "config.toml"
-    try:
-        planner = load_settings(path if path.is_file() else None).planner
-    except (ConfigError, InputError):
-        planner = load_settings().planner
-    return planner.n_knots, planner.grasp_knots
-
-
-def _diagnosis_md(rows: list[dict[str, Any]]) -> list[str]:
-    if not rows:
-        return []
-    keys = [k for k in rows[0] if k != "controller"]
-    lines = ["## Where the contacts land (diagnosis)", "",
-             "| | " + " | ".join(r["controller"] for r in rows) + " |",
-             "|---|" + "---|" * len(rows)]
-    for k in keys:
-        cells = []
-        for r in rows:
-            v = r[k]
-            if isinstance(v, np.ndarray):
-                cells.append(" / ".join(f"{100 * x:.0f} %" for x in v))
-            elif isinstance(v, str):
-                cells.append(v)
-            elif isinstance(v, int):
-                cells.append(str(v))
-            elif k.startswith(("grasps with", "close", "table", "self", "biased", "new contact",
-                               "lowest", "first touch before")):
-                cells.append(f"{100 * v:.1f} %")
-            elif "V at" in k:
-                cells.append(f"{v:.2g}")
-            else:
-                cells.append(f"{v:.2f}")
-        lines.append(f"| {k} | " + " | ".join(cells) + " |")
-    return lines + [""]
-
-
 def _convexity(name: str) -> float | None:
     """Volume / convex-hull volume of a built-in object or a mesh file; None if unreadable."""
     from uagrasp.experiments.scenes import convexity, object_shape
@@ -697,9 +479,16 @@ _TEST_COLUMNS = ("metric", "grasp", "controller", "baseline", "n_pairs", "mean_d
                  "t", "p_ttest", "w", "p_wilcoxon")
 
 __all__ = [
+    "BASELINES",
+    "CONTROLLER_ORDER",
+    "DIAGNOSIS_COLUMNS",
+    "EXTRA_METRICS",
+    "METRICS",
+    "PHASES",
     "Report",
     "Results",
     "curve_rows",
+    "diagnosis_rows",
     "difference_rows",
     "figures",
     "headline",
