@@ -8,20 +8,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from uagrasp import gpisp
+from uagrasp import config, gpisp
+from uagrasp.config import parse_fields
 from uagrasp.taskspace.grasp import GraspSettings
 from uagrasp.errors import ConfigError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
 
 
 @dataclass(frozen=True)
@@ -165,64 +160,12 @@ def _toml_value(value: Any) -> str:
     raise ConfigError(f"cannot write {value!r} to TOML")
 
 
-def _coerce(section: str, key: str, default: Any, value: Any) -> Any:
-    where = f"{section}.{key}"
-    try:
-        if isinstance(default, bool):
-            if isinstance(value, str):
-                if value.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError
-                return value.lower() in ("true", "1")
-            return bool(value)
-        if isinstance(default, tuple):
-            if isinstance(value, str):
-                value = [v.strip() for v in value.strip("[]()").split(",") if v.strip()]
-            items = list(value)
-            if default and isinstance(default[0], (int, float)) and not isinstance(default[0], bool):
-                items = [float(v) for v in items]
-                if len(items) != len(default):
-                    raise ConfigError(f"{where}: expected {len(default)} numbers, got {len(items)}")
-                if any(math.isnan(v) for v in items):
-                    raise ValueError
-            else:
-                items = [str(v).strip().strip('"').strip("'") for v in items]
-                if not items:
-                    raise ConfigError(f"{where}: must not be empty")
-            return tuple(items)
-        if isinstance(default, int):
-            if isinstance(value, bool):
-                raise ValueError
-            if isinstance(value, int):
-                return value
-            if isinstance(value, str):
-                try:
-                    return int(value.strip())  # exact, however large (the rule bounds it)
-                except ValueError:
-                    pass
-            f = float(value)
-            if not math.isfinite(f) or f != int(f):
-                raise ValueError
-            return int(f)
-        if isinstance(default, float):
-            f = float(value)
-            if not math.isfinite(f):
-                raise ValueError
-            return f
-        return str(value)
-    except (TypeError, ValueError, OverflowError):
-        raise ConfigError(f"{where}: bad value {value!r} (expected {type(default).__name__})") from None
-
-
 def _section(cls: Any, name: str, data: Mapping[str, Any], base: Any) -> Any:
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"unknown setting(s) {[f'{name}.{k}' for k in unknown]}; "
-                          f"known keys of [{name}]: {sorted(known)}")
-    values = {k: _coerce(name, k, getattr(base, k), v) for k, v in data.items()}
-    for key, value in values.items():
-        check_value(f"{name}.{key}", value)
-    out = dataclasses.replace(base, **values)
+    """Section ``name`` of the settings: ``base`` with the keys of ``data`` (uagrasp.config:
+    unknown keys and values of the wrong type refused), each meeting its rule (RULES)."""
+    out = parse_fields(cls, data, name, base=base)
+    for key in data:
+        check_value(f"{name}.{key}", getattr(out, key))
     if cls is GraspSettings:
         out = GraspSettings.from_mapping(dataclasses.asdict(out))  # its cross-key checks
     _validate_section(name, out)
@@ -403,20 +346,7 @@ def build_settings(data: Mapping[str, Any] | None = None, base: Settings | None 
 def read_toml(path: str | Path) -> dict[str, Any]:
     """The TOML table of a settings file; ConfigError naming the file for unreadable bytes,
     text that is not UTF-8 (TOML is UTF-8 by definition) or invalid TOML."""
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"config file {path}: cannot read it ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"config file {path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at "
-                          f"offset {exc.start}); save it as UTF-8") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file {path}: invalid TOML: {exc}") from None
+    return config.read_toml(path, "config file")
 
 
 def load_settings(path: str | Path | None = None, overrides: list[str] | None = None,
@@ -425,9 +355,6 @@ def load_settings(path: str | Path | None = None, overrides: list[str] | None = 
     over ``base`` (default Settings())."""
     settings = base or Settings()
     if path is not None:
-        path = Path(path)
-        if not path.is_file():
-            raise ConfigError(f"config file not found: {path}")
         data = read_toml(path)
         settings = build_settings(data, settings)
     for item in overrides or []:

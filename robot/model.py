@@ -24,6 +24,7 @@ import pinocchio as pin
 from uagrasp.robot.loading import _load, convex_hull, convexify, load_visual
 
 from uagrasp.checks import as_finite_array
+from uagrasp.config import check_keys
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
@@ -94,10 +95,7 @@ class HandSpec:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> HandSpec:
         """Build from a config mapping (e.g. a TOML table); unknown keys raise InputError."""
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise InputError(f"hand config: unknown key(s) {unknown}; known keys: {sorted(known)}")
+        check_keys(data, cls.__dataclass_fields__, "hand config", InputError)
         kwargs: dict[str, Any] = {}
         for key, value in data.items():
             if key == "finger_joints":

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import importlib.metadata
 import math
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,13 +28,9 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from uagrasp.config import check_keys, read_toml
 from uagrasp.errors import InputError
 from uagrasp.robot.model import HandSpec, Robot, _load, default_urdf_path, load_visual, nearest_names
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
 
 ERD = "example-robot-data:"
 """Prefix of a URDF inside example-robot-data's ``robots/`` folder."""
@@ -177,65 +172,78 @@ def build_robot(preset: RobotPreset, base_dir: Path | None = None) -> Robot:
     if preset.urdf.startswith(BUNDLED) and not (preset.attach or preset.frames or preset.lock_joints
                                                or preset.remove_links or preset.base_xyz):
         # The Schunk: loaded exactly as Robot() always loaded it.
-        models = _load(path)
-        model, geometry = models
+        model, geometry = _load(path)
         visual = None
     else:
-        model, geometry = _load(path, dirs, mimic=preset.mimic)
-        visual = load_visual(model, path, dirs)
-        if preset.lock_joints:
-            ids = [_joint(model, j, f"robot {preset.name}: lock_joints") for j in preset.lock_joints]
-            q_ref = np.clip(np.zeros(model.nq), model.lowerPositionLimit, model.upperPositionLimit)
-            geoms = [geometry] + ([visual] if visual is not None else [])
-            model, geoms = pin.buildReducedModel(model, geoms, ids, q_ref)
-            geometry, visual = geoms[0], (geoms[1] if len(geoms) > 1 else None)
-        for link in preset.remove_links:
-            _frame(model, link, f"robot {preset.name}: remove_links")
-            for gm in (geometry, visual):
-                if gm is None:
-                    continue
-                names = [o.name for o in gm.geometryObjects]  # removal moves the objects
-                for name in names:
-                    if name.rsplit("_", 1)[0] == link:
-                        gm.removeGeometryObject(name)
-        for att in preset.attach:
-            hpath, hdirs = resolve_urdf(att.urdf, base_dir)
-            hmodel, hgeom = _load(hpath, hdirs, mimic=att.mimic)
-            hvisual = load_visual(hmodel, hpath, hdirs)
-            fid = _frame(model, att.parent, f"robot {preset.name}: attach {att.urdf}")
-            aMb = _se3(att.xyz, att.rpy)
-            if visual is not None and hvisual is not None:
-                _, visual = pin.appendModel(model, hmodel, visual, hvisual, fid, aMb)
-            model, geometry = pin.appendModel(model, hmodel, geometry, hgeom, fid, aMb)
-        if preset.base_xyz is not None:
-            # The whole robot under a fixed world placement: appended to an empty model.
-            root = pin.Model()
-            T = _se3(preset.base_xyz, preset.base_rpy)
-            if visual is not None:
-                _, visual = pin.appendModel(root, model, pin.GeometryModel(), visual, 0, T)
-            model, geometry = pin.appendModel(root, model, pin.GeometryModel(), geometry, 0, T)
-        for spec in preset.frames:
-            if model.existFrame(spec.name):
-                raise InputError(f"robot {preset.name}: frame {spec.name!r} already exists")
-            pid = _frame(model, spec.parent, f"robot {preset.name}: frame {spec.name!r}")
-            parent = model.frames[pid]
-            placement = parent.placement * _se3(spec.xyz, spec.rpy)
-            model.addFrame(pin.Frame(spec.name, parent.parentJoint, pid, placement,
-                                     pin.FrameType.OP_FRAME))
-    home = np.clip(np.zeros(model.nq), model.lowerPositionLimit, model.upperPositionLimit)
-    for name, value in preset.home:
-        joint = model.joints[_joint(model, name, f"robot {preset.name}: home")]
-        if joint.nq != 1:
-            raise InputError(f"robot {preset.name}: home: joint {name!r} has no coordinate")
-        home[joint.idx_q] = float(value)
-    robot = Robot(path, preset.hand, home, models=(model, geometry), visual=visual,
-                  name=preset.name, task_frames=preset.task_frames,
+        model, geometry, visual = _composed_models(preset, path, dirs, base_dir)
+    robot = Robot(path, preset.hand, _home_posture(preset, model), models=(model, geometry),
+                  visual=visual, name=preset.name, task_frames=preset.task_frames,
                   neighbour_gap=preset.neighbour_gap, adjacency=preset.adjacency)
     if preset.self_pair_reach is not None:
         robot.self_pairs = reachable_self_pairs(robot, preset.self_pair_reach,
                                                 preset.self_pair_samples)
     robot.preset = preset
     return robot
+
+
+def _composed_models(preset: RobotPreset, path: Path, dirs: list[Path],
+                     base_dir: Path | None) -> tuple[Any, Any, Any]:
+    """(model, collision geometry, visual geometry or None) of a preset's URDF with its joints
+    locked, links removed, hands attached, base placed and frames added, in that order."""
+    model, geometry = _load(path, dirs, mimic=preset.mimic)
+    visual = load_visual(model, path, dirs)
+    if preset.lock_joints:
+        ids = [_joint(model, j, f"robot {preset.name}: lock_joints") for j in preset.lock_joints]
+        q_ref = np.clip(np.zeros(model.nq), model.lowerPositionLimit, model.upperPositionLimit)
+        geoms = [geometry] + ([visual] if visual is not None else [])
+        model, geoms = pin.buildReducedModel(model, geoms, ids, q_ref)
+        geometry, visual = geoms[0], (geoms[1] if len(geoms) > 1 else None)
+    for link in preset.remove_links:
+        _frame(model, link, f"robot {preset.name}: remove_links")
+        for gm in (geometry, visual):
+            if gm is None:
+                continue
+            names = [o.name for o in gm.geometryObjects]  # removal moves the objects
+            for name in names:
+                if name.rsplit("_", 1)[0] == link:
+                    gm.removeGeometryObject(name)
+    for att in preset.attach:
+        hpath, hdirs = resolve_urdf(att.urdf, base_dir)
+        hmodel, hgeom = _load(hpath, hdirs, mimic=att.mimic)
+        hvisual = load_visual(hmodel, hpath, hdirs)
+        fid = _frame(model, att.parent, f"robot {preset.name}: attach {att.urdf}")
+        aMb = _se3(att.xyz, att.rpy)
+        if visual is not None and hvisual is not None:
+            _, visual = pin.appendModel(model, hmodel, visual, hvisual, fid, aMb)
+        model, geometry = pin.appendModel(model, hmodel, geometry, hgeom, fid, aMb)
+    if preset.base_xyz is not None:
+        # The whole robot under a fixed world placement: appended to an empty model.
+        root = pin.Model()
+        T = _se3(preset.base_xyz, preset.base_rpy)
+        if visual is not None:
+            _, visual = pin.appendModel(root, model, pin.GeometryModel(), visual, 0, T)
+        model, geometry = pin.appendModel(root, model, pin.GeometryModel(), geometry, 0, T)
+    for spec in preset.frames:
+        if model.existFrame(spec.name):
+            raise InputError(f"robot {preset.name}: frame {spec.name!r} already exists")
+        pid = _frame(model, spec.parent, f"robot {preset.name}: frame {spec.name!r}")
+        parent = model.frames[pid]
+        placement = parent.placement * _se3(spec.xyz, spec.rpy)
+        model.addFrame(pin.Frame(spec.name, parent.parentJoint, pid, placement,
+                                 pin.FrameType.OP_FRAME))
+    return model, geometry, visual
+
+
+def _home_posture(preset: RobotPreset, model: Any) -> np.ndarray:
+    """The preset's home (nq,): its [home] joints, every other joint at 0 clipped into its
+    limits."""
+    home = np.clip(np.zeros(model.nq), model.lowerPositionLimit, model.upperPositionLimit)
+    for name, value in preset.home:
+        joint = model.joints[_joint(model, name, f"robot {preset.name}: home")]
+        if joint.nq != 1:
+            raise InputError(f"robot {preset.name}: home: joint {name!r} has no coordinate")
+        home[joint.idx_q] = float(value)
+    return home
 
 
 def reachable_self_pairs(robot: Robot, reach: float, samples: int = 2000
@@ -381,9 +389,7 @@ def _vec(value: Any, where: str) -> Vec3:
 
 
 def _keys(data: Mapping[str, Any], known: set[str], where: str) -> None:
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise InputError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+    check_keys(data, known, where, InputError)
 
 
 def preset_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> RobotPreset:
@@ -398,9 +404,30 @@ def preset_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> R
     if not isinstance(data["hand"], Mapping):
         raise InputError(f"{source}: [hand] must be a table")
     kw["hand"] = HandSpec.from_mapping(data["hand"])
-    for key in ("description",):
-        if key in data:
-            kw[key] = str(data[key])
+    kw.update(_plain_keys(data, source))
+    if "base" in data:
+        base = data["base"]
+        _keys(base, set(_VEC_KEYS), f"{source}: [base]")
+        kw["base_xyz"] = _vec(base.get("xyz", (0, 0, 0)), f"{source}: base.xyz")
+        kw["base_rpy"] = _vec(base.get("rpy", (0, 0, 0)), f"{source}: base.rpy")
+    if "frames" in data:
+        kw["frames"] = tuple(_frame_spec(f, f"{source}: frames[{k}]")
+                             for k, f in enumerate(data["frames"]))
+    if "attach" in data:
+        kw["attach"] = tuple(_attachment(a, f"{source}: attach[{k}]")
+                             for k, a in enumerate(data["attach"]))
+    if "home" in data:
+        kw["home"] = _home(data["home"], source)
+    if "workspace" in data:
+        kw.update(_workspace(data["workspace"], source))
+    return RobotPreset(**kw)
+
+
+def _plain_keys(data: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """The preset's scalar and name-list keys, as given."""
+    kw: dict[str, Any] = {}
+    if "description" in data:
+        kw["description"] = str(data["description"])
     if "mimic" in data:
         kw["mimic"] = bool(data["mimic"])
     for key in ("lock_joints", "remove_links", "task_frames"):
@@ -409,42 +436,6 @@ def preset_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> R
             if isinstance(value, str) or not all(isinstance(v, str) for v in value):
                 raise InputError(f"{source}: {key} must be a list of names, got {value!r}")
             kw[key] = tuple(value)
-    if "base" in data:
-        base = data["base"]
-        _keys(base, set(_VEC_KEYS), f"{source}: [base]")
-        kw["base_xyz"] = _vec(base.get("xyz", (0, 0, 0)), f"{source}: base.xyz")
-        kw["base_rpy"] = _vec(base.get("rpy", (0, 0, 0)), f"{source}: base.rpy")
-    if "frames" in data:
-        frames = []
-        for k, f in enumerate(data["frames"]):
-            where = f"{source}: frames[{k}]"
-            _keys(f, {"name", "parent", *_VEC_KEYS}, where)
-            if "name" not in f or "parent" not in f:
-                raise InputError(f"{where}: needs name and parent")
-            frames.append(FrameSpec(str(f["name"]), str(f["parent"]),
-                                    _vec(f.get("xyz", (0, 0, 0)), f"{where}.xyz"),
-                                    _vec(f.get("rpy", (0, 0, 0)), f"{where}.rpy")))
-        kw["frames"] = tuple(frames)
-    if "attach" in data:
-        atts = []
-        for k, a in enumerate(data["attach"]):
-            where = f"{source}: attach[{k}]"
-            _keys(a, {"urdf", "parent", "mimic", *_VEC_KEYS}, where)
-            if "urdf" not in a or "parent" not in a:
-                raise InputError(f"{where}: needs urdf and parent")
-            atts.append(Attachment(str(a["urdf"]), str(a["parent"]),
-                                   _vec(a.get("xyz", (0, 0, 0)), f"{where}.xyz"),
-                                   _vec(a.get("rpy", (0, 0, 0)), f"{where}.rpy"),
-                                   bool(a.get("mimic", True))))
-        kw["attach"] = tuple(atts)
-    if "home" in data:
-        home = data["home"]
-        if not isinstance(home, Mapping):
-            raise InputError(f"{source}: [home] must be a table of joint = position")
-        try:
-            kw["home"] = tuple((str(k), float(v)) for k, v in home.items())
-        except (TypeError, ValueError):
-            raise InputError(f"{source}: [home] values must be numbers, got {dict(home)!r}") from None
     for key in ("neighbour_gap", "self_pair_reach"):
         if key in data:
             kw[key] = float(data[key])
@@ -452,30 +443,58 @@ def preset_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> R
         kw["self_pair_samples"] = int(data["self_pair_samples"])
     if "adjacency" in data:
         kw["adjacency"] = int(data["adjacency"])
-    if "workspace" in data:
-        ws = data["workspace"]
-        _keys(ws, {"table_top", "x_range", "y_range"}, f"{source}: [workspace]")
-        if "table_top" in ws:
-            kw["table_top"] = float(ws["table_top"])
-        for key in ("x_range", "y_range"):
-            if key in ws:
-                lo, hi = (float(v) for v in ws[key])
-                if lo > hi:
-                    raise InputError(f"{source}: workspace.{key}: {lo} > {hi}")
-                kw[key] = (lo, hi)
-    return RobotPreset(**kw)
+    return kw
+
+
+def _frame_spec(f: Mapping[str, Any], where: str) -> FrameSpec:
+    """One [[frames]] entry: name, parent and an optional offset."""
+    _keys(f, {"name", "parent", *_VEC_KEYS}, where)
+    if "name" not in f or "parent" not in f:
+        raise InputError(f"{where}: needs name and parent")
+    return FrameSpec(str(f["name"]), str(f["parent"]),
+                     _vec(f.get("xyz", (0, 0, 0)), f"{where}.xyz"),
+                     _vec(f.get("rpy", (0, 0, 0)), f"{where}.rpy"))
+
+
+def _attachment(a: Mapping[str, Any], where: str) -> Attachment:
+    """One [[attach]] entry: a URDF appended at a parent frame."""
+    _keys(a, {"urdf", "parent", "mimic", *_VEC_KEYS}, where)
+    if "urdf" not in a or "parent" not in a:
+        raise InputError(f"{where}: needs urdf and parent")
+    return Attachment(str(a["urdf"]), str(a["parent"]),
+                      _vec(a.get("xyz", (0, 0, 0)), f"{where}.xyz"),
+                      _vec(a.get("rpy", (0, 0, 0)), f"{where}.rpy"), bool(a.get("mimic", True)))
+
+
+def _home(home: Any, source: str) -> tuple[tuple[str, float], ...]:
+    """The [home] table: joint = position (rad or m)."""
+    if not isinstance(home, Mapping):
+        raise InputError(f"{source}: [home] must be a table of joint = position")
+    try:
+        return tuple((str(k), float(v)) for k, v in home.items())
+    except (TypeError, ValueError):
+        raise InputError(f"{source}: [home] values must be numbers, got {dict(home)!r}") from None
+
+
+def _workspace(ws: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """The [workspace] table: table_top (m) and the object region's x_range, y_range (m)."""
+    _keys(ws, {"table_top", "x_range", "y_range"}, f"{source}: [workspace]")
+    kw: dict[str, Any] = {}
+    if "table_top" in ws:
+        kw["table_top"] = float(ws["table_top"])
+    for key in ("x_range", "y_range"):
+        if key in ws:
+            lo, hi = (float(v) for v in ws[key])
+            if lo > hi:
+                raise InputError(f"{source}: workspace.{key}: {lo} > {hi}")
+            kw[key] = (lo, hi)
+    return kw
 
 
 def load_preset_file(path: str | Path) -> RobotPreset:
     """A preset from a TOML file; InputError naming the file and the bad entry."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"robot file not found: {path}")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"robot file {path}: invalid TOML: {exc}") from None
-    return preset_from_mapping(data, str(path))
+    return preset_from_mapping(read_toml(path, "robot file", InputError), str(path))
 
 
 def get_preset(spec: str | None) -> tuple[RobotPreset, Path | None]:
