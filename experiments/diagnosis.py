@@ -18,7 +18,8 @@ DIAGNOSIS_COLUMNS = ("first_touch", "self_stop", "top_contacts", "side_contacts"
                      "bottom_contacts", "v_contact", "d_earlier", "min_height")
 
 
-def diagnosis_rows(path: str | Path, n_knots: int = 20, grasp_knots: int = 5) -> list[dict[str, Any]]:
+def diagnosis_rows(path: str | Path, n_knots: int = 20, grasp_knots: int = 5
+                   ) -> list[dict[str, Any]]:
     """Where and how each controller's grasps touched (docs/paper/diagnosis.md), from
     results.csv: one row per controller. Shares are of grasps unless said otherwise."""
     if not Path(path).is_file():

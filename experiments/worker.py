@@ -244,7 +244,8 @@ def run_task(task: RunTask, on_episode: Callable[[RunKey, Any], None] | None = N
         # write_recording_safely and costs only the HTML, never the run's records.
         recording = recording_module()
         with tempfile.TemporaryDirectory(prefix="uagrasp-rec-") as tmp:
-            path = recording.write_recording_safely(episode, worker_robot(task.settings.robot.preset),
+            robot = worker_robot(task.settings.robot.preset)
+            path = recording.write_recording_safely(episode, robot,
                                                     Path(tmp) / f"{task.key.name}.html",
                                                     title=recording_title(task, object_name))
             if path is not None:

@@ -74,7 +74,8 @@ def tangential(v: FloatArray, n: FloatArray, min_norm: float = 1e-12) -> FloatAr
     v = as_finite_array(v, "v")
     n = as_finite_array(n, "n")
     if v.shape != n.shape or v.shape[-1:] != (3,) or v.ndim > 2:
-        raise InputError(f"tangential: v and n must both be (M, 3) or (3,), got {v.shape} and {n.shape}")
+        raise InputError(f"tangential: v and n must both be (M, 3) or (3,), got {v.shape} and "
+                         f"{n.shape}")
     nn = np.sum(n * n, axis=-1, keepdims=True)
     ok = nn > min_norm * min_norm
     coef = np.where(ok, np.sum(n * v, axis=-1, keepdims=True) / np.where(ok, nn, 1.0), 0.0)

@@ -73,7 +73,8 @@ def coerce(where: str, default: Any, value: Any) -> Any:
             return _as_float(value)
         return str(value)
     except (TypeError, ValueError, OverflowError):
-        raise ConfigError(f"{where}: bad value {value!r} (expected {type(default).__name__})") from None
+        raise ConfigError(f"{where}: bad value {value!r} "
+                          f"(expected {type(default).__name__})") from None
 
 
 def parse_fields(cls: type[T], data: Mapping[str, Any], where: str, base: T | None = None,
