@@ -34,6 +34,14 @@ def lens_volume(r: float, d: float) -> float:
     return np.pi * (4 * r + d) * (2 * r - d) ** 2 / 12
 
 
+
+def fitted(truth: trimesh.Trimesh, n: int, seed: int) -> GPISP:
+    """A belief of ``n`` contacts sampled on ``truth`` with generator seed ``seed``."""
+    pts, nrm = sample_surface(truth, n, np.random.default_rng(seed))
+    gp = GPISP()
+    gp.add(pts, nrm)
+    return gp
+
 def test_belief_equal_to_truth() -> None:
     truth = sphere()
     assert approximation_error(truth, truth) == pytest.approx(0.0, abs=1e-9)
@@ -112,9 +120,7 @@ def test_sample_surface_is_area_uniform_and_on_the_surface() -> None:
 def test_surface_variance() -> None:
     truth = sphere()
     assert surface_variance(GPISP(signal_std=0.3), truth) == pytest.approx(0.09)
-    gp = GPISP()
-    pts, nrm = sample_surface(truth, 30, np.random.default_rng(4))
-    gp.add(pts, nrm)
+    gp = fitted(truth, 30, 4)
     samples, _ = sample_surface(truth, 500, np.random.default_rng(5))
     ref = np.mean(gp.query(samples).variance)
     assert surface_variance(gp, truth, 500, np.random.default_rng(5)) == pytest.approx(ref, rel=1e-12)
@@ -124,9 +130,7 @@ def test_surface_variance() -> None:
 def test_mesh_metrics_match_monte_carlo_of_the_continuous_belief() -> None:
     """eps from the marching-cubes mesh vs eps by sampling psi < 0 directly (no mesh at all)."""
     truth = box((0.08, 0.06, 0.05))
-    pts, nrm = sample_surface(truth, 60, np.random.default_rng(6))
-    gp = GPISP()
-    gp.add(pts, nrm)
+    gp = fitted(truth, 60, 6)
     lo, hi = C - 0.07, C + 0.07
     belief = gpisp.zero_level_mesh(gp, lo, hi, 71)
     rng = np.random.default_rng(7)
@@ -160,9 +164,7 @@ def test_learning_a_sphere_from_more_contacts_lowers_eps_and_omega() -> None:
 
 def test_evaluate_agrees_with_the_single_metrics() -> None:
     truth = box((0.1, 0.06, 0.06))
-    pts, nrm = sample_surface(truth, 80, np.random.default_rng(10))
-    gp = GPISP()
-    gp.add(pts, nrm)
+    gp = fitted(truth, 80, 10)
     lo, hi = C - 0.12, C + 0.12
     m = evaluate(gp, truth, lower=lo, upper=hi, spacing=0.004, n_samples=800, rng=11)
     assert m.mesh.is_watertight

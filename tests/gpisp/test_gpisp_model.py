@@ -34,6 +34,14 @@ HYPERS = [
 ]
 
 
+def sphere_gp(rng: np.random.Generator, n: int) -> tuple[GPISP, np.ndarray, np.ndarray]:
+    """A default GPISP on ``n`` sphere contacts, with the contacts (points, normals)."""
+    pts, nrm = sphere_contacts(rng, n)
+    gp = GPISP()
+    gp.add(pts, nrm)
+    return gp, pts, nrm
+
+
 @pytest.mark.parametrize("hyper", HYPERS, ids=["defaults", "tight-noise"])
 def test_posterior_matches_dense_reference(hyper: dict) -> None:
     rng = np.random.default_rng(10)
@@ -264,9 +272,7 @@ def test_bad_query_points() -> None:
 
 def test_query_variants_and_chunking_agree(monkeypatch: pytest.MonkeyPatch) -> None:
     rng = np.random.default_rng(17)
-    pts, nrm = sphere_contacts(rng, 50)
-    gp = GPISP()
-    gp.add(pts, nrm)
+    gp, pts, _ = sphere_gp(rng, 50)
     x = probe_points(rng, 700)
     q = gp.query(x)
     np.testing.assert_allclose(gp.query_mean(x), q.mean, atol=1e-12)
@@ -410,9 +416,7 @@ def test_tangential_projection() -> None:
 
 def test_tangential_variance_gradient_on_a_belief() -> None:
     rng = np.random.default_rng(23)
-    pts, nrm = sphere_contacts(rng, 15)
-    gp = GPISP()
-    gp.add(pts, nrm)
+    gp, pts, nrm = sphere_gp(rng, 15)
     q = gp.query(pts + 0.01 * nrm)
     vt = tangential(q.variance_gradient, q.gradient)
     np.testing.assert_allclose(np.einsum("ij,ij->i", vt, q.gradient), 0.0,
@@ -493,9 +497,7 @@ def test_observation_layouts_give_the_same_posterior(sizes: list[int]) -> None:
 
 def test_query_reuses_its_work_space_and_copies_do_not_share_it() -> None:
     rng = np.random.default_rng(26)
-    pts, nrm = sphere_contacts(rng, 30)
-    gp = GPISP()
-    gp.add(pts, nrm)
+    gp, pts, nrm = sphere_gp(rng, 30)
     x = probe_points(rng, 50)
     first = gp.query(x)
     assert len(gp._scratch) == 1
