@@ -34,13 +34,13 @@ def lens_volume(r: float, d: float) -> float:
     return np.pi * (4 * r + d) * (2 * r - d) ** 2 / 12
 
 
-
 def fitted(truth: trimesh.Trimesh, n: int, seed: int) -> GPISP:
     """A belief of ``n`` contacts sampled on ``truth`` with generator seed ``seed``."""
     pts, nrm = sample_surface(truth, n, np.random.default_rng(seed))
     gp = GPISP()
     gp.add(pts, nrm)
     return gp
+
 
 def test_belief_equal_to_truth() -> None:
     truth = sphere()
