@@ -25,6 +25,21 @@ def test_readme_task_variable_example_runs_and_converges() -> None:
     assert np.all(plan.trajectory >= robot.lower - 1e-9) and np.all(plan.trajectory <= robot.upper + 1e-9)
 
 
+def test_readme_controller_example_runs_without_touching_the_loop() -> None:
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
+    examples = [b for b in blocks if "register_controller" in b]
+    assert examples, "README.md has no controller example"
+    namespace: dict = {}
+    exec(compile(examples[0], "README.md", "exec"), namespace)  # noqa: S102 - our own README
+    episode = namespace["episode"]
+    assert episode.controller == "fingers" and len(episode.records) == 2
+    assert all(np.isfinite(r.v_star) for r in episode.records)  # it set variance targets
+
+    from uagrasp.experiments.loop import controller_names
+
+    assert "fingers" in controller_names()
+
+
 def test_readme_starts_with_the_two_make_commands() -> None:
     text = README.read_text()
     first_block = text.split("```sh\n", 1)[1].split("```", 1)[0]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pytest
 from experiment_helpers import tiny_settings
@@ -9,9 +11,12 @@ from experiment_helpers import tiny_settings
 from uagrasp.errors import InputError
 from uagrasp.experiments.loop import (
     CONTROLLERS,
+    Controller,
     belief_surface_variance,
     controller,
+    controller_names,
     home_posture,
+    register_controller,
     run_episode,
 )
 from uagrasp.experiments.scenes import BUILTIN_OBJECTS, PAPER_OBJECTS, convexity, sample_scene
@@ -123,3 +128,52 @@ def test_every_built_in_object_is_closed_and_can_be_placed(name):
 
 def test_the_paper_objects_are_the_default():
     assert tuple(load_settings().scene.objects) == PAPER_OBJECTS
+
+
+# --- your own controller, without touching the loop ------------------------------------------
+@dataclass(frozen=True)
+class FingersExplore(Controller):
+    """Fingers 1 and 2 explore, the thumb exploits (the opposite of "mixed")."""
+
+    def variance_targets(self, v_star, n_fingers):
+        return [v_star] * (n_fingers - 1) + [0.0]
+
+
+def test_a_controller_of_ones_own_runs_by_object_and_by_name(robot):
+    import pickle
+
+    from uagrasp.experiments.runner import RunTask, _known_controller, check_controllers
+    from uagrasp.experiments.store import TIMING_FIELDS, RunKey
+
+    mine = FingersExplore("fingers-explore", variance="fingers", repeat_bias=True)
+    assert mine.aware and mine.variance_targets(0.03, 3) == [0.03, 0.03, 0.0]
+    with pytest.raises(InputError, match="unknown controller 'fingers-explore'"):
+        controller("fingers-explore")
+    assert register_controller(mine) is mine
+    assert register_controller(mine) is mine  # the same one again is no conflict
+    with pytest.raises(InputError, match="already registered"):
+        register_controller(Controller("fingers-explore", "explore", True))
+    with pytest.raises(InputError, match="commas"):
+        register_controller(Controller("a,b", None, False))
+    assert "fingers-explore" in controller_names() and "fingers-explore" not in CONTROLLERS
+    assert check_controllers(["naive", "fingers-explore"]) == ("naive", "fingers-explore")
+    scene = sample_scene(load_settings().scene, 0, seed=0)
+    settings = tiny_settings(2)
+    by_object = run_episode(settings, scene, mine, seed=0, robot=robot)
+    by_name = run_episode(settings, scene, "fingers-explore", seed=0, robot=robot)
+    assert by_object.controller == "fingers-explore"
+    results = [{k: v for k, v in r.row().items() if k not in TIMING_FIELDS}
+               for ep in (by_object, by_name) for r in ep.records]
+    assert repr(results[:2]) == repr(results[2:])  # the same run (repr: nan == nan)
+    assert [r.v_star for r in by_name.records] == [r.v_star for r in by_object.records]
+    assert np.isfinite(by_name.records[0].v_star)  # aware: it sets the variance targets
+    # A sweep's task carries the object to its worker process, which knows only the built-ins.
+    spec = _known_controller(RunKey(0, "fingers-explore"))
+    task = RunTask(0, "fingers-explore", 0, settings, "digest", controller_spec=spec)
+    assert pickle.loads(pickle.dumps(task)).controller_spec == mine
+    assert _known_controller(RunKey(0, "no-such")) is None
+
+
+def test_a_kind_without_targets_is_named():
+    with pytest.raises(InputError, match="override Controller.variance_targets"):
+        Controller("odd", "sideways", True).variance_targets(0.03, 3)
