@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from uagrasp import geometry
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
@@ -57,7 +58,8 @@ class Observations:
 
 
 def tangential(v: FloatArray, n: FloatArray, min_norm: float = 1e-12) -> FloatArray:
-    """The paper's tangential projection (IV-B): v_t = v - ((n . v) / |n|^2) n, row-wise.
+    """The paper's tangential projection (IV-B): v_t = v - ((n . v) / |n|^2) n, row-wise
+    (``uagrasp.geometry.tangential``, with its inputs checked).
 
     Used by the variance task variable with v = grad V and n = grad psi: "maximise variance,
     keeping constant distance to the surface". v_t is orthogonal to n.
@@ -70,16 +72,16 @@ def tangential(v: FloatArray, n: FloatArray, min_norm: float = 1e-12) -> FloatAr
 
     Returns:
         v_t with the shape of v.
+
+    Raises:
+        InputError: non-finite values, or shapes other than two equal (M, 3) or (3,).
     """
     v = as_finite_array(v, "v")
     n = as_finite_array(n, "n")
     if v.shape != n.shape or v.shape[-1:] != (3,) or v.ndim > 2:
         raise InputError(f"tangential: v and n must both be (M, 3) or (3,), got {v.shape} and "
                          f"{n.shape}")
-    nn = np.sum(n * n, axis=-1, keepdims=True)
-    ok = nn > min_norm * min_norm
-    coef = np.where(ok, np.sum(n * v, axis=-1, keepdims=True) / np.where(ok, nn, 1.0), 0.0)
-    return v - coef * n
+    return geometry.tangential(v, n, min_norm)
 
 
 def _positive(value: Any, name: str) -> float:
