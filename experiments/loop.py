@@ -16,10 +16,11 @@ after a grasp that stopped at a self-contact, see LoopSettings): "naive" has nei
 
 Your own controller: a :class:`Controller` (or a subclass overriding ``variance_targets``),
 passed to :func:`run_episode` as it is, or registered by name with
-:func:`register_controller` for ``--controllers`` and sweeps (a sweep's tasks carry the
-controller object to their workers, so its class must be importable there: define it in a
-module, not in an interactive session). The loop reads only ``variance_targets``, ``aware``
-and ``repeat_bias``::
+:func:`register_controller` for ``runner.run_sweep`` in the same process (a sweep's tasks
+carry the controller object to their workers, so its class must be importable there: define
+it in a module, or in a script guarded by ``if __name__ == "__main__":``). The command line
+knows the built-in controllers. The loop reads only ``variance_targets``, ``aware`` and
+``repeat_bias``::
 
     @dataclass(frozen=True)
     class ThumbAndIndex(Controller):
