@@ -92,7 +92,7 @@ _CONTROLLERS: dict[str, Controller] = {}
 
 
 def register_controller(c: Controller) -> Controller:
-    """Make ``c`` known by its name to :func:`controller`, ``--controllers`` and sweeps.
+    """Make ``c`` known by its name to :func:`controller` and sweeps of this process.
 
     Raises:
         InputError: the name is empty, has a comma or a path separator (names become file
