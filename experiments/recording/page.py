@@ -36,6 +36,7 @@ from uagrasp.experiments.recording.timeline import (
     _tick,
     build_timeline,
 )
+from uagrasp.experiments.store import TIMING_FIELDS
 
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
@@ -118,7 +119,10 @@ def timeline_manifest(episode: Episode, timeline: Timeline, beliefs: Sequence[tr
                        "faces": len(beliefs[k].faces)},
             "contacts": [m.to_json(f"/meshcat/{ROOT}/{name}/contact_{m.index:02d}")
                          for m in w.contacts],
-            "record": {key: _plain(v) for key, v in record.row().items()},
+            # Results only: the phase times differ from run to run (timings.csv has them),
+            # and the same run must give the same bytes.
+            "record": {key: _plain(v) for key, v in record.row().items()
+                       if key not in TIMING_FIELDS},
         })
     scene = episode.scene
     return {

@@ -170,6 +170,7 @@ def test_timeline_matches_the_run_records(episode: Episode,
     for g, record, trace in zip(manifest["grasps"], episode.records, episode.traces):
         assert g["grasp"] == record.grasp
         assert g["record"]["n_contacts"] == record.n_contacts == len(g["contacts"])
+        assert not any(k.startswith("t_") for k in g["record"])  # results only: same bytes
         assert g["record"]["n_observations"] == sum(m["observation"] for m in g["contacts"])
         assert g["closed"] == record.closed
         assert previous_end < g["start"] < g["touch"] <= g["sensed"] < g["update"] < g["end"]
