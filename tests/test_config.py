@@ -44,7 +44,7 @@ def test_bad_values_are_named(key: str, value: object) -> None:
 
 
 def test_unknown_keys_name_the_known_ones() -> None:
-    with pytest.raises(ConfigError, match=r"^table: unknown key\(s\) \['cuont'\]; known keys: "
+    with pytest.raises(ConfigError, match=r"^table: unknown key\(s\) \['table.cuont'\]; known keys: "
                                           r"\['count', 'label'"):
         parse_fields(_Table, {"cuont": 1}, "table")
     with pytest.raises(InputError, match=r"hand config: unknown key\(s\) \['z'\]") as info:
@@ -74,7 +74,7 @@ def test_the_settings_and_robot_files_use_it(tmp_path: Path) -> None:
     from uagrasp.experiments.settings import load_settings
     from uagrasp.robot.presets import load_preset_file
 
-    with pytest.raises(ConfigError, match=r"^loop: unknown key\(s\) \['grasp'\]"):
+    with pytest.raises(ConfigError, match=r"^loop: unknown key\(s\) \['loop.grasp'\]"):
         load_settings(None, ["loop.grasp=3"])
     with pytest.raises(ConfigError, match=r"^loop\.grasps: bad value '3.5'"):
         load_settings(None, ["loop.grasps=3.5"])

@@ -48,13 +48,15 @@ def read_toml(path: str | Path, what: str = "config file",
 
 
 def check_keys(data: Mapping[str, Any], known: Iterable[str], where: str,
-               error: type[InputError] = ConfigError) -> None:
+               error: type[InputError] = ConfigError, qualify: bool = False) -> None:
     """``error`` naming ``where``, the unknown keys and the known ones, when ``data`` has a key
-    that is not in ``known``."""
+    that is not in ``known``; ``qualify`` names the unknown ones as ``<where>.<key>`` (the
+    spelling of ``--set``)."""
     known = set(known)
     unknown = sorted(set(data) - known)
     if unknown:
-        raise error(f"{where}: unknown key(s) {unknown}; known keys: {sorted(known)}")
+        shown = [f"{where}.{k}" for k in unknown] if qualify else unknown
+        raise error(f"{where}: unknown key(s) {shown}; known keys: {sorted(known)}")
 
 
 def coerce(where: str, default: Any, value: Any) -> Any:
@@ -83,7 +85,7 @@ def parse_fields(cls: type[T], data: Mapping[str, Any], where: str, base: T | No
     ``data`` replaced, each coerced to the type of its current value (:func:`coerce`).
     Unknown keys raise ``error`` naming ``where`` (e.g. "planner" or "settings [loop]").
     Ranges and cross-key rules are the caller's."""
-    check_keys(data, (f.name for f in dataclasses.fields(cls)), where, error)
+    check_keys(data, (f.name for f in dataclasses.fields(cls)), where, error, qualify=True)
     base = cls() if base is None else base
     values = {k: coerce(f"{where}.{k}", getattr(base, k), v) for k, v in data.items()}
     return dataclasses.replace(base, **values)
