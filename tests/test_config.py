@@ -44,8 +44,8 @@ def test_bad_values_are_named(key: str, value: object) -> None:
 
 
 def test_unknown_keys_name_the_known_ones() -> None:
-    with pytest.raises(ConfigError, match=r"^table: unknown key\(s\) \['table.cuont'\]; known keys: "
-                                          r"\['count', 'label'"):
+    with pytest.raises(ConfigError, match=r"^table: unknown key\(s\) \['table.cuont'\]; "
+                                          r"known keys: \['count', 'label'"):
         parse_fields(_Table, {"cuont": 1}, "table")
     with pytest.raises(InputError, match=r"hand config: unknown key\(s\) \['z'\]") as info:
         check_keys({"z": 1}, {"a"}, "hand config", InputError)

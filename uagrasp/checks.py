@@ -71,10 +71,13 @@ def check_closed_mesh(mesh: Any, name: str, *, allow_empty: bool = False,
     if not mesh.is_watertight or not mesh.is_winding_consistent:
         raise InputError(f"{name}: the mesh is not a closed surface (boundary or non-manifold "
                          f"edges, or inconsistent winding); objects must be watertight solids")
-    if orient and mesh.volume < 0:
+    with np.errstate(invalid="ignore", divide="ignore"):  # trimesh's centre of a flat mesh
+        volume = float(mesh.volume)
+    if orient and volume < 0:
         mesh.invert()
-    if mesh.volume < -MIN_VOLUME:
+        volume = -volume
+    if volume < -MIN_VOLUME:
         raise InputError(f"{name}: the mesh is inside out (negative volume); use mesh.invert()")
-    if mesh.volume < MIN_VOLUME:
+    if volume < MIN_VOLUME:
         raise InputError(f"{name}: the mesh encloses no volume")
     return mesh
