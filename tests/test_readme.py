@@ -10,12 +10,18 @@ import numpy as np
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-def test_readme_task_variable_example_runs_and_converges() -> None:
+def _run_example(marker: str) -> dict:
+    """Run the README's first Python block that contains ``marker``; returns its names."""
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
-    examples = [b for b in blocks if "GaussNewton().solve" in b]
-    assert examples, "README.md has no task-variable example"
+    examples = [b for b in blocks if marker in b]
+    assert examples, f"README.md has no example with {marker!r}"
     namespace: dict = {}
     exec(compile(examples[0], "README.md", "exec"), namespace)  # noqa: S102 - our own README
+    return namespace
+
+
+def test_readme_task_variable_example_runs_and_converges() -> None:
+    namespace = _run_example("GaussNewton().solve")
     plan, robot = namespace["plan"], namespace["robot"]
     from uagrasp.robot import Kinematics
 
@@ -26,12 +32,7 @@ def test_readme_task_variable_example_runs_and_converges() -> None:
 
 
 def test_readme_controller_example_runs_without_touching_the_loop() -> None:
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
-    examples = [b for b in blocks if "register_controller" in b]
-    assert examples, "README.md has no controller example"
-    namespace: dict = {}
-    exec(compile(examples[0], "README.md", "exec"), namespace)  # noqa: S102 - our own README
-    episode = namespace["episode"]
+    episode = _run_example("register_controller")["episode"]
     assert episode.controller == "fingers" and len(episode.records) == 2
     assert all(np.isfinite(r.v_star) for r in episode.records)  # it set variance targets
 
