@@ -10,12 +10,18 @@ import numpy as np
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-def test_readme_task_variable_example_runs_and_converges() -> None:
+def _run_example(marker: str) -> dict:
+    """Run the README's first Python block that contains ``marker``; returns its names."""
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
-    examples = [b for b in blocks if "GaussNewton().solve" in b]
-    assert examples, "README.md has no task-variable example"
+    examples = [b for b in blocks if marker in b]
+    assert examples, f"README.md has no example with {marker!r}"
     namespace: dict = {}
     exec(compile(examples[0], "README.md", "exec"), namespace)  # noqa: S102 - our own README
+    return namespace
+
+
+def test_readme_task_variable_example_runs_and_converges() -> None:
+    namespace = _run_example("GaussNewton().solve")
     plan, robot = namespace["plan"], namespace["robot"]
     from uagrasp.robot import Kinematics
 
@@ -46,6 +52,16 @@ def test_readme_constrained_example_holds_its_constraints() -> None:
     reached = kin.state(plan.trajectory[-1]).positions[kin.frame_names.index("palm_center")]
     assert np.linalg.norm(reached - np.array([0.2, -0.7, 0.85])) < 1e-5
     np.testing.assert_array_equal(plan.trajectory[:, 7:], np.tile(robot.home[7:], (21, 1)))
+
+
+def test_readme_controller_example_runs_without_touching_the_loop() -> None:
+    episode = _run_example("register_controller")["episode"]
+    assert episode.controller == "fingers" and len(episode.records) == 2
+    assert all(np.isfinite(r.v_star) for r in episode.records)  # it set variance targets
+
+    from uagrasp.experiments.loop import controller_names
+
+    assert "fingers" in controller_names()
 
 
 def test_readme_starts_with_the_two_make_commands() -> None:
