@@ -13,7 +13,7 @@ controllers only) the fingertip variance TV with the tangential Jacobian.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -32,6 +32,7 @@ from uagrasp.taskspace.tasks import (
     SurfaceAlignment,
     SurfacePotential,
 )
+from uagrasp.config import parse_fields
 from uagrasp.errors import ConfigError
 
 
@@ -106,26 +107,14 @@ class GraspSettings:
     self_swept_margin: float = 0.002
 
     @classmethod
-    def from_mapping(cls, data: Mapping[str, Any]) -> GraspSettings:
-        """Build from a settings mapping; unknown keys and bad values raise ConfigError."""
-        known = {f.name: f for f in fields(cls)}
-        unknown = sorted(set(data) - set(known))
-        if unknown:
-            raise ConfigError(f"planner settings: unknown key(s) {unknown}; known: {sorted(known)}")
-        kwargs = {}
-        for key, value in data.items():
-            default = getattr(cls, key)
-            try:
-                v = type(default)(value)
-                # no silent truncation (10.7 -> 10) and no booleans posing as numbers
-                if isinstance(value, bool) or (isinstance(default, int) and v != float(value)):
-                    raise ValueError
-            except (TypeError, ValueError):
-                raise ConfigError(f"planner.{key}: expected {type(default).__name__}, got {value!r}") from None
+    def from_mapping(cls, data: Mapping[str, Any], where: str = "planner") -> GraspSettings:
+        """Build from a settings mapping (``where``: its name in messages, the settings
+        file's section); unknown keys and bad values raise ConfigError."""
+        s = parse_fields(cls, data, where)
+        for key in data:
+            v = getattr(s, key)
             if not np.isfinite(v) or v < 0:
-                raise ConfigError(f"planner.{key}: must be finite and >= 0, got {value!r}")
-            kwargs[key] = v
-        s = cls(**kwargs)
+                raise ConfigError(f"{where}.{key}: must be finite and >= 0, got {data[key]!r}")
         if s.n_knots < 2 or not 1 <= s.grasp_knots <= s.n_knots or s.align_knots < 1 \
                 or s.variance_knots < 1:
             raise ConfigError("planner: need n_knots >= 2, 1 <= grasp_knots <= n_knots, and "

@@ -14,6 +14,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from uagrasp.geometry import tangential  # the one projection (re-exported for the TVs)
 from uagrasp.types import FloatArray
 
 # Central-difference step (m) for the Hessian of the potential from its analytic gradient; the
@@ -151,13 +152,3 @@ def read_surface(model: SurfaceModel, requests: Sequence[SurfaceRequest | None]
             j += n
         out.append(SurfaceReading(mean.reshape(K, m), grad.reshape(K, m, 3), var, vgrad, hess))
     return out
-
-
-def tangential(v: FloatArray, n: FloatArray) -> FloatArray:
-    """Component of v tangential to the level set with normal n: v - (n.v / |n|^2) n (paper IV-B-2).
-
-    Shapes (..., 3). Where n vanishes the projection is undefined; v is returned unchanged.
-    """
-    nn = np.sum(n * n, axis=-1, keepdims=True)
-    coef = np.where(nn > 1e-24, np.sum(n * v, axis=-1, keepdims=True) / np.maximum(nn, 1e-300), 0.0)
-    return v - coef * n
