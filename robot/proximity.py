@@ -8,15 +8,21 @@ which is undefined at contact.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
+import coal
 import numpy as np
 import pinocchio as pin
 
+from uagrasp.checks import as_finite_array
+from uagrasp.errors import InputError
+from uagrasp.robot import batched
 from uagrasp.robot.kinematics import KinematicState
 from uagrasp.robot.model import Robot
-from uagrasp.robot.world import WorldObject
+from uagrasp.robot.world import Box, Capsule, Sphere, WorldObject
 from uagrasp.types import FloatArray
 
 _GJK_TOLERANCE = 1e-9  # coal GJK/EPA convergence tolerance (relative); see ProximityModel
@@ -55,6 +61,43 @@ class Proximities:
     point_other: FloatArray
     normal: FloatArray
     gradient: FloatArray | None
+
+
+@dataclass(frozen=True)
+class KnotProximities:
+    """Proximities of P pairs at K configurations (world frame, metres): ``compute_knots``.
+
+    Attributes:
+        names, body, other_body: as in Proximities, (P,).
+        distance: signed distance (K, P), negative when penetrating. Exact for every pair whose
+            broad-phase bound is below ``within``; a pair whose bounding volumes are at least
+            ``within`` apart holds that bound instead (a lower bound, >= within), and so does a
+            mesh pair beyond ``broad_phase_margin`` of its hull (as in ``compute``).
+        near: (K, P) bool, distance < within (all True when within is None): the pairs that
+            have witnesses, normals and gradient rows.
+        point_robot, point_other, normal: (K, P, 3), NaN where not near.
+        gradient: dd/dq (K, P, nv), zero where not near; None when not requested.
+    """
+
+    names: tuple[str, ...]
+    body: FloatArray
+    other_body: FloatArray
+    distance: FloatArray
+    near: FloatArray
+    point_robot: FloatArray
+    point_other: FloatArray
+    normal: FloatArray
+    gradient: FloatArray | None
+
+    def knot(self, k: int) -> Proximities:
+        """The proximities of knot k, as ``compute`` returns them."""
+        return Proximities(self.names, self.body, self.other_body, self.distance[k],
+                           self.point_robot[k], self.point_other[k], self.normal[k],
+                           None if self.gradient is None else self.gradient[k])
+
+
+# Pair kinds of the batched path (robot/batched.py) and the coal path.
+_CAPSULES, _CAPSULE_BOX, _BOX_CAPSULE, _COAL = 0, 1, 2, 3
 
 
 class ProximityModel:
@@ -118,9 +161,17 @@ class ProximityModel:
         # apart at the same q) and witness points that jump by up to 0.2 mm: finite differences
         # of d then disagree with n^T (J_pb - J_pa). A tight tolerance removes that at no
         # measurable cost; analytic pairs (capsule-capsule, sphere) ignore it.
-        for request in self.data.distanceRequests:
-            request.gjk_tolerance = _GJK_TOLERANCE
-            request.epa_tolerance = _GJK_TOLERANCE
+        # Pinocchio also warm-starts GJK from the pair's previous result (the deprecated
+        # enable_cached_gjk_guess, on by default): a cylinder or convex-hull distance then
+        # depends on the previous query at the 1e-9 level and its witness by up to 1e-5 m, so
+        # compute() and compute_knots(), which visit the pairs in another order, disagreed in
+        # dd/dq by 1e-5. Without it every query is history-free (and no slower, measured).
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            for request in self.data.distanceRequests:
+                request.gjk_tolerance = _GJK_TOLERANCE
+                request.epa_tolerance = _GJK_TOLERANCE
+                request.enable_cached_gjk_guess = False
         if len(self._exact):  # computeDistances skips inactive pairs: the exact ones wait
             for i in self._exact:
                 self.data.activeCollisionPairs[int(i)] = False
@@ -128,6 +179,7 @@ class ProximityModel:
         self._source = np.arange(len(pairs))
         self._pdata = robot.model.createData()
         self._model = robot.model
+        self._plan: _BatchPlan | None = None  # built at the first compute_knots
 
     @property
     def size(self) -> int:
@@ -199,5 +251,286 @@ class ProximityModel:
                     grad[moving] += np.einsum("pi,pij->pj", n[moving], J2)
         return Proximities(self.names, self.body, self.other_body, d, p1, p2, n, grad)
 
+    def compute_knots(self, knots: Any, within: float | None = None,
+                      gradients: bool = True) -> KnotProximities:
+        """All pairs' proximities at K configurations at once (the planner's call).
+
+        Capsule-capsule, capsule-sphere and capsule-box pairs (a robot box body included) are
+        evaluated by robot/batched.py over all (knot, pair) rows, with the joint placements of
+        every knot from one batched forward kinematics; every other pair (box-box, cylinders,
+        convex hulls, meshes with their hull broad phase) goes through coal, knot by knot. The
+        values equal ``compute`` at each knot (distances to ~1e-12, coal's GJK/EPA tolerance
+        1e-9 where coal is used).
+
+        Broad phase (``within`` given): a pair whose bounding volumes (a sphere per robot body,
+        the oriented bounding box of a world object) are at least ``within`` apart at a knot
+        is not evaluated; it reports that lower bound. Pairs nearer than ``within`` get
+        witnesses, normals and gradient rows (``near``).
+
+        Args:
+            knots: configurations (K, nq), radians, or a sequence of KinematicState, or any
+                object with such a ``q`` attribute (taskspace's KnotStates).
+            within: metres, the activation distance; None: every pair exact, with witnesses.
+            gradients: whether to compute dd/dq (K, P, nv).
+
+        Returns:
+            KnotProximities.
+        """
+        Q = self._knot_configurations(knots)
+        if within is not None:
+            within = float(within)
+            if not np.isfinite(within):
+                raise InputError(f"compute_knots: within must be a finite distance in metres, "
+                                 f"got {within!r}")
+        plan = self._plan if self._plan is not None else self._build_plan()
+        K, P = len(Q), self.size
+        T = plan.kinematics.placements(Q)
+        world = plan.members(T)
+        lower = plan.bounds(world)
+        check = np.ones((K, P), dtype=bool) if within is None else lower < within
+        d = lower.copy()
+        pa = np.full((K, P, 3), np.nan)
+        pb = np.full((K, P, 3), np.nan)
+        n = np.full((K, P, 3), np.nan)
+        for kind, group in plan.groups:
+            mask = check[:, group]
+            if not mask.any():
+                continue
+            kk, jj = np.nonzero(mask)
+            pp = group[jj]
+            ma, mb = self.pairs[pp, 0], self.pairs[pp, 1]
+            if kind == _CAPSULES:
+                sep = batched.capsule_capsule(world.ends[kk, ma, 0], world.ends[kk, ma, 1],
+                                              plan.radius[ma], world.ends[kk, mb, 0],
+                                              world.ends[kk, mb, 1], plan.radius[mb])
+            elif kind == _CAPSULE_BOX:
+                sep = batched.capsule_box(world.ends[kk, ma, 0], world.ends[kk, ma, 1],
+                                          plan.radius[ma], world.box_R[kk, mb],
+                                          world.box_c[kk, mb], plan.half[mb])
+            else:  # a robot box body, b a capsule: seen from b, then swapped
+                sep = batched.capsule_box(world.ends[kk, mb, 0], world.ends[kk, mb, 1],
+                                          plan.radius[mb], world.box_R[kk, ma],
+                                          world.box_c[kk, ma], plan.half[ma]).swapped()
+            d[kk, pp] = sep.distance
+            near = np.ones(len(kk), dtype=bool) if within is None else sep.distance < within
+            kn, pn = kk[near], pp[near]
+            pa[kn, pn], pb[kn, pn], n[kn, pn] = (sep.point_a[near], sep.point_b[near],
+                                                 sep.normal[near])
+        self._coal_knots(Q, check, within, d, pa, pb, n)
+        near = np.ones((K, P), dtype=bool) if within is None else d < within
+        grad = None
+        if gradients:
+            grad = np.zeros((K, P, self.robot.nv))
+            if near.any():
+                kk, pp = np.nonzero(near)
+                cols = plan.kinematics.twists(T)  # (K, 6, nvExtended + 1)
+                grad[kk, pp] = -self._normal_jacobian(cols, kk, self.body[pp], pa[kk, pp],
+                                                      n[kk, pp])
+                moving = self.other_body[pp] >= 0
+                if moving.any():
+                    km, pm = kk[moving], pp[moving]
+                    grad[km, pm] += self._normal_jacobian(cols, km, self.other_body[pm],
+                                                          pb[km, pm], n[km, pm])
+        return KnotProximities(self.names, self.body, self.other_body, d, near, pa, pb, n, grad)
+
+    def _normal_jacobian(self, cols: FloatArray, knot: FloatArray, body: FloatArray,
+                         point: FloatArray, normal: FloatArray) -> FloatArray:
+        """n^T J_p (M, nv) for M world points p rigidly attached to robot bodies at knots.
+
+        J_p = J_lin + [w] x p column by column (WORLD twists), so n^T J_p = [n; p x n]^T col.
+        """
+        wrench = np.concatenate([normal, np.cross(point, normal)], axis=1)  # (M, 6)
+        J = cols[knot[:, None], :, self.robot.body_columns[body]]  # (M, nv, 6)
+        return np.einsum("mvi,mi->mv", J, wrench)
+
+    def _knot_configurations(self, knots: Any) -> FloatArray:
+        if hasattr(knots, "q") and not isinstance(knots, KinematicState):
+            knots = knots.q
+        elif (isinstance(knots, Sequence) and len(knots)
+              and all(isinstance(s, KinematicState) for s in knots)):
+            knots = [s.q for s in knots]
+        Q = as_finite_array(knots, "compute_knots: knots", (None, self.robot.nq))
+        if len(Q) == 0:
+            raise InputError("compute_knots: knots holds no configuration (shape (0, nq))")
+        return Q
+
+    def _coal_knots(self, Q: FloatArray, check: FloatArray, within: float | None,
+                    d: FloatArray, pa: FloatArray, pb: FloatArray, n: FloatArray) -> None:
+        """The coal pairs (box-box, hulls, cylinders, meshes) that pass the broad phase, knot
+        by knot, written into d, pa, pb, n in place; the same rules as ``_run``/``_collect``."""
+        group = self._plan.coal if self._plan is not None else np.zeros(0, dtype=int)
+        if not len(group):
+            return
+        shadow_of = dict(zip(self._exact.tolist(), self._shadow.tolist()))
+        results = self.data.distanceResults
+        for k in np.flatnonzero(check[:, group].any(axis=1)):
+            pin.forwardKinematics(self._model, self._pdata, Q[k])
+            pin.updateGeometryPlacements(self._model, self._pdata, self.geometry, self.data)
+            for i in group[check[k, group]]:
+                i = int(i)
+                source = i
+                if i in shadow_of:
+                    j = shadow_of[i]
+                    pin.computeDistance(self.geometry, self.data, j)
+                    if results[j].min_distance >= self.broad_phase_margin:
+                        source = j
+                res = pin.computeDistance(self.geometry, self.data, source) \
+                    if source == i else results[source]
+                d[k, i] = res.min_distance
+                if within is None or d[k, i] < within:
+                    pa[k, i] = res.getNearestPoint1()
+                    pb[k, i] = res.getNearestPoint2()
+                    n[k, i] = res.normal
+
+    def _build_plan(self) -> _BatchPlan:
+        self._plan = _BatchPlan(self)
+        return self._plan
+
     def __repr__(self) -> str:
         return f"ProximityModel(pairs={self.size}, objects={[o.name for o in self.objects]})"
+
+
+@dataclass(frozen=True)
+class _Members:
+    """World geometry of every member (robot bodies, then world objects) at K knots.
+
+    ends: capsule axis end points (K, M, 2, 3) (spheres: both at the centre; zeros for other
+    shapes); box_R, box_c: box rotations (K, M, 3, 3) and centres (K, M, 3) (identity / zero
+    for non-boxes); centers: the robot bodies' bounding-sphere centres (K, B, 3)."""
+
+    ends: FloatArray
+    box_R: FloatArray
+    box_c: FloatArray
+    centers: FloatArray
+
+
+class _BatchPlan:
+    """What compute_knots needs, built once per ProximityModel: each member's primitive (in its
+    joint frame for robot bodies, in the world for objects), bounding volumes, the pair groups.
+
+    Members m = 0..B-1 are the robot bodies (geometry order), B..B+O-1 the world objects, so a
+    pair (a, b) of ProximityModel.pairs indexes members directly.
+    """
+
+    def __init__(self, model: ProximityModel) -> None:
+        robot = model.robot
+        self.kinematics = batched.BatchedKinematics(robot)
+        B, O = len(robot.bodies), len(model.objects)
+        M = B + O
+        self.n_bodies = B
+        self.joint = np.array([b.joint_id for b in robot.bodies], dtype=int)
+        kind = np.full(M, _COAL)  # per member: 0 capsule/sphere, 1 box, 3 other
+        self.radius = np.zeros(M)
+        self.half = np.zeros((M, 3))
+        ends = np.zeros((M, 2, 3))  # joint frame (bodies) or world (objects)
+        box_T = np.tile(np.eye(4), (M, 1, 1))
+        center = np.zeros((M, 3))  # bounding sphere centre (bodies, joint frame)
+        bound = np.zeros(M)  # bounding sphere radius (bodies)
+        for m, body in enumerate(robot.bodies):
+            geom, T = body.geometry, body.placement
+            if body.segment is not None:
+                kind[m], ends[m], self.radius[m] = 0, body.segment, body.radius
+                center[m] = body.segment.mean(axis=0)
+                bound[m] = 0.5 * np.linalg.norm(body.segment[1] - body.segment[0]) + body.radius
+            elif isinstance(geom, coal.Sphere):
+                kind[m], ends[m], self.radius[m] = 0, T[:3, 3], float(geom.radius)
+                center[m], bound[m] = T[:3, 3], float(geom.radius)
+            elif isinstance(geom, coal.Box):
+                kind[m], box_T[m], self.half[m] = 1, T, np.asarray(geom.halfSide, dtype=float)
+                center[m], bound[m] = T[:3, 3], float(np.linalg.norm(self.half[m]))
+            else:
+                center[m], bound[m] = _bounding_sphere(geom, T)
+        self.obb_R = np.zeros((O, 3, 3))
+        self.obb_c = np.zeros((O, 3))
+        self.obb_h = np.zeros((O, 3))
+        for o, wo in enumerate(model.objects):
+            m, T, shape = B + o, wo.pose, wo.shape
+            self.obb_R[o], self.obb_c[o] = T[:3, :3], T[:3, 3]
+            self.obb_h[o] = np.asarray(shape.half_extents, dtype=float)
+            if isinstance(shape, Box):
+                kind[m], box_T[m], self.half[m] = 1, T, np.asarray(shape.size) / 2
+            elif isinstance(shape, Sphere):
+                kind[m], ends[m], self.radius[m] = 0, T[:3, 3], shape.radius
+            elif isinstance(shape, Capsule):
+                axis = T[:3, 2] * shape.length / 2
+                kind[m], self.radius[m] = 0, shape.radius
+                ends[m] = [T[:3, 3] - axis, T[:3, 3] + axis]
+        self.kind = kind
+        self._ends, self._box_T = ends, box_T
+        self._center, self.bound = center, bound
+        pairs = model.pairs
+        ka, kb = kind[pairs[:, 0]], kind[pairs[:, 1]]
+        mesh = np.zeros(len(pairs), dtype=bool)
+        mesh[model._exact] = True
+        pair_kind = np.full(len(pairs), _COAL)
+        pair_kind[(ka == 0) & (kb == 0)] = _CAPSULES
+        pair_kind[(ka == 0) & (kb == 1)] = _CAPSULE_BOX
+        pair_kind[(ka == 1) & (kb == 0)] = _BOX_CAPSULE
+        pair_kind[mesh] = _COAL
+        self.pair_kind = pair_kind
+        self.groups = [(g, np.flatnonzero(pair_kind == g))
+                       for g in (_CAPSULES, _CAPSULE_BOX, _BOX_CAPSULE)
+                       if (pair_kind == g).any()]
+        self.coal = np.flatnonzero(pair_kind == _COAL)
+        self._pairs = pairs
+        self._self = np.flatnonzero(pairs[:, 1] < B)
+        self._object = np.flatnonzero(pairs[:, 1] >= B)
+        self._self_a, self._self_b = pairs[self._self, 0], pairs[self._self, 1]
+        self._self_r = self.bound[self._self_a] + self.bound[self._self_b]
+        self._object_a, self._object_o = pairs[self._object, 0], pairs[self._object, 1] - B
+        # Homogeneous local points per body (columns): segment ends, bounding-sphere centre,
+        # box centre (joint frame).
+        self._points = np.ones((B, 4, 4))
+        self._points[:, :3, 0], self._points[:, :3, 1] = ends[:B, 0], ends[:B, 1]
+        self._points[:, :3, 2], self._points[:, :3, 3] = center[:B], box_T[:B, :3, 3]
+
+    def members(self, T: FloatArray) -> _Members:
+        """World primitives (K, M, ...) from the joint placements T (K, njoints, 4, 4)."""
+        K, B, M = len(T), self.n_bodies, len(self.kind)
+        Tb = T[:, self.joint]  # (K, B, 4, 4)
+        # The bodies' local points (segment ends, bounding-sphere and box centres) in one
+        # product: (K, B, 4, 4) @ (B, 4, 4 points) -> world points.
+        pts = np.swapaxes(Tb @ self._points, -1, -2)[..., :3]  # (K, B, 4, 3)
+        ends = np.empty((K, M, 2, 3))
+        ends[:, :B] = pts[:, :, :2]
+        ends[:, B:] = self._ends[B:]
+        box_R = np.empty((K, M, 3, 3))
+        box_c = np.empty((K, M, 3))
+        box_R[:, :B] = Tb[..., :3, :3] @ self._box_T[:B, :3, :3]
+        box_c[:, :B] = pts[:, :, 3]
+        box_R[:, B:] = self._box_T[B:, :3, :3]
+        box_c[:, B:] = self._box_T[B:, :3, 3]
+        return _Members(ends, box_R, box_c, pts[:, :, 2])
+
+    def bounds(self, world: _Members) -> FloatArray:
+        """A lower bound (K, P) of every pair's distance: |c_a - c_b| - r_a - r_b for two
+        robot bodies (bounding spheres), d(c_a, OBB_b) - r_a for a body and a world object
+        (the object's oriented bounding box)."""
+        c = world.centers
+        lower = np.empty((len(c), len(self._pairs)))
+        if len(self._self):
+            a, b = self._self_a, self._self_b
+            diff = c[:, a] - c[:, b]
+            lower[:, self._self] = np.sqrt(np.einsum("kpi,kpi->kp", diff, diff)) - self._self_r
+        if len(self._object):
+            a, o = self._object_a, self._object_o
+            local = ((c[:, a] - self.obb_c[o])[..., None, :] @ self.obb_R[o])[..., 0, :]
+            excess = np.maximum(np.abs(local) - self.obb_h[o], 0.0)
+            lower[:, self._object] = (np.sqrt(np.einsum("kpi,kpi->kp", excess, excess))
+                                      - self.bound[a])
+        return lower
+
+
+def _bounding_sphere(geometry: Any, placement: FloatArray) -> tuple[FloatArray, float]:
+    """(centre (3,) in the joint frame, radius) of a sphere containing a coal geometry placed by
+    ``placement`` (4 x 4): around its vertices for a convex hull, else its local AABB."""
+    if hasattr(geometry, "points"):
+        v = np.asarray(geometry.points(), dtype=float)
+        c = 0.5 * (v.min(axis=0) + v.max(axis=0))
+        r = float(np.max(np.linalg.norm(v - c, axis=1)))
+    else:
+        geometry.computeLocalAABB()
+        lo = np.asarray(geometry.aabb_local.min_, dtype=float)
+        hi = np.asarray(geometry.aabb_local.max_, dtype=float)
+        c, r = 0.5 * (lo + hi), float(0.5 * np.linalg.norm(hi - lo))
+    return placement[:3, :3] @ c + placement[:3, 3], r

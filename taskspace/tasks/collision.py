@@ -84,15 +84,10 @@ class CollisionAvoidance(TaskVariable):
         return int(self.proximity.size) * (2 if self.swept else 1)
 
     def _gaps(self, knots: KnotStates, within: float) -> tuple[FloatArray, FloatArray]:
-        """Distances (K, P) and dd/dq (K, P, nv), the latter only for pairs within ``within``."""
-        K, P = len(knots), self.proximity.size
-        d = np.empty((K, P))
-        grad = np.zeros((K, P, knots.nv))
-        for k, state in enumerate(knots.states):
-            prox = self.proximity.compute(state, within=within)
-            d[k] = prox.distance
-            grad[k] = prox.gradient
-        return d, grad
+        """Distances (K, P) and dd/dq (K, P, nv), the latter only for pairs within ``within``;
+        a pair the broad phase puts at least ``within`` away holds a lower bound (>= within)."""
+        prox = self.proximity.compute_knots(knots.q, within=within)  # all knots at once
+        return prox.distance, prox.gradient
 
     def _rows(self, knots: KnotStates | tuple[KnotStates, ...], within: float
               ) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None]:

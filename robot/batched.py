@@ -1,0 +1,453 @@
+"""Vectorised exact signed distances between capsules, spheres and boxes, and batched kinematics.
+
+Every robot body of the Schunk is a capsule (a segment swept by a ball), so its distances to the
+other capsules, to spheres and to boxes (the table, obstacles, the palm housing) have closed
+forms that numpy evaluates for all (knot, pair) rows at once; coal remains the reference and the
+path for every other shape (``ProximityModel``).
+
+Conventions (coal's, as in ``robot/proximity.py``): for members a (always a capsule here) and b,
+the normal n is a unit vector from a to b, and the witness points satisfy p_b = p_a + d n, with
+d > 0 separated and d < 0 penetrating. All positions share one frame (the world, in
+``ProximityModel``) and are in metres. Arrays carry any leading batch shape ``(...)``: segments
+``a0, a1`` are (..., 3), radii (...) or scalars, box rotations (..., 3, 3).
+
+Signed distance of convex sets: sd(A (+) ball(r), B) = sd(A, B) - r, so a capsule's distance is
+its axis segment's minus its radius, in penetration too. For two segments (or a segment and a
+point) the segment distance is never negative: segments that cross can be separated by an
+arbitrarily small shift. A segment inside a box has the penetration depth of the smallest
+translation that separates them: the minimum overlap over the face normals of their Minkowski
+difference, which for a box and a segment of direction D are the box axes e_i and e_i x D
+(docs/robot.md, "Batched distances").
+
+Degenerate cases: parallel segments (the distance is exact, the witness one of the closest
+pairs), zero-length segments (a sphere), an axis through the other axis or through a sphere's
+centre (any normal perpendicular to the axes; the witnesses are not unique there), a segment
+parallel to a box face (the witness is one of the closest points), witnesses on a box edge or
+corner (exact; the normal is the direction to the edge or corner).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from uagrasp.errors import InputError
+from uagrasp.types import FloatArray
+
+_PARALLEL = 1e-12
+"""Relative size of 1 - cos^2 of the angle between two segments below which they count as
+parallel: their closest pair is then taken with s = 0 (exact distance either way)."""
+
+_AXIS = 1e-9
+"""Relative size |e_i x D| / |D| below which the SAT axis e_i x D is dropped (D along e_i: the
+axis is undefined and the box axes suffice)."""
+
+
+class Separation(NamedTuple):
+    """Signed distances and witnesses of N pairs (a, b), one frame, metres.
+
+    Attributes:
+        distance: signed distance (...), negative when penetrating.
+        point_a: witness point on member a (..., 3).
+        point_b: witness point on member b (..., 3); point_b = point_a + distance * normal.
+        normal: unit normal from a to b (..., 3).
+    """
+
+    distance: FloatArray
+    point_a: FloatArray
+    point_b: FloatArray
+    normal: FloatArray
+
+    def swapped(self) -> Separation:
+        """The same separation seen from b: witnesses exchanged, normal reversed."""
+        return Separation(self.distance, self.point_b, self.point_a, -self.normal)
+
+
+def _dot(u: FloatArray, v: FloatArray) -> FloatArray:
+    return np.einsum("...i,...i->...", u, v)
+
+
+def _safe_div(num: FloatArray, den: FloatArray, ok: FloatArray) -> FloatArray:
+    return np.where(ok, num / np.where(ok, den, 1.0), 0.0)
+
+
+def segment_closest_parameters(p1: FloatArray, d1: FloatArray, p2: FloatArray, d2: FloatArray
+                               ) -> tuple[FloatArray, FloatArray]:
+    """Parameters (s, t) in [0, 1] (...) of a closest pair of the segments p1 + s d1, p2 + t d2.
+
+    Ericson's clamped solution (Real-Time Collision Detection, 5.1.9), vectorised; exact for
+    parallel and zero-length segments (one of the closest pairs is returned).
+    """
+    r = p1 - p2
+    a, e = _dot(d1, d1), _dot(d2, d2)
+    b, c, f = _dot(d1, d2), _dot(d1, r), _dot(d2, r)
+    a_ok, e_ok = a > 0.0, e > 0.0
+    denom = a * e - b * b
+    general = a_ok & e_ok & (denom > _PARALLEL * a * e)
+    s = np.clip(_safe_div(b * f - c * e, denom, general), 0.0, 1.0)
+    s = np.where(a_ok & ~e_ok, np.clip(_safe_div(-c, a, a_ok), 0.0, 1.0), s)
+    t = _safe_div(b * s + f, e, e_ok)
+    low, high = t < 0.0, t > 1.0
+    t = np.clip(t, 0.0, 1.0)
+    s = np.where(a_ok & e_ok & low, np.clip(_safe_div(-c, a, a_ok), 0.0, 1.0), s)
+    s = np.where(a_ok & e_ok & high, np.clip(_safe_div(b - c, a, a_ok), 0.0, 1.0), s)
+    return s, t
+
+
+def _unit_or(v: FloatArray, norm: FloatArray, fallback: FloatArray) -> FloatArray:
+    ok = norm > 0.0
+    return np.where(ok[..., None], v / np.where(ok, norm, 1.0)[..., None], fallback)
+
+
+def _perpendicular(u: FloatArray, v: FloatArray) -> FloatArray:
+    """A unit vector perpendicular to u and v (..., 3), for normals at coincident axes:
+    u x v if it is defined, else perpendicular to u (or v), else z."""
+    w = cross(u, v)
+    nw = np.linalg.norm(w, axis=-1)
+    base = np.where((np.linalg.norm(u, axis=-1) > 0.0)[..., None], u, v)
+    # The coordinate axis least aligned with base, crossed with it.
+    axis = np.eye(3)[np.argmin(np.abs(base), axis=-1)]
+    alt = cross(base, axis)
+    alt = _unit_or(alt, np.linalg.norm(alt, axis=-1), np.array([0.0, 0.0, 1.0]))
+    return _unit_or(w, nw, alt)
+
+
+def capsule_capsule(a0: FloatArray, a1: FloatArray, ra: FloatArray, b0: FloatArray,
+                    b1: FloatArray, rb: FloatArray) -> Separation:
+    """Capsule (a0, a1, ra) vs capsule (b0, b1, rb): exact signed distance and witnesses.
+
+    Args:
+        a0, a1: end points of a's axis segment (..., 3), metres; a0 = a1 gives a sphere.
+        ra: a's radius (...) or scalar, metres.
+        b0, b1, rb: the same for b.
+
+    Returns:
+        Separation with d = |c_b - c_a| - ra - rb for the closest axis points c_a, c_b,
+        n = (c_b - c_a) / |c_b - c_a|, p_a = c_a + ra n, p_b = c_b - rb n. Where the axes meet
+        (|c_b - c_a| = 0) n is a unit vector perpendicular to both axes (not unique there).
+    """
+    a0, a1, b0, b1 = (np.asarray(x, dtype=float) for x in (a0, a1, b0, b1))
+    da, db = a1 - a0, b1 - b0
+    s, t = segment_closest_parameters(a0, da, b0, db)
+    ca = a0 + s[..., None] * da
+    cb = b0 + t[..., None] * db
+    return _spheres(ca, np.asarray(ra, dtype=float), cb, np.asarray(rb, dtype=float),
+                    lambda: _perpendicular(da, db))
+
+
+def capsule_sphere(a0: FloatArray, a1: FloatArray, ra: FloatArray, center: FloatArray,
+                   rb: FloatArray) -> Separation:
+    """Capsule (a0, a1, ra) vs sphere (center (..., 3), rb): exact signed distance, witnesses.
+
+    The capsule-capsule formulas with b's segment reduced to its centre; where the centre lies
+    on a's axis, n is perpendicular to the axis (not unique).
+    """
+    a0, a1, center = (np.asarray(x, dtype=float) for x in (a0, a1, center))
+    da = a1 - a0
+    a = _dot(da, da)
+    s = np.clip(_safe_div(_dot(center - a0, da), a, a > 0.0), 0.0, 1.0)
+    ca = a0 + s[..., None] * da
+    return _spheres(ca, np.asarray(ra, dtype=float), center, np.asarray(rb, dtype=float),
+                    lambda: _perpendicular(da, np.zeros_like(da)))
+
+
+def _spheres(ca: FloatArray, ra: FloatArray, cb: FloatArray, rb: FloatArray,
+             fallback) -> Separation:
+    diff = cb - ca
+    dist = np.linalg.norm(diff, axis=-1)
+    coincide = dist <= 0.0
+    n = _unit_or(diff, dist, fallback() if coincide.any() else np.array([0.0, 0.0, 1.0]))
+    return Separation(dist - ra - rb, ca + ra[..., None] * n if np.ndim(ra) else ca + ra * n,
+                      cb - rb[..., None] * n if np.ndim(rb) else cb - rb * n, n)
+
+
+def point_box_distance(x: FloatArray, rotation: FloatArray, center: FloatArray,
+                       half: FloatArray) -> FloatArray:
+    """Distance (...) of points x (..., 3) to solid oriented boxes (0 inside), metres.
+
+    Box: rotation R_world_box (..., 3, 3), centre (..., 3), half extents (..., 3). Used by the
+    broad phase: d(point, box) - radius bounds a bounding sphere's distance from below.
+    """
+    local = np.einsum("...ji,...j->...i", rotation, x - center)
+    excess = np.maximum(np.abs(local) - half, 0.0)
+    return np.linalg.norm(excess, axis=-1)
+
+
+def capsule_box(a0: FloatArray, a1: FloatArray, ra: FloatArray, rotation: FloatArray,
+                center: FloatArray, half: FloatArray) -> Separation:
+    """Capsule (a0, a1, ra) vs solid oriented box: exact signed distance and witnesses.
+
+    Args:
+        a0, a1: the capsule's axis end points (..., 3), metres (a0 = a1: a sphere).
+        ra: its radius (...) or scalar, metres.
+        rotation: R_world_box (..., 3, 3) (columns: the box axes in the common frame).
+        center: the box centre (..., 3).
+        half: the box half extents (..., 3), metres, > 0.
+
+    Returns:
+        Separation, a = the capsule, b = the box. Separated axis (the segment outside the box):
+        the closest segment point is the exact minimiser of the piecewise quadratic squared
+        distance (breakpoints where the segment crosses a face plane), p_b its nearest box
+        point (on a face, edge or corner) and n the unit vector toward it. Segment meeting the
+        box: d = -(depth + ra) with depth the smallest overlap over the separating axes e_i and
+        e_i x D, n the axis (pointing from the capsule into the box), p_a the capsule's deepest
+        point along n and p_b = p_a + d n, on the box's surface.
+    """
+    a0, a1 = np.asarray(a0, dtype=float), np.asarray(a1, dtype=float)
+    R, c = np.asarray(rotation, dtype=float), np.asarray(center, dtype=float)
+    h = np.broadcast_to(np.asarray(half, dtype=float), a0.shape)
+    ra = np.broadcast_to(np.asarray(ra, dtype=float), a0.shape[:-1])
+    shape = a0.shape[:-1]
+    x0 = np.einsum("...ji,...j->...i", R, a0 - c).reshape(-1, 3)
+    x1 = np.einsum("...ji,...j->...i", R, a1 - c).reshape(-1, 3)
+    h, ra = h.reshape(-1, 3), ra.reshape(-1)
+    D = x1 - x0
+    t = _segment_box_parameter(x0, D, h)
+    xs = x0 + t[:, None] * D
+    inside = np.clip(xs, -h, h)
+    diff = inside - xs
+    dist = np.linalg.norm(diff, axis=-1)
+    separated = dist > 0.0
+    n = _unit_or(diff, dist, np.array([0.0, 0.0, 1.0]))
+    d = dist - ra
+    pa = xs + ra[:, None] * n
+    if not separated.all():
+        idx = np.flatnonzero(~separated)
+        depth, n_in, s_in = _segment_box_penetration(x0[idx], D[idx], h[idx])
+        n[idx] = n_in
+        d[idx] = -(depth + ra[idx])
+        pa[idx] = s_in + ra[idx, None] * n_in
+    pb = pa + d[:, None] * n
+    R_flat = R.reshape(-1, 3, 3) if R.ndim > 2 else np.broadcast_to(R, (len(x0), 3, 3))
+    c_flat = np.broadcast_to(c, (*shape, 3)).reshape(-1, 3)
+
+    def world(v: FloatArray) -> FloatArray:
+        return np.einsum("nij,nj->ni", R_flat, v)
+
+    return Separation(d.reshape(shape), (world(pa) + c_flat).reshape(*shape, 3),
+                      (world(pb) + c_flat).reshape(*shape, 3), world(n).reshape(*shape, 3))
+
+
+def _segment_box_parameter(x0: FloatArray, D: FloatArray, h: FloatArray) -> FloatArray:
+    """argmin over t in [0, 1] of the squared distance of x0 + t D to the box [-h, h] (N,).
+
+    The squared distance sum_i max(|x_i(t)| - h_i, 0)^2 is convex and quadratic between the
+    breakpoints where x_i(t) = +-h_i; each piece's minimiser is clamped to its interval and the
+    best piece wins (a constant piece, e.g. parallel to a face, gives its middle).
+    """
+    N = len(x0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        moving = np.abs(D) > 0.0
+        breaks = np.concatenate([(h - x0) / D, (-h - x0) / D], axis=1)  # (N, 6)
+        breaks = np.where(np.concatenate([moving, moving], axis=1), breaks, 0.0)
+    T = np.sort(np.concatenate([np.zeros((N, 1)), np.ones((N, 1)),
+                                np.clip(breaks, 0.0, 1.0)], axis=1), axis=1)  # (N, 8)
+    lo, hi = T[:, :-1], T[:, 1:]
+    mid = 0.5 * (lo + hi)
+    xm = x0[:, None, :] + mid[..., None] * D[:, None, :]  # (N, 7, 3)
+    hb = h[:, None, :]
+    target = np.where(xm > hb, hb, np.where(xm < -hb, -hb, np.nan))
+    active = ~np.isnan(target)
+    Dm = np.where(active, D[:, None, :], 0.0)
+    A = np.sum(Dm * Dm, axis=-1)
+    B = np.sum(Dm * np.where(active, x0[:, None, :] - target, 0.0), axis=-1)
+    tstar = np.clip(_safe_div(-B, A, A > 0.0), lo, hi)
+    # A constant piece (inside the box, or parallel to a face): its middle, which lies strictly
+    # inside the box when the segment passes through it (f = 0 exactly, not a rounded face
+    # point that would pass for a separated one).
+    tstar = np.where(A > 0.0, tstar, mid)
+    xs = x0[:, None, :] + tstar[..., None] * D[:, None, :]
+    f = np.sum(np.maximum(np.abs(xs) - hb, 0.0) ** 2, axis=-1)
+    best = np.argmin(f, axis=1)
+    return tstar[np.arange(N), best]
+
+
+def _segment_box_penetration(x0: FloatArray, D: FloatArray, h: FloatArray
+                             ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Segments x0 + t D (N, 3) that meet the box [-h, h], in the box frame.
+
+    Returns (depth (N,), n (N, 3), s (N, 3)): the smallest overlap over the separating axes
+    (e_i and e_i x D, both signs), that axis oriented from the segment into the box, and the
+    segment's deepest point along it (p_b = s - depth n lies on the box surface).
+    """
+    N = len(x0)
+    x1 = x0 + D
+    eye = np.broadcast_to(np.eye(3), (N, 3, 3))
+    edge_axes = cross(eye, D[:, None, :])  # (N, 3, 3): e_i x D
+    norm = np.linalg.norm(edge_axes, axis=-1)
+    valid = norm > _AXIS * np.linalg.norm(D, axis=-1, keepdims=True)
+    edge_axes = _unit_or(edge_axes, np.where(valid, norm, 0.0), np.zeros(3))
+    U = np.concatenate([eye, edge_axes], axis=1)  # (N, 6, 3)
+    ok = np.concatenate([np.ones((N, 3), dtype=bool), valid], axis=1)
+    p0, p1 = np.einsum("nai,ni->na", U, x0), np.einsum("nai,ni->na", U, x1)
+    rho = np.einsum("nai,ni->na", np.abs(U), h)
+    # n = +u: the segment leaves through the box's -u side (push it by -overlap u); n = -u too.
+    over = np.concatenate([np.maximum(p0, p1) + rho, rho - np.minimum(p0, p1)], axis=1)
+    over = np.where(np.concatenate([ok, ok], axis=1), over, np.inf)
+    k = np.argmin(over, axis=1)
+    rows = np.arange(N)
+    depth = over[rows, k]
+    axis = k % 6
+    n = U[rows, axis] * np.where(k < 6, 1.0, -1.0)[:, None]
+    # The segment's deepest point along n: an end point unless the segment is perpendicular.
+    along = np.einsum("ni,ni->n", n, D)
+    tol = _AXIS * np.linalg.norm(D, axis=-1)
+    t = np.where(along > tol, 1.0, 0.0)
+    flat = np.abs(along) <= tol
+    face = flat & (axis < 3)
+    if face.any():
+        # Parallel to the face: the part of the segment over the face (its middle).
+        i = np.flatnonzero(face)
+        lo, hi = np.zeros(len(i)), np.ones(len(i))
+        for j in range(3):  # three coordinates, vectorised over the rows
+            tangential = axis[i] != j
+            dj, xj, hj = D[i, j], x0[i, j], h[i, j]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ta, tb = (-hj - xj) / dj, (hj - xj) / dj
+            moving = np.abs(dj) > 0.0
+            lo = np.where(tangential & moving, np.maximum(lo, np.minimum(ta, tb)), lo)
+            hi = np.where(tangential & moving, np.minimum(hi, np.maximum(ta, tb)), hi)
+        t[i] = np.clip(0.5 * (lo + hi), 0.0, 1.0)
+    edge = flat & (axis >= 3)
+    if edge.any():
+        # n = e_i x D / |.|: the deepest feature of the box along -n is an edge along e_i.
+        i = np.flatnonzero(edge)
+        e_axis = axis[i] - 3
+        corner = -np.where(n[i] >= 0.0, 1.0, -1.0) * h[i]
+        corner[np.arange(len(i)), e_axis] = -h[i, e_axis]
+        direction = np.zeros((len(i), 3))
+        direction[np.arange(len(i)), e_axis] = 2.0 * h[i, e_axis]
+        t[i], _ = segment_closest_parameters(x0[i], D[i], corner, direction)
+    return depth, n, x0 + t[:, None] * D
+
+
+class BatchedKinematics:
+    """Joint placements and joint twists of a robot at K configurations at once (numpy).
+
+    Pinocchio answers one configuration per call, and reading its placements into numpy costs
+    ~1-2 us each (14 joints x 21 knots ~ 0.5 ms); here the chain is composed level by level over
+    all knots. Supports revolute (any axis), prismatic (any axis) and mimic joints (value =
+    scaling * q_k + offset), i.e. what Robot accepts. Checked against Pinocchio in the tests.
+
+    Attributes:
+        robot: the robot.
+    """
+
+    def __init__(self, robot) -> None:
+        model = robot.model
+        self.robot = robot
+        self.njoints = int(model.njoints)
+        data = model.createData()
+        q0 = np.array(robot.home, dtype=float)
+        pin.computeJointJacobians(model, data, q0)
+        J = np.array(data.J)
+        self._parent = np.array([int(p) for p in model.parents], dtype=int)
+        self._M_R = np.array([model.jointPlacements[j].rotation for j in range(self.njoints)])
+        self._M_p = np.array([model.jointPlacements[j].translation for j in range(self.njoints)])
+        self._axis = np.zeros((self.njoints, 3))
+        self._revolute = np.zeros(self.njoints, dtype=bool)
+        self._dof = np.zeros(self.njoints, dtype=int)
+        self._scale = np.zeros(self.njoints)
+        self._offset = np.zeros(self.njoints)
+        self._ext = np.full(self.njoints, -1, dtype=int)
+        self.n_ext = int(model.nvExtended)
+        for j in range(1, self.njoints):
+            joint = model.joints[j]
+            if joint.nq == 1:
+                k, scale, offset = int(joint.idx_q), 1.0, 0.0
+            elif joint.shortname() == "JointModelMimic":
+                mimic = joint.extract()
+                k, scale, offset = int(mimic.idx_v), float(mimic.scaling), float(mimic.offset)
+            else:
+                raise InputError(f"{robot.name}: joint {model.names[j]!r} "
+                                 f"({joint.shortname()}) is not supported by the batched "
+                                 f"kinematics (revolute, prismatic or mimic joints only)")
+            if joint.nvExtended != 1:
+                raise InputError(f"{robot.name}: joint {model.names[j]!r} has "
+                                 f"{joint.nvExtended} velocity columns; one is supported")
+            # The joint's motion axis in its own frame, read from Pinocchio's world twist.
+            twist = data.oMi[j].actInv(pin.Motion(J[:, int(joint.idx_vExtended)]))
+            ang, lin = np.array(twist.angular) / scale, np.array(twist.linear) / scale
+            revolute = np.linalg.norm(ang) > 0.5
+            self._axis[j] = ang if revolute else lin
+            self._revolute[j] = revolute
+            self._dof[j], self._scale[j], self._offset[j] = k, scale, offset
+            self._ext[j] = int(joint.idx_vExtended)
+        depth = np.zeros(self.njoints, dtype=int)
+        for j in range(1, self.njoints):
+            depth[j] = depth[self._parent[j]] + 1
+        self._levels = []
+        for level in range(1, int(depth.max()) + 1):
+            joints = np.flatnonzero(depth == level)
+            self._levels.append((joints, self._parent[joints]))
+        a = self._axis
+        skew = np.zeros((self.njoints, 3, 3))
+        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
+        skew -= np.transpose(skew, (0, 2, 1))
+        self._skew, self._skew2 = skew, skew @ skew
+        self._M = np.tile(np.eye(4), (self.njoints, 1, 1))
+        self._M[:, :3, :3], self._M[:, :3, 3] = self._M_R, self._M_p
+        self._joints = np.arange(1, self.njoints)
+        self._rev_idx = self._joints[self._revolute[1:]]
+        self._pri_idx = self._joints[~self._revolute[1:]]
+        self._rev_mask = self._revolute[1:][None, :, None]
+        self._scaled_axis = self._axis * self._scale[:, None]
+
+    def placements(self, Q: FloatArray) -> FloatArray:
+        """World poses of every joint (joint 0 = the universe) at K configurations.
+
+        Args:
+            Q: configurations (K, nq), radians / metres (not checked against the limits).
+
+        Returns:
+            T (K, njoints, 4, 4): T_world_joint, metres. One matrix product per tree level
+            (numpy's per-call cost, not the arithmetic, is what a 21-knot batch pays for).
+        """
+        Q = np.asarray(Q, dtype=float)
+        K = len(Q)
+        theta = Q[:, self._dof] * self._scale + self._offset  # (K, njoints); column 0 unused
+        # Joint motion: Rodrigues exp(theta [a]x) = I + sin [a]x + (1 - cos) [a]x^2 for a
+        # revolute joint, a translation theta a for a prismatic one; then T_parent_joint =
+        # M_j * motion, all joints of all knots in a few array operations.
+        motion = np.empty((K, self.njoints, 4, 4))
+        motion[:] = np.eye(4)
+        rev, pri = self._rev_idx, self._pri_idx
+        th = theta[:, rev, None, None]
+        motion[:, rev, :3, :3] += np.sin(th) * self._skew[rev] + (1.0 - np.cos(th)) * self._skew2[rev]
+        translation = motion[..., :3, 3]  # a view (K, njoints, 3)
+        translation[:, pri] = theta[:, pri, None] * self._axis[pri]
+        rel = self._M @ motion
+        T = np.empty((K, self.njoints, 4, 4))
+        T[:, 0] = np.eye(4)
+        for level, parent in self._levels:
+            T[:, level] = T[:, parent] @ rel[:, level]
+        return T
+
+    def twists(self, T: FloatArray) -> FloatArray:
+        """WORLD twist columns (K, 6, nvExtended + 1), KinematicState.dof_columns' layout.
+
+        Column of joint j (scaled by its mimic multiplier): revolute [p_j x w; w] with
+        w = R_j a_j, prismatic [R_j a_j; 0]; the last column is zero.
+        """
+        K = len(T)
+        joints = self._joints
+        axis = (T[:, joints, :3, :3] @ self._scaled_axis[joints, :, None])[..., 0]  # (K, J, 3)
+        lin = np.where(self._rev_mask, cross(T[..., :3, 3][:, joints], axis), axis)
+        cols = np.zeros((K, 6, self.n_ext + 1))
+        cols[:, :3, self._ext[joints]] = np.swapaxes(lin, 1, 2)
+        cols[:, 3:, self._ext[joints]] = np.swapaxes(axis * self._rev_mask, 1, 2)
+        return cols
+
+
+def cross(u: FloatArray, v: FloatArray) -> FloatArray:
+    """u x v over the last axis (..., 3); numpy.cross costs several times more on small
+    batches."""
+    return np.stack([u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1],
+                     u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2],
+                     u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]], axis=-1)
+
+
+__all__ = ["BatchedKinematics", "Separation", "capsule_box", "capsule_capsule",
+           "capsule_sphere", "cross", "point_box_distance", "segment_closest_parameters"]
