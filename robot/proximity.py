@@ -503,9 +503,10 @@ class _BatchPlan:
         return _Members(ends, box_R, box_c, pts[:, :, 2])
 
     def bounds(self, world: _Members) -> FloatArray:
-        """A lower bound (K, P) of every pair's distance: |c_a - c_b| - r_a - r_b for two
-        robot bodies (bounding spheres), d(c_a, OBB_b) - r_a for a body and a world object
-        (the object's oriented bounding box)."""
+        """A lower bound (K, P) of every pair's signed distance: that of the bounding volumes,
+        |c_a - c_b| - r_a - r_b for two robot bodies (bounding spheres), sd(c_a, OBB_b) - r_a
+        for a body and a world object (its oriented bounding box). Containing sets are nearer,
+        and overlap deeper, so the bound holds separated and penetrating."""
         c = world.centers
         lower = np.empty((len(c), len(self._pairs)))
         if len(self._self):
@@ -515,9 +516,12 @@ class _BatchPlan:
         if len(self._object):
             a, o = self._object_a, self._object_o
             local = ((c[:, a] - self.obb_c[o])[..., None, :] @ self.obb_R[o])[..., 0, :]
-            excess = np.maximum(np.abs(local) - self.obb_h[o], 0.0)
+            gap = np.abs(local) - self.obb_h[o]
+            excess = np.maximum(gap, 0.0)
+            # Signed distance of the bounding sphere to the box: a centre inside the box is
+            # max(gap) deep (negative), so the bound holds for penetrating pairs too.
             lower[:, self._object] = (np.sqrt(np.einsum("kpi,kpi->kp", excess, excess))
-                                      - self.bound[a])
+                                      + np.minimum(gap.max(axis=-1), 0.0) - self.bound[a])
         return lower
 
 
