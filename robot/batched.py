@@ -327,7 +327,7 @@ class BatchedKinematics:
     """Joint placements and joint twists of a robot at K configurations at once (numpy).
 
     Pinocchio answers one configuration per call, and reading its placements into numpy costs
-    ~1-2 us each (14 joints x 21 knots ~ 0.5 ms); here the chain is composed level by level over
+    ~1-2 us each (14 joints x 21 knots ~ 0.5 ms); here the chain is composed joint by joint over
     all knots. Supports revolute (any axis), prismatic (any axis) and mimic joints (value =
     scaling * q_k + offset), i.e. what Robot accepts. Checked against Pinocchio in the tests.
 
@@ -375,13 +375,8 @@ class BatchedKinematics:
             self._revolute[j] = revolute
             self._dof[j], self._scale[j], self._offset[j] = k, scale, offset
             self._ext[j] = int(joint.idx_vExtended)
-        depth = np.zeros(self.njoints, dtype=int)
-        for j in range(1, self.njoints):
-            depth[j] = depth[self._parent[j]] + 1
-        self._levels = []
-        for level in range(1, int(depth.max()) + 1):
-            joints = np.flatnonzero(depth == level)
-            self._levels.append((joints, self._parent[joints]))
+        # Pinocchio numbers joints so that a parent comes before its children.
+        self._order = [(j, int(self._parent[j])) for j in range(1, self.njoints)]
         a = self._axis
         skew = np.zeros((self.njoints, 3, 3))
         skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
@@ -394,6 +389,17 @@ class BatchedKinematics:
         self._pri_idx = self._joints[~self._revolute[1:]]
         self._rev_mask = self._revolute[1:][None, :, None]
         self._scaled_axis = self._axis * self._scale[:, None]
+        # Basis of the parent-relative pose per joint (J, 4 coefficients, 16 entries):
+        # [M, M S, M S^2, M P] with S = [a]x (revolute) and P the translation a (prismatic).
+        basis = np.zeros((self.njoints, 4, 4, 4))
+        basis[:, 0] = self._M
+        rev = self._revolute
+        basis[rev, 1, :3, :3] = self._M_R[rev] @ skew[rev]
+        basis[rev, 2, :3, :3] = self._M_R[rev] @ self._skew2[rev]
+        pri = ~rev
+        pri[0] = False
+        basis[pri, 3, :3, 3] = np.einsum("jab,jb->ja", self._M_R[pri], a[pri])
+        self._basis = basis.reshape(self.njoints, 4, 16)
 
     def placements(self, Q: FloatArray) -> FloatArray:
         """World poses of every joint (joint 0 = the universe) at K configurations.
@@ -402,28 +408,28 @@ class BatchedKinematics:
             Q: configurations (K, nq), radians / metres (not checked against the limits).
 
         Returns:
-            T (K, njoints, 4, 4): T_world_joint, metres. One matrix product per tree level
+            T (K, njoints, 4, 4): T_world_joint, metres. One (K, 4, 4) product per joint
             (numpy's per-call cost, not the arithmetic, is what a 21-knot batch pays for).
         """
         Q = np.asarray(Q, dtype=float)
         K = len(Q)
         theta = Q[:, self._dof] * self._scale + self._offset  # (K, njoints); column 0 unused
-        # Joint motion: Rodrigues exp(theta [a]x) = I + sin [a]x + (1 - cos) [a]x^2 for a
-        # revolute joint, a translation theta a for a prismatic one; then T_parent_joint =
-        # M_j * motion, all joints of all knots in a few array operations.
-        motion = np.empty((K, self.njoints, 4, 4))
-        motion[:] = np.eye(4)
-        rev, pri = self._rev_idx, self._pri_idx
-        th = theta[:, rev, None, None]
-        motion[:, rev, :3, :3] += np.sin(th) * self._skew[rev] + (1.0 - np.cos(th)) * self._skew2[rev]
-        translation = motion[..., :3, 3]  # a view (K, njoints, 3)
-        translation[:, pri] = theta[:, pri, None] * self._axis[pri]
-        rel = self._M @ motion
-        T = np.empty((K, self.njoints, 4, 4))
-        T[:, 0] = np.eye(4)
-        for level, parent in self._levels:
-            T[:, level] = T[:, parent] @ rel[:, level]
-        return T
+        # T_parent_joint = M_j * motion(theta) = M_j + sin(theta) M_j [a]x + (1 - cos(theta))
+        # M_j [a]x^2 (Rodrigues) for a revolute joint, M_j + theta M_j [0 a; 0 0] for a
+        # prismatic one: one product of per-joint coefficients with a per-joint basis, for all
+        # joints and knots. Joint-major layout (J, K, 4, 4): each joint reads whole blocks.
+        coef = np.empty((self.njoints, K, 4))
+        coef[..., 0] = 1.0
+        th = theta.T
+        coef[..., 1] = np.sin(th)
+        coef[..., 2] = 1.0 - np.cos(th)
+        coef[..., 3] = th
+        rel = (coef @ self._basis).reshape(self.njoints, K, 4, 4)
+        T = np.empty((self.njoints, K, 4, 4))
+        T[0] = np.eye(4)
+        for j, parent in self._order:  # joint by joint on views: no gathers, no copies
+            np.matmul(T[parent], rel[j], out=T[j])
+        return np.swapaxes(T, 0, 1)
 
     def twists(self, T: FloatArray) -> FloatArray:
         """WORLD twist columns (K, 6, nvExtended + 1), KinematicState.dof_columns' layout.

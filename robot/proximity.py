@@ -285,13 +285,12 @@ class ProximityModel:
         plan = self._plan if self._plan is not None else self._build_plan()
         K, P = len(Q), self.size
         T = plan.kinematics.placements(Q)
-        world = plan.members(T)
-        lower = plan.bounds(world)
-        check = np.ones((K, P), dtype=bool) if within is None else lower < within
-        d = lower.copy()
-        pa = np.full((K, P, 3), np.nan)
-        pb = np.full((K, P, 3), np.nan)
-        n = np.full((K, P, 3), np.nan)
+        points = plan.body_points(T)  # (K, B, 4, 3)
+        d = plan.bounds(points[:, :, 2])
+        check = np.ones((K, P), dtype=bool) if within is None else d < within
+        pa, pb, n = np.full((3, K, P, 3), np.nan)
+        ends = box = None
+        found = []
         for kind, group in plan.groups:
             mask = check[:, group]
             if not mask.any():
@@ -299,23 +298,29 @@ class ProximityModel:
             kk, jj = np.nonzero(mask)
             pp = group[jj]
             ma, mb = self.pairs[pp, 0], self.pairs[pp, 1]
+            if ends is None:
+                ends = plan.ends(points)
             if kind == _CAPSULES:
-                sep = batched.capsule_capsule(world.ends[kk, ma, 0], world.ends[kk, ma, 1],
-                                              plan.radius[ma], world.ends[kk, mb, 0],
-                                              world.ends[kk, mb, 1], plan.radius[mb])
-            elif kind == _CAPSULE_BOX:
-                sep = batched.capsule_box(world.ends[kk, ma, 0], world.ends[kk, ma, 1],
-                                          plan.radius[ma], world.box_R[kk, mb],
-                                          world.box_c[kk, mb], plan.half[mb])
-            else:  # a robot box body, b a capsule: seen from b, then swapped
-                sep = batched.capsule_box(world.ends[kk, mb, 0], world.ends[kk, mb, 1],
-                                          plan.radius[mb], world.box_R[kk, ma],
-                                          world.box_c[kk, ma], plan.half[ma]).swapped()
+                ea, eb = ends[kk, ma], ends[kk, mb]
+                sep = batched.capsule_capsule(ea[:, 0], ea[:, 1], plan.radius[ma], eb[:, 0],
+                                              eb[:, 1], plan.radius[mb])
+            else:
+                if box is None:
+                    box = plan.boxes(T, points)
+                cap, solid = (ma, mb) if kind == _CAPSULE_BOX else (mb, ma)
+                e = ends[kk, cap]
+                sep = batched.capsule_box(e[:, 0], e[:, 1], plan.radius[cap],
+                                          box[0][kk, solid], box[1][kk, solid], plan.half[solid])
+                if kind == _BOX_CAPSULE:  # seen from the capsule b, then swapped
+                    sep = sep.swapped()
             d[kk, pp] = sep.distance
-            near = np.ones(len(kk), dtype=bool) if within is None else sep.distance < within
-            kn, pn = kk[near], pp[near]
-            pa[kn, pn], pb[kn, pn], n[kn, pn] = (sep.point_a[near], sep.point_b[near],
-                                                 sep.normal[near])
+            found.append((kk, pp, sep))
+        for kk, pp, sep in found:
+            if within is not None:
+                sel = sep.distance < within
+                kk, pp = kk[sel], pp[sel]
+                sep = batched.Separation(*(x[sel] for x in sep))
+            pa[kk, pp], pb[kk, pp], n[kk, pp] = sep.point_a, sep.point_b, sep.normal
         self._coal_knots(Q, check, within, d, pa, pb, n)
         near = np.ones((K, P), dtype=bool) if within is None else d < within
         grad = None
@@ -323,14 +328,16 @@ class ProximityModel:
             grad = np.zeros((K, P, self.robot.nv))
             if near.any():
                 kk, pp = np.nonzero(near)
-                cols = plan.kinematics.twists(T)  # (K, 6, nvExtended + 1)
-                grad[kk, pp] = -self._normal_jacobian(cols, kk, self.body[pp], pa[kk, pp],
-                                                      n[kk, pp])
                 moving = self.other_body[pp] >= 0
-                if moving.any():
-                    km, pm = kk[moving], pp[moving]
-                    grad[km, pm] += self._normal_jacobian(cols, km, self.other_body[pm],
-                                                          pb[km, pm], n[km, pm])
+                km, pm = kk[moving], pp[moving]
+                # dd/dq = n^T J_pb - n^T J_pa: one batch of rows, (-n, p_a) then (n, p_b).
+                g = self._normal_jacobian(
+                    plan.kinematics.twists(T), np.concatenate([kk, km]),
+                    np.concatenate([self.body[pp], self.other_body[pm]]),
+                    np.concatenate([pa[kk, pp], pb[km, pm]]),
+                    np.concatenate([-n[kk, pp], n[km, pm]]))
+                grad[kk, pp] = g[:len(kk)]
+                grad[km, pm] += g[len(kk):]
         return KnotProximities(self.names, self.body, self.other_body, d, near, pa, pb, n, grad)
 
     def _normal_jacobian(self, cols: FloatArray, knot: FloatArray, body: FloatArray,
@@ -339,7 +346,7 @@ class ProximityModel:
 
         J_p = J_lin + [w] x p column by column (WORLD twists), so n^T J_p = [n; p x n]^T col.
         """
-        wrench = np.concatenate([normal, np.cross(point, normal)], axis=1)  # (M, 6)
+        wrench = np.concatenate([normal, batched.cross(point, normal)], axis=1)  # (M, 6)
         J = cols[knot[:, None], :, self.robot.body_columns[body]]  # (M, nv, 6)
         return np.einsum("mvi,mi->mv", J, wrench)
 
@@ -388,20 +395,6 @@ class ProximityModel:
 
     def __repr__(self) -> str:
         return f"ProximityModel(pairs={self.size}, objects={[o.name for o in self.objects]})"
-
-
-@dataclass(frozen=True)
-class _Members:
-    """World geometry of every member (robot bodies, then world objects) at K knots.
-
-    ends: capsule axis end points (K, M, 2, 3) (spheres: both at the centre; zeros for other
-    shapes); box_R, box_c: box rotations (K, M, 3, 3) and centres (K, M, 3) (identity / zero
-    for non-boxes); centers: the robot bodies' bounding-sphere centres (K, B, 3)."""
-
-    ends: FloatArray
-    box_R: FloatArray
-    box_c: FloatArray
-    centers: FloatArray
 
 
 class _BatchPlan:
@@ -484,30 +477,37 @@ class _BatchPlan:
         self._points[:, :3, 0], self._points[:, :3, 1] = ends[:B, 0], ends[:B, 1]
         self._points[:, :3, 2], self._points[:, :3, 3] = center[:B], box_T[:B, :3, 3]
 
-    def members(self, T: FloatArray) -> _Members:
-        """World primitives (K, M, ...) from the joint placements T (K, njoints, 4, 4)."""
-        K, B, M = len(T), self.n_bodies, len(self.kind)
-        Tb = T[:, self.joint]  # (K, B, 4, 4)
-        # The bodies' local points (segment ends, bounding-sphere and box centres) in one
-        # product: (K, B, 4, 4) @ (B, 4, 4 points) -> world points.
-        pts = np.swapaxes(Tb @ self._points, -1, -2)[..., :3]  # (K, B, 4, 3)
-        ends = np.empty((K, M, 2, 3))
-        ends[:, :B] = pts[:, :, :2]
-        ends[:, B:] = self._ends[B:]
-        box_R = np.empty((K, M, 3, 3))
-        box_c = np.empty((K, M, 3))
-        box_R[:, :B] = Tb[..., :3, :3] @ self._box_T[:B, :3, :3]
-        box_c[:, :B] = pts[:, :, 3]
-        box_R[:, B:] = self._box_T[B:, :3, :3]
-        box_c[:, B:] = self._box_T[B:, :3, 3]
-        return _Members(ends, box_R, box_c, pts[:, :, 2])
+    def body_points(self, T: FloatArray) -> FloatArray:
+        """World points of every robot body (K, B, 4, 3) from the joint placements T
+        (K, njoints, 4, 4): its capsule ends (0, 1), bounding-sphere centre (2), box centre (3),
+        in one product."""
+        return np.swapaxes(T[:, self.joint] @ self._points, -1, -2)[..., :3]
 
-    def bounds(self, world: _Members) -> FloatArray:
+    def ends(self, points: FloatArray) -> FloatArray:
+        """Capsule axis ends (K, M, 2, 3) of every member: robot bodies, then objects (zeros
+        for members that are no capsule; a sphere's ends are its centre)."""
+        K = len(points)
+        return np.concatenate([points[:, :, :2], np.broadcast_to(
+            self._ends[self.n_bodies:], (K, *self._ends[self.n_bodies:].shape))], axis=1)
+
+    def boxes(self, T: FloatArray, points: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Box rotations (K, M, 3, 3) and centres (K, M, 3) of every member (identity and
+        zero for members that are no box)."""
+        K, B = len(T), self.n_bodies
+        R = np.concatenate([T[:, self.joint, :3, :3] @ self._box_T[:B, :3, :3],
+                            np.broadcast_to(self._box_T[B:, :3, :3],
+                                            (K, len(self.kind) - B, 3, 3))], axis=1)
+        c = np.concatenate([points[:, :, 3], np.broadcast_to(self._box_T[B:, :3, 3],
+                                                             (K, len(self.kind) - B, 3))],
+                           axis=1)
+        return R, c
+
+    def bounds(self, c: FloatArray) -> FloatArray:
         """A lower bound (K, P) of every pair's signed distance: that of the bounding volumes,
         |c_a - c_b| - r_a - r_b for two robot bodies (bounding spheres), sd(c_a, OBB_b) - r_a
         for a body and a world object (its oriented bounding box). Containing sets are nearer,
-        and overlap deeper, so the bound holds separated and penetrating."""
-        c = world.centers
+        and overlap deeper, so the bound holds separated and penetrating. c: the bodies'
+        bounding-sphere centres (K, B, 3), world frame."""
         lower = np.empty((len(c), len(self._pairs)))
         if len(self._self):
             a, b = self._self_a, self._self_b

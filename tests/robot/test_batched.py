@@ -357,7 +357,7 @@ def test_broad_phase_bounds_every_distance_from_below(name: str) -> None:
     rng = np.random.default_rng(14)
     Q = np.array([robot.random_q(rng) for _ in range(10)])
     plan = model._build_plan()
-    lower = plan.bounds(plan.members(plan.kinematics.placements(Q)))
+    lower = plan.bounds(plan.body_points(plan.kinematics.placements(Q))[:, :, 2])
     exact = model.compute_knots(Q, gradients=False).distance
     assert np.all(lower <= exact + 1e-12)
 
