@@ -1,7 +1,10 @@
 """Benchmark of the robot layer per robot preset: kinematic state, table proximities, play until
 contact, and one grasp plan (T = 20) whose time is compared with the Schunk's in the same run;
 and, for the Schunk, play against a ~4k-face mesh against the same play against a box (the
-broad phase skips the BVH distance for far bodies: target, at most 3x the box).
+broad phase skips the BVH distance for far bodies: target, at most 3x the box). Per preset also
+the planner's collision evaluation over 21 knots (T = 20), self pairs and table pairs: today's
+per-knot coal ``compute(state, within=margin)`` against the batched ``compute_knots`` (capsule
+kernels of robot/batched.py plus the bounding-volume broad phase), interleaved in the same run.
 
 Writes benchmarks/out/bench_robot.json and prints it. Medians over repeats of a batch of calls,
 in microseconds (state, proximities) and milliseconds (play, plan). Targets are the design's
@@ -9,7 +12,7 @@ budgets (issue 16 for the Panda and the Allegro hand); the benchmark reports the
 fail on them.
 
 Run: .venv/bin/python benchmarks/bench_robot.py [--robots schunk_sdh,panda,panda_allegro]
-     [--repeats 7] [--calls 1000] [--play-calls 20] [--plan-repeats 5]
+     [--repeats 7] [--calls 1000] [--play-calls 20] [--plan-repeats 5] [--knot-calls 20]
 """
 
 from __future__ import annotations
@@ -63,6 +66,70 @@ def _median_per_call(fn, repeats: int, calls: int) -> tuple[float, list[float]]:
     return float(np.median(per_call)), per_call
 
 
+MARGIN = 0.03  # the planner's collision margin (activation distance of the hinge), metres
+
+
+def _interleaved(fns: dict, repeats: int, calls: int) -> dict:
+    """Per-call seconds of each fn, timed in turns (fn A's batch, fn B's batch, ...) so that a
+    change of the machine's load hits all alike: {name: (median, every repeat)}."""
+    for fn in fns.values():
+        fn()  # warm up (the batched plan is built at the first call)
+    times: dict = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            times[k].append((time.perf_counter() - t0) / calls)
+    return {k: (float(np.median(v)), v) for k, v in times.items()}
+
+
+def knot_proximities(robot, kin: Kinematics, q_goal: np.ndarray, args: argparse.Namespace
+                     ) -> dict:
+    """Self and table pairs over the 21 knots home -> q_goal: coal per knot vs batched."""
+    Q = np.linspace(robot.home, q_goal, 21)
+    states = [kin.state(q) for q in Q]
+    out = {}
+    models = {"self": ProximityModel(robot, (), self_pairs=robot.self_pairs),
+              "table": ProximityModel(robot, [default_table()])}
+    for label, model in models.items():
+        fns = {
+            "coal_per_knot": lambda m=model: [m.compute(s, within=MARGIN) for s in states],
+            "batched": lambda m=model: m.compute_knots(Q, within=MARGIN),
+            "coal_per_knot_exact": lambda m=model: [m.compute(s) for s in states],
+            "batched_exact": lambda m=model: m.compute_knots(Q),
+        }
+        t = _interleaved(fns, args.repeats, args.knot_calls)
+        prox = model.compute_knots(Q, within=MARGIN)
+        plan = model._plan
+        batched_pairs = int(np.sum(plan.pair_kind != 3))
+        out[label] = {
+            "pairs": model.size, "knots": len(Q), "batched_pairs": batched_pairs,
+            "coal_pairs": model.size - batched_pairs,
+            "near_rows": int(prox.near.sum()),
+            **{f"{k}_us": {"median": v[0] * 1e6, "repeats": [x * 1e6 for x in v[1]]}
+               for k, v in t.items()},
+            "ratio_coal_to_batched": t["coal_per_knot"][0] / t["batched"][0],
+            "ratio_exact_coal_to_batched": t["coal_per_knot_exact"][0] / t["batched_exact"][0],
+            "what": (f"{model.size} pairs x 21 knots: [compute(state, within={MARGIN}) for each "
+                     f"knot] (coal, today's CollisionAvoidance path) vs compute_knots(Q, "
+                     f"within={MARGIN}) (batched kernels + broad phase); *_exact: every pair "
+                     f"exact with witnesses and gradients (within=None)"),
+        }
+    # Issue 16's single-state table figure, and the batched call's cost per knot.
+    one = _interleaved({"compute": lambda: models["table"].compute(states[10]),
+                        "compute_knots_1": lambda: models["table"].compute_knots(
+                            Q[10:11], within=MARGIN)}, args.repeats, args.calls // 4)
+    out["table_one_state_us"] = {
+        "compute": one["compute"][0] * 1e6,
+        "compute_knots_one_knot": one["compute_knots_1"][0] * 1e6,
+        "compute_knots_per_knot_of_21": out["table"]["batched_us"]["median"] / len(Q),
+        "what": "one state: compute(state) (all pairs exact) vs compute_knots of one knot "
+                f"(within={MARGIN}), and the 21-knot batched call divided by 21",
+    }
+    return out
+
+
 def bench_preset(name: str, args: argparse.Namespace) -> dict:
     robot = load_robot(name)
     kin = Kinematics(robot)
@@ -104,7 +171,9 @@ def bench_preset(name: str, args: argparse.Namespace) -> dict:
         res = solver.solve(problem)
         plans.append(time.perf_counter() - t0)
     state_budget, prox_budget, _ = BUDGETS.get(name, (None, None, None))
+    knot_prox = knot_proximities(robot, kin, q_goal, args)
     return {
+        "knot_proximities": knot_prox,
         "nq": robot.nq, "bodies": len(robot.bodies), "self_pairs": len(robot.self_pairs),
         "task_frames": len(robot.task_frames),
         "kinematic_state_us": {
@@ -178,6 +247,7 @@ def main() -> dict:
     parser.add_argument("--calls", type=int, default=1000)
     parser.add_argument("--play-calls", type=int, default=20)
     parser.add_argument("--plan-repeats", type=int, default=5)
+    parser.add_argument("--knot-calls", type=int, default=20)
     parser.add_argument("--out", type=Path, default=HERE / "out" / "bench_robot.json")
     args = parser.parse_args()
 
@@ -212,7 +282,13 @@ def main() -> dict:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps({n: {k: (v["median"] if isinstance(v, dict) and "median" in v else v)
-                          for k, v in r.items()} | {"plan_ratio": r["plan_T20_ms"]["ratio_to_schunk"]}
+                          for k, v in r.items() if k != "knot_proximities"}
+                      | {"plan_ratio": r["plan_T20_ms"]["ratio_to_schunk"]}
+                      | {f"{lab}_{k}": (v["median"] if isinstance(v, dict) else v)
+                         for lab in ("self", "table")
+                         for k, v in r["knot_proximities"][lab].items()
+                         if k.endswith("_us") or k.startswith("ratio")}
+                      | {"table_one_state_us": r["knot_proximities"]["table_one_state_us"]}
                       for n, r in robots.items()}, indent=2))
     return result
 

@@ -77,22 +77,19 @@ def segment_closest_parameters(p1: FloatArray, d1: FloatArray, p2: FloatArray, d
                                ) -> tuple[FloatArray, FloatArray]:
     """Parameters (s, t) in [0, 1] (...) of a closest pair of the segments p1 + s d1, p2 + t d2.
 
-    Ericson's clamped solution (Real-Time Collision Detection, 5.1.9), vectorised; exact for
-    parallel and zero-length segments (one of the closest pairs is returned).
+    Ericson's clamped solution (Real-Time Collision Detection, 5.1.9), vectorised: s from the
+    unconstrained optimum (0 for parallel or zero-length segments), t the best for that s,
+    clamped, then s the best for that t, clamped (at the optimum this leaves s unchanged; KKT).
+    Exact for parallel and zero-length segments (one of the closest pairs is returned).
     """
     r = p1 - p2
     a, e = _dot(d1, d1), _dot(d2, d2)
     b, c, f = _dot(d1, d2), _dot(d1, r), _dot(d2, r)
-    a_ok, e_ok = a > 0.0, e > 0.0
     denom = a * e - b * b
-    general = a_ok & e_ok & (denom > _PARALLEL * a * e)
-    s = np.clip(_safe_div(b * f - c * e, denom, general), 0.0, 1.0)
-    s = np.where(a_ok & ~e_ok, np.clip(_safe_div(-c, a, a_ok), 0.0, 1.0), s)
-    t = _safe_div(b * s + f, e, e_ok)
-    low, high = t < 0.0, t > 1.0
-    t = np.clip(t, 0.0, 1.0)
-    s = np.where(a_ok & e_ok & low, np.clip(_safe_div(-c, a, a_ok), 0.0, 1.0), s)
-    s = np.where(a_ok & e_ok & high, np.clip(_safe_div(b - c, a, a_ok), 0.0, 1.0), s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(denom > _PARALLEL * a * e, np.clip((b * f - c * e) / denom, 0.0, 1.0), 0.0)
+        t = np.where(e > 0.0, np.clip((b * s + f) / e, 0.0, 1.0), 0.0)
+        s = np.where(a > 0.0, np.clip((b * t - c) / a, 0.0, 1.0), 0.0)
     return s, t
 
 
@@ -133,8 +130,7 @@ def capsule_capsule(a0: FloatArray, a1: FloatArray, ra: FloatArray, b0: FloatArr
     s, t = segment_closest_parameters(a0, da, b0, db)
     ca = a0 + s[..., None] * da
     cb = b0 + t[..., None] * db
-    return _spheres(ca, np.asarray(ra, dtype=float), cb, np.asarray(rb, dtype=float),
-                    lambda: _perpendicular(da, db))
+    return _spheres(ca, _radius(ra, ca), cb, _radius(rb, cb), lambda: _perpendicular(da, db))
 
 
 def capsule_sphere(a0: FloatArray, a1: FloatArray, ra: FloatArray, center: FloatArray,
@@ -149,18 +145,27 @@ def capsule_sphere(a0: FloatArray, a1: FloatArray, ra: FloatArray, center: Float
     a = _dot(da, da)
     s = np.clip(_safe_div(_dot(center - a0, da), a, a > 0.0), 0.0, 1.0)
     ca = a0 + s[..., None] * da
-    return _spheres(ca, np.asarray(ra, dtype=float), center, np.asarray(rb, dtype=float),
+    return _spheres(ca, _radius(ra, ca), center, _radius(rb, center),
                     lambda: _perpendicular(da, np.zeros_like(da)))
+
+
+def _radius(r: FloatArray, points: FloatArray) -> FloatArray:
+    """Radii as an array of the points' batch shape (a scalar is broadcast)."""
+    r = np.asarray(r, dtype=float)
+    return r if r.shape == points.shape[:-1] else np.broadcast_to(r, points.shape[:-1])
 
 
 def _spheres(ca: FloatArray, ra: FloatArray, cb: FloatArray, rb: FloatArray,
              fallback) -> Separation:
     diff = cb - ca
-    dist = np.linalg.norm(diff, axis=-1)
+    dist = np.sqrt(_dot(diff, diff))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n = diff / dist[..., None]
     coincide = dist <= 0.0
-    n = _unit_or(diff, dist, fallback() if coincide.any() else np.array([0.0, 0.0, 1.0]))
-    return Separation(dist - ra - rb, ca + ra[..., None] * n if np.ndim(ra) else ca + ra * n,
-                      cb - rb[..., None] * n if np.ndim(rb) else cb - rb * n, n)
+    if coincide.any():  # axes that meet: any unit normal perpendicular to them
+        n = np.where(coincide[..., None], fallback(), n)
+    ra, rb = ra[..., None], rb[..., None]
+    return Separation(dist - ra[..., 0] - rb[..., 0], ca + ra * n, cb - rb * n, n)
 
 
 def point_box_distance(x: FloatArray, rotation: FloatArray, center: FloatArray,
@@ -196,38 +201,36 @@ def capsule_box(a0: FloatArray, a1: FloatArray, ra: FloatArray, rotation: FloatA
         point along n and p_b = p_a + d n, on the box's surface.
     """
     a0, a1 = np.asarray(a0, dtype=float), np.asarray(a1, dtype=float)
-    R, c = np.asarray(rotation, dtype=float), np.asarray(center, dtype=float)
-    h = np.broadcast_to(np.asarray(half, dtype=float), a0.shape)
-    ra = np.broadcast_to(np.asarray(ra, dtype=float), a0.shape[:-1])
     shape = a0.shape[:-1]
-    x0 = np.einsum("...ji,...j->...i", R, a0 - c).reshape(-1, 3)
-    x1 = np.einsum("...ji,...j->...i", R, a1 - c).reshape(-1, 3)
-    h, ra = h.reshape(-1, 3), ra.reshape(-1)
-    D = x1 - x0
+    N = int(np.prod(shape))
+    R = np.broadcast_to(np.asarray(rotation, dtype=float), (*shape, 3, 3)).reshape(N, 3, 3)
+    c = np.broadcast_to(np.asarray(center, dtype=float), (*shape, 3)).reshape(N, 3)
+    h = np.broadcast_to(np.asarray(half, dtype=float), (*shape, 3)).reshape(N, 3)
+    ra = np.broadcast_to(np.asarray(ra, dtype=float), shape).reshape(N)
+    # Both ends into the box frame at once: x = R^T (a - c).
+    ends = np.stack([a0.reshape(N, 3), a1.reshape(N, 3)], axis=1) - c[:, None, :]
+    local = ends @ R  # (N, 2, 3): rows a^T R = (R^T a)^T
+    x0 = local[:, 0]
+    D = local[:, 1] - x0
     t = _segment_box_parameter(x0, D, h)
     xs = x0 + t[:, None] * D
-    inside = np.clip(xs, -h, h)
-    diff = inside - xs
-    dist = np.linalg.norm(diff, axis=-1)
+    diff = np.clip(xs, -h, h) - xs
+    dist = np.sqrt(_dot(diff, diff))
     separated = dist > 0.0
-    n = _unit_or(diff, dist, np.array([0.0, 0.0, 1.0]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n = diff / dist[:, None]
     d = dist - ra
-    pa = xs + ra[:, None] * n
     if not separated.all():
         idx = np.flatnonzero(~separated)
-        depth, n_in, s_in = _segment_box_penetration(x0[idx], D[idx], h[idx])
-        n[idx] = n_in
+        depth, n[idx], xs[idx] = _segment_box_penetration(x0[idx], D[idx], h[idx])
         d[idx] = -(depth + ra[idx])
-        pa[idx] = s_in + ra[idx, None] * n_in
+    pa = xs + ra[:, None] * n
     pb = pa + d[:, None] * n
-    R_flat = R.reshape(-1, 3, 3) if R.ndim > 2 else np.broadcast_to(R, (len(x0), 3, 3))
-    c_flat = np.broadcast_to(c, (*shape, 3)).reshape(-1, 3)
-
-    def world(v: FloatArray) -> FloatArray:
-        return np.einsum("nij,nj->ni", R_flat, v)
-
-    return Separation(d.reshape(shape), (world(pa) + c_flat).reshape(*shape, 3),
-                      (world(pb) + c_flat).reshape(*shape, 3), world(n).reshape(*shape, 3))
+    # Back to the common frame, the three vectors in one product: v_world = R v.
+    out = np.stack([pa, pb, n], axis=1) @ np.swapaxes(R, 1, 2)  # (N, 3, 3)
+    out[:, :2] += c[:, None, :]
+    return Separation(d.reshape(shape), out[:, 0].reshape(*shape, 3),
+                      out[:, 1].reshape(*shape, 3), out[:, 2].reshape(*shape, 3))
 
 
 def _segment_box_parameter(x0: FloatArray, D: FloatArray, h: FloatArray) -> FloatArray:

@@ -304,15 +304,19 @@ class ProximityModel:
                 ea, eb = ends[kk, ma], ends[kk, mb]
                 sep = batched.capsule_capsule(ea[:, 0], ea[:, 1], plan.radius[ma], eb[:, 0],
                                               eb[:, 1], plan.radius[mb])
-            else:
+            else:  # capsule-box, either way round (a robot box body vs a capsule: flipped)
                 if box is None:
                     box = plan.boxes(T, points)
-                cap, solid = (ma, mb) if kind == _CAPSULE_BOX else (mb, ma)
+                flip = plan.pair_kind[pp] == _BOX_CAPSULE
+                cap, solid = np.where(flip, mb, ma), np.where(flip, ma, mb)
                 e = ends[kk, cap]
                 sep = batched.capsule_box(e[:, 0], e[:, 1], plan.radius[cap],
                                           box[0][kk, solid], box[1][kk, solid], plan.half[solid])
-                if kind == _BOX_CAPSULE:  # seen from the capsule b, then swapped
-                    sep = sep.swapped()
+                if flip.any():  # seen from the capsule b: witnesses exchanged, n reversed
+                    f = flip[:, None]
+                    sep = batched.Separation(sep.distance, np.where(f, sep.point_b, sep.point_a),
+                                             np.where(f, sep.point_a, sep.point_b),
+                                             np.where(f, -sep.normal, sep.normal))
             d[kk, pp] = sep.distance
             found.append((kk, pp, sep))
         for kk, pp, sep in found:
@@ -461,9 +465,11 @@ class _BatchPlan:
         pair_kind[(ka == 1) & (kb == 0)] = _BOX_CAPSULE
         pair_kind[mesh] = _COAL
         self.pair_kind = pair_kind
-        self.groups = [(g, np.flatnonzero(pair_kind == g))
-                       for g in (_CAPSULES, _CAPSULE_BOX, _BOX_CAPSULE)
-                       if (pair_kind == g).any()]
+        # Two kernel calls at most: numpy's per-call cost, not the rows, is what they cost.
+        self.groups = [(g, rows) for g, rows in (
+            (_CAPSULES, np.flatnonzero(pair_kind == _CAPSULES)),
+            (_CAPSULE_BOX, np.flatnonzero((pair_kind == _CAPSULE_BOX)
+                                          | (pair_kind == _BOX_CAPSULE)))) if len(rows)]
         self.coal = np.flatnonzero(pair_kind == _COAL)
         self._pairs = pairs
         self._self = np.flatnonzero(pairs[:, 1] < B)
@@ -515,8 +521,10 @@ class _BatchPlan:
             lower[:, self._self] = np.sqrt(np.einsum("kpi,kpi->kp", diff, diff)) - self._self_r
         if len(self._object):
             a, o = self._object_a, self._object_o
-            local = ((c[:, a] - self.obb_c[o])[..., None, :] @ self.obb_R[o])[..., 0, :]
-            gap = np.abs(local) - self.obb_h[o]
+            # Every body centre in every object's frame (few objects: one product each).
+            local = np.stack([(c - self.obb_c[k]) @ self.obb_R[k]
+                              for k in range(len(self.obb_c))], axis=2)  # (K, B, O, 3)
+            gap = np.abs(local[:, a, o]) - self.obb_h[o]
             excess = np.maximum(gap, 0.0)
             # Signed distance of the bounding sphere to the box: a centre inside the box is
             # max(gap) deep (negative), so the bound holds for penetrating pairs too.

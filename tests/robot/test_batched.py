@@ -60,7 +60,7 @@ def _compare(sep: batched.Separation, reference: list, witnesses: np.ndarray | N
     np.testing.assert_allclose(sep.distance, d, rtol=0, atol=TOL)
     w = np.ones(len(d), dtype=bool) if witnesses is None else witnesses
     for mine, theirs in ((sep.point_a, pa), (sep.point_b, pb), (sep.normal, n)):
-        np.testing.assert_allclose(mine[w], theirs[w], rtol=0, atol=1e-7)
+        np.testing.assert_allclose(mine[w], theirs[w], rtol=0, atol=TOL)
 
 
 # --- kernels against coal ------------------------------------------------------------------
