@@ -374,24 +374,37 @@ class ProximityModel:
             return
         shadow_of = dict(zip(self._exact.tolist(), self._shadow.tolist()))
         results = self.data.distanceResults
-        for k in np.flatnonzero(check[:, group].any(axis=1)):
+        rows: list[tuple[int, int]] = []
+        values: list[float] = []
+        witnessed: list[tuple[int, int]] = []
+        witnesses: list = []
+        for k in np.flatnonzero(check[:, group].any(axis=1)).tolist():
             pin.forwardKinematics(self._model, self._pdata, Q[k])
             pin.updateGeometryPlacements(self._model, self._pdata, self.geometry, self.data)
-            for i in group[check[k, group]]:
-                i = int(i)
-                source = i
-                if i in shadow_of:
+            for i in group[check[k, group]].tolist():
+                res = None
+                if i in shadow_of:  # a mesh: its hull first, the exact BVH only when near
                     j = shadow_of[i]
                     pin.computeDistance(self.geometry, self.data, j)
                     if results[j].min_distance >= self.broad_phase_margin:
-                        source = j
-                res = pin.computeDistance(self.geometry, self.data, source) \
-                    if source == i else results[source]
-                d[k, i] = res.min_distance
-                if within is None or d[k, i] < within:
-                    pa[k, i] = res.getNearestPoint1()
-                    pb[k, i] = res.getNearestPoint2()
-                    n[k, i] = res.normal
+                        res = results[j]
+                if res is None:
+                    res = pin.computeDistance(self.geometry, self.data, i)
+                dist = res.min_distance
+                rows.append((k, i))
+                values.append(dist)
+                if within is None or dist < within:
+                    witnessed.append((k, i))
+                    # Copied now: the vectors are views into coal's result, reused later.
+                    witnesses.append(np.array((res.getNearestPoint1(), res.getNearestPoint2(),
+                                               res.normal)))
+        if rows:  # written in bulk: per-element numpy assignment costs more than the reads
+            kk, ii = np.array(rows).T
+            d[kk, ii] = values
+        if witnessed:
+            kk, ii = np.array(witnessed).T
+            w = np.array(witnesses)  # (M, 3, 3)
+            pa[kk, ii], pb[kk, ii], n[kk, ii] = w[:, 0], w[:, 1], w[:, 2]
 
     def _build_plan(self) -> _BatchPlan:
         self._plan = _BatchPlan(self)
