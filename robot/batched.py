@@ -212,16 +212,15 @@ def capsule_box(a0: FloatArray, a1: FloatArray, ra: FloatArray, rotation: FloatA
     local = ends @ R  # (N, 2, 3): rows a^T R = (R^T a)^T
     x0 = local[:, 0]
     D = local[:, 1] - x0
-    t = _segment_box_parameter(x0, D, h)
+    t, meets = _segment_box_parameter(x0, D, h)
     xs = x0 + t[:, None] * D
     diff = np.clip(xs, -h, h) - xs
     dist = np.sqrt(_dot(diff, diff))
-    separated = dist > 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
         n = diff / dist[:, None]
     d = dist - ra
-    if not separated.all():
-        idx = np.flatnonzero(~separated)
+    if meets.any():
+        idx = np.flatnonzero(meets)
         depth, n[idx], xs[idx] = _segment_box_penetration(x0[idx], D[idx], h[idx])
         d[idx] = -(depth + ra[idx])
     pa = xs + ra[:, None] * n
@@ -233,38 +232,44 @@ def capsule_box(a0: FloatArray, a1: FloatArray, ra: FloatArray, rotation: FloatA
                       out[:, 1].reshape(*shape, 3), out[:, 2].reshape(*shape, 3))
 
 
-def _segment_box_parameter(x0: FloatArray, D: FloatArray, h: FloatArray) -> FloatArray:
-    """argmin over t in [0, 1] of the squared distance of x0 + t D to the box [-h, h] (N,).
+def _segment_box_parameter(x0: FloatArray, D: FloatArray, h: FloatArray
+                           ) -> tuple[FloatArray, FloatArray]:
+    """Closest parameter of the segments x0 + t D (N, 3) to the boxes [-h, h], box frame.
 
-    The squared distance sum_i max(|x_i(t)| - h_i, 0)^2 is convex and quadratic between the
-    breakpoints where x_i(t) = +-h_i; each piece's minimiser is clamped to its interval and the
-    best piece wins (a constant piece, e.g. parallel to a face, gives its middle).
+    Returns (t (N,), meets (N,) bool). ``meets``: the segment meets the box (Liang-Barsky:
+    the intersection of the three slab intervals with [0, 1] is not empty), decided from the
+    slabs, not from a rounded distance. ``t`` minimises the squared distance
+    f(t) = sum_i max(|x_i(t)| - h_i, 0)^2, which is convex with the piecewise linear,
+    non-decreasing half-derivative g(t) = sum_i D_i (x_i - clip(x_i, -h_i, h_i)); g is linear
+    between the breakpoints where x_i(t) = +-h_i, so its root (or 0, 1 when g keeps its sign)
+    is found exactly by interpolating between the first breakpoint with g >= 0 and the one
+    before it.
     """
     N = len(x0)
+    moving = D != 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
-        moving = np.abs(D) > 0.0
-        breaks = np.concatenate([(h - x0) / D, (-h - x0) / D], axis=1)  # (N, 6)
-        breaks = np.where(np.concatenate([moving, moving], axis=1), breaks, 0.0)
-    T = np.sort(np.concatenate([np.zeros((N, 1)), np.ones((N, 1)),
-                                np.clip(breaks, 0.0, 1.0)], axis=1), axis=1)  # (N, 8)
-    lo, hi = T[:, :-1], T[:, 1:]
-    mid = 0.5 * (lo + hi)
-    xm = x0[:, None, :] + mid[..., None] * D[:, None, :]  # (N, 7, 3)
-    hb = h[:, None, :]
-    target = np.where(xm > hb, hb, np.where(xm < -hb, -hb, np.nan))
-    active = ~np.isnan(target)
-    Dm = np.where(active, D[:, None, :], 0.0)
-    A = np.sum(Dm * Dm, axis=-1)
-    B = np.sum(Dm * np.where(active, x0[:, None, :] - target, 0.0), axis=-1)
-    tstar = np.clip(_safe_div(-B, A, A > 0.0), lo, hi)
-    # A constant piece (inside the box, or parallel to a face): its middle, which lies strictly
-    # inside the box when the segment passes through it (f = 0 exactly, not a rounded face
-    # point that would pass for a separated one).
-    tstar = np.where(A > 0.0, tstar, mid)
-    xs = x0[:, None, :] + tstar[..., None] * D[:, None, :]
-    f = np.sum(np.maximum(np.abs(xs) - hb, 0.0) ** 2, axis=-1)
-    best = np.argmin(f, axis=1)
-    return tstar[np.arange(N), best]
+        ta, tb = (-h - x0) / D, (h - x0) / D
+    inside = np.abs(x0) <= h  # a coordinate that does not move: in its slab always or never
+    lo = np.where(moving, np.minimum(ta, tb), np.where(inside, -np.inf, np.inf))
+    hi = np.where(moving, np.maximum(ta, tb), np.where(inside, np.inf, -np.inf))
+    meets = np.maximum(lo.max(axis=1), 0.0) <= np.minimum(hi.min(axis=1), 1.0)
+    T = np.empty((N, 8))
+    T[:, 0], T[:, 1] = 0.0, 1.0
+    T[:, 2:5] = np.where(moving, np.clip(lo, 0.0, 1.0), 0.0)
+    T[:, 5:8] = np.where(moving, np.clip(hi, 0.0, 1.0), 0.0)
+    T.sort(axis=1)
+    X = x0[:, None, :] + T[..., None] * D[:, None, :]  # (N, 8, 3)
+    G = np.einsum("nki,ni->nk", X - np.clip(X, -h[:, None, :], h[:, None, :]), D)
+    up = G >= 0.0
+    j = np.argmax(up, axis=1)  # the first breakpoint where f stops decreasing
+    rows = np.arange(N)
+    jm = np.maximum(j - 1, 0)
+    t0, t1, g0, g1 = T[rows, jm], T[rows, j], G[rows, jm], G[rows, j]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.clip(t0 - g0 * (t1 - t0) / (g1 - g0), t0, t1)
+    t = np.where(j == 0, T[:, 0], t)  # g(0) >= 0: the start is closest
+    t = np.where(up[:, -1], t, 1.0)  # g < 0 up to the end: the end is closest
+    return t, meets
 
 
 def _segment_box_penetration(x0: FloatArray, D: FloatArray, h: FloatArray

@@ -4,6 +4,11 @@ Conventions (coal's): for a pair (robot body a, other b) the normal n points fro
 p_b = p_a + d n, separated (d > 0) and penetrating (d < 0). Then dd/dq = n^T (J_pb - J_pa),
 with J_pb = 0 for a static obstacle. The normal comes from coal, never from (p_b - p_a) / d,
 which is undefined at contact.
+
+``compute`` answers one configuration through coal; ``compute_knots`` answers K at once, the
+capsule/sphere/box pairs in closed form (robot/batched.py, the same conventions, equal to
+coal's to 1e-9) and the others through coal, behind a bounding-volume broad phase
+(docs/robot.md, "Batched distances").
 """
 
 from __future__ import annotations
@@ -278,10 +283,14 @@ class ProximityModel:
         """
         Q = self._knot_configurations(knots)
         if within is not None:
-            within = float(within)
+            raw = within
+            try:
+                within = float(within)
+            except (TypeError, ValueError):
+                within = float("nan")
             if not np.isfinite(within):
                 raise InputError(f"compute_knots: within must be a finite distance in metres, "
-                                 f"got {within!r}")
+                                 f"got {raw!r}")
         plan = self._plan if self._plan is not None else self._build_plan()
         K, P = len(Q), self.size
         T = plan.kinematics.placements(Q)

@@ -149,7 +149,6 @@ def test_capsule_box_degenerate_configurations_match_coal() -> None:
     (zero length) inside; the distance against coal, the witness where it is unique."""
     h = np.array([0.1, 0.06, 0.04])
     r = 0.02
-    z = np.array([0.0, 0.0, 1.0])
     cases = {  # name: (a0, a1, unique witness)
         "parallel_touching_top": (np.array([-0.05, 0.0, 0.06]), np.array([0.05, 0.0, 0.06]),
                                   False),
@@ -190,7 +189,6 @@ def test_capsule_box_degenerate_configurations_match_coal() -> None:
         if name == "at_corner":
             np.testing.assert_allclose(batched.capsule_box(a0, a1, r, np.eye(3), np.zeros(3),
                                                            h).point_b, h, atol=1e-15)
-    del z
 
 
 def _frame_along(axis: np.ndarray) -> np.ndarray:
@@ -422,3 +420,5 @@ def test_compute_knots_refuses_bad_input(robot: Robot, scene_model: ProximityMod
         scene_model.compute_knots(np.zeros((0, robot.nq)))
     with pytest.raises(InputError, match="within"):
         scene_model.compute_knots(np.zeros((1, robot.nq)), within=float("inf"))
+    with pytest.raises(InputError, match="within"):
+        scene_model.compute_knots(np.zeros((1, robot.nq)), within="3 cm")
