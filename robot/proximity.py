@@ -294,7 +294,7 @@ class ProximityModel:
         plan = self._plan if self._plan is not None else self._build_plan()
         K, P = len(Q), self.size
         T = plan.kinematics.placements(Q)
-        points = plan.body_points(T)  # (K, B, 4, 3)
+        points = plan.body_points(T)  # (K, B, 3, 3)
         d = plan.bounds(points[:, :, 2])
         check = np.ones((K, P), dtype=bool) if within is None else d < within
         pa, pb, n = np.full((3, K, P, 3), np.nan)
@@ -315,12 +315,13 @@ class ProximityModel:
                                               eb[:, 1], plan.radius[mb])
             else:  # capsule-box, either way round (a robot box body vs a capsule: flipped)
                 if box is None:
-                    box = plan.boxes(T, points)
+                    box = plan.boxes(T)
                 flip = plan.pair_kind[pp] == _BOX_CAPSULE
                 cap, solid = np.where(flip, mb, ma), np.where(flip, ma, mb)
                 e = ends[kk, cap]
                 sep = batched.capsule_box(e[:, 0], e[:, 1], plan.radius[cap],
-                                          box[0][kk, solid], box[1][kk, solid], plan.half[solid])
+                                          box[0][kk, plan.box_slot[solid]],
+                                          box[1][kk, plan.box_slot[solid]], plan.half[solid])
                 if flip.any():  # seen from the capsule b: witnesses exchanged, n reversed
                     f = flip[:, None]
                     sep = batched.Separation(sep.distance, np.where(f, sep.point_b, sep.point_a),
@@ -494,21 +495,28 @@ class _BatchPlan:
                                           | (pair_kind == _BOX_CAPSULE)))) if len(rows)]
         self.coal = np.flatnonzero(pair_kind == _COAL)
         self._pairs = pairs
+        # Box members: a robot box body moves with its joint, a box object with joint 0 (its
+        # pose is then its world placement).
+        self._box_members = np.flatnonzero(kind == 1)
+        self._box_joint = np.array([self.joint[m] if m < B else 0 for m in self._box_members],
+                                   dtype=int)
+        self.box_slot = np.full(M, -1, dtype=int)
+        self.box_slot[self._box_members] = np.arange(len(self._box_members))
         self._self = np.flatnonzero(pairs[:, 1] < B)
         self._object = np.flatnonzero(pairs[:, 1] >= B)
         self._self_a, self._self_b = pairs[self._self, 0], pairs[self._self, 1]
         self._self_r = self.bound[self._self_a] + self.bound[self._self_b]
         self._object_a, self._object_o = pairs[self._object, 0], pairs[self._object, 1] - B
-        # Homogeneous local points per body (columns): segment ends, bounding-sphere centre,
-        # box centre (joint frame).
-        self._points = np.ones((B, 4, 4))
+        # Homogeneous local points per body (columns): segment ends, bounding-sphere centre
+        # (joint frame).
+        self._points = np.ones((B, 4, 3))
         self._points[:, :3, 0], self._points[:, :3, 1] = ends[:B, 0], ends[:B, 1]
-        self._points[:, :3, 2], self._points[:, :3, 3] = center[:B], box_T[:B, :3, 3]
+        self._points[:, :3, 2] = center[:B]
 
     def body_points(self, T: FloatArray) -> FloatArray:
-        """World points of every robot body (K, B, 4, 3) from the joint placements T
-        (K, njoints, 4, 4): its capsule ends (0, 1), bounding-sphere centre (2), box centre (3),
-        in one product."""
+        """World points of every robot body (K, B, 3, 3) from the joint placements T
+        (K, njoints, 4, 4): its capsule ends (0, 1) and bounding-sphere centre (2), in one
+        product."""
         return np.swapaxes(T[:, self.joint] @ self._points, -1, -2)[..., :3]
 
     def ends(self, points: FloatArray) -> FloatArray:
@@ -518,17 +526,11 @@ class _BatchPlan:
         return np.concatenate([points[:, :, :2], np.broadcast_to(
             self._ends[self.n_bodies:], (K, *self._ends[self.n_bodies:].shape))], axis=1)
 
-    def boxes(self, T: FloatArray, points: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Box rotations (K, M, 3, 3) and centres (K, M, 3) of every member (identity and
-        zero for members that are no box)."""
-        K, B = len(T), self.n_bodies
-        R = np.concatenate([T[:, self.joint, :3, :3] @ self._box_T[:B, :3, :3],
-                            np.broadcast_to(self._box_T[B:, :3, :3],
-                                            (K, len(self.kind) - B, 3, 3))], axis=1)
-        c = np.concatenate([points[:, :, 3], np.broadcast_to(self._box_T[B:, :3, 3],
-                                                             (K, len(self.kind) - B, 3))],
-                           axis=1)
-        return R, c
+    def boxes(self, T: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Rotations (K, X, 3, 3) and centres (K, X, 3) of the X box members (robot box bodies,
+        then box objects), world frame; member m's box is number ``box_slot[m]``."""
+        Tb = T[:, self._box_joint] @ self._box_T[self._box_members]  # (K, X, 4, 4)
+        return Tb[..., :3, :3], Tb[..., :3, 3]
 
     def bounds(self, c: FloatArray) -> FloatArray:
         """A lower bound (K, P) of every pair's signed distance: that of the bounding volumes,
