@@ -4,7 +4,8 @@ and, for the Schunk, play against a ~4k-face mesh against the same play against 
 broad phase skips the BVH distance for far bodies: target, at most 3x the box). Per preset also
 the planner's collision evaluation over 21 knots (T = 20), self pairs and table pairs: today's
 per-knot coal ``compute(state, within=margin)`` against the batched ``compute_knots`` (capsule
-kernels of robot/batched.py plus the bounding-volume broad phase), interleaved in the same run.
+kernels of robot/batched.py plus the bounding-volume broad phase), interleaved in the same run,
+and the 21 knots' kinematic states one by one against ``Kinematics.states`` (batched).
 
 Writes benchmarks/out/bench_robot.json and prints it. Medians over repeats of a batch of calls,
 in microseconds (state, proximities) and milliseconds (play, plan). Targets are the design's
@@ -172,8 +173,18 @@ def bench_preset(name: str, args: argparse.Namespace) -> dict:
         plans.append(time.perf_counter() - t0)
     state_budget, prox_budget, _ = BUDGETS.get(name, (None, None, None))
     knot_prox = knot_proximities(robot, kin, q_goal, args)
+    Q21 = np.linspace(robot.home, q_goal, 21)
+    st = _interleaved({"state": lambda: [kin.state(q, check=False) for q in Q21],
+                       "states": lambda: kin.states(Q21, check=False)},
+                      args.repeats, args.knot_calls)
     return {
         "knot_proximities": knot_prox,
+        "kinematic_states_21_knots_us": {
+            "state_per_knot": st["state"][0] * 1e6, "states_batched": st["states"][0] * 1e6,
+            "batched_per_knot": st["states"][0] * 1e6 / 21,
+            "ratio": st["state"][0] / st["states"][0],
+            "what": "[Kinematics.state(q) for 21 knots] vs Kinematics.states(Q) (batched "
+                    "forward kinematics), interleaved"},
         "nq": robot.nq, "bodies": len(robot.bodies), "self_pairs": len(robot.self_pairs),
         "task_frames": len(robot.task_frames),
         "kinematic_state_us": {
@@ -282,13 +293,15 @@ def main() -> dict:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps({n: {k: (v["median"] if isinstance(v, dict) and "median" in v else v)
-                          for k, v in r.items() if k != "knot_proximities"}
+                          for k, v in r.items()
+                          if k not in ("knot_proximities", "kinematic_states_21_knots_us")}
                       | {"plan_ratio": r["plan_T20_ms"]["ratio_to_schunk"]}
                       | {f"{lab}_{k}": (v["median"] if isinstance(v, dict) else v)
                          for lab in ("self", "table")
                          for k, v in r["knot_proximities"][lab].items()
                          if k.endswith("_us") or k.startswith("ratio")}
                       | {"table_one_state_us": r["knot_proximities"]["table_one_state_us"]}
+                      | {"kinematic_states_21_knots_us": r["kinematic_states_21_knots_us"]}
                       for n, r in robots.items()}, indent=2))
     return result
 

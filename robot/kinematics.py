@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from uagrasp.checks import as_finite_array
 from uagrasp.robot.model import Robot
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
@@ -60,6 +61,15 @@ class KinematicState:
         return lin + np.cross(ang, points[:, :, None], axisa=1, axisb=1, axisc=1)
 
 
+def cross(u: FloatArray, v: FloatArray, axis: int = -1) -> FloatArray:
+    """u x v along ``axis`` (broadcasting); numpy.cross costs several times more on small
+    batches."""
+    u, v = np.moveaxis(u, axis, 0), np.moveaxis(v, axis, 0)
+    out = np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2],
+                    u[0] * v[1] - u[1] * v[0]])
+    return np.moveaxis(out, 0, axis)
+
+
 class Kinematics:
     """Computes KinematicState for a robot; holds the Pinocchio data buffer (one per thread)."""
 
@@ -73,6 +83,7 @@ class Kinematics:
         self.frame_names: tuple[str, ...] = (*robot.task_frames, *extra)
         self._frame_ids = [*robot.task_frame_ids, *(robot.frame_id(f) for f in extra)]
         self._n_ext = int(robot.model.nvExtended)
+        self._batched = None  # robot/batched.py's BatchedKinematics, built at the first states()
 
     def state(self, q: FloatArray, check: bool = True) -> KinematicState:
         """Forward kinematics, task frame placements and Jacobians, coordinate twists.
@@ -94,3 +105,45 @@ class Kinematics:
         return KinematicState(np.array(q, dtype=float), self.frame_names,
                               H[:, :3, 3].copy(), H[:, :3, :3].copy(), jacobians,
                               cols)
+
+    def states(self, Q: FloatArray, check: bool = True) -> list[KinematicState]:
+        """``state`` at K configurations at once (the planner's knots), equal to it to 1e-12.
+
+        The joint placements and twists of all knots come from one batched forward kinematics
+        (robot/batched.py); a frame's pose is its joint's times its placement, its
+        LOCAL_WORLD_ALIGNED Jacobian the joint twist columns on its chain with the linear rows
+        moved to the frame origin (v_p = v_0 + w x p). Pinocchio's per-frame calls and
+        conversions are what a single ``state`` pays for.
+
+        Args:
+            Q: configurations (K, nq), radians; validated (finite, in limits) unless check=False.
+
+        Returns:
+            K KinematicState (their arrays are views into shared batch arrays: read, do not
+            write).
+        """
+        Q = as_finite_array(Q, "states: Q", (None, self.robot.nq))
+        robot = self.robot
+        if check and (np.any(Q < robot.lower - 1e-9) or np.any(Q > robot.upper + 1e-9)):
+            for k, q in enumerate(Q):  # the first bad knot, named by check_q's message
+                robot.check_q(q, f"states: Q[{k}]")
+        if self._batched is None:
+            from uagrasp.robot.batched import BatchedKinematics
+
+            self._batched = BatchedKinematics(self.robot)
+            self._frame_joint = np.array([self.model.frames[f].parentJoint
+                                          for f in self._frame_ids], dtype=int)
+            self._frame_placement = np.array([self.model.frames[f].placement.homogeneous
+                                              for f in self._frame_ids])
+            self._frame_columns = np.array([self.robot.joint_columns(j)
+                                            for j in self._frame_joint], dtype=int)
+        T = self._batched.placements(Q)
+        H = T[:, self._frame_joint] @ self._frame_placement  # (K, F, 4, 4)
+        cols = self._batched.twists(T)  # (K, 6, n_ext + 1)
+        J = np.swapaxes(cols[:, :, self._frame_columns], 1, 2)  # (K, F, 6, nv)
+        p = H[..., :3, 3]
+        # v_p = v_0 + w x p, column by column.
+        J[:, :, :3] += cross(J[:, :, 3:], p[..., :, None], axis=2)
+        Qc = Q.copy()
+        return [KinematicState(Qc[k], self.frame_names, p[k], H[k, :, :3, :3], J[k], cols[k])
+                for k in range(len(Q))]

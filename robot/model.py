@@ -388,13 +388,17 @@ class Robot:
         coordinate k, the extended column of the joint through which k moves the body, or the
         trailing zero column (index nvExtended) when k does not move it.
         """
-        zero = int(self.model.nvExtended)
-        columns = np.full((len(self.bodies), self.nv), zero, dtype=int)
-        for b, body in enumerate(self.bodies):
-            for jid in self._ancestors(body.joint_id):
-                joint = self.model.joints[jid]
-                if joint.nvExtended == 1:
-                    columns[b, joint.idx_v] = joint.idx_vExtended
+        return np.array([self.joint_columns(body.joint_id) for body in self.bodies],
+                        dtype=int).reshape(len(self.bodies), self.nv)
+
+    def joint_columns(self, joint_id: int) -> np.ndarray:
+        """For each coordinate k (nv,), the column of KinematicState.dof_columns through which
+        k moves joint ``joint_id`` (and everything attached to it), or the zero column."""
+        columns = np.full(self.nv, int(self.model.nvExtended), dtype=int)
+        for jid in self._ancestors(int(joint_id)):
+            joint = self.model.joints[jid]
+            if joint.nvExtended == 1:
+                columns[joint.idx_v] = joint.idx_vExtended
         return columns
 
     def _reach_table(self) -> FloatArray:

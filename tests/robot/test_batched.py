@@ -269,6 +269,25 @@ def test_batched_kinematics_equals_pinocchio(name: str) -> None:
         assert np.all(cols[k, :, -1] == 0.0)
 
 
+@pytest.mark.parametrize("name", ["schunk_sdh", "panda", "panda_allegro"])
+def test_kinematics_states_equal_state_per_knot(name: str) -> None:
+    robot = load_robot(name)
+    kin = Kinematics(robot, frames=[robot.model.frames[-1].name])  # an extra frame too
+    rng = np.random.default_rng(18)
+    Q = np.array([robot.random_q(rng) for _ in range(5)])
+    for state, ref in zip(kin.states(Q), (kin.state(q) for q in Q)):
+        assert state.frame_names == ref.frame_names
+        for field in ("q", "positions", "rotations", "jacobians", "dof_columns"):
+            np.testing.assert_allclose(getattr(state, field), getattr(ref, field), rtol=0,
+                                       atol=1e-12, err_msg=field)
+    bad = Q.copy()
+    bad[3, 0] = robot.upper[0] + 0.1
+    with pytest.raises(InputError, match=r"Q\[3\]"):
+        kin.states(bad)
+    with pytest.raises(InputError, match="Q"):
+        kin.states(Q[:, :-1])
+
+
 # --- compute_knots -------------------------------------------------------------------------
 
 def _scene() -> list[WorldObject]:
