@@ -15,6 +15,15 @@ from uagrasp.robot import Box, Capsule, Cylinder, Kinematics, Robot, Sphere
 TOL = 1e-3  # World's default contact tolerance, metres
 
 
+def flex_hand(robot: Robot, q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """q with the SDH's knuckle near pi/2 and every finger flexed (finger pairs come close)."""
+    q = np.array(q, dtype=float)
+    q[robot.joint_dof("sdh_f1_knuckle")] = rng.uniform(1.2, 1.55)
+    for finger in robot.finger_dofs:
+        q[list(finger)] = rng.uniform(0.2, 0.9, len(finger))
+    return q
+
+
 def arm_dofs(robot: Robot) -> np.ndarray:
     """Coordinates that are not the hand's (the arm joints)."""
     return np.setdiff1d(np.arange(robot.nv), robot.hand_dofs)

@@ -15,11 +15,24 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import trimesh
+from robot_helpers import flex_hand
+
+from uagrasp.robot import (
+    Box,
+    Capsule,
+    Cylinder,
+    Kinematics,
+    MeshShape,
+    ProximityModel,
+    Robot,
+    Sphere,
+    WorldObject,
+    batched,
+    default_table,
+    pose,
+)
 
 from uagrasp.errors import InputError
-from uagrasp.robot import (Box, Capsule, Cylinder, Kinematics, MeshShape, ProximityModel, Robot,
-                           Sphere, WorldObject, default_table, pose)
-from uagrasp.robot import batched
 from uagrasp.robots import load_robot
 
 TOL = 1e-9  # metres: distances and unique witnesses against coal (GJK/EPA tolerance 1e-9)
@@ -128,7 +141,7 @@ def test_penetration_depth_is_the_smallest_separating_shift(seed: int) -> None:
     rng = np.random.default_rng(seed)
     checked = 0
     for _ in range(200):
-        R, c, r, length, a0, a1 = _capsule(rng, 0.05)
+        _, _, r, _, a0, a1 = _capsule(rng, 0.05)
         R_box, half = _rotation(rng), rng.uniform(0.02, 0.1, 3)
         sep = batched.capsule_box(a0, a1, r, R_box, np.zeros(3), half)
         if sep.distance > -1e-3:
@@ -310,10 +323,7 @@ def _near_scene_q(robot: Robot, rng: np.random.Generator) -> np.ndarray:
     span = robot.upper - robot.lower
     q = np.clip(robot.home + rng.uniform(-0.5, 0.5, robot.nv), robot.lower + 0.02 * span,
                 robot.upper - 0.02 * span)
-    q[robot.joint_dof("sdh_f1_knuckle")] = rng.uniform(1.2, 1.55)
-    for finger in robot.finger_dofs:
-        q[list(finger)] = rng.uniform(0.2, 0.9, len(finger))
-    return q
+    return flex_hand(robot, q, rng)
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from robot_helpers import body_transforms
+from robot_helpers import body_transforms, flex_hand
 
 from uagrasp.robot import Kinematics, ProximityModel, Robot, default_table
 
@@ -22,11 +22,7 @@ STABLE_WITNESS_RATE = 20.0
 
 def _hand_config(robot: Robot, rng: np.random.Generator) -> np.ndarray:
     """Random arm, knuckle near pi/2 and fingers flexed: finger-finger pairs come close."""
-    q = robot.random_q(rng, margin=0.02)
-    q[robot.joint_dof("sdh_f1_knuckle")] = rng.uniform(1.2, 1.55)
-    for finger in robot.finger_dofs:
-        q[list(finger)] = rng.uniform(0.2, 0.9, len(finger))
-    return q
+    return flex_hand(robot, robot.random_q(rng, margin=0.02), rng)
 
 
 @pytest.fixture(scope="module")
