@@ -168,18 +168,6 @@ def _spheres(ca: FloatArray, ra: FloatArray, cb: FloatArray, rb: FloatArray,
     return Separation(dist - ra[..., 0] - rb[..., 0], ca + ra * n, cb - rb * n, n)
 
 
-def point_box_distance(x: FloatArray, rotation: FloatArray, center: FloatArray,
-                       half: FloatArray) -> FloatArray:
-    """Distance (...) of points x (..., 3) to solid oriented boxes (0 inside), metres.
-
-    Box: rotation R_world_box (..., 3, 3), centre (..., 3), half extents (..., 3). Used by the
-    broad phase: d(point, box) - radius bounds a bounding sphere's distance from below.
-    """
-    local = np.einsum("...ji,...j->...i", rotation, x - center)
-    excess = np.maximum(np.abs(local) - half, 0.0)
-    return np.linalg.norm(excess, axis=-1)
-
-
 def capsule_box(a0: FloatArray, a1: FloatArray, ra: FloatArray, rotation: FloatArray,
                 center: FloatArray, half: FloatArray) -> Separation:
     """Capsule (a0, a1, ra) vs solid oriented box: exact signed distance and witnesses.
@@ -455,13 +443,16 @@ class BatchedKinematics:
         return cols
 
 
-def cross(u: FloatArray, v: FloatArray) -> FloatArray:
-    """u x v over the last axis (..., 3); numpy.cross costs several times more on small
+def cross(u: FloatArray, v: FloatArray, axis: int = -1) -> FloatArray:
+    """u x v along ``axis`` (broadcasting); numpy.cross costs several times more on small
     batches."""
-    return np.stack([u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1],
-                     u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2],
-                     u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]], axis=-1)
+    if axis != -1:
+        u, v = np.moveaxis(u, axis, -1), np.moveaxis(v, axis, -1)
+    out = np.stack([u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1],
+                    u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2],
+                    u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]], axis=-1)
+    return out if axis == -1 else np.moveaxis(out, -1, axis)
 
 
 __all__ = ["BatchedKinematics", "Separation", "capsule_box", "capsule_capsule",
-           "capsule_sphere", "cross", "point_box_distance", "segment_closest_parameters"]
+           "capsule_sphere", "cross", "segment_closest_parameters"]

@@ -9,6 +9,7 @@ import numpy as np
 import pinocchio as pin
 
 from uagrasp.checks import as_finite_array
+from uagrasp.robot.batched import BatchedKinematics, cross
 from uagrasp.robot.model import Robot
 from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
@@ -59,15 +60,6 @@ class KinematicState:
         J = np.moveaxis(self.dof_columns[:, cols], 0, 1)  # (P, 6, nv)
         lin, ang = J[:, :3, :], J[:, 3:, :]
         return lin + np.cross(ang, points[:, :, None], axisa=1, axisb=1, axisc=1)
-
-
-def cross(u: FloatArray, v: FloatArray, axis: int = -1) -> FloatArray:
-    """u x v along ``axis`` (broadcasting); numpy.cross costs several times more on small
-    batches."""
-    u, v = np.moveaxis(u, axis, 0), np.moveaxis(v, axis, 0)
-    out = np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2],
-                    u[0] * v[1] - u[1] * v[0]])
-    return np.moveaxis(out, 0, axis)
 
 
 class Kinematics:
@@ -128,8 +120,6 @@ class Kinematics:
             for k, q in enumerate(Q):  # the first bad knot, named by check_q's message
                 robot.check_q(q, f"states: Q[{k}]")
         if self._batched is None:
-            from uagrasp.robot.batched import BatchedKinematics
-
             self._batched = BatchedKinematics(self.robot)
             self._frame_joint = np.array([self.model.frames[f].parentJoint
                                           for f in self._frame_ids], dtype=int)
