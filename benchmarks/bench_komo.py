@@ -65,10 +65,10 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
-from uagrasp.robot import Box, ProximityModel, Robot, WorldObject, default_table, pose
-from uagrasp.taskspace import CollisionAvoidance, GaussNewton, PositionTarget, TrajectoryProblem
 
 from uagrasp.errors import InputError
+from uagrasp.robot import Box, ProximityModel, Robot, WorldObject, default_table, pose
+from uagrasp.taskspace import CollisionAvoidance, GaussNewton, PositionTarget, TrajectoryProblem
 from uagrasp.types import FloatArray
 
 HERE = Path(__file__).resolve().parent

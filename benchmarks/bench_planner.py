@@ -42,11 +42,11 @@ from typing import Any
 
 import numpy as np
 
+from uagrasp.errors import SolverError
+from uagrasp.experiments.loop import belief_surface_variance
 from uagrasp.gpisp.model import GPISP
 from uagrasp.robot import Cylinder, ProximityModel, Robot, WorldObject, default_table, pose
-from uagrasp.experiments.loop import belief_surface_variance
 from uagrasp.taskspace import GaussNewton, GraspSettings, QPSolver, assemble, grasp_problem
-from uagrasp.errors import SolverError
 
 BACKENDS = ("proxsuite", "proxsuite-sparse", "piqp", "osqp")
 TARGETS = {"plan_ms": 200.0, "iteration_ms": 20.0}  # default setting: T = 20, N = 200, proxsuite-sparse (the default)

@@ -32,12 +32,20 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-
 import trimesh
 
 from uagrasp.experiments.loop import belief_surface_variance
 from uagrasp.gpisp.model import GPISP
-from uagrasp.robot import Cylinder, Kinematics, ProximityModel, Sphere, World, WorldObject, default_table, pose
+from uagrasp.robot import (
+    Cylinder,
+    Kinematics,
+    ProximityModel,
+    Sphere,
+    World,
+    WorldObject,
+    default_table,
+    pose,
+)
 from uagrasp.robot.world import Box, MeshShape
 from uagrasp.robots import load_robot
 from uagrasp.taskspace import GaussNewton, GraspSettings, grasp_problem

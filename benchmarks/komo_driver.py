@@ -117,7 +117,7 @@ def solve(C: ry.Config, req: dict) -> dict:
     try:
         info = {k: (v if isinstance(v, (int, float, bool, str)) else str(v))
                 for k, v in ret.dict().items() if k != "x"}
-    except Exception as exc:  # noqa: BLE001 - the report is informational only
+    except Exception as exc:
         info = {"error": repr(exc)}
     return {"path": path.tolist(), "setup_s": setup_s, "solve_s": solve_s,
             "solve_cpu_s": solve_cpu_s, "ret": info}
@@ -170,7 +170,7 @@ def main() -> None:
                 reply = {"ok": True, **verify(C, req)}
             else:
                 reply = {"ok": False, "error": f"unknown cmd {cmd!r}"}
-        except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises
+        except Exception as exc:
             reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
         _REPLY.write(json.dumps(reply) + "\n")
 

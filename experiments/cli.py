@@ -144,8 +144,8 @@ def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None
 def _recording_hooks(*needs: str) -> Any:
     """experiments.recording, for --record, ``--viewer`` and ``uagrasp demo``, checked to
     provide the functions named in ``needs`` (InputError otherwise)."""
-    from uagrasp.experiments.runner import recording_module
     from uagrasp.errors import InputError
+    from uagrasp.experiments.runner import recording_module
 
     recording = recording_module()
     missing = [n for n in needs if not callable(getattr(recording, n, None))]
@@ -190,7 +190,7 @@ def _finish_live(args: argparse.Namespace, episode: Any, robot: Any) -> None:
             input()
         except (EOFError, OSError):  # no (readable) standard input: stop right away
             pass
-    except Exception as exc:  # noqa: BLE001 - the run is saved; the viewer is an extra
+    except Exception as exc:
         print(f"warning: viewer failed ({type(exc).__name__}: {exc}); the run is saved",
               file=sys.stderr)
     finally:
@@ -428,7 +428,7 @@ def cmd_doctor(args: argparse.Namespace) -> int:
         try:
             mod = importlib.import_module(module)
             line(True, f"import {module}", str(Path(getattr(mod, "__file__", "") or "?")))
-        except Exception as exc:  # noqa: BLE001 - report every way an import can fail
+        except Exception as exc:
             line(False, f"import {module}", f"{type(exc).__name__}: {exc}")
     try:
         mod = importlib.import_module("uagrasp.experiments.recording")
@@ -443,7 +443,7 @@ def cmd_doctor(args: argparse.Namespace) -> int:
         robot = Robot()
         line(True, "URDF", f"{default_urdf_path()} loads: nq = {robot.nq}, "
              f"{len(robot.bodies)} collision bodies ({time.perf_counter() - t0:.2f} s)")
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         line(False, "URDF", f"{type(exc).__name__}: {exc}")
     chromium = find_chromium()
     line(True if chromium else None, "chromium", chromium or "not found (only needed to open "

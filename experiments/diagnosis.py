@@ -8,9 +8,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from uagrasp.experiments.results import _controller_rank
 
 from uagrasp.errors import ConfigError, InputError
+from uagrasp.experiments.results import _controller_rank
 from uagrasp.types import FloatArray
 
 # Columns of the per-grasp diagnosis (experiments.loop.GraspRecord), when results.csv has them.

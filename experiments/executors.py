@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from uagrasp.errors import InputError
 from uagrasp.experiments.store import RunKey
 from uagrasp.experiments.worker import (
     RunTask,
@@ -29,8 +30,6 @@ from uagrasp.experiments.worker import (
     run_task,
     single_thread_env,
 )
-
-from uagrasp.errors import InputError
 
 
 @dataclass
@@ -214,7 +213,7 @@ def _completed(executor: Executor | LocalPool | None, tasks: Sequence[RunTask],
             task = futures[future]
             try:
                 payload = future.result()
-            except Exception as exc:  # noqa: BLE001 - a lost Dask task, pickling
+            except Exception as exc:
                 payload = _executor_error(task, exc)
             yield task, payload
     finally:
@@ -253,7 +252,7 @@ def _completed_local(pool: LocalPool, tasks: Sequence[RunTask], say: Callable[[s
             except BrokenProcessPool:
                 lost.append(task)
                 continue
-            except Exception as exc:  # noqa: BLE001 - pickling and other pool failures
+            except Exception as exc:
                 payload = _executor_error(task, exc)
             yield task, payload
         if not lost:

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from uagrasp.errors import InputError, SolverError
 from uagrasp.experiments.scenes import Scene
 from uagrasp.experiments.settings import Settings
 from uagrasp.gpisp import GPISP, Observations
@@ -49,7 +50,7 @@ from uagrasp.robot.proximity import ProximityModel
 from uagrasp.robot.sim import Contact, ContactSensor, Motion, World
 from uagrasp.taskspace.grasp import grasp_problem
 from uagrasp.taskspace.solver import GaussNewton
-from uagrasp.errors import InputError, SolverError
+
 
 @dataclass(frozen=True)
 class Controller:

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from uagrasp.errors import InputError
 from uagrasp.experiments.diagnosis import DIAGNOSIS_COLUMNS, _diagnosis_md, _knots, diagnosis_rows
 from uagrasp.experiments.results import (
     BASELINES,
@@ -36,7 +37,6 @@ from uagrasp.experiments.results import (
     load_results,
 )
 from uagrasp.experiments.store import ExperimentStore, atomic_write_bytes, atomic_write_text
-from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 METRIC_LABELS = {"eps": "approximation error eps", "omega": "variance on the true surface omega"}

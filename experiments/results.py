@@ -83,7 +83,7 @@ def load_results(path: str | Path) -> Results:
     controllers = sorted({c for _, c, _, _ in parsed}, key=_controller_rank)
     n_grasps = max((g for _, _, g, _ in parsed), default=0)
     objects = {s: r.get("object", "") for s, _, _, r in parsed}
-    if any(not 1 <= g for _, _, g, _ in parsed):
+    if any(not g >= 1 for _, _, g, _ in parsed):
         bad = next(g for _, _, g, _ in parsed if g < 1)
         raise InputError(f"{path}: grasp numbers start at 1, got {bad}")
     grid = _Grid(samples, controllers, n_grasps)

@@ -34,6 +34,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import uagrasp
+from uagrasp.errors import InputError
 from uagrasp.experiments.executors import (
     ExecutorInfo,
     LocalPool,
@@ -66,9 +68,6 @@ from uagrasp.experiments.worker import (
     timing_record,
     worker_robot,
 )
-
-import uagrasp
-from uagrasp.errors import InputError
 
 VERSION_PACKAGES = ("numpy", "scipy", "pin", "coal", "proxsuite", "trimesh", "meshcat",
                     "qpsolvers", "manifold3d", "scikit-image", "matplotlib", "tqdm", "dask",

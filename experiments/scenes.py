@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from uagrasp.errors import InputError
 from uagrasp.experiments.settings import SceneSettings
 from uagrasp.robot.world import (
     Box,
@@ -47,7 +48,6 @@ from uagrasp.robot.world import (
     default_table,
     pose,
 )
-from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 MIN_OBJECT_SIZE = 0.01

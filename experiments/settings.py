@@ -15,8 +15,8 @@ from typing import Any
 
 from uagrasp import config, gpisp
 from uagrasp.config import parse_fields
-from uagrasp.taskspace.grasp import GraspSettings
 from uagrasp.errors import ConfigError
+from uagrasp.taskspace.grasp import GraspSettings
 
 
 @dataclass(frozen=True)

@@ -23,10 +23,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from uagrasp.errors import InputError
 from uagrasp.experiments.settings import Settings
 from uagrasp.experiments.store import TIMING_FIELDS, RunKey
-
-from uagrasp.errors import InputError
 
 BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 """Thread-count variables set to 1 for every worker: the machine's cores go to processes."""
@@ -67,6 +66,7 @@ def home_robot(robot_name: str | None, home: str) -> Any:
     """The Robot standing at the loop's home posture ``home`` (loop.home), against which scenes
     are placed: the loop starts every grasp there (experiments.loop.home_posture)."""
     import numpy as np
+
     from uagrasp.experiments.loop import home_posture
     from uagrasp.robot.model import Robot
 
@@ -235,7 +235,7 @@ def run_task(task: RunTask, on_episode: Callable[[RunKey, Any], None] | None = N
     try:
         episode, record, timing = run_one(task, keep_traces=task.record)
         object_name = record["object"]
-    except Exception as exc:  # noqa: BLE001 - every failure of a run is recorded, not raised
+    except Exception as exc:
         return {"status": "error", "html": None,
                 "record": error_record(task, exc, traceback.format_exc(), object_name)}
     html = None

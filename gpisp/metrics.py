@@ -20,9 +20,9 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from uagrasp.gpisp.meshing import zero_level_mesh
 from uagrasp.checks import as_finite_array, check_closed_mesh
 from uagrasp.errors import InputError
+from uagrasp.gpisp.meshing import zero_level_mesh
 from uagrasp.types import FloatArray
 
 if TYPE_CHECKING:

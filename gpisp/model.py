@@ -25,12 +25,18 @@ from typing import Any
 
 import numpy as np
 
-from uagrasp.gpisp import kernel
-from uagrasp.gpisp.data import MeanGradient, Observations, Query, _noise, _positive
-from uagrasp.gpisp.data import tangential  # noqa: F401 - importable from here, as before
-from uagrasp.gpisp._blas import append_rows, append_rows_via_upper, chol_inv_lower, trmm_lower
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
+from uagrasp.gpisp import kernel
+from uagrasp.gpisp._blas import append_rows, append_rows_via_upper, chol_inv_lower, trmm_lower
+from uagrasp.gpisp.data import (
+    MeanGradient,
+    Observations,
+    Query,
+    _noise,
+    _positive,
+    tangential,  # noqa: F401 - importable from here, as before
+)
 from uagrasp.types import FloatArray
 
 DEFAULT_LENGTH_SCALE = 0.1

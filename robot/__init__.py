@@ -9,6 +9,7 @@ shapes in :mod:`robot.world`) and simulated execution (``World.play``, ``World.c
 
 from __future__ import annotations
 
+from uagrasp.checks import check_closed_mesh
 from uagrasp.robot.kinematics import Kinematics, KinematicState
 from uagrasp.robot.model import Body, HandSpec, Robot, default_urdf_path
 from uagrasp.robot.proximity import Proximities, ProximityModel
@@ -24,8 +25,6 @@ from uagrasp.robot.world import (
     default_table,
     pose,
 )
-
-from uagrasp.checks import check_closed_mesh
 
 __all__ = [
     "Body",

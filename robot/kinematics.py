@@ -9,9 +9,9 @@ import numpy as np
 import pinocchio as pin
 
 from uagrasp.checks import as_finite_array
+from uagrasp.errors import InputError
 from uagrasp.robot.batched import BatchedKinematics, cross
 from uagrasp.robot.model import Robot
-from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 
@@ -116,7 +116,7 @@ class Kinematics:
         """
         Q = as_finite_array(Q, "states: Q", (None, self.robot.nq))
         robot = self.robot
-        if check and (np.any(Q < robot.lower - 1e-9) or np.any(Q > robot.upper + 1e-9)):
+        if check and (np.any(robot.lower - 1e-9 > Q) or np.any(robot.upper + 1e-9 < Q)):
             for k, q in enumerate(Q):  # the first bad knot, named by check_q's message
                 robot.check_q(q, f"states: Q[{k}]")
         if self._batched is None:

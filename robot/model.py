@@ -21,13 +21,11 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from uagrasp.robot.loading import _load, convex_hull, convexify, load_visual
-
 from uagrasp.checks import as_finite_array
 from uagrasp.config import check_keys
 from uagrasp.errors import InputError
+from uagrasp.robot.loading import _load, convex_hull, convexify, load_visual
 from uagrasp.types import FloatArray
-
 
 NEIGHBOUR_GAP = 5e-3
 """Body pairs closer than this at home (metres) are neighbours by design, not self pairs."""

@@ -30,7 +30,14 @@ import pinocchio as pin
 
 from uagrasp.config import check_keys, read_toml
 from uagrasp.errors import InputError
-from uagrasp.robot.model import HandSpec, Robot, _load, default_urdf_path, load_visual, nearest_names
+from uagrasp.robot.model import (
+    HandSpec,
+    Robot,
+    _load,
+    default_urdf_path,
+    load_visual,
+    nearest_names,
+)
 
 ERD = "example-robot-data:"
 """Prefix of a URDF inside example-robot-data's ``robots/`` folder."""
@@ -517,14 +524,14 @@ def load_robot(spec: str | None = None) -> Robot:
 
 
 __all__ = [
-    "Attachment",
     "DEFAULT_PRESET",
-    "FrameSpec",
     "PANDA",
     "PANDA_ALLEGRO",
     "PRESETS",
-    "RobotPreset",
     "SCHUNK_SDH",
+    "Attachment",
+    "FrameSpec",
+    "RobotPreset",
     "build_robot",
     "erd_share",
     "get_preset",

@@ -18,12 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uagrasp.checks import as_finite_array
+from uagrasp.errors import InputError
 from uagrasp.robot.kinematics import Kinematics
 from uagrasp.robot.model import Robot, coal_transform
 from uagrasp.robot.proximity import BROAD_PHASE_MARGIN, Proximities, ProximityModel
 from uagrasp.robot.world import WorldObject, default_table
-from uagrasp.checks import as_finite_array
-from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 
@@ -141,7 +141,7 @@ class World:
     """
 
     def __init__(self, robot: Robot, true_object: WorldObject | None,
-                 table: WorldObject | None | str = "default", obstacles: Sequence[WorldObject] = (),
+                 table: WorldObject | str | None = "default", obstacles: Sequence[WorldObject] = (),
                  contact_tolerance: float = 1e-3):
         self.robot = robot
         self.true_object = true_object

@@ -7,10 +7,15 @@ from __future__ import annotations
 
 from uagrasp.taskspace.grasp import GraspSettings, grasp_problem
 from uagrasp.taskspace.problem import Evaluation, Term, TrajectoryProblem
-from uagrasp.taskspace.tasks.base import Kind
 from uagrasp.taskspace.qp import QP, QPSolver, assemble
 from uagrasp.taskspace.solver import GaussNewton, IterationLog, PlanResult, PlanStatus
-from uagrasp.taskspace.surface import SurfaceModel, SurfaceReading, SurfaceRequest, read_surface, tangential
+from uagrasp.taskspace.surface import (
+    SurfaceModel,
+    SurfaceReading,
+    SurfaceRequest,
+    read_surface,
+    tangential,
+)
 from uagrasp.taskspace.tasks import (
     BeliefCollision,
     CollisionAvoidance,
@@ -27,6 +32,7 @@ from uagrasp.taskspace.tasks import (
     SurfacePotential,
     TaskVariable,
 )
+from uagrasp.taskspace.tasks.base import Kind
 
 __all__ = [
     "QP",

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from uagrasp.config import parse_fields
+from uagrasp.errors import ConfigError
 from uagrasp.robot.model import Robot
 from uagrasp.robot.proximity import ProximityModel
 from uagrasp.taskspace.problem import TrajectoryProblem
@@ -32,8 +34,6 @@ from uagrasp.taskspace.tasks import (
     SurfaceAlignment,
     SurfacePotential,
 )
-from uagrasp.config import parse_fields
-from uagrasp.errors import ConfigError
 
 
 @dataclass(frozen=True)

@@ -22,13 +22,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uagrasp.robot.kinematics import Kinematics
-from uagrasp.robot.model import nearest_names
-from uagrasp.robot.model import Robot
-from uagrasp.taskspace.surface import SurfaceModel, read_surface
-from uagrasp.taskspace.tasks.base import Kind, KnotStates, TaskVariable
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
+from uagrasp.robot.kinematics import Kinematics
+from uagrasp.robot.model import Robot, nearest_names
+from uagrasp.taskspace.surface import SurfaceModel, read_surface
+from uagrasp.taskspace.tasks.base import Kind, KnotStates, TaskVariable
 from uagrasp.types import FloatArray
 
 

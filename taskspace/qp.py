@@ -27,8 +27,8 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from uagrasp.taskspace.problem import Evaluation, Kind, TrajectoryProblem
 from uagrasp.errors import InputError, SolverError
+from uagrasp.taskspace.problem import Evaluation, Kind, TrajectoryProblem
 from uagrasp.types import FloatArray
 
 _INF = 1e20  # ProxSuite's "no bound" (an inf would reach its preconditioner)

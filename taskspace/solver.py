@@ -8,6 +8,8 @@ from enum import Enum
 
 import numpy as np
 
+from uagrasp.checks import as_finite_array
+from uagrasp.errors import InputError, SolverError
 from uagrasp.taskspace.problem import Evaluation, TrajectoryProblem
 from uagrasp.taskspace.qp import (
     QP,
@@ -17,8 +19,6 @@ from uagrasp.taskspace.qp import (
     linear_violation,
     relax,
 )
-from uagrasp.checks import as_finite_array
-from uagrasp.errors import InputError, SolverError
 from uagrasp.types import FloatArray
 
 

@@ -14,7 +14,6 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from uagrasp.geometry import tangential  # the one projection (re-exported for the TVs)
 from uagrasp.types import FloatArray
 
 # Central-difference step (m) for the Hessian of the potential from its analytic gradient; the

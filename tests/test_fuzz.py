@@ -16,11 +16,11 @@ import pytest
 import trimesh
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, example, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
 
-from uagrasp.errors import ConfigError, InputError  # noqa: E402
-from uagrasp.experiments.settings import (  # noqa: E402
+from uagrasp.errors import ConfigError, InputError
+from uagrasp.experiments.settings import (
     Settings,
     build_settings,
     load_settings,

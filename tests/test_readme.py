@@ -16,7 +16,7 @@ def _run_example(marker: str) -> dict:
     examples = [b for b in blocks if marker in b]
     assert examples, f"README.md has no example with {marker!r}"
     namespace: dict = {}
-    exec(compile(examples[0], "README.md", "exec"), namespace)  # noqa: S102 - our own README
+    exec(compile(examples[0], "README.md", "exec"), namespace)
     return namespace
 
 
@@ -39,7 +39,7 @@ def test_readme_constrained_example_holds_its_constraints() -> None:
     assert len(examples) >= 2, "README.md has no constrained example"
     namespace: dict = {}
     for block in examples[:2]:
-        exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - our own README
+        exec(compile(block, "README.md", "exec"), namespace)
     plan, robot, obstacles = namespace["plan"], namespace["robot"], namespace["obstacles"]
     from uagrasp.robot import Kinematics
 

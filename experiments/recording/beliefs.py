@@ -90,7 +90,7 @@ def decimate(mesh: trimesh.Trimesh, max_faces: int = MAX_BELIEF_FACES) -> trimes
         out = mesh.simplify_quadric_decimation(face_count=int(max_faces))
         if 0 < len(out.faces) <= max_faces:
             return out
-    except Exception as exc:  # noqa: BLE001 - the optional backend is missing or failed
+    except Exception as exc:
         log.debug("quadric decimation unavailable (%s): vertex clustering instead", exc)
     v = np.asarray(mesh.vertices, dtype=float)
     f = np.asarray(mesh.faces, dtype=np.int64)

@@ -14,11 +14,10 @@ import tempfile
 import time
 from typing import TYPE_CHECKING, Any
 
+from uagrasp.errors import InputError
 from uagrasp.experiments.recording.beliefs import belief_meshes
 from uagrasp.experiments.recording.scene import _meshcat, draw_episode, draw_scene
 from uagrasp.experiments.recording.timeline import Timeline, build_timeline
-
-from uagrasp.errors import InputError
 
 if TYPE_CHECKING:
     from uagrasp.experiments.loop import Episode
@@ -181,7 +180,7 @@ class LiveViewer:
             self._stderr.close()
             self._stderr = None
 
-    def __enter__(self) -> LiveViewer:  # noqa: PYI034 - not subclassed
+    def __enter__(self) -> LiveViewer:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

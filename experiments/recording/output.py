@@ -6,9 +6,8 @@ import os
 import tempfile
 from pathlib import Path
 
-from uagrasp.experiments.store import atomic_write_bytes
-
 from uagrasp.errors import InputError
+from uagrasp.experiments.store import atomic_write_bytes
 
 
 def check_output_path(path: str | os.PathLike[str], what: str = "output") -> Path:

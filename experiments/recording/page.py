@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import trimesh
+
+from uagrasp.errors import InputError
 from uagrasp.experiments.recording.beliefs import MAX_BELIEF_FACES, belief_meshes
 from uagrasp.experiments.recording.output import check_output_path, write_atomically
 from uagrasp.experiments.recording.scene import (
@@ -37,8 +39,6 @@ from uagrasp.experiments.recording.timeline import (
     build_timeline,
 )
 from uagrasp.experiments.store import TIMING_FIELDS
-
-from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 if TYPE_CHECKING:
@@ -238,7 +238,7 @@ def write_recording_safely(episode: Episode, robot: Robot, path: str | os.PathLi
     """
     try:
         return record_episode(episode, robot, path, title, **options)
-    except Exception as exc:  # noqa: BLE001 - by contract: a recording never costs the run
+    except Exception as exc:
         log.warning("recording %s failed, the run's records are unaffected: %s: %s",
                     path, type(exc).__name__, exc)
         return None

@@ -8,10 +8,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import trimesh
-from uagrasp.experiments.recording.beliefs import belief_meshes, decimate
-from uagrasp.experiments.recording.timeline import Timeline, build_timeline
 
 from uagrasp.errors import InputError
+from uagrasp.experiments.recording.beliefs import belief_meshes, decimate
+from uagrasp.experiments.recording.timeline import Timeline, build_timeline
 from uagrasp.types import FloatArray
 
 if TYPE_CHECKING:

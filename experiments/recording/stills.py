@@ -11,6 +11,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from uagrasp.errors import InputError
 from uagrasp.experiments.recording.beliefs import BELIEF_PADDING, belief_meshes
 from uagrasp.experiments.recording.output import check_output_path, write_atomically
 from uagrasp.experiments.recording.page import _default_title
@@ -24,8 +26,6 @@ from uagrasp.experiments.recording.scene import (
     _rgb,
     _shape_geometry,
 )
-
-from uagrasp.errors import InputError
 
 if TYPE_CHECKING:
     from uagrasp.experiments.loop import Episode

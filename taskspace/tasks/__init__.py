@@ -3,7 +3,12 @@
 from uagrasp.taskspace.tasks.base import Kind, KnotStates, TaskVariable
 from uagrasp.taskspace.tasks.collision import BeliefCollision, CollisionAvoidance
 from uagrasp.taskspace.tasks.limits import JointLimits, Posture
-from uagrasp.taskspace.tasks.motion import FrameAcceleration, FrameVelocity, JointAcceleration, JointVelocity
+from uagrasp.taskspace.tasks.motion import (
+           FrameAcceleration,
+           FrameVelocity,
+           JointAcceleration,
+           JointVelocity,
+)
 from uagrasp.taskspace.tasks.position import PositionTarget
 from uagrasp.taskspace.tasks.surface_tasks import SurfaceAlignment, SurfacePotential
 from uagrasp.taskspace.tasks.variance import FingertipVariance

@@ -16,9 +16,9 @@ from typing import ClassVar
 
 import numpy as np
 
+from uagrasp.errors import InputError
 from uagrasp.robot.kinematics import KinematicState
 from uagrasp.taskspace.surface import SurfaceReading, SurfaceRequest
-from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 

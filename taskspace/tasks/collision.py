@@ -6,11 +6,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uagrasp.errors import InputError
 from uagrasp.robot.proximity import ProximityModel
 from uagrasp.taskspace.surface import SurfaceReading, SurfaceRequest
-from uagrasp.taskspace.tasks.base import need_reading, KnotStates, TaskVariable
+from uagrasp.taskspace.tasks.base import KnotStates, TaskVariable, need_reading
 from uagrasp.taskspace.tasks.points import frame_points
-from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 

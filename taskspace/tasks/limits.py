@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uagrasp.errors import InputError
 from uagrasp.taskspace.surface import SurfaceReading
 from uagrasp.taskspace.tasks.base import KnotStates, TaskVariable
-from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uagrasp.errors import InputError
 from uagrasp.taskspace.surface import SurfaceReading
 from uagrasp.taskspace.tasks.base import KnotStates, TaskVariable
-from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 # Finite-difference stencils of order 1 and 2 (oldest knot first).

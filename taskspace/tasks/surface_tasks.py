@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uagrasp.taskspace.surface import SurfaceReading, SurfaceRequest
-from uagrasp.taskspace.tasks.base import need_reading, FramePointsTaskVariable, KnotStates
 from uagrasp.errors import InputError
+from uagrasp.taskspace.surface import SurfaceReading, SurfaceRequest
+from uagrasp.taskspace.tasks.base import FramePointsTaskVariable, KnotStates, need_reading
 from uagrasp.types import FloatArray
 
 

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uagrasp.errors import InputError
 from uagrasp.taskspace.surface import (
     MAX_PROJECTION,
     SurfaceReading,
@@ -13,7 +14,6 @@ from uagrasp.taskspace.surface import (
     tangential,
 )
 from uagrasp.taskspace.tasks.base import FramePointsTaskVariable, KnotStates
-from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 

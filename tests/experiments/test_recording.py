@@ -23,6 +23,7 @@ import pinocchio as pin
 import pytest
 import trimesh
 
+from uagrasp.errors import InputError
 from uagrasp.experiments import recording
 from uagrasp.experiments.loop import Episode, GraspTrace, run_episode
 from uagrasp.experiments.recording import (
@@ -43,7 +44,6 @@ from uagrasp.experiments.settings import build_settings
 from uagrasp.gpisp.meshing import zero_level_mesh
 from uagrasp.robot.model import Robot
 from uagrasp.robot.sim import World
-from uagrasp.errors import InputError
 
 FLOAT32 = 2e-6  # the recording packs floats in single precision (metres, ~1 m scene)
 

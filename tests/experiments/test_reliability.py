@@ -26,7 +26,7 @@ from uagrasp.experiments.store import LOCK_NAME, ExperimentStore, RunKey
 
 
 @pytest.fixture(scope="module")
-def robot():  # noqa: ANN201
+def robot():
     from uagrasp.experiments.runner import worker_robot
 
     return worker_robot(None)
@@ -155,16 +155,15 @@ def test_objects_too_big_or_too_small_are_refused(extents: tuple[float, float, f
     assert "--set scene.mesh_scale" not in err  # no unit fits: no hint
 
 
-def test_tall_object_is_placed_clear_of_the_robot(robot) -> None:  # noqa: ANN001
+def test_tall_object_is_placed_clear_of_the_robot(robot) -> None:
     """An upright 0.19 m column used to intersect the robot's home posture (the URDF's, the
     ``robot`` fixture's) in 12-13 of 30 scenes: now every scene places it clear of the robot
     (World refuses any other)."""
+    import uagrasp.experiments.scenes as scenes
     from uagrasp.experiments.scenes import HOME_CLEARANCE, sample_scene
     from uagrasp.robot.proximity import ProximityModel
     from uagrasp.robot.sim import World
     from uagrasp.robot.world import Cylinder
-
-    import uagrasp.experiments.scenes as scenes
 
     scenes.BUILTIN_OBJECTS["column"] = Cylinder(radius=0.02, height=0.19)
     try:
@@ -235,7 +234,7 @@ def test_large_mesh_simulated_on_a_closed_decimated_copy() -> None:
     assert abs(shape.volume - sphere.volume) < 1e-12  # the original's volume
 
 
-def test_broad_phase_is_a_lower_bound_and_exact_near(robot) -> None:  # noqa: ANN001
+def test_broad_phase_is_a_lower_bound_and_exact_near(robot) -> None:
     """Beyond BROAD_PHASE_MARGIN the hull's distance (never more than the mesh's); within it
     the exact BVH distance, so contacts are decided on the mesh itself."""
     import uagrasp.robot.proximity as proximity
@@ -338,7 +337,7 @@ def test_results_csv_grows_as_runs_finish(tmp_path: Path) -> None:
     out = tmp_path / "grow"
     sizes: list[int] = []
 
-    def look(key, episode) -> None:  # noqa: ANN001
+    def look(key, episode) -> None:
         path = out / "results.csv"
         sizes.append(len(path.read_text().splitlines()) if path.is_file() else 0)
 
@@ -419,7 +418,7 @@ def test_same_sweep_twice_gives_the_same_bytes(reference_dir: Path, tmp_path: Pa
 
 
 
-def test_recording_ids_are_deterministic(robot) -> None:  # noqa: ANN001
+def test_recording_ids_are_deterministic(robot) -> None:
     """meshcat's time-based object ids are numbered: the same run records to the same bytes."""
     from uagrasp.experiments.loop import run_episode
     from uagrasp.experiments.recording import recording_html
@@ -455,7 +454,7 @@ def test_single_controller_report_has_no_empty_panels_and_no_warnings(
     assert (out / "figures" / "fig4.png").is_file()
 
 
-def test_fig3_picture_has_a_legend(robot) -> None:  # noqa: ANN001
+def test_fig3_picture_has_a_legend(robot) -> None:
     from uagrasp.experiments.loop import run_episode
     from uagrasp.experiments.recording import fig3_figure
     from uagrasp.experiments.scenes import sample_scene

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from uagrasp.errors import InputError
 from uagrasp.experiments.report import load_results, make_report, mean_se, paired
 from uagrasp.experiments.store import RECORD_FIELDS, TIMING_FIELDS
-from uagrasp.errors import InputError
 
 G = 20
 N = 8

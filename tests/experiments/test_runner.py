@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 from experiment_helpers import CONTROLLERS, GRASPS, SAMPLES, measurements, tiny_cli, tiny_settings
 
+from uagrasp.errors import InputError
 from uagrasp.experiments.runner import run_sweep
 from uagrasp.experiments.settings import load_settings
 from uagrasp.experiments.store import (
@@ -27,7 +28,6 @@ from uagrasp.experiments.store import (
     check_writable,
     measurements_digest,
 )
-from uagrasp.errors import InputError
 
 MAIN_COLUMNS = ["sample", "object", "controller", "grasp", "eps", "omega"]
 
@@ -47,7 +47,7 @@ def test_reference_sweep_layout(reference_dir: Path) -> None:
     for s in range(SAMPLES):
         assert len({r["object"] for r in rows if r["sample"] == str(s)}) == 1
     for r in rows:
-        assert 0.0 <= float(r["omega"]) and float(r["eps"]) > -1.0
+        assert float(r["omega"]) >= 0.0 and float(r["eps"]) > -1.0
 
     assert load_settings(reference_dir / "config.toml") == tiny_settings()
 

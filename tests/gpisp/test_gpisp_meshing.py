@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uagrasp.gpisp import GPISP, zero_level_mesh
 from uagrasp.errors import InputError
+from uagrasp.gpisp import GPISP, zero_level_mesh
 
 C = np.array([0.1, -0.6, 0.8])
 

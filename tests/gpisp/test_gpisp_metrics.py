@@ -9,9 +9,9 @@ import pytest
 import trimesh
 
 from uagrasp import gpisp
+from uagrasp.errors import InputError
 from uagrasp.gpisp import GPISP, approximation_error, chamfer, evaluate, iou, surface_variance
 from uagrasp.gpisp.metrics import sample_surface, volumes
-from uagrasp.errors import InputError
 
 R = 0.05
 C = np.array([0.2, -0.6, 0.8])

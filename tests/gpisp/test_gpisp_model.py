@@ -10,8 +10,8 @@ from gpisp_dense_reference import gram, kstar, posterior
 import uagrasp.gpisp._blas
 import uagrasp.gpisp.model  # noqa: F401 - monkeypatched below as gpisp.model
 from uagrasp import gpisp
-from uagrasp.gpisp import GPISP, tangential
 from uagrasp.errors import InputError, UagraspError
+from uagrasp.gpisp import GPISP, tangential
 
 CENTRE = np.array([0.4, -0.65, 0.75])  # a world position like the experiment's table top
 

@@ -9,6 +9,8 @@ import pytest
 import trimesh
 from robot_helpers import frame_pose
 
+from uagrasp.checks import check_closed_mesh
+from uagrasp.errors import InputError
 from uagrasp.robot import (
     Box,
     ContactSensor,
@@ -22,8 +24,6 @@ from uagrasp.robot import (
     default_urdf_path,
     pose,
 )
-from uagrasp.checks import check_closed_mesh
-from uagrasp.errors import InputError
 
 
 def _urdf(tmp_path: Path, text: str, name: str = "robot.urdf") -> Path:

@@ -17,6 +17,7 @@ import pytest
 import trimesh
 from robot_helpers import flex_hand
 
+from uagrasp.errors import InputError
 from uagrasp.robot import (
     Box,
     Capsule,
@@ -31,8 +32,6 @@ from uagrasp.robot import (
     default_table,
     pose,
 )
-
-from uagrasp.errors import InputError
 from uagrasp.robots import load_robot
 
 TOL = 1e-9  # metres: distances and unique witnesses against coal (GJK/EPA tolerance 1e-9)

@@ -20,8 +20,14 @@ import trimesh
 from uagrasp.errors import InputError
 from uagrasp.robot import Kinematics, ProximityModel, Robot, World, default_table
 from uagrasp.robot.world import Sphere, WorldObject, pose
-from uagrasp.robots import PRESETS, build_robot, erd_share, get_preset, load_robot, \
-    preset_from_mapping
+from uagrasp.robots import (
+    PRESETS,
+    build_robot,
+    erd_share,
+    get_preset,
+    load_robot,
+    preset_from_mapping,
+)
 
 H = 1e-6
 STABLE_WITNESS_RATE = 20.0  # m/rad, as in test_proximity: beyond it the witness switched feature

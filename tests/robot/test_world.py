@@ -8,7 +8,16 @@ import pytest
 import trimesh
 from robot_helpers import analytic, pose_matrix, rotation_with_z
 
-from uagrasp.robot import Box, Capsule, Cylinder, MeshShape, Sphere, WorldObject, default_table, pose
+from uagrasp.robot import (
+    Box,
+    Capsule,
+    Cylinder,
+    MeshShape,
+    Sphere,
+    WorldObject,
+    default_table,
+    pose,
+)
 
 SHAPES = [Sphere(0.04), Box((0.06, 0.1, 0.03)), Cylinder(0.03, 0.08), Capsule(0.02, 0.07)]
 

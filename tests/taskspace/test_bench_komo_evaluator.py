@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+
 from uagrasp.robot import Box, ProximityModel, Robot, WorldObject, pose
 
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_komo.py"

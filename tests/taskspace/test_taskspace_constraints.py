@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from qp_reference import dense_constraints, dense_reference
+
 from uagrasp.errors import InputError
 from uagrasp.robot import Box, Kinematics, ProximityModel, WorldObject, default_table, pose
 from uagrasp.taskspace import (

@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from uagrasp.errors import ConfigError, InputError, SolverError, UagraspError
 from uagrasp.robot import HandSpec
 from uagrasp.taskspace import (
     FingertipVariance,
@@ -23,8 +24,6 @@ from uagrasp.taskspace import (
     TrajectoryProblem,
     assemble,
 )
-from uagrasp.taskspace.qp import QP
-from uagrasp.errors import ConfigError, InputError, SolverError, UagraspError
 
 HAND = HandSpec()
 

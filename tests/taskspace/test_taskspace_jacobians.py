@@ -8,24 +8,21 @@ belief re-read at every perturbed configuration through request() -> read_surfac
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import importlib
 import inspect
 import pkgutil
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from uagrasp import taskspace
-from uagrasp.robot import HandSpec
-from uagrasp.taskspace.surface import read_surface, tangential
-from uagrasp.robot import ProximityModel
+from uagrasp.robot import HandSpec, ProximityModel
 from uagrasp.robot.kinematics import Kinematics
+from uagrasp.taskspace.surface import read_surface, tangential
 from uagrasp.taskspace.tasks import (
     BeliefCollision,
     CollisionAvoidance,

@@ -9,6 +9,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
+from tests.robot.robot_helpers import overlapping_hand_configuration
 from uagrasp.gpisp.model import GPISP
 from uagrasp.robot import (
     HandSpec,
@@ -33,7 +34,6 @@ from uagrasp.taskspace import (
     grasp_problem,
 )
 from uagrasp.taskspace.surface import SurfaceReading
-from tests.robot.robot_helpers import overlapping_hand_configuration
 
 HAND = HandSpec()
 
@@ -58,7 +58,7 @@ class FramePosition(TaskVariable):
 
 
 def _within_limits(robot, X, tol=1e-9):
-    return bool(np.all(X >= robot.lower - tol) and np.all(X <= robot.upper + tol))
+    return bool(np.all(robot.lower - tol <= X) and np.all(robot.upper + tol >= X))
 
 
 @pytest.mark.parametrize("frame", [HAND.wrist, HAND.palm_center])

@@ -8,6 +8,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from qp_reference import dense_reference
 
 from uagrasp.robot import HandSpec
 from uagrasp.taskspace import (
@@ -22,8 +23,6 @@ from uagrasp.taskspace import (
     assemble,
 )
 from uagrasp.taskspace.qp import QP, banded_solve
-
-from qp_reference import dense_reference
 
 HAND = HandSpec()
 BACKENDS = ["proxsuite", "proxsuite-sparse", "piqp", "osqp"]
