@@ -5,6 +5,7 @@ Compose your own task variables by subclassing :class:`TaskVariable` (see README
 
 from __future__ import annotations
 
+from uagrasp.geometry import tangential
 from uagrasp.taskspace.grasp import GraspSettings, grasp_problem
 from uagrasp.taskspace.problem import Evaluation, Term, TrajectoryProblem
 from uagrasp.taskspace.qp import QP, QPSolver, assemble
@@ -14,7 +15,6 @@ from uagrasp.taskspace.surface import (
     SurfaceReading,
     SurfaceRequest,
     read_surface,
-    tangential,
 )
 from uagrasp.taskspace.tasks import (
     BeliefCollision,

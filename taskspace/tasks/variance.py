@@ -7,12 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from uagrasp.errors import InputError
-from uagrasp.taskspace.surface import (
-    MAX_PROJECTION,
-    SurfaceReading,
-    SurfaceRequest,
-    tangential,
-)
+from uagrasp.geometry import tangential
+from uagrasp.taskspace.surface import MAX_PROJECTION, SurfaceReading, SurfaceRequest
 from uagrasp.taskspace.tasks.base import FramePointsTaskVariable, KnotStates
 from uagrasp.types import FloatArray
 

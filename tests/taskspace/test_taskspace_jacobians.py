@@ -20,9 +20,10 @@ import numpy as np
 import pytest
 
 from uagrasp import taskspace
+from uagrasp.geometry import tangential
 from uagrasp.robot import HandSpec, ProximityModel
 from uagrasp.robot.kinematics import Kinematics
-from uagrasp.taskspace.surface import read_surface, tangential
+from uagrasp.taskspace.surface import read_surface
 from uagrasp.taskspace.tasks import (
     BeliefCollision,
     CollisionAvoidance,
