@@ -49,8 +49,12 @@ class KnotStates:
                    tuple(states), states[0].frame_names)
 
     def take(self, knots: FloatArray) -> KnotStates:
-        """The sub-batch of the given knot indices."""
+        """The sub-batch of the given knot indices (the batch itself when they are all of
+        its knots in order: most terms act at every knot, and copying the Jacobians of all
+        knots per term was 10 % of an evaluation)."""
         idx = np.asarray(knots, dtype=int)
+        if idx.size == len(self.states) and np.array_equal(idx, np.arange(idx.size)):
+            return self
         return KnotStates(self.q[idx], self.positions[idx], self.rotations[idx],
                           self.jacobians[idx], tuple(self.states[i] for i in idx), self.frame_names)
 
