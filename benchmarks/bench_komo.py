@@ -153,7 +153,10 @@ def place_box(robot: Robot, table: WorldObject, q_goal: FloatArray, depth: float
     """The box under palm_center at the straight path's midpoint, shifted along -y by bisection
     until it blocks the path by ``depth`` metres (penetration is largest with no shift here)."""
     mid = frame_position(robot, 0.5 * (robot.home + q_goal))
-    at = lambda dy: box_at((mid[0], mid[1] - dy), table)
+
+    def at(dy: float) -> WorldObject:
+        return box_at((mid[0], mid[1] - dy), table)
+
     lo, hi = 0.0, 0.2
     if blocking_depth(robot, at(lo), q_goal)[0] < depth or blocking_depth(robot, at(hi), q_goal)[0] > depth:
         raise InputError("place_box: the requested depth is not bracketed by the shifts 0..0.2 m")

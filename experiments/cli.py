@@ -11,6 +11,7 @@ exits 130 with one line saying what was kept (rerun the same command to resume).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import importlib.metadata
 import os
@@ -186,10 +187,9 @@ def _finish_live(args: argparse.Namespace, episode: Any, robot: Any) -> None:
     try:
         viewer.show_episode(episode, robot)
         print(f"viewer: the run plays at {viewer.url}; press Enter to stop", flush=True)
-        try:
+        # no (readable) standard input: stop right away
+        with contextlib.suppress(EOFError, OSError):
             input()
-        except (EOFError, OSError):  # no (readable) standard input: stop right away
-            pass
     except Exception as exc:
         print(f"warning: viewer failed ({type(exc).__name__}: {exc}); the run is saved",
               file=sys.stderr)

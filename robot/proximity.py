@@ -129,7 +129,7 @@ class ProximityModel:
         for obj in robot.geometry.geometryObjects:
             self.geometry.addGeometryObject(pin.GeometryObject(obj))
         nb = len(robot.bodies)
-        for k, wo in enumerate(self.objects):
+        for wo in self.objects:
             self.geometry.addGeometryObject(pin.GeometryObject(
                 wo.name, 0, 0, pin.SE3(wo.pose), wo.shape.coal_geometry()))
         pairs: list[tuple[int, int]] = []

@@ -76,7 +76,7 @@ class LiveViewer:
 
     def __init__(self, port: int = 7000, zmq_port: int | None = None, timeout: float = 20.0):
         self.port = _free_port() if port == 0 else port
-        self.zmq_port = _free_port() if not zmq_port else zmq_port
+        self.zmq_port = zmq_port if zmq_port else _free_port()
         _check_port(self.port, "web")
         _check_port(self.zmq_port, "zmq")
         self.timeout = float(timeout)

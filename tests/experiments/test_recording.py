@@ -254,7 +254,7 @@ def test_closing_contacts_appear_when_the_fingers_touch(episode: Episode, robot:
     tl = build_timeline(fake, robot)
     w = tl.grasps[0]
     assert w.closed and w.touch < w.sensed
-    for mark, c in zip(w.contacts, motion.contacts):
+    for mark, _ in zip(w.contacts, motion.contacts):
         assert w.touch <= mark.time <= w.sensed
         # The recorded robot at the contact's time is close's configuration at that fraction.
         q_at = np.array([np.interp(mark.time, tl.times, tl.configurations[:, j])

@@ -319,7 +319,7 @@ def test_interrupted_run_keeps_its_grasps(tmp_path: Path,
                 proc.send_signal(signal.SIGINT)
                 break
             time.sleep(0.02)
-        stdout, stderr = proc.communicate(timeout=120)
+        _, stderr = proc.communicate(timeout=120)
     finally:
         proc.kill()
     assert proc.returncode == 130, stderr

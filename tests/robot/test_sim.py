@@ -364,11 +364,11 @@ def test_sensor_noise_comes_from_the_given_generator_only(robot: Robot, kin: Kin
     world = World(robot, WorldObject("object", Sphere(0.02), pose(center)))
     sensor = ContactSensor(point_noise_std=0.002, normal_noise_std=0.05)
     exact = world.close(q0)
-    global_state = np.random.get_state()
+    global_state = np.random.get_state()  # noqa: NPY002 - checks numpy's legacy global state
     a = world.close(q0, sensor=sensor, rng=np.random.default_rng(62))
     b = world.close(q0, sensor=sensor, rng=np.random.default_rng(62))
     c = world.close(q0, sensor=sensor, rng=np.random.default_rng(63))
-    after = np.random.get_state()
+    after = np.random.get_state()  # noqa: NPY002 - the legacy global state is untouched
     assert global_state[0] == after[0] and np.array_equal(global_state[1], after[1])
     replay = np.random.default_rng(62)
     for ea, ca, cb, cc in zip(exact.contacts, a.contacts, b.contacts, c.contacts):
