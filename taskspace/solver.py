@@ -237,7 +237,10 @@ class _Run:
                                       self.radius if self.constrained else self.lam, accepted,
                                       sol.status, sol.iterations, sol.seconds, eval_time + t_eval,
                                       trial.violation, self.mu))
-        small = lambda d: d < gn.rtol * merit and d < gn.atol  # noqa: E731
+
+        def small(d: float) -> bool:
+            return d < gn.rtol * merit and d < gn.atol
+
         if accepted:
             _check_finite(problem, trial)
             if self.constrained:
