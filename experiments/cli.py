@@ -434,8 +434,8 @@ def cmd_doctor(args: argparse.Namespace) -> int:
         mod = importlib.import_module("uagrasp.experiments.recording")
         line(True, "import uagrasp.experiments.recording", str(mod.__file__))
     except ImportError as exc:
-        line(None, "import uagrasp.experiments.recording", f"not available ({exc}): no --record, demo "
-             f"needs --no-record")
+        line(None, "import uagrasp.experiments.recording",
+             f"not available ({exc}): no --record, demo needs --no-record")
     try:
         from uagrasp.robot.model import Robot, default_urdf_path
 

@@ -191,9 +191,11 @@ def check_placement(settings: SceneSettings, robot: Any, clearance: float = HOME
         lo = np.array([settings.x_range[0], settings.y_range[0]]) - radius
         hi = np.array([settings.x_range[1], settings.y_range[1]]) + radius
         if np.any(lo < tb[0, :2]) or np.any(hi > tb[1, :2]):
-            raise InputError(f"object {name}: placed anywhere in scene.x_range {list(settings.x_range)}"
+            raise InputError(f"object {name}: placed anywhere in scene.x_range "
+                             f"{list(settings.x_range)}"
                              f" x scene.y_range {list(settings.y_range)} it must rest on the table "
-                             f"(x {tb[0, 0]:.2f}..{tb[1, 0]:.2f}, y {tb[0, 1]:.2f}..{tb[1, 1]:.2f} m);"
+                             f"(x {tb[0, 0]:.2f}..{tb[1, 0]:.2f}, "
+                             f"y {tb[0, 1]:.2f}..{tb[1, 1]:.2f} m);"
                              f" with its radius {radius:.3f} m it may overhang: narrow the ranges")
         if far - radius > reach:
             raise InputError(f"object {name}: part of the placement region is {far:.2f} m from "

@@ -289,7 +289,8 @@ def rule_for(key: str) -> Rule:
     """The rule of ``section.key`` (ConfigError for a key without one)."""
     if key in RULES:
         return RULES[key]
-    if key.startswith("planner.") and key.split(".", 1)[1] in {f.name for f in fields(GraspSettings)}:
+    if (key.startswith("planner.")
+            and key.split(".", 1)[1] in {f.name for f in fields(GraspSettings)}):
         return PLANNER_DEFAULT_RULE
     raise ConfigError(f"{key}: unknown setting")
 

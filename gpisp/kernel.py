@@ -122,13 +122,15 @@ def row_blocks(M: int, N: int, elems: int = 1 << 15) -> list[slice]:
     return [slice(i, min(i + b, M)) for i in range(0, M, b)]
 
 
-def mean_gradient_coefficients(xs: FloatArray, alpha: FloatArray, length_scale: float) -> FloatArray:
+def mean_gradient_coefficients(xs: FloatArray, alpha: FloatArray,
+                               length_scale: float) -> FloatArray:
     """Per-point coefficients C (N, 16) so that psi and grad psi need one (M, N) @ (N, 16) GEMM.
 
     With alpha = (a_f, a_g) per point and r = x - xs, psi - mu0 = sum_s E_s u_s(x) with
-    u_s(x) = a_f,s + a_g,s . (x - xs_s) / l^2 = b_s + a_g,s . x / l^2, b_s = a_f,s - a_g,s . xs_s / l^2,
-    and grad psi = sum_s E_s / l^2 [a_g,s - (x - xs_s) u_s(x)]. Expanding the products in x gives
-    the columns [b, a_g (3), xs * b (3), xs_i a_g,j (9)]. xs must be centred (see sq_exp).
+    u_s(x) = a_f,s + a_g,s . (x - xs_s) / l^2 = b_s + a_g,s . x / l^2,
+    b_s = a_f,s - a_g,s . xs_s / l^2, and grad psi = sum_s E_s / l^2 [a_g,s - (x - xs_s) u_s(x)].
+    Expanding the products in x gives the columns [b, a_g (3), xs * b (3), xs_i a_g,j (9)].
+    xs must be centred (see sq_exp).
     """
     N = xs.shape[0]
     a = alpha.reshape(N, 4)
@@ -164,7 +166,8 @@ _PAIR_COL = np.array([[4, 7, 8], [7, 5, 9], [8, 9, 6]])  # column of xs_i xs_j i
 
 
 def contraction_coefficients(xs: FloatArray) -> FloatArray:
-    """Per-point coefficients Y (N, 10) = [1, xs, xs_i xs_j (i <= j)] for :func:`contract_dk_moments`.
+    """Per-point coefficients Y (N, 10) = [1, xs, xs_i xs_j (i <= j)] for
+    :func:`contract_dk_moments`.
 
     xs (N, 3) must be centred near the data like the query points (see sq_exp): the expansion
     below multiplies coordinates, so its round-off grows with |x|^2 / l^2.

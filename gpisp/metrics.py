@@ -58,7 +58,8 @@ def _rng(rng: np.random.Generator | int) -> np.random.Generator:
         return rng
     if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
         return np.random.default_rng(int(rng))
-    raise InputError(f"rng: expected a numpy.random.Generator or an int seed, got {type(rng).__name__}")
+    raise InputError("rng: expected a numpy.random.Generator or an int seed, "
+                     f"got {type(rng).__name__}")
 
 
 def _manifold(mesh: trimesh.Trimesh, name: str) -> manifold3d.Manifold:
@@ -104,7 +105,8 @@ def iou(belief: trimesh.Trimesh, truth: trimesh.Trimesh) -> float:
 def sample_surface(
     mesh: trimesh.Trimesh, count: int, rng: np.random.Generator | int = 0
 ) -> tuple[FloatArray, FloatArray]:
-    """Area-uniform samples on a mesh surface: points (count, 3) and their face normals (count, 3)."""
+    """Area-uniform samples on a mesh surface: points (count, 3) and their face normals
+    (count, 3)."""
     if len(mesh.faces) == 0:
         raise InputError("mesh: cannot sample an empty mesh")
     count = int(count)
@@ -153,7 +155,8 @@ def surface_variance(
     return float(np.mean(gp.query_variance(pts)))
 
 
-def default_box(gp: GPISP, truth: trimesh.Trimesh, margin: float | None = None) -> tuple[FloatArray, FloatArray]:
+def default_box(gp: GPISP, truth: trimesh.Trimesh,
+                margin: float | None = None) -> tuple[FloatArray, FloatArray]:
     """A box around the truth and the contacts, grown by ``margin`` (default: the length scale).
 
     The belief {psi < 0} stays within about a length scale of the contacts (psi relaxes to the

@@ -112,7 +112,8 @@ class GPISP:
         self._nrm = np.empty((0, 3))
         self._vn = np.empty(0)
         self._gn = np.empty(0)
-        # Observation-space storage: R = L^-1 (lower, column-major), z = R (y - m), alpha = G^-1 (y - m).
+        # Observation-space storage: R = L^-1 (lower, column-major), z = R (y - m),
+        # alpha = G^-1 (y - m).
         self._R = np.zeros((0, 0), order="F")
         self._z = np.empty(0)
         self._alpha = np.empty(0)
@@ -415,7 +416,8 @@ class GPISP:
         so only (nx + ny + nz) N exponentials are needed and the rest is one GEMM per x-slab:
         ~20x faster than evaluating the nodes as points (the meshing hot path).
         """
-        axes = [as_finite_array(a, name, (None,)) for a, name in ((xs, "xs"), (ys, "ys"), (zs, "zs"))]
+        axes = [as_finite_array(a, name, (None,))
+                for a, name in ((xs, "xs"), (ys, "ys"), (zs, "zs"))]
         nx, ny, nz = (a.shape[0] for a in axes)
         N = self._n_points
         out = np.full((nx, ny, nz), self._mu0)

@@ -90,7 +90,8 @@ class Kinematics:
         lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         # Only the task frames are placed (not all of the model's frames), and lists are
         # converted once: per-element numpy assignment costs more than the calls themselves.
-        H = np.array([pin.updateFramePlacement(model, data, f).homogeneous for f in self._frame_ids])
+        H = np.array([pin.updateFramePlacement(model, data, f).homogeneous
+                      for f in self._frame_ids])
         jacobians = np.array([pin.getFrameJacobian(model, data, f, lwa) for f in self._frame_ids])
         cols = np.zeros((6, self._n_ext + 1))
         cols[:, :self._n_ext] = data.J

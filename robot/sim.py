@@ -372,7 +372,8 @@ class World:
 
     # --- contacts ----------------------------------------------------------------------
     def _contacts(self, model: ProximityModel, q: FloatArray, phase: str, time: float,
-                  sensor: ContactSensor | None, rng: np.random.Generator | None) -> tuple[Contact, ...]:
+                  sensor: ContactSensor | None,
+                  rng: np.random.Generator | None) -> tuple[Contact, ...]:
         prox: Proximities = model.witnesses(q)
         out = []
         for k in np.flatnonzero(prox.distance <= self.tol):

@@ -424,7 +424,8 @@ class WorldObject:
         return np.asarray(self.mesh().bounds, dtype=float)
 
     def __repr__(self) -> str:
-        return f"WorldObject({self.name!r}, {self.shape!r}, at {np.round(self.pose[:3, 3], 4).tolist()})"
+        return (f"WorldObject({self.name!r}, {self.shape!r}, "
+                f"at {np.round(self.pose[:3, 3], 4).tolist()})")
 
 
 def default_table(top: float = 0.69, center: tuple[float, float] = (0.0, -0.8),

@@ -10,7 +10,8 @@ from uagrasp.errors import InputError
 from uagrasp.types import FloatArray
 
 
-def as_finite_array(value: object, name: str, shape: tuple[int | None, ...] | None = None) -> FloatArray:
+def as_finite_array(value: object, name: str,
+                    shape: tuple[int | None, ...] | None = None) -> FloatArray:
     """Return ``value`` as a float64 array, checking shape (None = any size) and finiteness.
 
     Raises:
