@@ -70,9 +70,9 @@ class GraspSettings:
     ``collision_constraints`` (0 or 1): 1 states the table and self clearances as inequality
     rows of the QP (d + J dq >= margin for the pairs within ``collision_activation`` m beyond
     their margin; 2 cm: at 5 cm the SDH's neighbouring finger links gave 780 rows at home and a
-    30 ms QP, at 2 cm 40 rows and 3-13 ms) instead of penalties, and keeps the straight segments between knots clear
-    of self-contact by ``self_swept_margin`` m (CollisionAvoidance(swept=True)); 0, the
-    default, the penalties at table_precision / self_precision.
+    30 ms QP, at 2 cm 40 rows and 3-13 ms) instead of penalties, and keeps the straight segments
+    between knots clear of self-contact by ``self_swept_margin`` m (CollisionAvoidance(swept=True));
+    0, the default, the penalties at table_precision / self_precision.
     """
 
     n_knots: int = 20

@@ -108,7 +108,8 @@ class TrajectoryProblem:
         self.robot = robot
         self.start = robot.check_q(start, "start configuration", tol=1e-6)
         self.T = int(n_knots)
-        W = np.ones(robot.nv) if metric is None else as_finite_array(metric, "metric W", (robot.nv,))
+        W = (np.ones(robot.nv) if metric is None
+             else as_finite_array(metric, "metric W", (robot.nv,)))
         if np.any(W <= 0):
             raise InputError("metric W: every diagonal entry must be > 0")
         if not np.isfinite(c_w) or c_w <= 0:
@@ -162,7 +163,8 @@ class TrajectoryProblem:
                 integral = False
             if not integral:  # e.g. 1.5 would otherwise be silently truncated to knot 1
                 raise InputError(f"term {tv.name!r}: knots must be integers, got {raw.tolist()}")
-        if idx.size == 0 or np.any(idx < 1) or np.any(idx > self.T) or len(set(idx.tolist())) != idx.size:
+        if (idx.size == 0 or np.any(idx < 1) or np.any(idx > self.T)
+                or len(set(idx.tolist())) != idx.size):
             raise InputError(f"term {tv.name!r}: knots must be distinct indices in 1..{self.T} "
                              f"(knot 0 is the fixed start), got {np.asarray(idx).tolist()}")
         s = np.ones(idx.size) if scale is None else np.asarray(scale, dtype=float).ravel()
@@ -212,7 +214,8 @@ class TrajectoryProblem:
         """Residuals, Jacobians and cost at a trajectory (T + 1, nv); belief read in one batch."""
         X = np.asarray(trajectory, dtype=float)
         if X.shape != (self.T + 1, self.robot.nv):
-            raise InputError(f"trajectory: expected shape {(self.T + 1, self.robot.nv)}, got {X.shape}")
+            raise InputError(f"trajectory: expected shape {(self.T + 1, self.robot.nv)}, "
+                             f"got {X.shape}")
         if not np.all(np.isfinite(X)):
             raise InputError("trajectory: non-finite values (NaN or inf)")
         # Knot 0 (the start) is needed only by TVs over several knots.
@@ -248,5 +251,6 @@ class TrajectoryProblem:
                           float(sum(cost_terms.values())), constraints, violations)
 
     def __repr__(self) -> str:
+        terms = [(t.name, type(t.tv).__name__, t.kind.value, len(t.knots)) for t in self.terms]
         return (f"TrajectoryProblem(T={self.T}, c_w={self.c_w}, frozen={list(self.frozen)}, terms="
-                f"{[(t.name, type(t.tv).__name__, t.kind.value, len(t.knots)) for t in self.terms]})")
+                f"{terms})")

@@ -83,7 +83,8 @@ class HessianPattern:
     def csc(self, values: FloatArray) -> sp.csc_matrix:
         """H as CSC (explicit zeros kept: the pattern must not depend on values, since
         ProxSuite's sparse ``update`` silently keeps the old H when the pattern differs)."""
-        return sp.csc_matrix((values[self.csc_index], self.rows, self.indptr), shape=(self.n, self.n))
+        return sp.csc_matrix((values[self.csc_index], self.rows, self.indptr),
+                             shape=(self.n, self.n))
 
     def banded(self, values: FloatArray) -> FloatArray:
         ab = np.zeros((self.u + 1) * self.n)
@@ -374,7 +375,8 @@ class QPSolver:
             active rows change, and converges slowly on the elastic form.
     """
 
-    def __init__(self, backend: str = "proxsuite-sparse", eps_abs: float = 1e-7, max_iter: int = 2000,
+    def __init__(self, backend: str = "proxsuite-sparse", eps_abs: float = 1e-7,
+                 max_iter: int = 2000,
                  unconstrained_first: bool = True, constrained_backend: str | None = "piqp"):
         self.backend = backend
         self.constrained_backend = constrained_backend or backend
@@ -453,7 +455,8 @@ class QPSolver:
             self._qp.init(**args)
             self._key = key
         else:
-            self._qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            self._qp.settings.initial_guess = (
+                proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT)
             self._qp.update(**args, update_preconditioner=True)
         self._qp.solve()
         return self._prox_result(self._qp, n_in)
@@ -483,7 +486,8 @@ class QPSolver:
             self._qp.init(H=H, g=qp.g, A=A, b=b, C=C, l=l, u=u)
             self._key = key
         else:
-            self._qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            self._qp.settings.initial_guess = (
+                proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT)
             self._qp.update(H=H, g=qp.g, A=A, b=b, C=C, l=l, u=u)
         self._qp.solve()
         result = self._prox_result(self._qp, n_in, skip=n)
@@ -517,7 +521,8 @@ class QPSolver:
         duals = [np.abs(np.asarray(solver.results.y)),
                  np.abs(np.asarray(solver.results.z)[skip:skip + n_in])]
         mult = max((float(d.max()) for d in duals if d.size), default=0.0)
-        return (np.array(solver.results.x) if ok else None), name, int(solver.results.info.iter), mult
+        return ((np.array(solver.results.x) if ok else None), name,
+                int(solver.results.info.iter), mult)
 
     def _qpsolvers(self, qp: QP | ElasticQP, backend: str
                    ) -> tuple[FloatArray | None, str, int, float]:

@@ -107,12 +107,12 @@ class GaussNewton:
     by an infinity-norm trust region (``trust_radius``, radians) instead, sized by the ratio
     of the actual to the predicted merit decrease, and the rows the current point violates
     are relaxed to the fraction of their correction that fits in 80 % of the region
-    (``qp.relax``, Vardi's / Omojokun's relaxation), so the QP stays feasible. mu only grows, to ``penalty_factor``
-    times twice the QP's largest multiplier (the QP models C / 2): above the multipliers M is
-    exact, its minimisers are the constrained problem's KKT points, and the constraints hold at
-    convergence instead of being traded against the cost as a penalty's are. Where the
-    linearised rows cannot all hold in the joint box, the QP is solved in its l1-elastic form
-    (qp.ElasticQP) at price mu.
+    (``qp.relax``, Vardi's / Omojokun's relaxation), so the QP stays feasible. mu only grows, to
+    ``penalty_factor`` times twice the QP's largest multiplier (the QP models C / 2): above the
+    multipliers M is exact, its minimisers are the constrained problem's KKT points, and the
+    constraints hold at convergence instead of being traded against the cost as a penalty's are.
+    Where the linearised rows cannot all hold in the joint box, the QP is solved in its l1-elastic
+    form (qp.ElasticQP) at price mu.
 
     Converged when an accepted step lowers the cost by less than ``rtol`` relative *and* less
     than ``atol`` absolute (cost units), or when the largest joint step is below ``step_tol``
@@ -157,8 +157,8 @@ class GaussNewton:
         X = (problem.initial_trajectory() if initial is None else
              as_finite_array(initial, "initial trajectory", (None, problem.robot.nv)).copy())
         if X.shape != (problem.T + 1, problem.robot.nv):
-            raise InputError(f"initial trajectory: expected shape {(problem.T + 1, problem.robot.nv)}, "
-                             f"got {X.shape}")
+            raise InputError("initial trajectory: expected shape "
+                             f"{(problem.T + 1, problem.robot.nv)}, got {X.shape}")
         X[0] = problem.start
         X = np.clip(X, problem.robot.lower, problem.robot.upper)
         frozen = np.setdiff1d(np.arange(problem.robot.nv), problem.free)
@@ -301,7 +301,8 @@ def _check_finite(problem: TrajectoryProblem, ev: Evaluation) -> None:
                 & np.all(np.isfinite(J), axis=tuple(range(1, J.ndim))))
         if bad.any():
             knots = term.knots[bad].tolist()
-            raise SolverError(f"term {term.name!r}: non-finite residual or Jacobian at knots {knots}",
+            raise SolverError(f"term {term.name!r}: non-finite residual or Jacobian "
+                              f"at knots {knots}",
                               status="non-finite", details={"term": term.name, "knots": knots})
 
 

@@ -73,7 +73,8 @@ def need_reading(reading: SurfaceReading | None, name: str) -> SurfaceReading:
     """The reading a belief TV asked for; a clear error if the caller skipped request()."""
     if reading is None:
         raise InputError(f"task variable {name!r} reads the belief: evaluate it through "
-                         f"TrajectoryProblem (request -> read_surface -> value), not without a reading")
+                         "TrajectoryProblem (request -> read_surface -> value), "
+                         "not without a reading")
     return reading
 
 
@@ -187,7 +188,8 @@ class TaskVariable(ABC):
         return sw[:, None] * (phi - y), sw.reshape((K,) + (1,) * (J.ndim - 1)) * J
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(name={self.name!r}, target={self.target}, precision={self.precision})"
+        return (f"{type(self).__name__}(name={self.name!r}, target={self.target}, "
+                f"precision={self.precision})")
 
 
 @dataclass(frozen=True, repr=False, kw_only=True)

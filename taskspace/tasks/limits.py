@@ -34,9 +34,11 @@ class JointLimits(TaskVariable):
         super().__post_init__()
         lo, up = np.asarray(self.lower, float), np.asarray(self.upper, float)
         if lo.shape != up.shape or lo.size == 0 or np.any(~np.isfinite(lo)) or np.any(up < lo):
-            raise InputError(f"{self.name}: lower/upper must be finite, equal length, lower <= upper")
+            raise InputError(f"{self.name}: lower/upper must be finite, equal length, "
+                             "lower <= upper")
         if not 0 <= self.margin < 0.5:
-            raise InputError(f"{self.name}: margin must be a fraction in [0, 0.5), got {self.margin!r}")
+            raise InputError(f"{self.name}: margin must be a fraction in [0, 0.5), "
+                             f"got {self.margin!r}")
 
     def dim(self, nv: int) -> int:
         _check_length(self.name, len(self.lower), nv)

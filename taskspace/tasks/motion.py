@@ -67,7 +67,8 @@ class JointVelocity(_Difference):
 
     def dim(self, nv: int) -> int:
         if self.weights and len(self.weights) != nv:
-            raise InputError(f"{self.name}: {len(self.weights)} weights given, the robot has nv = {nv}")
+            raise InputError(f"{self.name}: {len(self.weights)} weights given, "
+                             f"the robot has nv = {nv}")
         return nv
 
     def _quantity(self, knots: KnotStates) -> tuple[FloatArray, FloatArray]:

@@ -35,7 +35,8 @@ class SurfacePotential(FramePointsTaskVariable):
 
 @dataclass(frozen=True, repr=False, kw_only=True)
 class SurfaceAlignment(FramePointsTaskVariable):
-    """Align a frame axis with the belief's unit normal: phi_i = a_i . n_i, n = grad psi / |grad psi|.
+    """Align a frame axis with the belief's unit normal: phi_i = a_i . n_i,
+    n = grad psi / |grad psi|.
 
     a_i is the frame's z axis (world). With the fingertip frames (z = pad normal) and target -1
     the pads face the surface ("orient each finger to align with the surface locally"); with the
