@@ -28,7 +28,8 @@ def test_readme_task_variable_example_runs_and_converges() -> None:
     state = Kinematics(robot).state(plan.trajectory[-1])
     reached = state.positions[state.index("palm_center")]
     assert np.linalg.norm(reached - np.array([0.05, -0.6, 0.8])) < 5e-3
-    assert np.all(plan.trajectory >= robot.lower - 1e-9) and np.all(plan.trajectory <= robot.upper + 1e-9)
+    assert (np.all(plan.trajectory >= robot.lower - 1e-9)
+            and np.all(plan.trajectory <= robot.upper + 1e-9))
 
 
 def test_readme_constrained_example_holds_its_constraints() -> None:

@@ -466,7 +466,8 @@ def test_cli_viewer_shows_the_run(capsys: pytest.CaptureFixture[str],
 
 def timeline_contacts(timeline: recording.Timeline) -> list[dict]:
     n = len(timeline.grasps)
-    return [m.to_json(f"/meshcat/uagrasp/{recording.scene._grasp_name(w.grasp, n)}/contact_{m.index:02d}")
+    return [m.to_json(f"/meshcat/uagrasp/{recording.scene._grasp_name(w.grasp, n)}"
+                      f"/contact_{m.index:02d}")
             for w in timeline.grasps for m in w.contacts]
 
 

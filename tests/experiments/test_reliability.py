@@ -187,7 +187,8 @@ def test_object_touching_the_robot_everywhere_is_refused_up_front(
     trimesh.creation.cylinder(radius=0.02, height=0.39).export(column)
     # A region under the arm hanging at home: nowhere clear of it.
     code, _, err = _cli(capsys, "run", "--grasps", "2", "--object", str(column),
-                        "--set", "scene.y_range=[-0.52,-0.50]", "--set", "scene.x_range=[-0.07,-0.05]",
+                        "--set", "scene.y_range=[-0.52,-0.50]",
+                        "--set", "scene.x_range=[-0.07,-0.05]",
                         "--set", "loop.home=urdf")
     assert code == 2, err
     assert err.startswith(f"error: object {column} (height 0.390 m) touches the robot's home "

@@ -44,7 +44,8 @@ def posterior(x, points, normals, l, sp, mu0, vnoise, gnoise):
     """Mean, gradient, variance, variance gradient at points x (M, 3) by dense solves."""
     n = len(points)
     G = gram(points, l, sp) + np.diag(
-        np.column_stack([np.broadcast_to(vnoise, n) ** 2] + [np.broadcast_to(gnoise, n) ** 2] * 3).ravel()
+        np.column_stack([np.broadcast_to(vnoise, n) ** 2]
+                        + [np.broadcast_to(gnoise, n) ** 2] * 3).ravel()
     )
     y = np.column_stack([np.full(n, -mu0), normals]).ravel()  # y - prior mean
     alpha = np.linalg.solve(G, y)

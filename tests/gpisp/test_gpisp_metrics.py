@@ -123,7 +123,8 @@ def test_surface_variance() -> None:
     gp = fitted(truth, 30, 4)
     samples, _ = sample_surface(truth, 500, np.random.default_rng(5))
     ref = np.mean(gp.query(samples).variance)
-    assert surface_variance(gp, truth, 500, np.random.default_rng(5)) == pytest.approx(ref, rel=1e-12)
+    assert (surface_variance(gp, truth, 500, np.random.default_rng(5))
+            == pytest.approx(ref, rel=1e-12))
     assert 0 < ref < gp.max_variance
 
 

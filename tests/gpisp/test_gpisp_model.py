@@ -57,7 +57,8 @@ def test_posterior_matches_dense_reference(hyper: dict) -> None:
     np.testing.assert_allclose(q.mean, mean, atol=1e-9)
     np.testing.assert_allclose(q.gradient, grad, atol=1e-7 * max(1.0, np.abs(grad).max()))
     np.testing.assert_allclose(q.variance, var, atol=1e-10)
-    np.testing.assert_allclose(q.variance_gradient, vgrad, atol=1e-7 * max(1.0, np.abs(vgrad).max()))
+    np.testing.assert_allclose(q.variance_gradient, vgrad,
+                               atol=1e-7 * max(1.0, np.abs(vgrad).max()))
 
 
 @pytest.mark.parametrize("hyper", HYPERS, ids=["defaults", "tight-noise"])
@@ -105,7 +106,8 @@ def test_incremental_adds_equal_a_refit() -> None:
     sizes = [1, 1, 3, 7, 60, 2, 56]  # single points, a batch above one block, buffer growth
     start = 0
     for k in sizes:
-        inc.add(pts[start : start + k], nrm[start : start + k], value_noise_std=vn[start : start + k])
+        inc.add(pts[start : start + k], nrm[start : start + k],
+                value_noise_std=vn[start : start + k])
         start += k
     assert start == 130 and len(inc) == 130
     x = np.vstack([probe_points(rng, 50), pts[::10]])

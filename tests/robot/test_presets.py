@@ -280,7 +280,8 @@ def test_a_toml_robot_loads(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("old,new,match", [
-    ('name = "left_tip"\nparent = "panda_leftfinger"', 'name = "left_tip"\nparent = "panda_leftfingr"',
+    ('name = "left_tip"\nparent = "panda_leftfinger"',
+     'name = "left_tip"\nparent = "panda_leftfingr"',
      "unknown frame 'panda_leftfingr'.*nearest.*panda_leftfinger"),
     ('palm_center = "panda_hand_tcp"', 'palm_center = "panda_hand_tc"',
      "unknown frame 'panda_hand_tc'.*nearest.*panda_hand_tcp"),

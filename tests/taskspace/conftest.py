@@ -37,7 +37,8 @@ class AnalyticSphere:
                  scale: float = 0.05, vmax: float = 1.0):
         self.c = np.asarray(center, float)
         self.r = float(radius)
-        self.a = self.c + np.array([0.0, 0.0, self.r]) if anchor is None else np.asarray(anchor, float)
+        self.a = (self.c + np.array([0.0, 0.0, self.r]) if anchor is None
+                  else np.asarray(anchor, float))
         self.s = float(scale)
         self.vmax = float(vmax)
 

@@ -228,7 +228,8 @@ def test_jacobian_matches_finite_differences(case, request, robot, kinematics, t
             f"{np.unravel_index(err.argmax(), err.shape)}")
         active += int(np.count_nonzero(np.any(J[keep] != 0, axis=1)))
         if case.id == "table_collision_penetrating":
-            assert np.min(table_proximity.compute(kinematics.state(q, check=False)).distance) < -0.01
+            assert np.min(
+                table_proximity.compute(kinematics.state(q, check=False)).distance) < -0.01
         # A Jacobian that is all zeros would pass trivially; every case moves phi somewhere.
         assert np.max(np.abs(J_fd)) > 1e-3
     assert active >= case.min_active, f"{case.id}: only {active} active rows were checked"
@@ -325,20 +326,24 @@ def test_tangential_variance_row_is_the_tangential_gradient(robot, kinematics, s
         n = reading.gradient[0]
         v = reading.variance_gradient[0]
         v_t = tangential(v, n)
-        cos = np.abs(np.sum(v_t * n, axis=1)) / (np.linalg.norm(v_t, axis=1) * np.linalg.norm(n, axis=1))
+        cos = (np.abs(np.sum(v_t * n, axis=1))
+               / (np.linalg.norm(v_t, axis=1) * np.linalg.norm(n, axis=1)))
         assert np.all(cos < 1e-10)
         # non-trivial: the normal part was really removed
         assert np.all(np.linalg.norm(v - v_t, axis=1) > 1e-3 * np.linalg.norm(v, axis=1))
-        np.testing.assert_allclose(v_t + np.sum(v * n, 1, keepdims=True) / np.sum(n * n, 1, keepdims=True) * n,
-                                   v, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(
+            v_t + np.sum(v * n, 1, keepdims=True) / np.sum(n * n, 1, keepdims=True) * n,
+            v, rtol=1e-12, atol=1e-14)
         J_lin = knots.jacobians[0, knots.frame(HAND.fingertips), :3, :]
-        np.testing.assert_allclose(J_t[0], np.einsum("mi,mij->mj", v_t, J_lin), rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(J_t[0], np.einsum("mi,mij->mj", v_t, J_lin),
+                                   rtol=1e-12, atol=1e-14)
         # the row differs from the raw one exactly by the normal part
         np.testing.assert_allclose(J_r[0] - J_t[0], np.einsum("mi,mij->mj", v - v_t, J_lin),
                                    rtol=1e-10, atol=1e-12)
 
 
-def test_on_surface_variance_reads_V_at_the_projection_onto_the_belief(robot, kinematics, sphere_gp):
+def test_on_surface_variance_reads_V_at_the_projection_onto_the_belief(robot, kinematics,
+                                                                        sphere_gp):
     """on_surface=True: phi = V(x - psi g/|g|^2); the projection lies closer to psi = 0; the
     row (checked against FD in the registry) is grad V(p)^T (I - D) J: on the surface it is
     the tangential part of grad V, orthogonal to grad psi (paper IV-B-2)."""

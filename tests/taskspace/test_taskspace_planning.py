@@ -107,7 +107,8 @@ def test_fingertips_reach_an_analytic_sphere(robot, kinematics, analytic_sphere)
 # A 6 cm sphere with a one-sided GPISP belief (explore vs naive), and a 3 cm sphere resting on
 # the table (top z = 0.69) with the analytic belief: its grasp brings the hand down to the table,
 # so the table term has work to do.
-SPHERES = {"large": (np.array([0.0, -0.65, 0.75]), 0.06), "small": (np.array([0.0, -0.6, 0.72]), 0.03)}
+SPHERES = {"large": (np.array([0.0, -0.65, 0.75]), 0.06),
+           "small": (np.array([0.0, -0.6, 0.72]), 0.03)}
 
 
 def one_sided_belief(center, radius) -> GPISP:
@@ -127,7 +128,8 @@ def grasp_plans(robot, make_analytic_sphere):
     center, radius = SPHERES["small"]
     side = np.array([1.0, 0.0, 0.3]) / np.linalg.norm([1.0, 0.0, 0.3])
     beliefs = {"large": one_sided_belief(*SPHERES["large"]),
-               "small": make_analytic_sphere(center, radius, anchor=center + radius * side, scale=0.04)}
+               "small": make_analytic_sphere(center, radius, anchor=center + radius * side,
+                                             scale=0.04)}
     # A reachable explore target, as the loop sets it (V* = max V on the belief's surface,
     # floored at GraspSettings.variance_floor): the floor, since V on these beliefs is lower.
     vmax = [GraspSettings().variance_floor] * 3

@@ -188,7 +188,8 @@ def test_reused_solver_sees_every_new_hessian(robot, sphere_gp, table_proximity,
     X1 = np.tile(robot.home, (prob.T + 1, 1))  # nothing near the table: hinge rows zero
     qp1 = assemble(prob, prob.evaluate(X1), 1e-2)
     qp2 = assemble(prob, prob.evaluate(trajectory(robot, rng, prob.T)), 1e-2)
-    assert np.any((qp1.H.toarray() == 0) & (qp2.H.toarray() != 0)), "the zero patterns do not differ"
+    assert np.any((qp1.H.toarray() == 0) & (qp2.H.toarray() != 0)), \
+        "the zero patterns do not differ"
     solver = QPSolver(backend, unconstrained_first=False)
     for qp in (qp1, qp2, qp1):
         x = solver.solve(qp).x
