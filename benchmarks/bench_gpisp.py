@@ -182,7 +182,8 @@ def main() -> None:
         "zero_level_mesh": median_ms(lambda _: gpisp.zero_level_mesh(gp, lo, hi, res), rep_slow),
         "approximation_error_booleans": median_ms(
             lambda _: approximation_error(belief, truth), rep_slow),
-        "surface_variance_4000": median_ms(lambda _: surface_variance(gp, truth, 4000, 0), rep_slow),
+        "surface_variance_4000": median_ms(
+            lambda _: surface_variance(gp, truth, 4000, 0), rep_slow),
         "chamfer_4000": median_ms(lambda _: chamfer(belief, truth, 4000, 0), rep_slow),
         "evaluate_all_default": median_ms(lambda _: gpisp.evaluate(gp, truth), rep_slow),
     }

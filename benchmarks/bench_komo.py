@@ -128,13 +128,15 @@ def nearest_ik(robot: Robot, target: tuple[float, float, float] = TARGET, frame:
     q = full(res.x)
     err = float(np.linalg.norm(frame_position(robot, q, frame) - target))
     if not res.success or err > 1e-8:
-        raise InputError(f"nearest_ik: the target {target} is not reached ({err:.2e} m): {res.message}")
+        raise InputError(f"nearest_ik: the target {target} is not reached ({err:.2e} m): "
+                         f"{res.message}")
     return q
 
 
 def box_at(center_xy: tuple[float, float], table: WorldObject) -> WorldObject:
     top = float(table.pose[2, 3] + table.shape.size[2] / 2)
-    return WorldObject("box", Box(BOX_SIZE), pose((center_xy[0], center_xy[1], top + BOX_SIZE[2] / 2)))
+    return WorldObject("box", Box(BOX_SIZE),
+                       pose((center_xy[0], center_xy[1], top + BOX_SIZE[2] / 2)))
 
 
 def blocking_depth(robot: Robot, box: WorldObject, q_goal: FloatArray, samples: int = 2001
@@ -158,7 +160,8 @@ def place_box(robot: Robot, table: WorldObject, q_goal: FloatArray, depth: float
         return box_at((mid[0], mid[1] - dy), table)
 
     lo, hi = 0.0, 0.2
-    if blocking_depth(robot, at(lo), q_goal)[0] < depth or blocking_depth(robot, at(hi), q_goal)[0] > depth:
+    if (blocking_depth(robot, at(lo), q_goal)[0] < depth
+            or blocking_depth(robot, at(hi), q_goal)[0] > depth):
         raise InputError("place_box: the requested depth is not bracketed by the shifts 0..0.2 m")
     for _ in range(30):
         dy = 0.5 * (lo + hi)
@@ -168,7 +171,8 @@ def place_box(robot: Robot, table: WorldObject, q_goal: FloatArray, depth: float
             hi = dy
     box = at(0.5 * (lo + hi))
     measured, s, pair = blocking_depth(robot, box, q_goal)
-    return box, {"center": box.pose[:3, 3].tolist(), "size": list(BOX_SIZE), "shift_y": -0.5 * (lo + hi),
+    return box, {"center": box.pose[:3, 3].tolist(), "size": list(BOX_SIZE),
+                 "shift_y": -0.5 * (lo + hi),
                  "blocking_depth_m": measured, "at_path_fraction": s, "deepest_pair": pair,
                  "q_goal": q_goal.tolist()}
 
@@ -222,7 +226,8 @@ FORMULATIONS = ("penalty", "constrained", "constrained-swept")
 def swept_available() -> bool:
     import dataclasses
 
-    return constrained_available() and "swept" in {f.name for f in dataclasses.fields(CollisionAvoidance)}
+    return (constrained_available()
+            and "swept" in {f.name for f in dataclasses.fields(CollisionAvoidance)})
 
 
 def constrained_available() -> bool:
@@ -365,7 +370,8 @@ def rai_scene(robot: Robot, objects: list[WorldObject], frames: tuple[str, ...] 
         if kind not in _HINGES:
             raise InputError(f"rai_scene: joint {model.names[j]!r} is a {kind}; only RX/RY/RZ")
         k = int(model.joints[j].idx_q)
-        out.append({"name": f"{model.names[j]}_origin", "parent": name[anchor(int(model.parents[j]))],
+        out.append({"name": f"{model.names[j]}_origin",
+                    "parent": name[anchor(int(model.parents[j]))],
                     "pose": rel(anchor(int(model.parents[j])), oMi(j))})
         out.append({"name": model.names[j], "parent": f"{model.names[j]}_origin",
                     "pose": np.eye(4).tolist(), "joint": _HINGES[kind],
@@ -387,7 +393,8 @@ def rai_scene(robot: Robot, objects: list[WorldObject], frames: tuple[str, ...] 
         elif type(geom).__name__ == "Box":
             f.update(shape="box", size=(2.0 * np.asarray(geom.halfSide)).tolist())
         else:
-            raise InputError(f"rai_scene: body {b.name} is a {type(geom).__name__}; capsules and boxes only")
+            raise InputError(f"rai_scene: body {b.name} is a {type(geom).__name__}; "
+                             "capsules and boxes only")
         out.append(f)
         bodies.append(b.name)
     for fr in frames:
@@ -425,7 +432,8 @@ class KomoDriver:
         if not line:
             self.proc.wait(timeout=10)
             self.log.seek(0)
-            raise RuntimeError(f"komo_driver exited ({self.proc.returncode}): {self.log.read()[-2000:]}")
+            raise RuntimeError(f"komo_driver exited ({self.proc.returncode}): "
+                               f"{self.log.read()[-2000:]}")
         return json.loads(line)
 
     def request(self, cmd: str, **kwargs: Any) -> dict[str, Any]:
@@ -617,7 +625,9 @@ def table(results: dict[str, Any]) -> str:
     for per in results.values():
         for planner, r in per["planners"].items():
             q = r["quality"]
-            lines.append(f"| {per['T']} | {planner} | {r['plan_ms']:.0f} ({r['plan_cpu_ms']:.0f}) | {1e3 * q['reach_error']:.3f} mm | "
+            lines.append(f"| {per['T']} | {planner} | "
+                         f"{r['plan_ms']:.0f} ({r['plan_cpu_ms']:.0f}) | "
+                         f"{1e3 * q['reach_error']:.3f} mm | "
                          f"{mm(q['clearance_knots'])} | {mm(q['clearance_between'])} "
                          f"({mm(q['clearance_bound'])}) | {q['limit_violation']:.1e} | "
                          f"{q['sum_dq2']:.4f} |")
@@ -626,8 +636,10 @@ def table(results: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--repeats", type=int, default=7, help="timed plans per planner and T (>= 3)")
-    parser.add_argument("--quick", action="store_true", help="T = 20 only, 2 repeats, no tight KOMO run")
+    parser.add_argument("--repeats", type=int, default=7,
+                        help="timed plans per planner and T (>= 3)")
+    parser.add_argument("--quick", action="store_true",
+                        help="T = 20 only, 2 repeats, no tight KOMO run")
     parser.add_argument("--formulations", default="auto",
                         help="comma list of ours: penalty, constrained, constrained-swept "
                              "(auto: every one this taskspace supports)")
@@ -673,8 +685,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             X = np.linspace(robot.home, q_goal, T + 1)
             straight[T] = evaluate_trajectory(robot, obstacles, X)
             komo_checks = verify_komo(robot, driver, T, pairs, X)
-            planners: dict[str, Any] = {f"uagrasp {f}": (lambda T=T, f=f: plan_ours(robot, T, obstacles, f))
-                                        for f in formulations}
+            planners: dict[str, Any] = {
+                f"uagrasp {f}": (lambda T=T, f=f: plan_ours(robot, T, obstacles, f))
+                for f in formulations}
             planners["KOMO"] = lambda T=T: plan_komo(robot, driver, T, pairs)
             runs: dict[str, list[dict[str, Any]]] = {k: [] for k in planners}
             for plan in planners.values():
@@ -707,7 +720,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                     "knots": list(knots), "pairs": len(pairs)},
         "settings": {"uagrasp_precision": PRECISION, "uagrasp_frozen_metric": FROZEN_METRIC,
                      "komo_scales": KOMO_SCALES, "komo_control_scale": "1/sqrt(T)",
-                     "komo_solver": "NLP_Solver defaults (augmented Lagrangian, stopTolerance 1e-2)",
+                     "komo_solver": ("NLP_Solver defaults (augmented Lagrangian, "
+                                     "stopTolerance 1e-2)"),
                      "komo_tight": KOMO_TIGHT, "substeps": SUBSTEPS, "repeats": repeats,
                      "formulations": formulations},
         "notes": [("plan_ms: medians over repeats after one warm-up; planners alternate within "
@@ -717,7 +731,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                    "clearance_bound: certified lower bound over the continuous path (Quality)"),
                   ("targets: plan time <= 0.5 x KOMO's, reach error <= KOMO's, clearances >= "
                    "KOMO's, limit violation <= KOMO's, sum dq^2 <= 1.1 x KOMO's")],
-        "komo": {"process_start_ms": 1e3 * driver.start_s, "import_ms": 1e3 * driver.hello["import_s"],
+        "komo": {"process_start_ms": 1e3 * driver.start_s,
+                 "import_ms": 1e3 * driver.hello["import_s"],
                  "venv": str(KOMO_VENV), "left_in_working_dir": left},
         "scene_check": scene_check, "results": results,
         "total_seconds": time.perf_counter() - t_start,
@@ -728,11 +743,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print(table(results))
     for case, per in results.items():
         for f, c in per["targets"].items():
-            flags = ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in c.items() if isinstance(v, bool))
+            flags = ", ".join(f"{k} {'yes' if v else 'NO'}"
+                              for k, v in c.items() if isinstance(v, bool))
             print(f"{case} uagrasp {f} vs KOMO: time ratio {c['plan_time_ratio']:.2f} "
                   f"(CPU {c['plan_cpu_ratio']:.2f}), "
                   f"sum dq^2 ratio {c['sum_dq2_ratio']:.2f}; {flags}")
-    print(f"KOMO process start {1e3 * driver.start_s:.0f} ms (import {1e3 * driver.hello['import_s']:.0f} ms); "
+    print(f"KOMO process start {1e3 * driver.start_s:.0f} ms "
+          f"(import {1e3 * driver.hello['import_s']:.0f} ms); "
           f"box blocking depth {mm(box_info['blocking_depth_m'])}; wrote {args.out}")
     return report
 

@@ -1,4 +1,5 @@
-"""Planner benchmark: time per Gauss-Newton iteration and per full plan of the paper's grasp problem.
+"""Planner benchmark: time per Gauss-Newton iteration and per full plan of the paper's grasp
+problem.
 
 The problem is ``grasp_problem`` (explore setting, variance target V_max at the three fingertips)
 on the real Schunk arm + SDH with the table proximities, over a GPISP belief of N contacts
@@ -49,8 +50,10 @@ from uagrasp.robot import Cylinder, ProximityModel, Robot, WorldObject, default_
 from uagrasp.taskspace import GaussNewton, GraspSettings, QPSolver, assemble, grasp_problem
 
 BACKENDS = ("proxsuite", "proxsuite-sparse", "piqp", "osqp")
-TARGETS = {"plan_ms": 200.0, "iteration_ms": 20.0}  # default setting: T = 20, N = 200, proxsuite-sparse (the default)
-DEFAULT = {"n_contacts": 200, "n_knots": 20, "backend": "proxsuite-sparse", "unconstrained_first": True}
+# default setting: T = 20, N = 200, proxsuite-sparse (the default)
+TARGETS = {"plan_ms": 200.0, "iteration_ms": 20.0}
+DEFAULT = {"n_contacts": 200, "n_knots": 20, "backend": "proxsuite-sparse",
+           "unconstrained_first": True}
 OUT = Path(__file__).resolve().parent / "out" / "bench_planner.json"
 
 
@@ -225,7 +228,7 @@ def provenance() -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])  # first paragraph
     parser.add_argument("--repeats", type=int, default=5, help="timed plans per setting (>= 5)")
     parser.add_argument("--quick", action="store_true", help="N = 50, T = 20, 2 repeats (smoke)")
     parser.add_argument("--out", type=Path, default=OUT)
@@ -273,7 +276,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if key in results:
         d = results[key][DEFAULT["backend"]]["unconstrained_first"]
         if not d.get("failed"):
-            default = {"setting": DEFAULT, "plan_ms": d["plan_ms"], "iteration_ms": d["iteration_ms"],
+            default = {"setting": DEFAULT, "plan_ms": d["plan_ms"],
+                       "iteration_ms": d["iteration_ms"],
                        "targets": TARGETS,
                        "plan_target_met": d["plan_ms"] <= TARGETS["plan_ms"],
                        "iteration_target_met": d["iteration_ms"] <= TARGETS["iteration_ms"]}

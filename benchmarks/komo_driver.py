@@ -1,4 +1,5 @@
-"""KOMO's side of benchmarks/bench_komo.py: runs in KOMO's own venv (PyPI ``robotic``), never in ours.
+"""KOMO's side of benchmarks/bench_komo.py: runs in KOMO's own venv (PyPI ``robotic``), never
+in ours.
 
 Started by bench_komo.py as a subprocess in a temporary working directory (importing robotic
 writes ``z.log.global`` into the working directory). Talks line-delimited JSON: one request per
@@ -148,7 +149,8 @@ def main() -> None:
     C = None
     _REPLY.write(json.dumps({"ready": True, "import_s": _IMPORT_S,
                              "robotic": getattr(ry, "__version__", None),
-                             "compiled": ry.compiled() if hasattr(ry, "compiled") else None}) + "\n")
+                             "compiled": ry.compiled() if hasattr(ry, "compiled") else None})
+                 + "\n")
     for line in sys.stdin:
         if not line.strip():
             continue
