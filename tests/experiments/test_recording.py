@@ -254,7 +254,7 @@ def test_closing_contacts_appear_when_the_fingers_touch(episode: Episode, robot:
     tl = build_timeline(fake, robot)
     w = tl.grasps[0]
     assert w.closed and w.touch < w.sensed
-    for mark, c in zip(w.contacts, motion.contacts):
+    for mark, _ in zip(w.contacts, motion.contacts):
         assert w.touch <= mark.time <= w.sensed
         # The recorded robot at the contact's time is close's configuration at that fraction.
         q_at = np.array([np.interp(mark.time, tl.times, tl.configurations[:, j])
@@ -466,7 +466,8 @@ def test_cli_viewer_shows_the_run(capsys: pytest.CaptureFixture[str],
 
 def timeline_contacts(timeline: recording.Timeline) -> list[dict]:
     n = len(timeline.grasps)
-    return [m.to_json(f"/meshcat/uagrasp/{recording.scene._grasp_name(w.grasp, n)}/contact_{m.index:02d}")
+    return [m.to_json(f"/meshcat/uagrasp/{recording.scene._grasp_name(w.grasp, n)}"
+                      f"/contact_{m.index:02d}")
             for w in timeline.grasps for m in w.contacts]
 
 
