@@ -21,13 +21,15 @@ from scipy import stats
 
 def load(directory: Path) -> tuple[dict, dict]:
     """results.csv as {(controller, sample, grasp): row}, timings.csv as {controller: [t_plan]}."""
-    rows = {(r["controller"], int(r["sample"]), int(r["grasp"])): r
-            for r in csv.DictReader(open(directory / "results.csv"))}
+    with open(directory / "results.csv") as f:
+        rows = {(r["controller"], int(r["sample"]), int(r["grasp"])): r
+                for r in csv.DictReader(f)}
     times: dict[str, list[float]] = defaultdict(list)
     timing = directory / "timings.csv"
     if timing.exists():
-        for r in csv.DictReader(open(timing)):
-            times[r["controller"]].append(float(r["t_plan"]))
+        with open(timing) as f:
+            for r in csv.DictReader(f):
+                times[r["controller"]].append(float(r["t_plan"]))
     return rows, times
 
 
@@ -63,7 +65,7 @@ def main() -> None:
         oa = [float(ra[(c, s, g)]["omega"]) for s in complete]
         ob = [float(rb[(c, s, g)]["omega"]) for s in complete]
 
-        def count(rows: dict, key: str, value: str) -> int:
+        def count(rows: dict, key: str, value: str, c: str = c) -> int:
             return sum(1 for s in complete for k in range(1, g + 1)
                        if (c, s, k) in rows and rows[(c, s, k)][key] == value)
 
