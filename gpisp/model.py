@@ -9,13 +9,11 @@ The posterior mean psi is the potential the planner reads (psi < 0 inside the be
 its surface, psi > 0 outside); V is the posterior variance (paper eq. 1) and grad V its analytic
 gradient (eq. 2 without the Jacobian of the forward kinematics).
 
-Numerics (see the reference notes and docs/gpisp.md): cond(G) is 1e9..1e11 at useful settings,
-and V near contacts is ~1e-8..1e-6, so an explicit G^-1 is never formed. We keep R = L^-1 (L the
-Cholesky factor of G) explicitly: it is as accurate as triangular solves and turns every
-query into two triangular matrix products (BLAS-3 trmm), about twice as fast as two triangular
-solves here. R lives in the leading block of a preallocated Fortran buffer that grows
-geometrically, so adding contacts appends rows without re-allocating or copying R. Large
-batches are stored planar (see _append_block).
+Numerics (docs/gpisp.md): cond(G) is 1e9..1e11 and V near contacts ~1e-8..1e-6, so no explicit
+G^-1 is formed. R = L^-1 (L the Cholesky factor of G) is kept: as accurate as triangular solves,
+it makes every query two triangular matrix products (trmm), twice as fast here. R fills the
+leading block of a geometrically growing Fortran buffer, so adding contacts appends rows
+without copying R; large batches are stored planar (see _append_block).
 """
 
 from __future__ import annotations
@@ -84,8 +82,7 @@ class GPISP:
     "Defaults"; tests/gpisp/test_gpisp_defaults.py). Sensor-specific precision goes in per
     observation through :meth:`add`.
 
-    A floor of 1e-5 times the prior std applies to every observation's noise (see
-    ``NOISE_FLOOR_REL``) so that duplicate or coincident contacts never make G singular.
+    A noise floor (1e-5 prior std, ``NOISE_FLOOR_REL``) keeps coincident contacts regular.
     """
 
     def __init__(
@@ -112,8 +109,7 @@ class GPISP:
         self._nrm = np.empty((0, 3))
         self._vn = np.empty(0)
         self._gn = np.empty(0)
-        # Observation-space storage: R = L^-1 (lower, column-major), z = R (y - m),
-        # alpha = G^-1 (y - m).
+        # Observation space: R = L^-1 (lower, column-major), z = R (y - m), alpha = G^-1 (y - m)
         self._R = np.zeros((0, 0), order="F")
         self._z = np.empty(0)
         self._alpha = np.empty(0)

@@ -282,15 +282,7 @@ class ProximityModel:
             KnotProximities.
         """
         Q = self._knot_configurations(knots)
-        if within is not None:
-            raw = within
-            try:
-                within = float(within)
-            except (TypeError, ValueError):
-                within = float("nan")
-            if not np.isfinite(within):
-                raise InputError(f"compute_knots: within must be a finite distance in metres, "
-                                 f"got {raw!r}")
+        within = _check_within(within)
         plan = self._plan if self._plan is not None else self._build_plan()
         K, P = len(Q), self.size
         T = plan.kinematics.placements(Q)
@@ -298,6 +290,21 @@ class ProximityModel:
         d = plan.bounds(points[:, :, 2])
         check = np.ones((K, P), dtype=bool) if within is None else d < within
         pa, pb, n = np.full((3, K, P, 3), np.nan)
+        for kk, pp, sep in self._batched_pairs(plan, T, points, check, d):
+            if within is not None:
+                sel = sep.distance < within
+                kk, pp = kk[sel], pp[sel]
+                sep = batched.Separation(*(x[sel] for x in sep))
+            pa[kk, pp], pb[kk, pp], n[kk, pp] = sep.point_a, sep.point_b, sep.normal
+        self._coal_knots(Q, check, within, d, pa, pb, n)
+        near = np.ones((K, P), dtype=bool) if within is None else d < within
+        grad = self._gradients(plan, T, near, pa, pb, n) if gradients else None
+        return KnotProximities(self.names, self.body, self.other_body, d, near, pa, pb, n, grad)
+
+    def _batched_pairs(self, plan: Any, T: FloatArray, points: FloatArray, check: FloatArray,
+                       d: FloatArray) -> list[tuple[FloatArray, FloatArray, batched.Separation]]:
+        """The capsule-capsule and capsule-box pairs to ``check`` through robot/batched.py:
+        their distances are written into ``d``; returns (knots, pairs, separation) per group."""
         ends = box = None
         found = []
         for kind, group in plan.groups:
@@ -329,30 +336,26 @@ class ProximityModel:
                                              np.where(f, -sep.normal, sep.normal))
             d[kk, pp] = sep.distance
             found.append((kk, pp, sep))
-        for kk, pp, sep in found:
-            if within is not None:
-                sel = sep.distance < within
-                kk, pp = kk[sel], pp[sel]
-                sep = batched.Separation(*(x[sel] for x in sep))
-            pa[kk, pp], pb[kk, pp], n[kk, pp] = sep.point_a, sep.point_b, sep.normal
-        self._coal_knots(Q, check, within, d, pa, pb, n)
-        near = np.ones((K, P), dtype=bool) if within is None else d < within
-        grad = None
-        if gradients:
-            grad = np.zeros((K, P, self.robot.nv))
-            if near.any():
-                kk, pp = np.nonzero(near)
-                moving = self.other_body[pp] >= 0
-                km, pm = kk[moving], pp[moving]
-                # dd/dq = n^T J_pb - n^T J_pa: one batch of rows, (-n, p_a) then (n, p_b).
-                g = self._normal_jacobian(
-                    plan.kinematics.twists(T), np.concatenate([kk, km]),
-                    np.concatenate([self.body[pp], self.other_body[pm]]),
-                    np.concatenate([pa[kk, pp], pb[km, pm]]),
-                    np.concatenate([-n[kk, pp], n[km, pm]]))
-                grad[kk, pp] = g[:len(kk)]
-                grad[km, pm] += g[len(kk):]
-        return KnotProximities(self.names, self.body, self.other_body, d, near, pa, pb, n, grad)
+        return found
+
+    def _gradients(self, plan: Any, T: FloatArray, near: FloatArray, pa: FloatArray,
+                   pb: FloatArray, n: FloatArray) -> FloatArray:
+        """dd/dq (K, P, nv) of the ``near`` pairs, zero rows elsewhere."""
+        K, P = near.shape
+        grad = np.zeros((K, P, self.robot.nv))
+        if near.any():
+            kk, pp = np.nonzero(near)
+            moving = self.other_body[pp] >= 0
+            km, pm = kk[moving], pp[moving]
+            # dd/dq = n^T J_pb - n^T J_pa: one batch of rows, (-n, p_a) then (n, p_b).
+            g = self._normal_jacobian(
+                plan.kinematics.twists(T), np.concatenate([kk, km]),
+                np.concatenate([self.body[pp], self.other_body[pm]]),
+                np.concatenate([pa[kk, pp], pb[km, pm]]),
+                np.concatenate([-n[kk, pp], n[km, pm]]))
+            grad[kk, pp] = g[:len(kk)]
+            grad[km, pm] += g[len(kk):]
+        return grad
 
     def _normal_jacobian(self, cols: FloatArray, knot: FloatArray, body: FloatArray,
                          point: FloatArray, normal: FloatArray) -> FloatArray:
@@ -570,3 +573,17 @@ def _bounding_sphere(geometry: Any, placement: FloatArray) -> tuple[FloatArray, 
         hi = np.asarray(geometry.aabb_local.max_, dtype=float)
         c, r = 0.5 * (lo + hi), float(0.5 * np.linalg.norm(hi - lo))
     return placement[:3, :3] @ c + placement[:3, 3], r
+
+
+def _check_within(within: Any) -> float | None:
+    """``within`` as a finite float (metres), or None; InputError naming it otherwise."""
+    if within is None:
+        return None
+    raw = within
+    try:
+        within = float(within)
+    except (TypeError, ValueError):
+        within = float("nan")
+    if not np.isfinite(within):
+        raise InputError(f"compute_knots: within must be a finite distance in metres, got {raw!r}")
+    return within

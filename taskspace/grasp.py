@@ -148,11 +148,34 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
             one to reuse it across plans).
     """
     s = settings or GraspSettings()
-    hand = robot.hand
     metric = np.full(robot.nv, s.arm_metric)
     metric[robot.hand_dofs] = s.hand_metric
     prob = TrajectoryProblem(robot, robot.home if start is None else start, s.n_knots, metric,
                              s.c_w, belief)
+    # The terms in the paper's order (IV-D-3); the order also fixes the QP's summation order.
+    _clearance_terms(prob, obstacles, self_proximity, s)
+    knots, ramp = prob.ramp(s.grasp_knots, s.ramp_power)
+    _belief_collision_terms(prob, s, [k for k in range(1, s.n_knots + 1) if k not in knots])
+    if reach_target is None and belief.observations is not None:
+        pts = np.asarray(belief.observations.points)
+        reach_target = pts.mean(axis=0) if len(pts) else None
+    _grasp_terms(prob, s, knots, ramp, reach_target)
+    if variance_target is not None:
+        v_knots, v_ramp = prob.ramp(s.variance_knots, s.ramp_power)
+        # Normalised by the largest target: the residual is (V - V*) / V*, of order 1.
+        scale = max(max(float(v) for v in variance_target), s.variance_floor, 1e-12)
+        prob.add(FingertipVariance("variance", target=tuple(float(v) for v in variance_target),
+                                   precision=s.variance_precision / scale ** 2,
+                                   points=robot.hand.fingertips, tangential=tangential),
+                 v_knots, v_ramp)
+    return prob
+
+
+def _clearance_terms(prob: TrajectoryProblem, obstacles: ProximityModel,
+                     self_proximity: ProximityModel | None, s: GraspSettings) -> None:
+    """Table (and obstacle) and self clearance, as penalties or inequality rows (with swept
+    self segments), then the joint-limit band and the posture pull."""
+    robot = prob.robot
     hard = bool(s.collision_constraints)
     kind = "ineq" if hard else "cost"
     prob.add(CollisionAvoidance("table", precision=s.table_precision, proximity=obstacles,
@@ -169,13 +192,17 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
                          upper=tuple(robot.upper), margin=s.limit_margin))
     prob.add(Posture("posture", precision=s.posture_precision, reference=tuple(robot.home),
                      weights=tuple(np.ones(robot.nv))))
+
+
+def _belief_collision_terms(prob: TrajectoryProblem, s: GraspSettings,
+                            approach: list[int]) -> None:
+    """The palm housing out of the belief at every knot, the fingers on the approach."""
+    hand = prob.robot.hand
     # the palm housing and what is behind it (HandSpec.belief_points, wrist frame)
     prob.add(BeliefCollision("belief_collision", precision=s.belief_precision,
                              point_frames=tuple(hand.wrist for _ in hand.belief_points),
                              offsets=tuple(p for p, _ in hand.belief_points),
                              margins=tuple(m for _, m in hand.belief_points)))
-    knots, ramp = prob.ramp(s.grasp_knots, s.ramp_power)
-    approach = [k for k in range(1, s.n_knots + 1) if k not in knots]
     if approach and s.finger_belief_margin > 0:
         # On the way in, the fingers stay out of the belief too: cutting through the known
         # part of the object would only touch it again where it is already known, so the
@@ -186,9 +213,13 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
                                  offsets=tuple((0.0, 0.0, 0.0) for _ in fingers),
                                  margins=tuple(s.finger_belief_margin for _ in fingers)),
                  approach)
-    if reach_target is None and belief.observations is not None:
-        pts = np.asarray(belief.observations.points)
-        reach_target = pts.mean(axis=0) if len(pts) else None
+
+
+def _grasp_terms(prob: TrajectoryProblem, s: GraspSettings, knots: list[int], ramp: np.ndarray,
+                 reach_target: Sequence[float] | None) -> None:
+    """Move the wrist toward the object, palm and fingertips onto the belief surface, facing
+    it (the grasp knots, ramped; the alignment over the last align_knots)."""
+    hand = prob.robot.hand
     if reach_target is not None and s.reach_precision > 0:
         # psi is flat (the prior mean) away from the contacts: without a pull that never
         # vanishes, a plan that strays there (e.g. the variance TV seeking V_max) stays there.
@@ -206,11 +237,3 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
                               points=hand.fingertips), knots, ramp)
     prob.add(SurfaceAlignment("finger_alignment", precision=s.tips_alignment_precision,
                               points=hand.fingertips), a_knots, a_ramp)
-    if variance_target is not None:
-        v_knots, v_ramp = prob.ramp(s.variance_knots, s.ramp_power)
-        # Normalised by the largest target: the residual is (V - V*) / V*, of order 1.
-        scale = max(max(float(v) for v in variance_target), s.variance_floor, 1e-12)
-        prob.add(FingertipVariance("variance", target=tuple(float(v) for v in variance_target),
-                                   precision=s.variance_precision / scale ** 2,
-                                   points=hand.fingertips, tangential=tangential), v_knots, v_ramp)
-    return prob

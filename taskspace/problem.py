@@ -140,6 +140,18 @@ class TrajectoryProblem:
         self, so calls chain."""
         if not isinstance(tv, TaskVariable):
             raise InputError(f"add(): expected a TaskVariable, got {type(tv).__name__}")
+        kind = self._check_term(tv, kind)
+        idx = self._knot_indices(tv.name, knots)
+        s = np.ones(idx.size) if scale is None else np.asarray(scale, dtype=float).ravel()
+        if s.shape != idx.shape or not np.all(np.isfinite(s)) or np.any(s < 0):
+            raise InputError(f"term {tv.name!r}: scale must be finite, >= 0, one per knot")
+        self._add_frames(tv)
+        self.terms.append(Term(tv, idx, s, kind))
+        return self
+
+    def _check_term(self, tv: TaskVariable, kind: Kind | str) -> Kind:
+        """The term's kind; InputError for a bad kind, a duplicate name, a target of the
+        wrong size, or a belief TV without a belief (or over several knots)."""
         try:
             kind = Kind(kind)
         except ValueError:
@@ -149,10 +161,19 @@ class TrajectoryProblem:
             raise InputError(f"term {tv.name!r}: a TV over several knots cannot read the belief")
         if any(t.name == tv.name for t in self.terms):
             raise InputError(f"a term named {tv.name!r} is already in the problem")
-        all_knots = np.arange(1, self.T + 1)
+        dim = tv.dim(self.robot.nv)
+        size = np.size(tv.target)
+        if size not in (1, dim):
+            raise InputError(f"term {tv.name!r}: target has {size} values, expected 1 or {dim}")
+        if tv.reads_belief and self.surface is None:
+            raise InputError(f"term {tv.name!r} reads the belief but the problem has no surface")
+        return kind
+
+    def _knot_indices(self, name: str, knots: Sequence[int] | slice | None) -> FloatArray:
+        """Distinct integer knot indices in 1..T (default all); InputError naming the term."""
         if knots is None:
-            idx = all_knots
-        elif isinstance(knots, slice):
+            return np.arange(1, self.T + 1)
+        if isinstance(knots, slice):
             idx = np.arange(self.T + 1)[knots]
         else:
             raw = np.asarray(knots).ravel()
@@ -162,19 +183,16 @@ class TrajectoryProblem:
             except (TypeError, ValueError):
                 integral = False
             if not integral:  # e.g. 1.5 would otherwise be silently truncated to knot 1
-                raise InputError(f"term {tv.name!r}: knots must be integers, got {raw.tolist()}")
+                raise InputError(f"term {name!r}: knots must be integers, got {raw.tolist()}")
         if (idx.size == 0 or np.any(idx < 1) or np.any(idx > self.T)
                 or len(set(idx.tolist())) != idx.size):
-            raise InputError(f"term {tv.name!r}: knots must be distinct indices in 1..{self.T} "
+            raise InputError(f"term {name!r}: knots must be distinct indices in 1..{self.T} "
                              f"(knot 0 is the fixed start), got {np.asarray(idx).tolist()}")
-        s = np.ones(idx.size) if scale is None else np.asarray(scale, dtype=float).ravel()
-        if s.shape != idx.shape or not np.all(np.isfinite(s)) or np.any(s < 0):
-            raise InputError(f"term {tv.name!r}: scale must be finite, >= 0, one per knot")
-        dim = tv.dim(self.robot.nv)
-        size = np.size(tv.target)
-        if size not in (1, dim):
-            raise InputError(f"term {tv.name!r}: target has {size} values, expected 1 or {dim}")
-        # Any frame of the model may be a task frame: a new one extends the kinematic state.
+        return idx
+
+    def _add_frames(self, tv: TaskVariable) -> None:
+        """Any frame of the model may be a task frame: a new one extends the kinematic state;
+        an unknown one is an InputError naming the nearest frames."""
         unknown = [f for f in tv.frames if not self.robot.model.existFrame(f)]
         if unknown:
             known = sorted({f.name for f in self.robot.model.frames})
@@ -183,10 +201,6 @@ class TrajectoryProblem:
         extra = [f for f in tv.frames if f not in self.kinematics.frame_names]
         if extra:
             self.kinematics = Kinematics(self.robot, (*self.kinematics.frame_names, *extra))
-        if tv.reads_belief and self.surface is None:
-            raise InputError(f"term {tv.name!r} reads the belief but the problem has no surface")
-        self.terms.append(Term(tv, idx, s, kind))
-        return self
 
     @property
     def constrained(self) -> bool:

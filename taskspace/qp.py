@@ -98,18 +98,10 @@ def hessian_pattern(n_knots: int, m: int, band: int, full_off: bool) -> HessianP
 
 
 @dataclass(frozen=True)
-class QP:
-    """One stacked QP (see the module docstring).
+class QPRows:
+    """What every QP form has besides H: g (n,); the box lb <= x <= ub (n,); the equality
+    rows A x = b, A (n_eq, n) CSC; the inequality rows C x <= u, C (n_in, n) CSC."""
 
-    Attributes:
-        values: the upper blocks of H in ``pattern``'s layout; ``H`` is its CSC matrix (n, n).
-        g: (n,). lb, ub: (n,) box on dq.
-        A, b: equality rows A dq = b, A (n_eq, n) CSC. C, u: inequality rows C dq <= u.
-        n_knots, nv: T and the number m of free coordinates per knot.
-        pattern: the fixed pattern of H.
-    """
-
-    values: FloatArray
     g: FloatArray
     lb: FloatArray
     ub: FloatArray
@@ -117,6 +109,23 @@ class QP:
     b: FloatArray
     C: sp.csc_matrix
     u: FloatArray
+
+    @property
+    def constrained(self) -> bool:
+        return self.A.shape[0] + self.C.shape[0] > 0
+
+
+@dataclass(frozen=True)
+class QP(QPRows):
+    """One stacked QP (see the module docstring), x = dq.
+
+    Attributes:
+        values: the upper blocks of H in ``pattern``'s layout; ``H`` is its CSC matrix (n, n).
+        n_knots, nv: T and the number m of free coordinates per knot.
+        pattern: the fixed pattern of H.
+    """
+
+    values: FloatArray
     n_knots: int
     nv: int
     pattern: HessianPattern
@@ -129,13 +138,9 @@ class QP:
     def n(self) -> int:
         return self.n_knots * self.nv
 
-    @property
-    def constrained(self) -> bool:
-        return self.A.shape[0] + self.C.shape[0] > 0
-
 
 @dataclass(frozen=True)
-class ElasticQP:
+class ElasticQP(QPRows):
     """The l1-elastic form of a constrained QP (Fletcher's Sl1QP), always feasible:
 
         minimise 1/2 dq^T H dq + g^T dq + mu sum(s)
@@ -144,17 +149,11 @@ class ElasticQP:
     over x = (dq, s+, s-, s_in). Its optimum minimises the QP model of the merit function
     C / 2 + mu * violation, so it has a solution even where the linearised constraints
     cannot all hold within the joint box (far from a reach target, at a penetration).
+    ``n``: the step's part of x.
     """
 
     H: sp.csc_matrix
-    g: FloatArray
-    lb: FloatArray
-    ub: FloatArray
-    A: sp.csc_matrix
-    b: FloatArray
-    C: sp.csc_matrix
-    u: FloatArray
-    n: int  # the step's part of x
+    n: int
 
     @classmethod
     def of(cls, qp: QP, mu: float) -> ElasticQP:
@@ -170,7 +169,7 @@ class ElasticQP:
                       format="csc")
         A.sort_indices()
         C.sort_indices()
-        return cls(H, g, lb, ub, A, qp.b, C, qp.u, n)
+        return cls(g=g, lb=lb, ub=ub, A=A, b=qp.b, C=C, u=qp.u, H=H, n=n)
 
 
 def _blocks(J: FloatArray, order: int) -> FloatArray:
@@ -237,7 +236,8 @@ def assemble(problem: TrajectoryProblem, ev: Evaluation, damping: float) -> QP:
     ub = np.maximum(ub, 0.0)
     A, b = _constraint_rows(problem, ev, Kind.EQ)
     C, u = _constraint_rows(problem, ev, Kind.INEQ)
-    return QP(values, gd.ravel(), lb, ub, A, b, C, u, T, m, pat)
+    return QP(g=gd.ravel(), lb=lb, ub=ub, A=A, b=b, C=C, u=u, values=values, n_knots=T, nv=m,
+              pattern=pat)
 
 
 def _constraint_rows(problem: TrajectoryProblem, ev: Evaluation, kind: Kind

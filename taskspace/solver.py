@@ -204,6 +204,8 @@ class _Run:
 
     def iterate(self, it: int, ev: Evaluation, eval_time: float
                 ) -> tuple[Evaluation, PlanStatus | None]:
+        """One step: solve the QP, evaluate the trial, accept or reject it (returns the
+        current evaluation and a status when the solve ends)."""
         gn, problem, free = self.gn, self.problem, self.problem.free
         qp, plain = self._qp(ev)
         sol = self.qp_solver.solve(qp, self.mu, constrained=self.constrained)
@@ -217,52 +219,68 @@ class _Run:
         t0 = time.perf_counter()
         trial = problem.evaluate(X_new)
         t_eval = time.perf_counter() - t0
-        trial_merit = trial.cost + self.mu * trial.violation
         step = float(np.max(np.abs(dq))) if dq.size else 0.0
-        decrease = merit - trial_merit
-        predicted = _predicted_decrease(plain, sol.x, self.mu) if self.constrained else decrease
-        accepted = decrease > 0 and decrease >= 1e-4 * predicted
-        if not accepted and self.constrained and trial.violation > ev.violation:
+        predicted = (_predicted_decrease(plain, sol.x, self.mu) if self.constrained
+                     else merit - (trial.cost + self.mu * trial.violation))
+        trial, accepted = self._judge(ev, trial, merit, predicted)
+        trial_merit = trial.cost + self.mu * trial.violation
+        self.logs.append(IterationLog(it, merit, trial_merit, dict(trial.cost_terms), step,
+                                      self.radius if self.constrained else self.lam, accepted,
+                                      sol.status, sol.iterations, sol.seconds, eval_time + t_eval,
+                                      trial.violation, self.mu))
+        if accepted:
+            return trial, self._accepted(trial, merit, merit - trial_merit, predicted, step)
+        return ev, self._rejected(ev, merit, predicted, step)
+
+    def _judge(self, ev: Evaluation, trial: Evaluation, merit: float, predicted: float
+               ) -> tuple[Evaluation, bool]:
+        """Whether the trial lowers the merit (enough of the predicted decrease, with
+        constraints); if not, and it violates more than the current point, the second-order
+        correction of the trial."""
+        decrease = merit - (trial.cost + self.mu * trial.violation)
+        if decrease > 0 and decrease >= 1e-4 * predicted:
+            return trial, True
+        if self.constrained and trial.violation > ev.violation:
             # The Maratos effect: near the constraints a good step is rejected because the
             # rows curve away from their linearisation. A second-order correction (the
             # least-norm step back onto the rows at the trial point, Nocedal & Wright 18.3)
             # is tried before the region shrinks.
             corrected = self._correction(trial)
-            if corrected is not None:
-                soc_merit = corrected.cost + self.mu * corrected.violation
-                if merit - soc_merit > max(0.0, 1e-4 * predicted):
-                    trial, trial_merit = corrected, soc_merit
-                    decrease, accepted = merit - soc_merit, True
-        self.logs.append(IterationLog(it, merit, trial_merit, dict(trial.cost_terms), step,
-                                      self.radius if self.constrained else self.lam, accepted,
-                                      sol.status, sol.iterations, sol.seconds, eval_time + t_eval,
-                                      trial.violation, self.mu))
+            if corrected is not None and (merit - (corrected.cost + self.mu * corrected.violation)
+                                          > max(0.0, 1e-4 * predicted)):
+                return corrected, True
+        return trial, False
 
-        def small(d: float) -> bool:
-            return d < gn.rtol * merit and d < gn.atol
+    def _small(self, decrease: float, merit: float) -> bool:
+        return decrease < self.gn.rtol * merit and decrease < self.gn.atol
 
-        if accepted:
-            _check_finite(problem, trial)
-            if self.constrained:
-                self._resize(decrease / max(predicted, 1e-300), step)
-                short = step < gn.step_tol
-            else:
-                short = step < gn.step_tol
-                self.lam = max(self.lam / 3.0, gn.damping_min)
-            if (small(decrease) or short) and trial.violation <= gn.feasibility_tol:
-                return trial, PlanStatus.CONVERGED
-            return trial, None
+    def _accepted(self, trial: Evaluation, merit: float, decrease: float, predicted: float,
+                  step: float) -> PlanStatus | None:
+        gn = self.gn
+        _check_finite(self.problem, trial)
         if self.constrained:
-            if small(max(predicted, 0.0)) and ev.violation <= gn.feasibility_tol:
-                return ev, PlanStatus.CONVERGED  # the model promises no further decrease
+            self._resize(decrease / max(predicted, 1e-300), step)
+        else:
+            self.lam = max(self.lam / 3.0, gn.damping_min)
+        if (self._small(decrease, merit) or step < gn.step_tol) \
+                and trial.violation <= gn.feasibility_tol:
+            return PlanStatus.CONVERGED
+        return None
+
+    def _rejected(self, ev: Evaluation, merit: float, predicted: float, step: float
+                  ) -> PlanStatus | None:
+        gn = self.gn
+        if self.constrained:
+            if self._small(max(predicted, 0.0), merit) and ev.violation <= gn.feasibility_tol:
+                return PlanStatus.CONVERGED  # the model promises no further decrease
             self.radius = 0.25 * max(step, 1e-12)
-            return ev, (PlanStatus.STALLED if self.radius < gn.step_tol * 1e-2 else None)
+            return PlanStatus.STALLED if self.radius < gn.step_tol * 1e-2 else None
         self.lam *= 5.0
         if self.lam > gn.damping_max or step < gn.step_tol:
             # No descent even with a tiny or heavily damped step: a stall, not a
             # convergence (the last accepted trajectory is returned).
-            return ev, PlanStatus.STALLED
-        return ev, None
+            return PlanStatus.STALLED
+        return None
 
     def _correction(self, trial: Evaluation) -> Evaluation | None:
         """The trial point moved by d = J^T (J J^T)^-1 v onto the equality rows and the
