@@ -41,7 +41,9 @@ class CollisionAvoidance(TaskVariable):
     knot-wise row cannot promise (two fingers can cross between two knots that are clear).
     """
 
-    proximity: ProximityModel = field(compare=False)  # its coal buffers are scratch space
+    # Its coal buffers are scratch space: GJK's warm start is off, so no call depends on an
+    # earlier one and the TV's value depends on q alone.
+    proximity: ProximityModel = field(compare=False)
     margin: float = 0.03
     activation: float | None = None
     swept: bool = False
