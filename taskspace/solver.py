@@ -171,12 +171,21 @@ class GaussNewton:
                                            unconstrained_first=self.unconstrained_first,
                                            constrained_backend=self.constrained_backend))
         status = PlanStatus.MAX_ITERATIONS
+        # The best feasible point seen: an l1 merit accepts steps that trade a little violation
+        # for cost, so a solve stopped by its iteration bound can end just outside a
+        # constraint (one swept self row in 40 x 3 x 20 planned grasps played into a
+        # self-contact). The best feasible iterate is returned instead of an infeasible end.
+        best = ev if ev.violation <= self.feasibility_tol else None
         for it in range(self.max_iterations):
             ev, done = run.iterate(it, ev, eval_time)
             eval_time = 0.0
+            if ev.violation <= self.feasibility_tol and (best is None or ev.cost < best.cost):
+                best = ev
             if done is not None:
                 status = done
                 break
+        if ev.violation > self.feasibility_tol and best is not None:
+            ev = best
         return _result(problem, ev, status, run.logs, time.perf_counter() - t_start)
 
 

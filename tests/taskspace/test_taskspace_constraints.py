@@ -154,3 +154,22 @@ def test_problem_rejects_bad_kinds_frozen_joints_and_multiknot_belief_tvs(robot,
     prob.add(JointLimits("limits", lower=tuple(robot.lower), upper=tuple(robot.upper)),
              kind="ineq")
     assert prob.constrained and prob.terms[-1].kind is Kind.INEQ
+
+
+def test_a_solve_cut_short_returns_its_best_feasible_point(robot, obstacles):
+    """The l1 merit may accept a step that leaves a row slightly violated; when the iteration
+    bound then ends the solve, the best feasible iterate (here: at worst the start, which is
+    clear) is returned, never an infeasible one."""
+    prob = TrajectoryProblem(robot, robot.home, 6)
+    prob.add(Posture("low", precision=100.0, reference=tuple(lowered(robot, 1,
+                                                                     np.random.default_rng(4))[1]),
+                     weights=tuple(np.ones(robot.nv))), [6])
+    prob.add(CollisionAvoidance("clear", proximity=obstacles, margin=0.05), kind="ineq")
+    assert obstacles.distances(robot.home).min() > 0.05  # the start is feasible
+    cut = 0
+    for n in (1, 2, 3, 5, 8):
+        res = GaussNewton(max_iterations=n).solve(prob)
+        assert res.feasible, (n, res.violations)
+        assert min(obstacles.distances(q).min() for q in res.trajectory[1:]) > 0.05 - 1e-6
+        cut += res.status is PlanStatus.MAX_ITERATIONS
+    assert cut >= 3  # the bound really ended most of these solves
