@@ -36,7 +36,8 @@ class PlanStatus(str, Enum):
 @dataclass(frozen=True)
 class IterationLog:
     """One Gauss-Newton iteration: merit (= cost + penalty x violation; the cost alone for an
-    unconstrained problem) before and after, step, QP status and times (seconds)."""
+    unconstrained problem) before and after, step (the largest |dq|, rad), ``damping`` (lambda,
+    or the trust radius in radians for a constrained problem), QP status and times (seconds)."""
 
     iteration: int
     cost: float
