@@ -198,7 +198,9 @@ def assemble(problem: TrajectoryProblem, ev: Evaluation, damping: float) -> QP:
         for a in range(term.order + 1):
             ka = win[:, a]
             ok = ka >= 0
-            np.add.at(gd, ka[ok], np.einsum("kdi,kd->ki", J[ok, :, a], r[ok]))
+            # A term's knots are distinct, so each window slot's free knots are too: plain
+            # fancy-index accumulation is exact (and far cheaper than np.add.at).
+            gd[ka[ok]] += np.einsum("kdi,kd->ki", J[ok, :, a], r[ok])
             for c in range(a, term.order + 1):
                 kc = win[:, c]
                 both = ok & (kc >= 0)
@@ -208,9 +210,9 @@ def assemble(problem: TrajectoryProblem, ev: Evaluation, damping: float) -> QP:
                 # Window slots can coincide at the start's prefix (knots clamped to 0 are
                 # dropped) but never for free knots: kc - ka = c - a.
                 if c == a:
-                    np.add.at(D, ka[both], blk)
+                    D[ka[both]] += blk
                 else:
-                    np.add.at(O[c - a], ka[both], blk)
+                    O[c - a][ka[both]] += blk
     s2 = (problem.c_w * problem.metric)[free]
     res = ev.transition[:, free] * np.sqrt(s2)  # = s2 (q_t - q_{t-1})
     gd += res
