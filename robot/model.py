@@ -448,6 +448,11 @@ class Robot:
         """Upper bound (B,) of each body's point displacement, metres, for a joint step dq (nv,)."""
         return self._dof_reach @ np.abs(dq)
 
+    def body_rates(self, bodies: Iterable[int]) -> FloatArray:
+        """R[b, k] (len(bodies), nv): how far any point of each body moves per unit of dof k
+        (m/rad or m/m); ``motion_bound`` is R @ |dq|."""
+        return self._dof_reach[np.asarray(list(bodies), dtype=int)].copy()
+
     def body_motion_bound(self, body: int, dq: FloatArray) -> float:
         """``motion_bound(dq)[body]`` for one body (index into ``bodies``), metres."""
         return float(self._dof_reach[body] @ np.abs(dq))

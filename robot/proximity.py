@@ -13,6 +13,7 @@ coal's to 1e-9) and the others through coal, behind a bounding-volume broad phas
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -189,6 +190,19 @@ class ProximityModel:
     @property
     def size(self) -> int:
         return len(self.pairs)
+
+    @functools.cached_property
+    def gap_rates(self) -> FloatArray:
+        """W (P, nv): along a joint step dq the gap of pair p changes by at most W[p] @ |dq|
+        metres (``Robot.pair_reach`` for two robot bodies, the body's ``Robot.body_rates`` for
+        a body and a static object)."""
+        W = np.zeros((self.size, self.robot.nv))
+        static = self.other_body < 0
+        if static.any():
+            W[static] = self.robot.body_rates(self.body[static])
+        if (~static).any():
+            W[~static] = self.robot.pair_reach(self.pairs[~static])
+        return W
 
     def _run(self, q: FloatArray) -> FloatArray:
         """Distances (P,) at q; pairs with a mesh object beyond broad_phase_margin of its hull

@@ -61,17 +61,6 @@ class CollisionAvoidance(TaskVariable):
                              f"({self.margin} m), got {self.activation!r}")
         if not np.isfinite(self.swept_margin) or self.swept_margin < 0:
             raise InputError(f"{self.name}: swept_margin must be finite and >= 0 m")
-        if self.swept:
-            # The gap rates W (P, nv) of every pair: fixed by the robot and the pairs.
-            prox = self.proximity
-            robot = prox.robot
-            W = np.zeros((prox.size, robot.nv))
-            static = prox.other_body < 0
-            if static.any():
-                W[static] = robot._dof_reach[prox.body[static]]
-            if (~static).any():
-                W[~static] = robot.pair_reach(prox.pairs[~static])
-            object.__setattr__(self, "_rates", W)
 
     @property
     def order(self) -> int:
@@ -108,7 +97,7 @@ class CollisionAvoidance(TaskVariable):
         ip = [at[id(s)] for s in prev.states]
         ic = [at[id(s)] for s in cur.states]
         d0, d1, g0, g1 = d_all[ip], d_all[ic], g_all[ip], g_all[ic]
-        W = self._rates  # type: ignore[attr-defined]
+        W = self.proximity.gap_rates
         dq = cur.q - prev.q
         a = np.sqrt(dq * dq + _EPS * _EPS)
         da = dq / a  # d a / d dq
@@ -122,7 +111,7 @@ class CollisionAvoidance(TaskVariable):
     def _rates_bound(self, prev: KnotStates, cur: KnotStates) -> float:
         """How much farther than ``within`` a pair may be at a knot and still be within it
         on the segment: the largest gap change over the window's segments."""
-        W = self._rates  # type: ignore[attr-defined]
+        W = self.proximity.gap_rates
         return float(np.max(np.abs(cur.q - prev.q) @ W.T, initial=0.0))
 
     def value(self, knots: KnotStates | tuple[KnotStates, ...], reading: SurfaceReading | None
