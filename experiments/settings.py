@@ -29,6 +29,10 @@ class SceneSettings:
     yaw_range: uniform yaw about world z.
     mesh_scale: factor converting mesh file units to metres (0.001 for a file in mm).
     table_top: height of the table surface.
+    lift: height (m) of the object's lowest point above the table top; 0 (the default) rests it
+        on the table. The paper's objects are "placed above" the table, which "makes it harder
+        to explore the objects from below": a simulated object is fixed, so it may hang in the
+        air with the table below it (docs/paper/variants.md measures this reading).
     repair_mesh: repair nearly closed mesh files (drop degenerate and duplicate faces, merge
         vertices, fix winding, fill small holes) and say what changed; else they are refused.
     """
@@ -39,6 +43,7 @@ class SceneSettings:
     yaw_range: tuple[float, float] = (0.0, 3.141592653589793)
     mesh_scale: float = 1.0
     table_top: float = 0.69
+    lift: float = 0.0
     repair_mesh: bool = False
 
 
@@ -248,6 +253,7 @@ RULES: dict[str, Rule] = {
                             lambda v: v[0] <= v[1] and all(abs(x) <= 100 for x in v)),
     "scene.mesh_scale": _between(1e-6, 1e3, lo_open=False),
     "scene.table_top": _between(0.3, 1.2),
+    "scene.lift": _between(0.0, 0.3),
     "scene.repair_mesh": _ANY,
     "belief.length_scale": _between(0.0, 10.0, lo_open=True),
     "belief.signal_std": _between(0.0, 1e3, lo_open=True),

@@ -189,24 +189,32 @@ def assemble(problem: TrajectoryProblem, ev: Evaluation, damping: float) -> QP:
     D = np.zeros((T, m, m))  # diagonal blocks
     O = {k: np.zeros((T - k, m, m)) for k in range(1, min(band, T - 1) + 1)}  # upper blocks
     gd = np.zeros((T, m))
+    every = m == problem.robot.nv  # no frozen joint: no column selection (a copy) needed
     for term in problem.terms:
         if term.kind is not Kind.COST:
             continue
         r = ev.residuals[term.name]
-        J = _blocks(ev.jacobians[term.name], term.order)[..., free]
+        J = _blocks(ev.jacobians[term.name], term.order)
+        if not every:
+            J = J[..., free]
         win = term.window() - 1  # 0-based free knot per window slot; -1 = the fixed start
         for a in range(term.order + 1):
             ka = win[:, a]
             ok = ka >= 0
+            Ja, ra = (J[:, :, a], r) if ok.all() else (J[ok, :, a], r[ok])
             # A term's knots are distinct, so each window slot's free knots are too: plain
-            # fancy-index accumulation is exact (and far cheaper than np.add.at).
-            gd[ka[ok]] += np.einsum("kdi,kd->ki", J[ok, :, a], r[ok])
+            # fancy-index accumulation is exact (and far cheaper than np.add.at). matmul, not
+            # einsum: numpy's einsum loops over (K, d, m, m) itself, matmul calls BLAS kernels
+            # (10x on the self-collision term's 89 rows).
+            gd[ka[ok]] += np.matmul(ra[:, None, :], Ja)[:, 0]
             for c in range(a, term.order + 1):
                 kc = win[:, c]
                 both = ok & (kc >= 0)
                 if not both.any():
                     continue
-                blk = np.einsum("kdi,kdj->kij", J[both, :, a], J[both, :, c])
+                Jc = J[:, :, c] if both.all() else J[both, :, c]
+                Jb = Ja if both.sum() == len(Ja) else J[both, :, a]  # both == ok: reuse
+                blk = np.matmul(np.swapaxes(Jb, 1, 2), Jc)
                 # Window slots can coincide at the start's prefix (knots clamped to 0 are
                 # dropped) but never for free knots: kc - ka = c - a.
                 if c == a:

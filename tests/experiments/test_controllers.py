@@ -177,3 +177,21 @@ def test_a_controller_of_ones_own_runs_by_object_and_by_name(robot):
 def test_a_kind_without_targets_is_named():
     with pytest.raises(InputError, match="override Controller.variance_targets"):
         Controller("odd", "sideways", True).variance_targets(0.03, 3)
+
+
+def test_scene_lift_holds_the_object_above_the_table():
+    """scene.lift puts the object's lowest point that many metres above the table top, at the
+    same (x, y, yaw) as resting; the table stays where it is, and the initial observation is on
+    the lifted object."""
+    rest = sample_scene(load_settings().scene, 3, seed=0)
+    lifted = sample_scene(load_settings(None, ["scene.lift=0.05"]).scene, 3, seed=0)
+    top = float(rest.table.bounds()[1, 2])
+    assert float(lifted.table.bounds()[1, 2]) == pytest.approx(top)
+    assert float(rest.true_object.bounds()[0, 2]) == pytest.approx(top, abs=1e-9)
+    assert float(lifted.true_object.bounds()[0, 2]) == pytest.approx(top + 0.05, abs=1e-9)
+    np.testing.assert_allclose(lifted.true_object.pose[:3, :3], rest.true_object.pose[:3, :3])
+    np.testing.assert_allclose(lifted.true_object.pose[:2, 3], rest.true_object.pose[:2, 3])
+    # the initial observation is the resting one's, carried up with the object
+    np.testing.assert_allclose(lifted.initial_point, rest.initial_point + [0, 0, 0.05], atol=1e-9)
+    with pytest.raises(InputError, match="scene.lift"):
+        load_settings(None, ["scene.lift=-0.01"])
