@@ -175,16 +175,34 @@ def belief_surface_variance(gp: GPISP, resolution: int = 20, margin: float = 0.1
     The robot cannot see the true object: the box is the contacts' bounding box grown by
     ``margin`` metres (one length scale by default). 0 when the belief has no surface there.
     """
+    return belief_surface_peak(gp, resolution, margin)[0]
+
+
+def belief_surface_peak(gp: GPISP, resolution: int = 20, margin: float = 0.1,
+                        above: float = -np.inf) -> tuple[float, np.ndarray | None]:
+    """(largest V on the belief's zero-level surface, the world point (3,) where it is).
+
+    As :func:`belief_surface_variance`, from the same surface sample; the point is chosen among
+    the surface points a hand can reach: above the height ``above`` (m, world z) and with the
+    belief's outward normal not pointing down (n_z > -0.5). (0, None) when the belief has no
+    surface; (V max, None) when no point qualifies.
+    """
     pts = np.asarray(gp.observations.points)
     if not len(pts):
-        return 0.0
+        return 0.0, None
     from uagrasp.gpisp.meshing import zero_level_mesh
 
     mesh = zero_level_mesh(gp, pts.min(0) - margin, pts.max(0) + margin, resolution)
     if not len(mesh.vertices):
-        return 0.0
-    verts = np.asarray(mesh.vertices)
-    return float(np.max(gp.query(verts[:: max(1, len(verts) // 400)]).variance))
+        return 0.0, None
+    verts = np.asarray(mesh.vertices)[:: max(1, len(mesh.vertices) // 400)]
+    res = gp.query(verts)
+    var = np.asarray(res.variance)
+    g = np.asarray(res.gradient)
+    nz = g[:, 2] / np.maximum(np.linalg.norm(g, axis=1), 1e-12)
+    ok = (nz > -0.5) & (verts[:, 2] > above)
+    point = verts[np.argmax(np.where(ok, var, -np.inf))].copy() if ok.any() else None
+    return float(np.max(var)), point
 
 
 @dataclass
@@ -329,11 +347,14 @@ class GraspLoop:
         loop, planner, ctrl = self.settings.loop, self.settings.planner, self.ctrl
         # V* relative to the belief (its largest V on its own surface, with a floor), so that
         # the explore target can be reached (the prior variance cannot be, on the belief).
-        v_star = max(belief_surface_variance(self.gp), planner.variance_floor) if ctrl.aware \
-            else float("nan")
+        v_star, reach = float("nan"), None
+        if ctrl.aware:
+            v_max, peak = belief_surface_peak(self.gp, above=self.table_top + planner.table_margin)
+            v_star = max(v_max, planner.variance_floor)
+            reach = peak if loop.explore_reach else None
         targets = ctrl.variance_targets(v_star, len(self.robot.hand.fingertips))
         problem = grasp_problem(self.robot, self.gp, self.env, planner, targets,
-                                self_proximity=self.self_model)
+                                self_proximity=self.self_model, reach_target=reach)
         plan = _plan(self.solver, problem, self.previous if loop.warm_start else None)
         plan, n_candidates = self._best_candidate(plan, problem)
         biased = False

@@ -85,6 +85,13 @@ class LoopSettings:
     candidates: beyond the paper, from the second grasp on, plan this many more times from
     random biased starts; an aware controller keeps the plan whose fingertips reach the most
     uncertain belief surface, naive-bias keeps a random one (0: the paper's single plan).
+    explore_reach: beyond the paper's fingertip TV, an aware controller's palm is pulled toward
+        the most uncertain reachable point of its belief's own surface (the largest V where the
+        belief's normal does not point down and the point is above the table's margin) instead
+        of the contacts' centroid; naive and naive-bias keep the centroid. The paper's variance
+        TV acts on the fingertips, which stay within a few cm of the palm's target: with the
+        palm aimed at the known part, explore can only shuffle them around it
+        (docs/paper/variants.md measures this).
     max_iterations: Gauss-Newton iterations per plan. backend: the QP backend; ProxSuite's
     sparse solver by default, because its dense solver's results differ in the last bits from
     one process to the next, which over 20 grasps changes runs: same seed, same numbers needs
@@ -105,6 +112,7 @@ class LoopSettings:
     backend: str = "proxsuite-sparse"
     home: str = "top_down"
     candidates: int = 0
+    explore_reach: bool = False
 
 
 @dataclass(frozen=True)
@@ -269,6 +277,7 @@ RULES: dict[str, Rule] = {
     "loop.repeat_bias_naive": _ANY,
     "loop.stop_on_flat_variance": _between(0.0, 1.0),
     "loop.close_after_contact": _ANY,
+    "loop.explore_reach": _ANY,
     "loop.warm_start": _ANY,
     "loop.max_iterations": _between(1, MAX_ITERATIONS),
     "loop.home": _HOME,

@@ -12,6 +12,7 @@ from uagrasp.errors import InputError
 from uagrasp.experiments.loop import (
     CONTROLLERS,
     Controller,
+    belief_surface_peak,
     belief_surface_variance,
     controller,
     controller_names,
@@ -195,3 +196,44 @@ def test_scene_lift_holds_the_object_above_the_table():
     np.testing.assert_allclose(lifted.initial_point, rest.initial_point + [0, 0, 0.05], atol=1e-9)
     with pytest.raises(InputError, match="scene.lift"):
         load_settings(None, ["scene.lift=-0.01"])
+
+
+def test_belief_surface_peak_is_the_most_uncertain_reachable_surface_point():
+    """Contacts on the top half of a ball: the peak lies on the belief's zero level, far from
+    every contact, faces sideways or up, is above the height asked for, and is the largest V
+    among the surface points that qualify; V max is belief_surface_variance's."""
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(60, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    d = d[d[:, 2] > 0.3][:12]
+    centre = np.array([0.0, -0.65, 0.8])
+    gp = GPISP()
+    gp.add(centre + 0.05 * d, d)
+    v_max, point = belief_surface_peak(gp, above=0.78)
+    assert v_max == pytest.approx(belief_surface_variance(gp))
+    assert point is not None and point[2] > 0.78
+    q = gp.query(point[None])
+    assert abs(float(q.mean[0])) < 0.02  # on the zero level (marching-cubes vertex)
+    n = q.gradient[0] / np.linalg.norm(q.gradient[0])
+    assert n[2] > -0.5
+    dist = np.linalg.norm(gp.observations.points - point, axis=1).min()
+    assert dist > 0.02  # not at a contact: there V is ~0
+    assert float(q.variance[0]) > 10 * float(np.max(gp.query(gp.observations.points).variance))
+    # Nothing qualifies above the belief: V max still, no point.
+    v_none, none = belief_surface_peak(gp, above=2.0)
+    assert none is None and v_none == pytest.approx(v_max)
+    assert belief_surface_peak(GPISP()) == (0.0, None)
+
+
+def test_explore_reach_moves_explore_only(robot):
+    """loop.explore_reach changes explore's runs and leaves naive-bias's, draw for draw."""
+    scene = sample_scene(load_settings().scene, 4, seed=0)
+    plain = tiny_settings(3)
+    reach = load_settings(None, [*_tiny(), "loop.grasps=3", "loop.explore_reach=true"])
+    runs = {(name, s is reach): run_episode(s, scene, name, seed=0, robot=robot, keep_traces=True)
+            for name in ("naive-bias", "explore") for s in (plain, reach)}
+    paths = {k: np.concatenate([t.approach for t in ep.traces]) for k, ep in runs.items()}
+    np.testing.assert_array_equal(paths[("naive-bias", False)], paths[("naive-bias", True)])
+    # the palm's target moved: explore's motions differ by more than roundoff
+    a, b = paths[("explore", False)], paths[("explore", True)]
+    assert a.shape != b.shape or np.max(np.abs(a - b)) > 1e-3
