@@ -23,5 +23,11 @@ def frame_points(knots: KnotStates, frames: list[int], offsets: FloatArray
     arm = np.einsum("kmij,mj->kmi", R, offsets)
     x = knots.positions[:, frames] + arm
     J = knots.jacobians[:, frames]  # (K, m, 6, nv)
-    Jx = J[:, :, :3, :] + np.cross(J[:, :, 3:, :], arm[..., None], axisa=2, axisb=2, axisc=2)
+    # J_ang x arm column by column, written out: np.cross moves axes and broadcasts, which
+    # costs more than the products on these small arrays (the planner calls this per term).
+    w, a = J[:, :, 3:, :], arm[..., None]
+    Jx = J[:, :, :3, :].copy()
+    Jx[:, :, 0] += w[:, :, 1] * a[:, :, 2] - w[:, :, 2] * a[:, :, 1]
+    Jx[:, :, 1] += w[:, :, 2] * a[:, :, 0] - w[:, :, 0] * a[:, :, 2]
+    Jx[:, :, 2] += w[:, :, 0] * a[:, :, 1] - w[:, :, 1] * a[:, :, 0]
     return x, Jx
