@@ -42,6 +42,18 @@ class KinematicState:
     jacobians: FloatArray
     dof_columns: FloatArray
 
+    @classmethod
+    def _trusted(cls, q: FloatArray, frame_names: tuple[str, ...], positions: FloatArray,
+                 rotations: FloatArray, jacobians: FloatArray, dof_columns: FloatArray
+                 ) -> KinematicState:
+        """The state without the dataclass __init__ (six frozen-field setattr calls, a few us
+        per state): for Kinematics, whose arrays are fresh and of the documented shapes."""
+        state = object.__new__(cls)
+        object.__setattr__(state, "__dict__", {
+            "q": q, "frame_names": frame_names, "positions": positions, "rotations": rotations,
+            "jacobians": jacobians, "dof_columns": dof_columns})
+        return state
+
     def index(self, name: str) -> int:
         """Row of a task frame in positions/rotations/jacobians."""
         try:
@@ -70,22 +82,60 @@ class Kinematics:
         model may be a task frame; InputError naming an unknown one)."""
         self.robot = robot
         self.model = robot.model
-        self.data = robot.model.createData()
         extra = tuple(f for f in dict.fromkeys(frames) if f not in robot.task_frames)
         self.frame_names: tuple[str, ...] = (*robot.task_frames, *extra)
         self._frame_ids = [*robot.task_frame_ids, *(robot.frame_id(f) for f in extra)]
         self._n_ext = int(robot.model.nvExtended)
         self._batched = None  # robot/batched.py's BatchedKinematics, built at the first states()
+        # state()'s model: the frame model, or the robot's for a model with mimic joints.
+        self._frames = _FrameModel.build(robot, self._frame_ids)
+        self.data = (robot.model if self._frames is None else self._frames.model).createData()
+        self._reference_data = robot.model.createData()
 
     def state(self, q: FloatArray, check: bool = True) -> KinematicState:
         """Forward kinematics, task frame placements and Jacobians, coordinate twists.
 
+        Computed on ``_FrameModel`` (the robot's model with a fixed joint at every task frame):
+        one Pinocchio call for the joint Jacobians, one for all frame poses
+        (``computeStaticRegressor``), one per frame for its Jacobian. Pinocchio's per-frame
+        placement calls and numpy's conversions were most of the cost, not the arithmetic. A
+        model with mimic joints (which computeStaticRegressor rejects) takes Pinocchio's
+        per-frame calls (``reference_state``). Equal to them to 1e-12 (tests/robot/
+        test_kinematics.py).
+
         Args:
             q: configuration (nq,), radians; validated (finite, in limits) unless check=False.
+
+        Returns:
+            A KinematicState whose arrays belong to this call only (fresh arrays or views into
+            them, never Pinocchio's buffers): it stays valid after later calls.
         """
         if check:
             q = self.robot.check_q(q)
-        model, data = self.model, self.data
+        fm, data = self._frames, self.data
+        if fm is None:
+            return self._per_frame(q, data)
+        model = fm.model
+        # A copy of q (the state's own) with the frame joints' zeros appended.
+        q_frames = np.concatenate((q, fm.q_pad))
+        # computeJointJacobians returns a fresh copy of data.J; its column n_ext is the first
+        # frame joint's, zero (zero axis): dof_columns' trailing zero column.
+        cols = pin.computeJointJacobians(model, data, q_frames)[:, :self._n_ext + 1]
+        S = pin.computeStaticRegressor(model, data, q_frames)
+        lwa, joint_jacobian = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED, pin.getJointJacobian
+        jacobians = np.array([joint_jacobian(model, data, j, lwa) for j in fm.joints])
+        return KinematicState._trusted(q_frames[:fm.nq], self.frame_names,
+                                       S.take(fm.position_index), S.take(fm.rotation_index),
+                                       jacobians[:, :, :fm.nv], cols)
+
+    def reference_state(self, q: FloatArray) -> KinematicState:
+        """``state(q, check=False)`` through Pinocchio's per-frame calls on the robot's model
+        (updateFramePlacement, getFrameJacobian LOCAL_WORLD_ALIGNED): the tests' and the
+        benchmark's reference."""
+        return self._per_frame(q, self._reference_data)
+
+    def _per_frame(self, q: FloatArray, data: object) -> KinematicState:
+        model = self.model
         pin.computeJointJacobians(model, data, q)
         lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         # Only the task frames are placed (not all of the model's frames), and lists are
@@ -96,8 +146,7 @@ class Kinematics:
         cols = np.zeros((6, self._n_ext + 1))
         cols[:, :self._n_ext] = data.J
         return KinematicState(np.array(q, dtype=float), self.frame_names,
-                              H[:, :3, 3].copy(), H[:, :3, :3].copy(), jacobians,
-                              cols)
+                              H[:, :3, 3].copy(), H[:, :3, :3].copy(), jacobians, cols)
 
     def states(self, Q: FloatArray, check: bool = True) -> list[KinematicState]:
         """``state`` at K configurations at once (the planner's knots), equal to it to 1e-12.
@@ -136,5 +185,58 @@ class Kinematics:
         # v_p = v_0 + w x p, column by column.
         J[:, :, :3] += cross(J[:, :, 3:], p[..., :, None], axis=2)
         Qc = Q.copy()
-        return [KinematicState(Qc[k], self.frame_names, p[k], H[k, :, :3, :3], J[k], cols[k])
-                for k in range(len(Q))]
+        return [KinematicState._trusted(Qc[k], self.frame_names, p[k], H[k, :, :3, :3], J[k],
+                                        cols[k]) for k in range(len(Q))]
+
+
+class _FrameModel:
+    """The robot's Pinocchio model with one fixed joint at every task frame, for ``state``.
+
+    Each task frame f becomes a joint on its parent joint at the frame's placement, prismatic
+    with a zero axis: its configuration (always 0) moves nothing, so its placement is the
+    frame's pose, its twist column in data.J is zero, and getJointJacobian of it is the frame's
+    LOCAL_WORLD_ALIGNED Jacobian. The frame joints come after every joint of the robot, whose
+    coordinates keep their indices: the first nv columns of a frame joint's Jacobian and the
+    first nvExtended columns of data.J are the robot's.
+
+    Frame poses: ``pin.computeStaticRegressor`` returns every joint's [translation, rotation]
+    divided by the total mass of joints 1.., all frames in one call; the model's inertias are
+    replaced by a total mass of exactly 1 (kinematics do not read them), which leaves the poses
+    bit for bit.
+
+    Attributes:
+        model: the frame model.
+        joints: the frame joints' ids, in task-frame order (F,).
+        q_pad: zeros (F,), the frame joints' configuration.
+        nq, nv: the robot's.
+        position_index: (F, 3) flat indices of p_f[a] in the static regressor (3, 4 (njoints -
+            1)), whose columns 4 (j - 1) + (0 | 1..3) hold joint j's translation | rotation.
+        rotation_index: (F, 3, 3) flat indices of R_f[a, b].
+    """
+
+    @classmethod
+    def build(cls, robot: Robot, frame_ids: Sequence[int]) -> _FrameModel | None:
+        """The frame model, or None for a model with mimic joints."""
+        model = robot.model
+        if any(model.joints[j].shortname() == "JointModelMimic" for j in range(1, model.njoints)):
+            return None
+        return cls(robot, frame_ids)
+
+    def __init__(self, robot: Robot, frame_ids: Sequence[int]) -> None:
+        base = robot.model
+        self.model = model = pin.Model(base)
+        self.joints = [int(model.addJoint(int(base.frames[f].parentJoint),
+                                          pin.JointModelPrismaticUnaligned(np.zeros(3)),
+                                          base.frames[f].placement, f"__uagrasp_frame_{k}"))
+                       for k, f in enumerate(frame_ids)]
+        self.q_pad = np.zeros(len(self.joints))
+        self.nq, self.nv = robot.nq, robot.nv
+        for j in range(model.njoints):
+            model.inertias[j] = pin.Inertia.Zero()
+        model.inertias[1] = pin.Inertia(1.0, np.zeros(3), np.eye(3))
+        width = 4 * (model.njoints - 1)
+        first = 4 * (np.array(self.joints, dtype=np.intp) - 1)  # (F,)
+        rows = np.arange(3, dtype=np.intp) * width
+        self.position_index = first[:, None] + rows[None, :]
+        self.rotation_index = (first[:, None, None] + rows[None, :, None]
+                               + np.arange(1, 4, dtype=np.intp)[None, None, :])

@@ -8,6 +8,7 @@ import pytest
 from robot_helpers import body_transforms
 
 from uagrasp.robot import Kinematics, Robot
+from uagrasp.robots import load_robot
 
 H = 1e-6  # finite-difference step, rad
 SEEDS = [21, 22, 23, 24]
@@ -90,3 +91,83 @@ def test_frames_are_rigid_transforms(robot: Robot, kin: Kinematics) -> None:
     for R in s.rotations:
         assert np.allclose(R @ R.T, np.eye(3), atol=1e-12)
         assert np.linalg.det(R) == pytest.approx(1.0)
+
+
+# --- every preset: state() against Pinocchio's own per-frame calls -------------------------
+
+@pytest.fixture(scope="module", params=["schunk_sdh", "panda", "panda_allegro"])
+def preset(request: pytest.FixtureRequest) -> Kinematics:
+    robot = load_robot(request.param)
+    # Extra frames too: the universe frame and the model's last frame.
+    return Kinematics(robot, frames=[robot.model.frames[0].name, robot.model.frames[-1].name])
+
+
+def _pinocchio_frames(robot: Robot, frame_ids: list[int], q: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Positions, rotations, LOCAL_WORLD_ALIGNED Jacobians and data.J, one Pinocchio call per
+    frame, on a fresh data of the robot's own model."""
+    model = robot.model
+    data = model.createData()
+    pin.computeJointJacobians(model, data, q)
+    H = [pin.updateFramePlacement(model, data, f).homogeneous for f in frame_ids]
+    J = [pin.getFrameJacobian(model, data, f, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+         for f in frame_ids]
+    H = np.array(H)
+    return H[:, :3, 3], H[:, :3, :3], np.array(J), np.array(data.J)
+
+
+def test_state_equals_pinocchio_per_frame_calls(preset: Kinematics) -> None:
+    robot = preset.robot
+    ids = [robot.model.getFrameId(name) for name in preset.frame_names]
+    rng = np.random.default_rng(27)
+    for k in range(25):
+        q = robot.random_q(rng) if k else robot.home
+        s = preset.state(q, check=False)
+        p, R, J, cols = _pinocchio_frames(robot, ids, q)
+        np.testing.assert_allclose(s.q, q, rtol=0, atol=0)
+        np.testing.assert_allclose(s.positions, p, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(s.rotations, R, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(s.jacobians, J, rtol=0, atol=1e-12)
+        assert s.dof_columns.shape == (6, robot.model.nvExtended + 1)
+        np.testing.assert_allclose(s.dof_columns[:, :-1], cols, rtol=0, atol=1e-12)
+        assert np.all(s.dof_columns[:, -1] == 0.0)
+        assert s.positions.shape == (len(ids), 3) and s.jacobians.shape == (len(ids), 6, robot.nv)
+        ref = preset.reference_state(q)  # the benchmark's reference is the same
+        np.testing.assert_allclose(s.jacobians, ref.jacobians, rtol=0, atol=1e-12)
+
+
+def test_state_jacobians_match_central_differences_on_every_preset(preset: Kinematics) -> None:
+    robot = preset.robot
+    rng = np.random.default_rng(28)
+    q = robot.random_q(rng, margin=0.05)
+    s = preset.state(q)
+    F = len(s.frame_names)
+    J_fd = np.zeros((F, 6, robot.nv))
+    for k in range(robot.nv):
+        sp = preset.state(_step(robot, q, k, H), check=False)
+        sm = preset.state(_step(robot, q, k, -H), check=False)
+        J_fd[:, :3, k] = (sp.positions - sm.positions) / (2 * H)
+        for f in range(F):
+            J_fd[f, 3:, k] = pin.log3(sp.rotations[f] @ sm.rotations[f].T) / (2 * H)
+    assert np.abs(J_fd).max() > 0.1  # not vacuous
+    np.testing.assert_allclose(s.jacobians, J_fd, rtol=0, atol=1e-7 * max(1.0, np.abs(J_fd).max()))
+
+
+def test_state_is_a_snapshot_on_every_preset(preset: Kinematics) -> None:
+    """The frame model's buffers are reused by the next call; no state may share them."""
+    robot = preset.robot
+    rng = np.random.default_rng(29)
+    q1 = robot.random_q(rng)
+    s1 = preset.state(q1)
+    fields = ("q", "positions", "rotations", "jacobians", "dof_columns")
+    copies = [getattr(s1, f).copy() for f in fields]
+    q1_input = q1.copy()
+    preset.state(robot.random_q(rng))
+    q1[:] = 0.0
+    for field, before in zip(fields, copies):
+        assert np.array_equal(getattr(s1, field), before), field
+    assert np.array_equal(s1.q, q1_input)
+    # The robot's own model is untouched by the frame model (its joints, its masses).
+    fresh = load_robot(robot.name).model
+    assert robot.model.njoints == fresh.njoints and robot.model.nq == fresh.nq
+    assert [i.mass for i in robot.model.inertias] == [i.mass for i in fresh.inertias]
