@@ -443,15 +443,16 @@ class BatchedKinematics:
         return cols
 
 
+_ROLL1, _ROLL2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
 def cross(u: FloatArray, v: FloatArray, axis: int = -1) -> FloatArray:
-    """u x v along ``axis`` (broadcasting); numpy.cross costs several times more on small
-    batches."""
-    if axis != -1:
-        u, v = np.moveaxis(u, axis, -1), np.moveaxis(v, axis, -1)
-    out = np.stack([u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1],
-                    u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2],
-                    u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]], axis=-1)
-    return out if axis == -1 else np.moveaxis(out, -1, axis)
+    """u x v along ``axis`` (broadcasting): (u1 v2 - u2 v1, u2 v0 - u0 v2, u0 v1 - u1 v0) from
+    the components rolled by one and two places, four takes and three products in all;
+    numpy.cross costs several times more on small batches (its axis moves and copies)."""
+    u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+    return (u.take(_ROLL1, axis) * v.take(_ROLL2, axis)
+            - u.take(_ROLL2, axis) * v.take(_ROLL1, axis))
 
 
 __all__ = ["BatchedKinematics", "Separation", "capsule_box", "capsule_capsule",

@@ -5,7 +5,9 @@ p_b = p_a + d n, separated (d > 0) and penetrating (d < 0). Then dd/dq = n^T (J_
 with J_pb = 0 for a static obstacle. The normal comes from coal, never from (p_b - p_a) / d,
 which is undefined at contact.
 
-``compute`` answers one configuration through coal; ``compute_knots`` answers K at once, the
+``compute`` answers one configuration through coal (one call for every pair; then two reads
+per pair, p_b = p_a + d n, and dd/dq from one product of the pairs' wrenches [n; p x n] with
+the state's twist columns); ``compute_knots`` answers K at once, the
 capsule/sphere/box pairs in closed form (robot/batched.py, the same conventions, equal to
 coal's to 1e-9) and the others through coal, behind a bounding-volume broad phase
 (docs/robot.md, "Batched distances").
@@ -19,7 +21,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import coal
 import numpy as np
 import pinocchio as pin
 
@@ -27,8 +28,9 @@ from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
 from uagrasp.robot import batched
 from uagrasp.robot.kinematics import KinematicState
+from uagrasp.robot.knot_plan import _BOX_CAPSULE, _CAPSULES, _BatchPlan
 from uagrasp.robot.model import Robot
-from uagrasp.robot.world import Box, Capsule, Sphere, WorldObject
+from uagrasp.robot.world import WorldObject
 from uagrasp.types import FloatArray
 
 _GJK_TOLERANCE = 1e-9  # coal GJK/EPA convergence tolerance (relative); see ProximityModel
@@ -101,9 +103,6 @@ class KnotProximities:
                            self.point_robot[k], self.point_other[k], self.normal[k],
                            None if self.gradient is None else self.gradient[k])
 
-
-# Pair kinds of the batched path (robot/batched.py) and the coal path.
-_CAPSULES, _CAPSULE_BOX, _BOX_CAPSULE, _COAL = 0, 1, 2, 3
 
 
 class ProximityModel:
@@ -183,6 +182,12 @@ class ProximityModel:
                 self.data.activeCollisionPairs[int(i)] = False
         # _source[k]: the result that pair k's values come from (its shadow when far).
         self._source = np.arange(len(pairs))
+        # The results, once: the list holds references into the data's vector (which coal
+        # updates in place); indexing the vector converts each time (~2 us a pair).
+        self._results = list(self.data.distanceResults)
+        self._flat_columns = _flat_columns(robot.body_columns[self.body],
+                                           int(robot.model.nvExtended) + 1)
+        self._static_only = bool(np.all(self.other_body < 0))
         self._pdata = robot.model.createData()
         self._model = robot.model
         self._plan: _BatchPlan | None = None  # built at the first compute_knots
@@ -210,11 +215,10 @@ class ProximityModel:
         pin.forwardKinematics(self._model, self._pdata, q)
         pin.updateGeometryPlacements(self._model, self._pdata, self.geometry, self.data)
         pin.computeDistances(self.geometry, self.data)
-        results = self.data.distanceResults
-        P = len(self.pairs)
-        d = np.array([results[k].min_distance for k in range(P)], dtype=float).reshape(P)
+        results = self._results
+        d = np.array([r.min_distance for r in results[:len(self.pairs)]], dtype=float)
         if len(self._exact):
-            source = np.arange(P)
+            source = np.arange(len(d))
             for i, j in zip(self._exact, self._shadow):
                 hull = results[int(j)].min_distance
                 if hull < self.broad_phase_margin:
@@ -236,7 +240,8 @@ class ProximityModel:
         ``within`` (metres): witness points, normals and dd/dq only for the pairs closer than
         this; the others get NaN points and normals and zero gradient rows. A hinge on distance
         needs nothing more where it is inactive, and reading coal's results into Python is
-        most of the cost (~2 us per pair and quantity).
+        most of the cost (~1 us per pair and quantity; coal's own distances for the Panda's 16
+        table pairs take ~35 us, benchmarks/bench_robot.py).
         """
         return self._collect(state.q, state if gradients else None, within)
 
@@ -247,28 +252,57 @@ class ProximityModel:
     def _collect(self, q: FloatArray, state: KinematicState | None,
                  within: float | None = None) -> Proximities:
         d = self._run(q)
-        results = self.data.distanceResults
-        P = len(d)
-        near = np.ones(P, dtype=bool) if within is None else d < within
-        p1 = np.full((P, 3), np.nan)
-        p2 = np.full((P, 3), np.nan)
-        n = np.full((P, 3), np.nan)
-        for k in np.flatnonzero(near):
-            r = results[int(self._source[k])]
-            p1[k] = r.getNearestPoint1()
-            p2[k] = r.getNearestPoint2()
-            n[k] = r.normal
-        grad = None
-        if state is not None:
-            grad = np.zeros((P, self.robot.nv))
-            if near.any():
-                J1 = state.point_jacobians(self.robot, self.body[near], p1[near])
-                grad[near] = -np.einsum("pi,pij->pj", n[near], J1)
-                moving = near & (self.other_body >= 0)
-                if moving.any():
-                    J2 = state.point_jacobians(self.robot, self.other_body[moving], p2[moving])
-                    grad[moving] += np.einsum("pi,pij->pj", n[moving], J2)
+        near = None if within is None else d < within
+        rows = self._source.tolist() if near is None else self._source[near].tolist()
+        results = self._results
+        # Two reads per pair, p_a and n (coal's p_b is p_a + d n to rounding, separated and
+        # penetrating), into rows [1, p_a, n] by one conversion of the list: per-element
+        # assignment, and every further numpy call, costs more than the arithmetic.
+        read = np.concatenate([x for k in rows for x in (
+            _ONE, results[k].getNearestPoint1(), results[k].normal)]) if rows else np.empty(0)
+        read = read.reshape(len(rows), 7)
+        p1, n = read[:, 1:4], read[:, 4:]
+        p2 = p1 + (d if near is None else d[near])[:, None] * n
+        grad = None if state is None else self._gradient_rows(state.dof_columns, near, read, p2)
+        if near is not None:  # NaN where not near
+            p1, p2, n = (_scatter(x, near) for x in (p1, p2, n))
+            if grad is not None:
+                grad = _scatter(grad, near, 0.0)
         return Proximities(self.names, self.body, self.other_body, d, p1, p2, n, grad)
+
+    def _gradient_rows(self, cols: FloatArray, near: FloatArray | None, read: FloatArray,
+                       p2: FloatArray) -> FloatArray:
+        """dd/dq (M, nv) = n^T (J_pb - J_pa) of the M pairs ``near`` (None: all), from their
+        rows [1, p_a, n] (M, 7) and witnesses p_b (M, 3), world frame, and the WORLD twists
+        ``cols`` (6, n_ext + 1) (KinematicState.dof_columns).
+
+        n^T J_p = [n; p x n]^T col for every twist column (J_p = J_lin + [w] x p): one
+        wrench per member, one product with every column, and a gather of each row's own."""
+        if near is None:
+            body, other, flat = self.body, self.other_body, self._flat_columns
+        else:
+            body, other, flat = self.body[near], self.other_body[near], None
+        wrench = _minus_wrench(read)
+        moving = () if self._static_only else np.flatnonzero(other >= 0)
+        if not len(moving):  # static objects only (the table): J_pb = 0
+            return self._columns_product(cols, wrench, body, flat)
+        M = len(body)
+        wrench_b = -_minus_wrench(np.concatenate([np.ones((len(moving), 1)), p2[moving],
+                                                   read[moving, 4:]], axis=1))
+        g = self._columns_product(cols, np.concatenate([wrench, wrench_b]),
+                                  np.concatenate([body, other[moving]]))
+        grad = g[:M]
+        grad[moving] += g[M:]
+        return grad
+
+    def _columns_product(self, cols: FloatArray, wrench: FloatArray, body: FloatArray,
+                         flat: FloatArray | None = None) -> FloatArray:
+        """w_m^T col for each row's wrench w (M, 6) and the twist columns of its body's chain
+        (M, nv): every wrench against every column, then each row's own (``flat``: the
+        precomputed flat indices, if at hand)."""
+        if flat is None:
+            flat = _flat_columns(self.robot.body_columns[body], cols.shape[1])
+        return (wrench @ cols).take(flat)
 
     def compute_knots(self, knots: Any, within: float | None = None,
                       gradients: bool = True) -> KnotProximities:
@@ -441,152 +475,35 @@ class ProximityModel:
         return f"ProximityModel(pairs={self.size}, objects={[o.name for o in self.objects]})"
 
 
-class _BatchPlan:
-    """What compute_knots needs, built once per ProximityModel: each member's primitive (in its
-    joint frame for robot bodies, in the world for objects), bounding volumes, the pair groups.
+_ONE = np.ones(1)
 
-    Members m = 0..B-1 are the robot bodies (geometry order), B..B+O-1 the world objects, so a
-    pair (a, b) of ProximityModel.pairs indexes members directly.
-    """
-
-    def __init__(self, model: ProximityModel) -> None:
-        robot = model.robot
-        self.kinematics = batched.BatchedKinematics(robot)
-        B, O = len(robot.bodies), len(model.objects)
-        M = B + O
-        self.n_bodies = B
-        self.joint = np.array([b.joint_id for b in robot.bodies], dtype=int)
-        kind = np.full(M, _COAL)  # per member: 0 capsule/sphere, 1 box, 3 other
-        self.radius = np.zeros(M)
-        self.half = np.zeros((M, 3))
-        ends = np.zeros((M, 2, 3))  # joint frame (bodies) or world (objects)
-        box_T = np.tile(np.eye(4), (M, 1, 1))
-        center = np.zeros((M, 3))  # bounding sphere centre (bodies, joint frame)
-        bound = np.zeros(M)  # bounding sphere radius (bodies)
-        for m, body in enumerate(robot.bodies):
-            geom, T = body.geometry, body.placement
-            if body.segment is not None:
-                kind[m], ends[m], self.radius[m] = 0, body.segment, body.radius
-                center[m] = body.segment.mean(axis=0)
-                bound[m] = 0.5 * np.linalg.norm(body.segment[1] - body.segment[0]) + body.radius
-            elif isinstance(geom, coal.Sphere):
-                kind[m], ends[m], self.radius[m] = 0, T[:3, 3], float(geom.radius)
-                center[m], bound[m] = T[:3, 3], float(geom.radius)
-            elif isinstance(geom, coal.Box):
-                kind[m], box_T[m], self.half[m] = 1, T, np.asarray(geom.halfSide, dtype=float)
-                center[m], bound[m] = T[:3, 3], float(np.linalg.norm(self.half[m]))
-            else:
-                center[m], bound[m] = _bounding_sphere(geom, T)
-        self.obb_R = np.zeros((O, 3, 3))
-        self.obb_c = np.zeros((O, 3))
-        self.obb_h = np.zeros((O, 3))
-        for o, wo in enumerate(model.objects):
-            m, T, shape = B + o, wo.pose, wo.shape
-            self.obb_R[o], self.obb_c[o] = T[:3, :3], T[:3, 3]
-            self.obb_h[o] = np.asarray(shape.half_extents, dtype=float)
-            if isinstance(shape, Box):
-                kind[m], box_T[m], self.half[m] = 1, T, np.asarray(shape.size) / 2
-            elif isinstance(shape, Sphere):
-                kind[m], ends[m], self.radius[m] = 0, T[:3, 3], shape.radius
-            elif isinstance(shape, Capsule):
-                axis = T[:3, 2] * shape.length / 2
-                kind[m], self.radius[m] = 0, shape.radius
-                ends[m] = [T[:3, 3] - axis, T[:3, 3] + axis]
-        self.kind = kind
-        self._ends, self._box_T = ends, box_T
-        self._center, self.bound = center, bound
-        pairs = model.pairs
-        ka, kb = kind[pairs[:, 0]], kind[pairs[:, 1]]
-        mesh = np.zeros(len(pairs), dtype=bool)
-        mesh[model._exact] = True
-        pair_kind = np.full(len(pairs), _COAL)
-        pair_kind[(ka == 0) & (kb == 0)] = _CAPSULES
-        pair_kind[(ka == 0) & (kb == 1)] = _CAPSULE_BOX
-        pair_kind[(ka == 1) & (kb == 0)] = _BOX_CAPSULE
-        pair_kind[mesh] = _COAL
-        self.pair_kind = pair_kind
-        # Two kernel calls at most: numpy's per-call cost, not the rows, is what they cost.
-        self.groups = [(g, rows) for g, rows in (
-            (_CAPSULES, np.flatnonzero(pair_kind == _CAPSULES)),
-            (_CAPSULE_BOX, np.flatnonzero((pair_kind == _CAPSULE_BOX)
-                                          | (pair_kind == _BOX_CAPSULE)))) if len(rows)]
-        self.coal = np.flatnonzero(pair_kind == _COAL)
-        self._pairs = pairs
-        # Box members: a robot box body moves with its joint, a box object with joint 0 (its
-        # pose is then its world placement).
-        self._box_members = np.flatnonzero(kind == 1)
-        self._box_joint = np.array([self.joint[m] if m < B else 0 for m in self._box_members],
-                                   dtype=int)
-        self.box_slot = np.full(M, -1, dtype=int)
-        self.box_slot[self._box_members] = np.arange(len(self._box_members))
-        self._self = np.flatnonzero(pairs[:, 1] < B)
-        self._object = np.flatnonzero(pairs[:, 1] >= B)
-        self._self_a, self._self_b = pairs[self._self, 0], pairs[self._self, 1]
-        self._self_r = self.bound[self._self_a] + self.bound[self._self_b]
-        self._object_a, self._object_o = pairs[self._object, 0], pairs[self._object, 1] - B
-        # Homogeneous local points per body (columns): segment ends, bounding-sphere centre
-        # (joint frame).
-        self._points = np.ones((B, 4, 3))
-        self._points[:, :3, 0], self._points[:, :3, 1] = ends[:B, 0], ends[:B, 1]
-        self._points[:, :3, 2] = center[:B]
-
-    def body_points(self, T: FloatArray) -> FloatArray:
-        """World points of every robot body (K, B, 3, 3) from the joint placements T
-        (K, njoints, 4, 4): its capsule ends (0, 1) and bounding-sphere centre (2), in one
-        product."""
-        return np.swapaxes(T[:, self.joint] @ self._points, -1, -2)[..., :3]
-
-    def ends(self, points: FloatArray) -> FloatArray:
-        """Capsule axis ends (K, M, 2, 3) of every member: robot bodies, then objects (zeros
-        for members that are no capsule; a sphere's ends are its centre)."""
-        K = len(points)
-        return np.concatenate([points[:, :, :2], np.broadcast_to(
-            self._ends[self.n_bodies:], (K, *self._ends[self.n_bodies:].shape))], axis=1)
-
-    def boxes(self, T: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Rotations (K, X, 3, 3) and centres (K, X, 3) of the X box members (robot box bodies,
-        then box objects), world frame; member m's box is number ``box_slot[m]``."""
-        Tb = T[:, self._box_joint] @ self._box_T[self._box_members]  # (K, X, 4, 4)
-        return Tb[..., :3, :3], Tb[..., :3, 3]
-
-    def bounds(self, c: FloatArray) -> FloatArray:
-        """A lower bound (K, P) of every pair's signed distance: that of the bounding volumes,
-        |c_a - c_b| - r_a - r_b for two robot bodies (bounding spheres), sd(c_a, OBB_b) - r_a
-        for a body and a world object (its oriented bounding box). Containing sets are nearer,
-        and overlap deeper, so the bound holds separated and penetrating. c: the bodies'
-        bounding-sphere centres (K, B, 3), world frame."""
-        lower = np.empty((len(c), len(self._pairs)))
-        if len(self._self):
-            a, b = self._self_a, self._self_b
-            diff = c[:, a] - c[:, b]
-            lower[:, self._self] = np.sqrt(np.einsum("kpi,kpi->kp", diff, diff)) - self._self_r
-        if len(self._object):
-            a, o = self._object_a, self._object_o
-            # Every body centre in every object's frame (few objects: one product each).
-            local = np.stack([(c - self.obb_c[k]) @ self.obb_R[k]
-                              for k in range(len(self.obb_c))], axis=2)  # (K, B, O, 3)
-            gap = np.abs(local[:, a, o]) - self.obb_h[o]
-            excess = np.maximum(gap, 0.0)
-            # Signed distance of the bounding sphere to the box: a centre inside the box is
-            # max(gap) deep (negative), so the bound holds for penetrating pairs too.
-            lower[:, self._object] = (np.sqrt(np.einsum("kpi,kpi->kp", excess, excess))
-                                      + np.minimum(gap.max(axis=-1), 0.0) - self.bound[a])
-        return lower
+# The wrench -[n; p x n] whose product with a WORLD twist column is -n^T J_p, as a linear map
+# of the products [1, p]_j n_k (rows 0-2: -n; rows 3-5: -(p x n)_i = -eps_ijk p_j n_k).
+_MINUS_WRENCH = np.zeros((4, 3, 6))
+for _i in range(3):
+    _MINUS_WRENCH[0, _i, _i] = -1.0
+    _MINUS_WRENCH[1 + (_i + 1) % 3, (_i + 2) % 3, 3 + _i] = -1.0
+    _MINUS_WRENCH[1 + (_i + 2) % 3, (_i + 1) % 3, 3 + _i] = 1.0
+_MINUS_WRENCH = _MINUS_WRENCH.reshape(12, 6)
 
 
-def _bounding_sphere(geometry: Any, placement: FloatArray) -> tuple[FloatArray, float]:
-    """(centre (3,) in the joint frame, radius) of a sphere containing a coal geometry placed by
-    ``placement`` (4 x 4): around its vertices for a convex hull, else its local AABB."""
-    if hasattr(geometry, "points"):
-        v = np.asarray(geometry.points(), dtype=float)
-        c = 0.5 * (v.min(axis=0) + v.max(axis=0))
-        r = float(np.max(np.linalg.norm(v - c, axis=1)))
-    else:
-        geometry.computeLocalAABB()
-        lo = np.asarray(geometry.aabb_local.min_, dtype=float)
-        hi = np.asarray(geometry.aabb_local.max_, dtype=float)
-        c, r = 0.5 * (lo + hi), float(0.5 * np.linalg.norm(hi - lo))
-    return placement[:3, :3] @ c + placement[:3, 3], r
+def _minus_wrench(rows: FloatArray) -> FloatArray:
+    """-[n; p x n] (M, 6) from rows [1, p, n] (M, 7): one outer product and one matrix product
+    (numpy's cross or a three-operand einsum cost more on small batches)."""
+    outer = rows[:, :4, None] * rows[:, None, 4:]  # (M, 4, 3)
+    return outer.reshape(len(rows), 12) @ _MINUS_WRENCH
+
+
+def _flat_columns(columns: FloatArray, width: int) -> FloatArray:
+    """Flat indices (M, nv) into an (M, width) array of row m's columns ``columns[m]``."""
+    return (np.arange(len(columns)) * width)[:, None] + columns
+
+
+def _scatter(rows: FloatArray, mask: FloatArray, fill: float = np.nan) -> FloatArray:
+    """(len(mask), ...) with ``rows`` where mask is True and ``fill`` elsewhere."""
+    out = np.full((len(mask), *rows.shape[1:]), fill)
+    out[mask] = rows
+    return out
 
 
 def _check_within(within: Any) -> float | None:

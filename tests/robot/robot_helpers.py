@@ -10,7 +10,17 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from uagrasp.robot import Box, Capsule, Cylinder, Kinematics, Robot, Sphere
+from uagrasp.robot import (
+    Box,
+    Capsule,
+    Cylinder,
+    Kinematics,
+    KinematicState,
+    Proximities,
+    ProximityModel,
+    Robot,
+    Sphere,
+)
 
 TOL = 1e-3  # World's default contact tolerance, metres
 
@@ -179,3 +189,35 @@ def analytic(shape, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         d = np.maximum(rho - shape.radius, np.abs(p[:, 2]) - shape.height / 2)
         return d, n
     raise TypeError(shape)
+
+
+def reference_proximities(model: ProximityModel, state: KinematicState) -> Proximities:
+    """``model.compute(state)`` (every pair exact, with witnesses, normals and dd/dq) as it was
+    computed before the per-pair reads were batched: coal's three witnesses read pair by pair,
+    point Jacobians J_p = J_lin - [p]x J_ang per witness. The tests' and the benchmark's
+    reference (same coal calls, same GJK tolerance)."""
+    q = state.q
+    pin.forwardKinematics(model._model, model._pdata, q)
+    pin.updateGeometryPlacements(model._model, model._pdata, model.geometry, model.data)
+    pin.computeDistances(model.geometry, model.data)
+    results = model.data.distanceResults
+    P = model.size
+    d = np.array([results[k].min_distance for k in range(P)], dtype=float).reshape(P)
+    source = np.arange(P)
+    for i, j in zip(model._exact, model._shadow):
+        hull = results[int(j)].min_distance
+        if hull < model.broad_phase_margin:
+            d[i] = pin.computeDistance(model.geometry, model.data, int(i)).min_distance
+        else:
+            d[i], source[i] = hull, j
+    p1, p2, n = np.empty((P, 3)), np.empty((P, 3)), np.empty((P, 3))
+    for k in range(P):
+        r = results[int(source[k])]
+        p1[k], p2[k], n[k] = r.getNearestPoint1(), r.getNearestPoint2(), r.normal
+    robot = model.robot
+    grad = -np.einsum("pi,pij->pj", n, state.point_jacobians(robot, model.body, p1))
+    moving = model.other_body >= 0
+    if moving.any():
+        J2 = state.point_jacobians(robot, model.other_body[moving], p2[moving])
+        grad[moving] += np.einsum("pi,pij->pj", n[moving], J2)
+    return Proximities(model.names, model.body, model.other_body, d, p1, p2, n, grad)

@@ -10,9 +10,20 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from robot_helpers import body_transforms, flex_hand
+import trimesh
+from robot_helpers import body_transforms, flex_hand, reference_proximities
 
-from uagrasp.robot import Kinematics, ProximityModel, Robot, default_table
+from uagrasp.robot import (
+    Kinematics,
+    MeshShape,
+    ProximityModel,
+    Robot,
+    Sphere,
+    WorldObject,
+    default_table,
+    pose,
+)
+from uagrasp.robots import load_robot
 
 H = 1e-6
 # A witness point moving faster than this (m per rad) between q - h and q + h has switched
@@ -150,3 +161,91 @@ def test_within_reads_only_the_near_pairs_and_matches_the_full_call(robot: Robot
                                    rtol=0, atol=1e-7)  # GJK tolerance 1e-9, relative
     assert np.all(np.isnan(part.point_robot[~near])) and np.all(np.isnan(part.normal[~near]))
     assert np.all(part.gradient[~near] == 0.0)
+
+
+# --- compute() against the per-pair reference, on every preset ----------------------------
+
+def _scene(robot: Robot, kin: Kinematics) -> list[WorldObject]:
+    """The table, a sphere and a closed mesh near the hand at home (the mesh's exact BVH pairs
+    and its hull broad phase, both), in the robot's workspace."""
+    hand = kin.state(robot.home).positions[kin.frame_names.index(robot.hand.wrist)]
+    ball = MeshShape(trimesh.creation.icosphere(subdivisions=2, radius=0.05), "ball-mesh")
+    return [default_table(), WorldObject("sphere", Sphere(0.04), pose(hand + [0.0, 0.0, 0.12])),
+            WorldObject("mesh", ball, pose(hand + [0.0, 0.13, 0.0]))]
+
+
+@pytest.mark.parametrize("name", ["schunk_sdh", "panda", "panda_allegro"])
+def test_compute_equals_the_per_pair_reference(name: str) -> None:
+    """compute() reads two witnesses per pair and forms dd/dq from one wrench product: it must
+    equal the pair-by-pair reference (three reads, point Jacobians), self pairs, static
+    objects and mesh broad phase alike, and with ``within``."""
+    robot = load_robot(name)
+    kin = Kinematics(robot)
+    model = ProximityModel(robot, _scene(robot, kin), self_pairs=robot.self_pairs)
+    rng = np.random.default_rng(43)
+    penetrating = 0
+    for k in range(6):
+        q = robot.home if k == 0 else robot.random_q(rng, margin=0.02)
+        state = kin.state(q)
+        full, ref = model.compute(state), reference_proximities(model, state)
+        for field in ("distance", "point_robot", "point_other", "normal", "gradient"):
+            np.testing.assert_allclose(getattr(full, field), getattr(ref, field), rtol=0,
+                                       atol=1e-12, err_msg=field)
+        penetrating += int(np.sum(full.distance < 0))
+        w = float(np.quantile(full.distance, 0.4))
+        part = model.compute(state, within=w)
+        near = full.distance < w
+        np.testing.assert_array_equal(part.distance, full.distance)
+        for field in ("point_robot", "point_other", "normal", "gradient"):
+            np.testing.assert_allclose(getattr(part, field)[near], getattr(full, field)[near],
+                                       rtol=0, atol=1e-12, err_msg=field)
+        assert np.all(np.isnan(part.point_other[~near])) and np.all(part.gradient[~near] == 0)
+        assert model.compute(state, gradients=False).gradient is None
+    assert penetrating > 0  # random postures: some self pairs overlap
+
+
+def _table_cases(robot: Robot, q: np.ndarray, k: int) -> dict[str, WorldObject]:
+    """Tables placed against body k at q: under it, cutting into it by 5 mm, and with its edge
+    under the body's middle (the nearest table point on the edge)."""
+    T = body_transforms(robot, q)[k]
+    body = robot.bodies[k]
+    if hasattr(body.geometry, "points"):
+        local = np.asarray(body.geometry.points())
+    else:
+        local = np.array([np.asarray(body.geometry.halfSide) * (2 * np.array(s) - 1)
+                          for s in np.ndindex(2, 2, 2)])
+    V = local @ T[:3, :3].T + T[:3, 3]
+    low, mid = float(V[:, 2].min()), V.mean(axis=0)
+    size = (0.8, 0.8)
+    return {"under": default_table(top=low - 0.01, center=tuple(mid[:2]), size=size),
+            "cutting": default_table(top=low + 0.005, center=tuple(mid[:2]), size=size),
+            "edge": default_table(top=low - 0.004, center=(mid[0], mid[1] - 0.4), size=size)}
+
+
+@pytest.mark.parametrize("seed", [44, 45])
+def test_table_over_under_and_at_the_edge_of_a_link(seed: int) -> None:
+    """A Panda link (a convex hull) above a table, cutting into it, and over its edge: compute()
+    equals the reference, p_b = p_a + d n, and dd/dq matches central differences."""
+    robot = load_robot("panda")
+    kin = Kinematics(robot)
+    rng = np.random.default_rng(seed)
+    q = robot.random_q(rng, margin=0.05)
+    hulls = [k for k, b in enumerate(robot.bodies) if b.joint_id > 2
+             and hasattr(b.geometry, "points")]
+    k = int(rng.choice(hulls))
+    for case, table in _table_cases(robot, q, k).items():
+        model = ProximityModel(robot, [table], bodies=[k])
+        state = kin.state(q)
+        prox, ref = model.compute(state), reference_proximities(model, state)
+        np.testing.assert_allclose(prox.distance, ref.distance, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(prox.gradient, ref.gradient, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(prox.point_other, prox.point_robot
+                                   + prox.distance[:, None] * prox.normal, rtol=0, atol=1e-12)
+        assert (prox.distance[0] < 0) == (case == "cutting"), (case, prox.distance)
+        G = np.zeros(robot.nv)
+        for j in range(robot.nv):
+            e = np.zeros(robot.nv)
+            e[j] = H
+            G[j] = (model.distances(pin.integrate(robot.model, q, e))[0]
+                    - model.distances(pin.integrate(robot.model, q, -e))[0]) / (2 * H)
+        np.testing.assert_allclose(prox.gradient[0], G, rtol=0, atol=1e-6, err_msg=case)
