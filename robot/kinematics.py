@@ -116,17 +116,19 @@ class Kinematics:
         if fm is None:
             return self._per_frame(q, data)
         model = fm.model
-        # A copy of q (the state's own) with the frame joints' zeros appended.
+        # A copy of q (the state's own) with the extra joints' zeros appended.
         q_frames = np.concatenate((q, fm.q_pad))
-        # computeJointJacobians returns a fresh copy of data.J; its column n_ext is the first
-        # frame joint's, zero (zero axis): dof_columns' trailing zero column.
-        cols = pin.computeJointJacobians(model, data, q_frames)[:, :self._n_ext + 1]
-        S = pin.computeStaticRegressor(model, data, q_frames)
-        lwa, joint_jacobian = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED, pin.getJointJacobian
-        jacobians = np.array([joint_jacobian(model, data, j, lwa) for j in fm.joints])
-        return KinematicState._trusted(q_frames[:fm.nq], self.frame_names,
-                                       S.take(fm.position_index), S.take(fm.rotation_index),
-                                       jacobians[:, :, :fm.nv], cols)
+        # computeJointJacobians returns a fresh copy of data.J (6, width); its column n_ext is
+        # the first extra joint's, zero (zero axis): dof_columns' trailing zero column.
+        twists = pin.computeJointJacobians(model, data, q_frames)
+        poses = pin.computeStaticRegressor(model, data, q_frames).take(fm.pose_index)  # (F, 16)
+        # J_f = [[I, -[p_f]x], [0, I]] @ the twists of f's chain: all frames' 6 x 6 blocks from
+        # [1, p_f] in one product, every block against every twist, each frame's own columns.
+        shift = (poses[:, 12:] @ _SHIFT).reshape(6 * fm.n_frames, 6)
+        jacobians = (shift @ twists).take(fm.jacobian_index)
+        return KinematicState._trusted(q_frames[:fm.nq], self.frame_names, poses[:, :3],
+                                       poses[:, 3:12].reshape(fm.n_frames, 3, 3), jacobians,
+                                       twists[:, :self._n_ext + 1])
 
     def reference_state(self, q: FloatArray) -> KinematicState:
         """``state(q, check=False)`` through Pinocchio's per-frame calls on the robot's model
@@ -189,15 +191,25 @@ class Kinematics:
                                         cols[k]) for k in range(len(Q))]
 
 
+# [[I, -[p]x], [0, I]] (6 x 6, flattened) as a linear map of [1, p]: rows 0-2 of -[p]x are
+# (0, p_z, -p_y), (-p_z, 0, p_x), (p_y, -p_x, 0).
+_SHIFT = np.zeros((4, 6, 6))
+_SHIFT[0] = np.eye(6)
+_SHIFT[3, 0, 4], _SHIFT[2, 0, 5] = 1.0, -1.0
+_SHIFT[3, 1, 3], _SHIFT[1, 1, 5] = -1.0, 1.0
+_SHIFT[2, 2, 3], _SHIFT[1, 2, 4] = 1.0, -1.0
+_SHIFT = _SHIFT.reshape(4, 36)
+
+
 class _FrameModel:
     """The robot's Pinocchio model with one fixed joint at every task frame, for ``state``.
 
     Each task frame f becomes a joint on its parent joint at the frame's placement, prismatic
     with a zero axis: its configuration (always 0) moves nothing, so its placement is the
-    frame's pose, its twist column in data.J is zero, and getJointJacobian of it is the frame's
-    LOCAL_WORLD_ALIGNED Jacobian. The frame joints come after every joint of the robot, whose
-    coordinates keep their indices: the first nv columns of a frame joint's Jacobian and the
-    first nvExtended columns of data.J are the robot's.
+    frame's pose and its twist column in data.J is zero. One more such joint on the universe
+    at the identity makes the static regressor hold exact ones. The extra joints come after
+    every joint of the robot, whose coordinates keep their indices: the first nvExtended columns
+    of data.J are the robot's, the next one is zero.
 
     Frame poses: ``pin.computeStaticRegressor`` returns every joint's [translation, rotation]
     divided by the total mass of joints 1.., all frames in one call; the model's inertias are
@@ -206,17 +218,21 @@ class _FrameModel:
 
     Attributes:
         model: the frame model.
-        joints: the frame joints' ids, in task-frame order (F,).
-        q_pad: zeros (F,), the frame joints' configuration.
-        nq, nv: the robot's.
-        position_index: (F, 3) flat indices of p_f[a] in the static regressor (3, 4 (njoints -
-            1)), whose columns 4 (j - 1) + (0 | 1..3) hold joint j's translation | rotation.
-        rotation_index: (F, 3, 3) flat indices of R_f[a, b].
+        n_frames: F.
+        q_pad: zeros, the extra joints' configuration.
+        nq: the robot's.
+        pose_index: (F, 16) flat indices into the static regressor (3, 4 (njoints - 1)), whose
+            columns 4 (j - 1) + (0 | 1..3) hold joint j's translation | rotation: per frame
+            p_f (3), R_f row by row (9), then [1, p_f] (4).
+        jacobian_index: (F, 6, nv) flat indices into the (6F, width) products of the frames'
+            6 x 6 blocks with the twists: row 6 f + r, the columns of f's chain (the zero
+            column where a coordinate does not move f).
     """
 
     @classmethod
     def build(cls, robot: Robot, frame_ids: Sequence[int]) -> _FrameModel | None:
-        """The frame model, or None for a model with mimic joints."""
+        """The frame model, or None for a model with mimic joints (which
+        computeStaticRegressor rejects)."""
         model = robot.model
         if any(model.joints[j].shortname() == "JointModelMimic" for j in range(1, model.njoints)):
             return None
@@ -225,18 +241,25 @@ class _FrameModel:
     def __init__(self, robot: Robot, frame_ids: Sequence[int]) -> None:
         base = robot.model
         self.model = model = pin.Model(base)
-        self.joints = [int(model.addJoint(int(base.frames[f].parentJoint),
-                                          pin.JointModelPrismaticUnaligned(np.zeros(3)),
-                                          base.frames[f].placement, f"__uagrasp_frame_{k}"))
-                       for k, f in enumerate(frame_ids)]
-        self.q_pad = np.zeros(len(self.joints))
-        self.nq, self.nv = robot.nq, robot.nv
+        fixed = pin.JointModelPrismaticUnaligned(np.zeros(3))
+        joints = [int(model.addJoint(int(base.frames[f].parentJoint), fixed,
+                                     base.frames[f].placement, f"__uagrasp_frame_{k}"))
+                  for k, f in enumerate(frame_ids)]
+        one = int(model.addJoint(0, fixed, pin.SE3.Identity(), "__uagrasp_identity"))
+        self.n_frames = F = len(joints)
+        self.q_pad = np.zeros(model.nq - base.nq)
+        self.nq = robot.nq
         for j in range(model.njoints):
             model.inertias[j] = pin.Inertia.Zero()
         model.inertias[1] = pin.Inertia(1.0, np.zeros(3), np.eye(3))
         width = 4 * (model.njoints - 1)
-        first = 4 * (np.array(self.joints, dtype=np.intp) - 1)  # (F,)
-        rows = np.arange(3, dtype=np.intp) * width
-        self.position_index = first[:, None] + rows[None, :]
-        self.rotation_index = (first[:, None, None] + rows[None, :, None]
-                               + np.arange(1, 4, dtype=np.intp)[None, None, :])
+        first = 4 * (np.array(joints, dtype=np.intp) - 1)[:, None]  # (F, 1)
+        position = first + np.arange(3) * width  # p_f[a]: row a, column 4 (j - 1)
+        rotation = (first[:, :, None] + np.arange(3)[:, None] * width
+                    + np.arange(1, 4)).reshape(F, 9)  # R_f[a, b]: row a, column 4 (j - 1) + 1 + b
+        ones = np.full((F, 1), 4 * (one - 1) + 1)  # row 0 of the identity's rotation: 1
+        self.pose_index = np.concatenate([position, rotation, ones, position], axis=1)
+        chains = np.array([robot.joint_columns(int(base.frames[f].parentJoint))
+                           for f in frame_ids], dtype=np.intp).reshape(F, robot.nv)
+        rows = (np.arange(6 * F, dtype=np.intp) * model.nv).reshape(F, 6)
+        self.jacobian_index = rows[:, :, None] + chains[:, None, :]
