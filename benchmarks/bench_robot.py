@@ -2,6 +2,9 @@
 contact, and one grasp plan (T = 20) whose time is compared with the Schunk's in the same run;
 and, for the Schunk, play against a ~4k-face mesh against the same play against a box (the
 broad phase skips the BVH distance for far bodies: target, at most 3x the box). Per preset also
+the kinematic state and the single-state table proximities against the previous paths
+(Pinocchio's per-frame calls; three coal reads per pair and point Jacobians, both kept in
+tests/robot/robot_helpers.py), interleaved, by the wall clock and by CPU time. Per preset also
 the planner's collision evaluation over 21 knots (T = 20), self pairs and table pairs: today's
 per-knot coal ``compute(state, within=margin)`` against the batched ``compute_knots`` (capsule
 kernels of robot/batched.py plus the bounding-volume broad phase), interleaved in the same run,
@@ -52,7 +55,7 @@ from uagrasp.taskspace import GaussNewton, GraspSettings, grasp_problem
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests" / "robot"))
-from robot_helpers import ik
+from robot_helpers import ik, reference_proximities, reference_state
 
 TARGET = np.array([0.0, -0.8, 0.85])  # palm_center goal: the object, 16 cm above the table
 # Per preset: the goal inside its workspace (the Panda stands at the table's near edge).
@@ -76,6 +79,44 @@ def _median_per_call(fn, repeats: int, calls: int) -> tuple[float, list[float]]:
 
 
 MARGIN = 0.03  # the planner's collision margin (activation distance of the hinge), metres
+
+
+def _interleaved_clocks(fns: dict, repeats: int, calls: int) -> dict:
+    """Per-call seconds of each fn, timed in turns as ``_interleaved``, by the wall clock and by
+    this thread's CPU time (which leaves out the time other processes hold the shared cores):
+    {name: {"wall": (median, every repeat), "cpu": (median, every repeat)}}."""
+    for fn in fns.values():
+        fn()
+    wall: dict = {k: [] for k in fns}
+    cpu: dict = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t0, c0 = time.perf_counter(), time.thread_time()
+            for _ in range(calls):
+                fn()
+            cpu[k].append((time.thread_time() - c0) / calls)
+            wall[k].append((time.perf_counter() - t0) / calls)
+    return {k: {"wall": (float(np.median(wall[k])), wall[k]),
+                "cpu": (float(np.median(cpu[k])), cpu[k])} for k in fns}
+
+
+def _old_vs_new(t: dict, target: float | None, what: str) -> dict:
+    """The JSON record of an interleaved old/new pair (microseconds): the new path's medians
+    (wall: "median", the figure compared with the target; CPU: "cpu_median"), the old path's,
+    their ratios old / new, and the target's pass/fail by either clock."""
+    new_w, new_c = t["new"]["wall"], t["new"]["cpu"]
+    old_w, old_c = t["old"]["wall"], t["old"]["cpu"]
+    return {
+        "median": new_w[0] * 1e6, "repeats": [x * 1e6 for x in new_w[1]],
+        "cpu_median": new_c[0] * 1e6,
+        "old_median": old_w[0] * 1e6, "old_repeats": [x * 1e6 for x in old_w[1]],
+        "old_cpu_median": old_c[0] * 1e6,
+        "ratio_old_to_new": old_w[0] / new_w[0], "cpu_ratio_old_to_new": old_c[0] / new_c[0],
+        "target": target,
+        "within_target": None if target is None else new_w[0] * 1e6 <= target,
+        "within_target_cpu": None if target is None else new_c[0] * 1e6 <= target,
+        "what": what,
+    }
 
 
 def _interleaved(fns: dict, repeats: int, calls: int) -> dict:
@@ -139,6 +180,27 @@ def knot_proximities(robot, kin: Kinematics, q_goal: np.ndarray, args: argparse.
     return out
 
 
+def _plan_times(robot, table_model: ProximityModel, repeats: int) -> tuple[list[float], object]:
+    """Seconds of ``repeats`` explore grasp plans (T = 20) on a belief of 50 contacts on a
+    cylinder in the workspace, after a warm-up; and the last plan's result."""
+    obj = WorldObject("object", Cylinder(0.04, 0.1), pose((0.0, -0.65, 0.74)))
+    points, normals = obj.sample_surface(50, np.random.default_rng(0))
+    gp = GPISP()
+    gp.add(points, normals)
+    settings = GraspSettings(n_knots=20)
+    v_star = max(belief_surface_variance(gp), settings.variance_floor)  # the loop's V*
+    problem = grasp_problem(robot, gp, table_model, settings,
+                            variance_target=[v_star] * len(robot.hand.fingertips))
+    solver = GaussNewton(backend="proxsuite-sparse")
+    solver.solve(problem)  # warm-up
+    plans = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = solver.solve(problem)
+        plans.append(time.perf_counter() - t0)
+    return plans, res
+
+
 def bench_preset(name: str, args: argparse.Namespace) -> dict:
     robot = load_robot(name)
     kin = Kinematics(robot)
@@ -156,29 +218,19 @@ def bench_preset(name: str, args: argparse.Namespace) -> dict:
         cursor["k"] = (cursor["k"] + 1) % len(knots)
         return cursor["k"]
 
-    state_s, state_all = _median_per_call(lambda: kin.state(knots[next_knot()], check=False),
-                                          args.repeats, args.calls)
-    prox_s, prox_all = _median_per_call(lambda: table_model.compute(states[next_knot()]),
-                                        args.repeats, args.calls)
+    # Today's paths against the previous ones (Pinocchio's per-frame calls; coal's three reads
+    # per pair and point Jacobians), in turns over the same knots.
+    state_t = _interleaved_clocks(
+        {"new": lambda: kin.state(knots[next_knot()], check=False),
+         "old": lambda: reference_state(kin, knots[next_knot()])}, args.repeats, args.calls)
+    prox_t = _interleaved_clocks(
+        {"new": lambda: table_model.compute(states[next_knot()]),
+         "old": lambda: reference_proximities(table_model, states[next_knot()])},
+        args.repeats, max(1, args.calls // 4))
     motion = world.play(knots)
     play_s, play_all = _median_per_call(lambda: world.play(knots), args.repeats, args.play_calls)
 
-    # One explore grasp plan, T = 20, on a belief of 50 contacts on a cylinder in the workspace.
-    obj = WorldObject("object", Cylinder(0.04, 0.1), pose((0.0, -0.65, 0.74)))
-    points, normals = obj.sample_surface(50, np.random.default_rng(0))
-    gp = GPISP()
-    gp.add(points, normals)
-    settings = GraspSettings(n_knots=20)
-    v_star = max(belief_surface_variance(gp), settings.variance_floor)  # the loop's V*
-    problem = grasp_problem(robot, gp, table_model, settings,
-                            variance_target=[v_star] * len(robot.hand.fingertips))
-    solver = GaussNewton(backend="proxsuite-sparse")
-    solver.solve(problem)  # warm-up
-    plans = []
-    for _ in range(args.plan_repeats):
-        t0 = time.perf_counter()
-        res = solver.solve(problem)
-        plans.append(time.perf_counter() - t0)
+    plans, res = _plan_times(robot, table_model, args.plan_repeats)
     state_budget, prox_budget, _ = BUDGETS.get(name, (None, None, None))
     knot_prox = knot_proximities(robot, kin, q_goal, args)
     Q21 = np.linspace(robot.home, q_goal, 21)
@@ -195,21 +247,16 @@ def bench_preset(name: str, args: argparse.Namespace) -> dict:
                     "forward kinematics), interleaved"},
         "nq": robot.nq, "bodies": len(robot.bodies), "self_pairs": len(robot.self_pairs),
         "task_frames": len(robot.task_frames),
-        "kinematic_state_us": {
-            "median": state_s * 1e6, "repeats": [t * 1e6 for t in state_all],
-            "target": state_budget,
-            "within_target": None if state_budget is None else state_s * 1e6 <= state_budget,
-            "what": f"Kinematics.state(q, check=False): FK, {len(robot.task_frames)} task "
-                    f"frames + Jacobians, joint twists",
-        },
-        "table_proximities_us": {
-            "median": prox_s * 1e6, "repeats": [t * 1e6 for t in prox_all],
-            "target": prox_budget,
-            "within_target": None if prox_budget is None else prox_s * 1e6 <= prox_budget,
-            "pairs": table_model.size,
-            "what": "ProximityModel(robot, [table]).compute(state): distances, witnesses, "
-                    "normals, dd/dq",
-        },
+        "kinematic_state_us": _old_vs_new(
+            state_t, state_budget,
+            f"Kinematics.state(q, check=False): FK, {len(robot.task_frames)} task frames + "
+            f"Jacobians, joint twists; old: tests/robot/robot_helpers.reference_state "
+            f"(Pinocchio's per-frame updateFramePlacement / getFrameJacobian), interleaved"),
+        "table_proximities_us": _old_vs_new(
+            prox_t, prox_budget,
+            "ProximityModel(robot, [table]).compute(state): distances, witnesses, normals, "
+            "dd/dq; old: tests/robot/robot_helpers.reference_proximities (three coal reads per "
+            "pair, point Jacobians), interleaved") | {"pairs": table_model.size},
         "play_50_knots_ms": {
             "median": play_s * 1e3, "repeats": [t * 1e3 for t in play_all],
             "touched": motion.touched, "stop_time_knots": motion.time,
@@ -304,6 +351,10 @@ def main() -> dict:
                           for k, v in r.items()
                           if k not in ("knot_proximities", "kinematic_states_21_knots_us")}
                       | {"plan_ratio": r["plan_T20_ms"]["ratio_to_schunk"]}
+                      | {f"{k}_{x}": r[k][x] for k in ("kinematic_state_us", "table_proximities_us")
+                         for x in ("cpu_median", "old_median", "old_cpu_median",
+                                   "ratio_old_to_new", "cpu_ratio_old_to_new", "within_target",
+                                   "within_target_cpu")}
                       | {f"{lab}_{k}": (v["median"] if isinstance(v, dict) else v)
                          for lab in ("self", "table")
                          for k, v in r["knot_proximities"][lab].items()

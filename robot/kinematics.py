@@ -90,7 +90,6 @@ class Kinematics:
         # state()'s model: the frame model, or the robot's for a model with mimic joints.
         self._frames = _FrameModel.build(robot, self._frame_ids)
         self.data = (robot.model if self._frames is None else self._frames.model).createData()
-        self._reference_data = robot.model.createData()
 
     def state(self, q: FloatArray, check: bool = True) -> KinematicState:
         """Forward kinematics, task frame placements and Jacobians, coordinate twists.
@@ -100,8 +99,7 @@ class Kinematics:
         (``computeStaticRegressor``), one per frame for its Jacobian. Pinocchio's per-frame
         placement calls and numpy's conversions were most of the cost, not the arithmetic. A
         model with mimic joints (which computeStaticRegressor rejects) takes Pinocchio's
-        per-frame calls (``reference_state``). Equal to them to 1e-12 (tests/robot/
-        test_kinematics.py).
+        per-frame calls. Equal to them to 1e-12 (tests/robot/test_kinematics.py).
 
         Args:
             q: configuration (nq,), radians; validated (finite, in limits) unless check=False.
@@ -130,13 +128,9 @@ class Kinematics:
                                        poses[:, 3:12].reshape(fm.n_frames, 3, 3), jacobians,
                                        twists[:, :self._n_ext + 1])
 
-    def reference_state(self, q: FloatArray) -> KinematicState:
-        """``state(q, check=False)`` through Pinocchio's per-frame calls on the robot's model
-        (updateFramePlacement, getFrameJacobian LOCAL_WORLD_ALIGNED): the tests' and the
-        benchmark's reference."""
-        return self._per_frame(q, self._reference_data)
-
     def _per_frame(self, q: FloatArray, data: object) -> KinematicState:
+        """``state`` through Pinocchio's per-frame calls on the robot's model (a model with
+        mimic joints)."""
         model = self.model
         pin.computeJointJacobians(model, data, q)
         lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED

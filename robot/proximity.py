@@ -185,6 +185,7 @@ class ProximityModel:
         # The results, once: the list holds references into the data's vector (which coal
         # updates in place); indexing the vector converts each time (~2 us a pair).
         self._results = list(self.data.distanceResults)
+        self._pair_results = self._results[:len(pairs)]
         self._flat_columns = _flat_columns(robot.body_columns[self.body],
                                            int(robot.model.nvExtended) + 1)
         self._static_only = bool(np.all(self.other_body < 0))
@@ -212,11 +213,10 @@ class ProximityModel:
     def _run(self, q: FloatArray) -> FloatArray:
         """Distances (P,) at q; pairs with a mesh object beyond broad_phase_margin of its hull
         get the hull's distance (a lower bound), the others the exact one."""
-        pin.forwardKinematics(self._model, self._pdata, q)
-        pin.updateGeometryPlacements(self._model, self._pdata, self.geometry, self.data)
-        pin.computeDistances(self.geometry, self.data)
+        # Forward kinematics, geometry placements and every active pair in one call.
+        pin.computeDistances(self._model, self._pdata, self.geometry, self.data, q)
         results = self._results
-        d = np.array([r.min_distance for r in results[:len(self.pairs)]], dtype=float)
+        d = np.array([r.min_distance for r in self._pair_results], dtype=float)
         if len(self._exact):
             source = np.arange(len(d))
             for i, j in zip(self._exact, self._shadow):
@@ -253,14 +253,17 @@ class ProximityModel:
                  within: float | None = None) -> Proximities:
         d = self._run(q)
         near = None if within is None else d < within
-        rows = self._source.tolist() if near is None else self._source[near].tolist()
-        results = self._results
+        if near is None and not len(self._exact):
+            sources = self._pair_results  # every pair's own result
+        else:
+            rows = self._source.tolist() if near is None else self._source[near].tolist()
+            sources = [self._results[k] for k in rows]
         # Two reads per pair, p_a and n (coal's p_b is p_a + d n to rounding, separated and
         # penetrating), into rows [1, p_a, n] by one conversion of the list: per-element
         # assignment, and every further numpy call, costs more than the arithmetic.
-        read = np.concatenate([x for k in rows for x in (
-            _ONE, results[k].getNearestPoint1(), results[k].normal)]) if rows else np.empty(0)
-        read = read.reshape(len(rows), 7)
+        read = np.concatenate([x for r in sources for x in (
+            _ONE, r.getNearestPoint1(), r.normal)]) if sources else np.empty(0)
+        read = read.reshape(len(sources), 7)
         p1, n = read[:, 1:4], read[:, 4:]
         p2 = p1 + (d if near is None else d[near])[:, None] * n
         grad = None if state is None else self._gradient_rows(state.dof_columns, near, read, p2)

@@ -7,6 +7,8 @@ not through coal.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 import pinocchio as pin
 
@@ -221,3 +223,26 @@ def reference_proximities(model: ProximityModel, state: KinematicState) -> Proxi
         J2 = state.point_jacobians(robot, model.other_body[moving], p2[moving])
         grad[moving] += np.einsum("pi,pij->pj", n[moving], J2)
     return Proximities(model.names, model.body, model.other_body, d, p1, p2, n, grad)
+
+
+_REFERENCE_DATA: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def reference_state(kin: Kinematics, q: np.ndarray) -> KinematicState:
+    """``kin.state(q, check=False)`` as it was computed before the frame model: Pinocchio's
+    per-frame updateFramePlacement and getFrameJacobian (LOCAL_WORLD_ALIGNED) on the robot's
+    own model, with one Pinocchio data and the frame ids kept per Kinematics. The tests' and
+    the benchmark's reference."""
+    model = kin.model
+    if kin not in _REFERENCE_DATA:
+        _REFERENCE_DATA[kin] = (model.createData(),
+                                [model.getFrameId(name) for name in kin.frame_names])
+    data, ids = _REFERENCE_DATA[kin]
+    pin.computeJointJacobians(model, data, q)
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    H = np.array([pin.updateFramePlacement(model, data, f).homogeneous for f in ids])
+    jacobians = np.array([pin.getFrameJacobian(model, data, f, lwa) for f in ids])
+    cols = np.zeros((6, model.nvExtended + 1))
+    cols[:, :model.nvExtended] = data.J
+    return KinematicState(np.array(q, dtype=float), kin.frame_names, H[:, :3, 3].copy(),
+                          H[:, :3, :3].copy(), jacobians, cols)

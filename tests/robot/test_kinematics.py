@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from robot_helpers import body_transforms
+from robot_helpers import body_transforms, reference_state
 
 from uagrasp.robot import Kinematics, Robot
 from uagrasp.robots import load_robot
@@ -132,8 +132,10 @@ def test_state_equals_pinocchio_per_frame_calls(preset: Kinematics) -> None:
         np.testing.assert_allclose(s.dof_columns[:, :-1], cols, rtol=0, atol=1e-12)
         assert np.all(s.dof_columns[:, -1] == 0.0)
         assert s.positions.shape == (len(ids), 3) and s.jacobians.shape == (len(ids), 6, robot.nv)
-        ref = preset.reference_state(q)  # the benchmark's reference is the same
-        np.testing.assert_allclose(s.jacobians, ref.jacobians, rtol=0, atol=1e-12)
+        ref = reference_state(preset, q)  # the benchmark's reference is the same
+        for field in ("positions", "rotations", "jacobians", "dof_columns"):
+            np.testing.assert_allclose(getattr(s, field), getattr(ref, field), rtol=0,
+                                       atol=1e-12, err_msg=field)
 
 
 def test_state_jacobians_match_central_differences_on_every_preset(preset: Kinematics) -> None:
