@@ -95,9 +95,10 @@ class Kinematics:
         """Forward kinematics, task frame placements and Jacobians, coordinate twists.
 
         Computed on ``_FrameModel`` (the robot's model with a fixed joint at every task frame):
-        one Pinocchio call for the joint Jacobians, one for all frame poses
-        (``computeStaticRegressor``), one per frame for its Jacobian. Pinocchio's per-frame
-        placement calls and numpy's conversions were most of the cost, not the arithmetic. A
+        one Pinocchio call for the joint twists, one for all frame poses
+        (``computeStaticRegressor``), and the LOCAL_WORLD_ALIGNED frame Jacobians from one
+        product of the frames' [[I, -[p]x], [0, I]] blocks with the twists. Pinocchio's
+        per-frame calls and numpy's conversions were most of the cost, not the arithmetic. A
         model with mimic joints (which computeStaticRegressor rejects) takes Pinocchio's
         per-frame calls. Equal to them to 1e-12 (tests/robot/test_kinematics.py).
 
