@@ -42,6 +42,18 @@ class KinematicState:
     jacobians: FloatArray
     dof_columns: FloatArray
 
+    @classmethod
+    def _trusted(cls, q: FloatArray, frame_names: tuple[str, ...], positions: FloatArray,
+                 rotations: FloatArray, jacobians: FloatArray, dof_columns: FloatArray
+                 ) -> KinematicState:
+        """The state without the dataclass __init__ (six frozen-field setattr calls, a few us
+        per state): for Kinematics, whose arrays are fresh and of the documented shapes."""
+        state = object.__new__(cls)
+        object.__setattr__(state, "__dict__", {
+            "q": q, "frame_names": frame_names, "positions": positions, "rotations": rotations,
+            "jacobians": jacobians, "dof_columns": dof_columns})
+        return state
+
     def index(self, name: str) -> int:
         """Row of a task frame in positions/rotations/jacobians."""
         try:
@@ -70,22 +82,57 @@ class Kinematics:
         model may be a task frame; InputError naming an unknown one)."""
         self.robot = robot
         self.model = robot.model
-        self.data = robot.model.createData()
         extra = tuple(f for f in dict.fromkeys(frames) if f not in robot.task_frames)
         self.frame_names: tuple[str, ...] = (*robot.task_frames, *extra)
         self._frame_ids = [*robot.task_frame_ids, *(robot.frame_id(f) for f in extra)]
         self._n_ext = int(robot.model.nvExtended)
         self._batched = None  # robot/batched.py's BatchedKinematics, built at the first states()
+        # state()'s model: the frame model, or the robot's for a model with mimic joints.
+        self._frames = _FrameModel.build(robot, self._frame_ids)
+        self.data = (robot.model if self._frames is None else self._frames.model).createData()
 
     def state(self, q: FloatArray, check: bool = True) -> KinematicState:
         """Forward kinematics, task frame placements and Jacobians, coordinate twists.
 
+        Computed on ``_FrameModel`` (the robot's model with a fixed joint at every task frame):
+        one Pinocchio call for the joint twists, one for all frame poses
+        (``computeStaticRegressor``), and the LOCAL_WORLD_ALIGNED frame Jacobians from one
+        product of the frames' [[I, -[p]x], [0, I]] blocks with the twists. Pinocchio's
+        per-frame calls and numpy's conversions were most of the cost, not the arithmetic. A
+        model with mimic joints (which computeStaticRegressor rejects) takes Pinocchio's
+        per-frame calls. Equal to them to 1e-12 (tests/robot/test_kinematics.py).
+
         Args:
             q: configuration (nq,), radians; validated (finite, in limits) unless check=False.
+
+        Returns:
+            A KinematicState whose arrays belong to this call only (fresh arrays or views into
+            them, never Pinocchio's buffers): it stays valid after later calls.
         """
         if check:
             q = self.robot.check_q(q)
-        model, data = self.model, self.data
+        fm, data = self._frames, self.data
+        if fm is None:
+            return self._per_frame(q, data)
+        model = fm.model
+        # A copy of q (the state's own) with the extra joints' zeros appended.
+        q_frames = np.concatenate((q, fm.q_pad))
+        # computeJointJacobians returns a fresh copy of data.J (6, width); its column n_ext is
+        # the first extra joint's, zero (zero axis): dof_columns' trailing zero column.
+        twists = pin.computeJointJacobians(model, data, q_frames)
+        poses = pin.computeStaticRegressor(model, data, q_frames).take(fm.pose_index)  # (F, 16)
+        # J_f = [[I, -[p_f]x], [0, I]] @ the twists of f's chain: all frames' 6 x 6 blocks from
+        # [1, p_f] in one product, every block against every twist, each frame's own columns.
+        shift = (poses[:, 12:] @ _SHIFT).reshape(6 * fm.n_frames, 6)
+        jacobians = (shift @ twists).take(fm.jacobian_index)
+        return KinematicState._trusted(q_frames[:fm.nq], self.frame_names, poses[:, :3],
+                                       poses[:, 3:12].reshape(fm.n_frames, 3, 3), jacobians,
+                                       twists[:, :self._n_ext + 1])
+
+    def _per_frame(self, q: FloatArray, data: object) -> KinematicState:
+        """``state`` through Pinocchio's per-frame calls on the robot's model (a model with
+        mimic joints)."""
+        model = self.model
         pin.computeJointJacobians(model, data, q)
         lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         # Only the task frames are placed (not all of the model's frames), and lists are
@@ -96,8 +143,7 @@ class Kinematics:
         cols = np.zeros((6, self._n_ext + 1))
         cols[:, :self._n_ext] = data.J
         return KinematicState(np.array(q, dtype=float), self.frame_names,
-                              H[:, :3, 3].copy(), H[:, :3, :3].copy(), jacobians,
-                              cols)
+                              H[:, :3, 3].copy(), H[:, :3, :3].copy(), jacobians, cols)
 
     def states(self, Q: FloatArray, check: bool = True) -> list[KinematicState]:
         """``state`` at K configurations at once (the planner's knots), equal to it to 1e-12.
@@ -136,5 +182,79 @@ class Kinematics:
         # v_p = v_0 + w x p, column by column.
         J[:, :, :3] += cross(J[:, :, 3:], p[..., :, None], axis=2)
         Qc = Q.copy()
-        return [KinematicState(Qc[k], self.frame_names, p[k], H[k, :, :3, :3], J[k], cols[k])
-                for k in range(len(Q))]
+        return [KinematicState._trusted(Qc[k], self.frame_names, p[k], H[k, :, :3, :3], J[k],
+                                        cols[k]) for k in range(len(Q))]
+
+
+# [[I, -[p]x], [0, I]] (6 x 6, flattened) as a linear map of [1, p]: rows 0-2 of -[p]x are
+# (0, p_z, -p_y), (-p_z, 0, p_x), (p_y, -p_x, 0).
+_SHIFT = np.zeros((4, 6, 6))
+_SHIFT[0] = np.eye(6)
+_SHIFT[3, 0, 4], _SHIFT[2, 0, 5] = 1.0, -1.0
+_SHIFT[3, 1, 3], _SHIFT[1, 1, 5] = -1.0, 1.0
+_SHIFT[2, 2, 3], _SHIFT[1, 2, 4] = 1.0, -1.0
+_SHIFT = _SHIFT.reshape(4, 36)
+
+
+class _FrameModel:
+    """The robot's Pinocchio model with one fixed joint at every task frame, for ``state``.
+
+    Each task frame f becomes a joint on its parent joint at the frame's placement, prismatic
+    with a zero axis: its configuration (always 0) moves nothing, so its placement is the
+    frame's pose and its twist column in data.J is zero. One more such joint on the universe
+    at the identity makes the static regressor hold exact ones. The extra joints come after
+    every joint of the robot, whose coordinates keep their indices: the first nvExtended columns
+    of data.J are the robot's, the next one is zero.
+
+    Frame poses: ``pin.computeStaticRegressor`` returns every joint's [translation, rotation]
+    divided by the total mass of joints 1.., all frames in one call; the model's inertias are
+    replaced by a total mass of exactly 1 (kinematics do not read them), which leaves the poses
+    bit for bit.
+
+    Attributes:
+        model: the frame model.
+        n_frames: F.
+        q_pad: zeros, the extra joints' configuration.
+        nq: the robot's.
+        pose_index: (F, 16) flat indices into the static regressor (3, 4 (njoints - 1)), whose
+            columns 4 (j - 1) + (0 | 1..3) hold joint j's translation | rotation: per frame
+            p_f (3), R_f row by row (9), then [1, p_f] (4).
+        jacobian_index: (F, 6, nv) flat indices into the (6F, width) products of the frames'
+            6 x 6 blocks with the twists: row 6 f + r, the columns of f's chain (the zero
+            column where a coordinate does not move f).
+    """
+
+    @classmethod
+    def build(cls, robot: Robot, frame_ids: Sequence[int]) -> _FrameModel | None:
+        """The frame model, or None for a model with mimic joints (which
+        computeStaticRegressor rejects)."""
+        model = robot.model
+        if any(model.joints[j].shortname() == "JointModelMimic" for j in range(1, model.njoints)):
+            return None
+        return cls(robot, frame_ids)
+
+    def __init__(self, robot: Robot, frame_ids: Sequence[int]) -> None:
+        base = robot.model
+        self.model = model = pin.Model(base)
+        fixed = pin.JointModelPrismaticUnaligned(np.zeros(3))
+        joints = [int(model.addJoint(int(base.frames[f].parentJoint), fixed,
+                                     base.frames[f].placement, f"__uagrasp_frame_{k}"))
+                  for k, f in enumerate(frame_ids)]
+        one = int(model.addJoint(0, fixed, pin.SE3.Identity(), "__uagrasp_identity"))
+        self.n_frames = F = len(joints)
+        self.q_pad = np.zeros(model.nq - base.nq)
+        self.nq = robot.nq
+        for j in range(model.njoints):
+            model.inertias[j] = pin.Inertia.Zero()
+        model.inertias[1] = pin.Inertia(1.0, np.zeros(3), np.eye(3))
+        width = 4 * (model.njoints - 1)
+        first = 4 * (np.array(joints, dtype=np.intp) - 1)[:, None]  # (F, 1)
+        position = first + np.arange(3) * width  # p_f[a]: row a, column 4 (j - 1)
+        rotation = (first[:, :, None] + np.arange(3)[:, None] * width
+                    + np.arange(1, 4)).reshape(F, 9)  # R_f[a, b]: row a, column 4 (j - 1) + 1 + b
+        ones = np.full((F, 1), 4 * (one - 1) + 1)  # row 0 of the identity's rotation: 1
+        self.pose_index = np.concatenate([position, rotation, ones, position], axis=1)
+        chains = np.array([robot.joint_columns(int(base.frames[f].parentJoint))
+                           for f in frame_ids], dtype=np.intp).reshape(F, robot.nv)
+        rows = (np.arange(6 * F, dtype=np.intp) * model.nv).reshape(F, 6)
+        self.jacobian_index = rows[:, :, None] + chains[:, None, :]
