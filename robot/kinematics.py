@@ -90,6 +90,10 @@ class Kinematics:
         # state()'s model: the frame model, or the robot's for a model with mimic joints.
         self._frames = _FrameModel.build(robot, self._frame_ids)
         self.data = (robot.model if self._frames is None else self._frames.model).createData()
+        # The frame model's configuration: q, then the extra joints' zeros. Pinocchio only
+        # reads it, so one buffer serves every call (a concatenate per call costs 2 us).
+        self._q_frames = None if self._frames is None else np.concatenate(
+            (np.zeros(robot.nq), self._frames.q_pad))
 
     def state(self, q: FloatArray, check: bool = True) -> KinematicState:
         """Forward kinematics, task frame placements and Jacobians, coordinate twists.
@@ -115,8 +119,9 @@ class Kinematics:
         if fm is None:
             return self._per_frame(q, data)
         model = fm.model
-        # A copy of q (the state's own) with the extra joints' zeros appended.
-        q_frames = np.concatenate((q, fm.q_pad))
+        # q into the frame model's configuration (the extra joints stay 0); the state gets a copy.
+        q_frames = self._q_frames
+        q_frames[:fm.nq] = q
         # computeJointJacobians returns a fresh copy of data.J (6, width); its column n_ext is
         # the first extra joint's, zero (zero axis): dof_columns' trailing zero column.
         twists = pin.computeJointJacobians(model, data, q_frames)
@@ -125,7 +130,7 @@ class Kinematics:
         # [1, p_f] in one product, every block against every twist, each frame's own columns.
         shift = (poses[:, 12:] @ _SHIFT).reshape(6 * fm.n_frames, 6)
         jacobians = (shift @ twists).take(fm.jacobian_index)
-        return KinematicState._trusted(q_frames[:fm.nq], self.frame_names, poses[:, :3],
+        return KinematicState._trusted(q_frames[:fm.nq].copy(), self.frame_names, poses[:, :3],
                                        poses[:, 3:12].reshape(fm.n_frames, 3, 3), jacobians,
                                        twists[:, :self._n_ext + 1])
 
