@@ -20,14 +20,10 @@ def _step(robot: Robot, q: np.ndarray, k: int, h: float) -> np.ndarray:
     return pin.integrate(robot.model, q, e)
 
 
-@pytest.mark.parametrize("seed", SEEDS)
-def test_frame_jacobians_match_central_differences(robot: Robot, kin: Kinematics,
-                                                   seed: int) -> None:
-    rng = np.random.default_rng(seed)
-    q = robot.random_q(rng, margin=0.02)
-    s = kin.state(q)
-    assert s.frame_names == robot.hand.task_frames
-    F = len(s.frame_names)
+def _fd_frame_jacobians(kin: Kinematics, q: np.ndarray) -> np.ndarray:
+    """Central differences (F, 6, nv) of every task frame's LOCAL_WORLD_ALIGNED Jacobian."""
+    robot = kin.robot
+    F = len(kin.frame_names)
     J_fd = np.zeros((F, 6, robot.nv))
     for k in range(robot.nv):
         sp = kin.state(_step(robot, q, k, H), check=False)
@@ -36,6 +32,17 @@ def test_frame_jacobians_match_central_differences(robot: Robot, kin: Kinematics
         for f in range(F):
             # World-frame angular velocity: R(+h) R(-h)^T = exp([w] 2h).
             J_fd[f, 3:, k] = pin.log3(sp.rotations[f] @ sm.rotations[f].T) / (2 * H)
+    return J_fd
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_frame_jacobians_match_central_differences(robot: Robot, kin: Kinematics,
+                                                   seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    q = robot.random_q(rng, margin=0.02)
+    s = kin.state(q)
+    assert s.frame_names == robot.hand.task_frames
+    J_fd = _fd_frame_jacobians(kin, q)
     scale = max(1.0, np.abs(J_fd).max())
     for f, name in enumerate(s.frame_names):
         assert np.allclose(s.jacobians[f, :3], J_fd[f, :3], atol=1e-7 * scale), f"{name} linear"
@@ -143,14 +150,7 @@ def test_state_jacobians_match_central_differences_on_every_preset(preset: Kinem
     rng = np.random.default_rng(28)
     q = robot.random_q(rng, margin=0.05)
     s = preset.state(q)
-    F = len(s.frame_names)
-    J_fd = np.zeros((F, 6, robot.nv))
-    for k in range(robot.nv):
-        sp = preset.state(_step(robot, q, k, H), check=False)
-        sm = preset.state(_step(robot, q, k, -H), check=False)
-        J_fd[:, :3, k] = (sp.positions - sm.positions) / (2 * H)
-        for f in range(F):
-            J_fd[f, 3:, k] = pin.log3(sp.rotations[f] @ sm.rotations[f].T) / (2 * H)
+    J_fd = _fd_frame_jacobians(preset, q)
     assert np.abs(J_fd).max() > 0.1  # not vacuous
     np.testing.assert_allclose(s.jacobians, J_fd, rtol=0, atol=1e-7 * max(1.0, np.abs(J_fd).max()))
 
