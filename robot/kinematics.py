@@ -171,6 +171,16 @@ class Kinematics:
         if check and (np.any(robot.lower - 1e-9 > Q) or np.any(robot.upper + 1e-9 < Q)):
             for k, q in enumerate(Q):  # the first bad knot, named by check_q's message
                 robot.check_q(q, f"states: Q[{k}]")
+        batch = self.batch(Q)
+        return [KinematicState._trusted(batch.q[k], self.frame_names, batch.positions[k],
+                                        batch.rotations[k], batch.jacobians[k], batch.twists[k])
+                for k in range(len(Q))]
+
+    def batch(self, Q: FloatArray) -> KnotBatch:
+        """``states``' arrays for K configurations (K, nq), not checked: the frames of all knots
+        stacked, and the joint placements they came from (which ProximityModel.compute_knots
+        can take instead of computing them again)."""
+        Q = np.asarray(Q, dtype=float)
         if self._batched is None:
             self._batched = BatchedKinematics(self.robot)
             self._frame_joint = np.array([self.model.frames[f].parentJoint
@@ -186,9 +196,30 @@ class Kinematics:
         p = H[..., :3, 3]
         # v_p = v_0 + w x p, column by column.
         J[:, :, :3] += cross(J[:, :, 3:], p[..., :, None], axis=2)
-        Qc = Q.copy()
-        return [KinematicState._trusted(Qc[k], self.frame_names, p[k], H[k, :, :3, :3], J[k],
-                                        cols[k]) for k in range(len(Q))]
+        return KnotBatch(self.robot, Q.copy(), p, H[..., :3, :3], J, cols, T)
+
+
+@dataclass(frozen=True)
+class KnotBatch:
+    """Kinematic states of K configurations as stacked arrays (``Kinematics.batch``).
+
+    Attributes:
+        robot: the robot they belong to.
+        q: (K, nq), radians.
+        positions: task frame origins (K, F, 3), metres, world frame.
+        rotations: (K, F, 3, 3).
+        jacobians: LOCAL_WORLD_ALIGNED frame Jacobians (K, F, 6, nv).
+        twists: WORLD joint twist columns (K, 6, nvExtended + 1) (KinematicState.dof_columns).
+        placements: joint placements T_world_joint (K, njoints, 4, 4) of BatchedKinematics.
+    """
+
+    robot: Robot
+    q: FloatArray
+    positions: FloatArray
+    rotations: FloatArray
+    jacobians: FloatArray
+    twists: FloatArray
+    placements: FloatArray
 
 
 # [[I, -[p]x], [0, I]] (6 x 6, flattened) as a linear map of [1, p]: rows 0-2 of -[p]x are

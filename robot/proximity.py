@@ -336,7 +336,12 @@ class ProximityModel:
         within = _check_within(within)
         plan = self._plan if self._plan is not None else self._build_plan()
         K, P = len(Q), self.size
-        T = plan.kinematics.placements(Q)
+        # The planner's knots carry the joint placements and twists of their kinematics
+        # (taskspace KnotStates from Kinematics.batch): the same batched FK, not repeated.
+        reuse = getattr(knots, "robot", None) is self.robot \
+            and getattr(knots, "placements", None) is not None
+        T = knots.placements if reuse else plan.kinematics.placements(Q)
+        twists = knots.twists if reuse else None
         points = plan.body_points(T)  # (K, B, 3, 3)
         d = plan.bounds(points[:, :, 2])
         check = np.ones((K, P), dtype=bool) if within is None else d < within
@@ -349,7 +354,7 @@ class ProximityModel:
             pa[kk, pp], pb[kk, pp], n[kk, pp] = sep.point_a, sep.point_b, sep.normal
         self._coal_knots(Q, check, within, d, pa, pb, n)
         near = np.ones((K, P), dtype=bool) if within is None else d < within
-        grad = self._gradients(plan, T, near, pa, pb, n) if gradients else None
+        grad = self._gradients(plan, T, near, pa, pb, n, twists) if gradients else None
         return KnotProximities(self.names, self.body, self.other_body, d, near, pa, pb, n, grad)
 
     def _batched_pairs(self, plan: Any, T: FloatArray, points: FloatArray, check: FloatArray,
@@ -390,8 +395,10 @@ class ProximityModel:
         return found
 
     def _gradients(self, plan: Any, T: FloatArray, near: FloatArray, pa: FloatArray,
-                   pb: FloatArray, n: FloatArray) -> FloatArray:
-        """dd/dq (K, P, nv) of the ``near`` pairs, zero rows elsewhere."""
+                   pb: FloatArray, n: FloatArray, twists: FloatArray | None = None
+                   ) -> FloatArray:
+        """dd/dq (K, P, nv) of the ``near`` pairs, zero rows elsewhere (``twists``: the knots'
+        joint twists (K, 6, nvExtended + 1) if at hand)."""
         K, P = near.shape
         grad = np.zeros((K, P, self.robot.nv))
         if near.any():
@@ -400,7 +407,8 @@ class ProximityModel:
             km, pm = kk[moving], pp[moving]
             # dd/dq = n^T J_pb - n^T J_pa: one batch of rows, (-n, p_a) then (n, p_b).
             g = self._normal_jacobian(
-                plan.kinematics.twists(T), np.concatenate([kk, km]),
+                plan.kinematics.twists(T) if twists is None else twists,
+                np.concatenate([kk, km]),
                 np.concatenate([self.body[pp], self.other_body[pm]]),
                 np.concatenate([pa[kk, pp], pb[km, pm]]),
                 np.concatenate([-n[kk, pp], n[km, pm]]))

@@ -234,8 +234,10 @@ class TrajectoryProblem:
             raise InputError("trajectory: non-finite values (NaN or inf)")
         # Knot 0 (the start) is needed only by TVs over several knots.
         first = 0 if any(t.order > 0 for t in self.terms) else 1
-        states = KnotStates.stack([self.kinematics.state(X[t], check=False)
-                                   for t in range(first, self.T + 1)])
+        # All knots' frames from one batched forward kinematics (robot/batched.py), whose
+        # joint placements the collision TVs reuse.
+        states = KnotStates.from_batch(self.kinematics.batch(X[first:]),
+                                       self.kinematics.frame_names)
         subs: list = []
         for term in self.terms:
             if term.order == 0:

@@ -190,8 +190,9 @@ def assemble(problem: TrajectoryProblem, ev: Evaluation, damping: float) -> QP:
     O = {k: np.zeros((T - k, m, m)) for k in range(1, min(band, T - 1) + 1)}  # upper blocks
     gd = np.zeros((T, m))
     every = m == problem.robot.nv  # no frozen joint: no column selection (a copy) needed
+    _add_single_knot_terms(problem, ev, every, D, gd)
     for term in problem.terms:
-        if term.kind is not Kind.COST:
+        if term.kind is not Kind.COST or term.order == 0:
             continue
         r = ev.residuals[term.name]
         J = _blocks(ev.jacobians[term.name], term.order)
@@ -248,6 +249,51 @@ def assemble(problem: TrajectoryProblem, ev: Evaluation, damping: float) -> QP:
     C, u = _constraint_rows(problem, ev, Kind.INEQ)
     return QP(g=gd.ravel(), lb=lb, ub=ub, A=A, b=b, C=C, u=u, values=values, n_knots=T, nv=m,
               pattern=pat)
+
+
+def redamp(qp: QP, damping_change: float) -> QP:
+    """The QP with lambda changed by ``damping_change`` on the diagonal of H: what
+    ``assemble`` gives at the same evaluation with the new damping (a rejected step is solved
+    again at the same linearisation; only lambda differs)."""
+    pat = qp.pattern
+    T, m = qp.n_knots, qp.nv
+    values = qp.values.copy()
+    diag = pat.offsets[0] + (np.arange(T)[:, None] * m * m + np.arange(m)[None, :] * (m + 1))
+    values[diag.ravel()] += damping_change
+    return replace(qp, values=values)
+
+
+def _add_single_knot_terms(problem: TrajectoryProblem, ev: Evaluation, every: bool,
+                           D: FloatArray, gd: FloatArray) -> None:
+    """Add J^T J to the diagonal blocks D (T, m, m) and J^T r to gd (T, m) for every cost term
+    of order 0, in place.
+
+    The terms' rows are laid side by side in one (T, R, m) stack, zero at the knots where a
+    term does not act, so that one batched product serves them all: per term, the products'
+    numpy call overhead was most of an assembly (12 terms, 0.14 ms each, against 0.4 ms for
+    the stacked product).
+    """
+    terms = [t for t in problem.terms if t.kind is Kind.COST and t.order == 0]
+    if not terms:
+        return
+    dims = [ev.residuals[t.name].shape[1] for t in terms]
+    T, m = gd.shape
+    J_all = np.zeros((T, sum(dims), m))
+    r_all = np.zeros((T, sum(dims), 1))
+    row = 0
+    for term, d in zip(terms, dims):
+        k = term.knots - 1  # distinct free knots (1..T): plain assignment is exact
+        J = ev.jacobians[term.name]
+        J_all[k, row:row + d] = J if every else J[..., problem.free]
+        r_all[k, row:row + d, 0] = ev.residuals[term.name]
+        row += d
+    # Hinged rows (collision pairs beyond their margin) are zero at every knot: dropped.
+    live = J_all.any(axis=(0, 2))
+    if not live.all():
+        J_all, r_all = J_all[:, live], r_all[:, live]
+    JT = np.swapaxes(J_all, 1, 2)
+    D += np.matmul(JT, J_all)
+    gd += np.matmul(JT, r_all)[..., 0]
 
 
 def _constraint_rows(problem: TrajectoryProblem, ev: Evaluation, kind: Kind

@@ -17,6 +17,7 @@ from uagrasp.taskspace.qp import (
     assemble,
     least_norm_correction,
     linear_violation,
+    redamp,
     relax,
 )
 from uagrasp.types import FloatArray
@@ -203,12 +204,18 @@ class _Run:
         self.radius = gn.trust_radius
         self.mu = gn.penalty
         self.logs: list[IterationLog] = []
+        self._last: tuple[Evaluation, QP, float] | None = None  # (ev, its QP, lambda)
 
     def _qp(self, ev: Evaluation) -> tuple[QP, QP]:
         """The QP to solve and the unrelaxed one (the same without constraints)."""
-        qp = assemble(self.problem, ev, self.lam)
         if not self.constrained:
+            # After a rejection only lambda has changed: the last QP, re-damped.
+            last = self._last
+            qp = (redamp(last[1], self.lam - last[2]) if last is not None and last[0] is ev
+                  else assemble(self.problem, ev, self.lam))
+            self._last = (ev, qp, self.lam)
             return qp, qp
+        qp = assemble(self.problem, ev, self.lam)
         box = replace(qp, lb=np.maximum(qp.lb, -self.radius), ub=np.minimum(qp.ub, self.radius))
         return relax(box, 0.8 * self.radius), box
 
@@ -325,6 +332,11 @@ def _check_finite(problem: TrajectoryProblem, ev: Evaluation) -> None:
     for term in problem.terms:
         r, J = (ev.residuals[term.name], ev.jacobians[term.name]) if term.name in ev.residuals \
             else ev.constraints[term.name]
+        # A sum is non-finite when any entry is (or on overflow, which the full test below
+        # then clears): one reduction per array on the common path, instead of two isfinite
+        # passes and their all() reductions.
+        if np.isfinite(np.sum(r)) and np.isfinite(np.sum(J)):
+            continue
         bad = ~(np.all(np.isfinite(r), axis=1)
                 & np.all(np.isfinite(J), axis=tuple(range(1, J.ndim))))
         if bad.any():

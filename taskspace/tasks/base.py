@@ -17,7 +17,8 @@ from typing import ClassVar
 import numpy as np
 
 from uagrasp.errors import InputError
-from uagrasp.robot.kinematics import KinematicState
+from uagrasp.robot.kinematics import KinematicState, KnotBatch
+from uagrasp.robot.model import Robot
 from uagrasp.taskspace.surface import SurfaceReading, SurfaceRequest
 from uagrasp.types import FloatArray
 
@@ -33,6 +34,10 @@ class KnotStates:
         jacobians: task frame Jacobians (K, F, 6, nv), rows [linear; angular], LOCAL_WORLD_ALIGNED.
         states: the per-knot KinematicState objects (for proximities and point Jacobians).
         frame_names: names of the F task frames.
+        robot, placements, twists: when the batch came from ``Kinematics.batch`` (the
+            planner's), its robot, joint placements (K, njoints, 4, 4) and WORLD joint twists
+            (K, 6, nvExtended + 1), which ProximityModel.compute_knots reads instead of
+            computing them again; None otherwise.
     """
 
     q: FloatArray
@@ -41,12 +46,24 @@ class KnotStates:
     jacobians: FloatArray
     states: tuple[KinematicState, ...]
     frame_names: tuple[str, ...]
+    robot: Robot | None = None
+    placements: FloatArray | None = None
+    twists: FloatArray | None = None
 
     @classmethod
     def stack(cls, states: Sequence[KinematicState]) -> KnotStates:
         return cls(np.stack([s.q for s in states]), np.stack([s.positions for s in states]),
                    np.stack([s.rotations for s in states]), np.stack([s.jacobians for s in states]),
                    tuple(states), states[0].frame_names)
+
+    @classmethod
+    def from_batch(cls, batch: KnotBatch, frame_names: tuple[str, ...]) -> KnotStates:
+        """The knots of one ``Kinematics.batch`` call (its arrays, not copies)."""
+        states = tuple(KinematicState._trusted(batch.q[k], frame_names, batch.positions[k],
+                                               batch.rotations[k], batch.jacobians[k],
+                                               batch.twists[k]) for k in range(len(batch.q)))
+        return cls(batch.q, batch.positions, batch.rotations, batch.jacobians, states,
+                   frame_names, batch.robot, batch.placements, batch.twists)
 
     def take(self, knots: FloatArray) -> KnotStates:
         """The sub-batch of the given knot indices (the batch itself when they are all of
@@ -56,7 +73,9 @@ class KnotStates:
         if idx.size == len(self.states) and np.array_equal(idx, np.arange(idx.size)):
             return self
         return KnotStates(self.q[idx], self.positions[idx], self.rotations[idx],
-                          self.jacobians[idx], tuple(self.states[i] for i in idx), self.frame_names)
+                          self.jacobians[idx], tuple(self.states[i] for i in idx), self.frame_names,
+                          self.robot, None if self.placements is None else self.placements[idx],
+                          None if self.twists is None else self.twists[idx])
 
     def frame(self, names: Sequence[str]) -> list[int]:
         try:

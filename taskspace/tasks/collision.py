@@ -77,7 +77,7 @@ class CollisionAvoidance(TaskVariable):
     def _gaps(self, knots: KnotStates, within: float) -> tuple[FloatArray, FloatArray]:
         """Distances (K, P) and dd/dq (K, P, nv), the latter only for pairs within ``within``;
         a pair the broad phase puts at least ``within`` away holds a lower bound (>= within)."""
-        prox = self.proximity.compute_knots(knots.q, within=within)  # all knots at once
+        prox = self.proximity.compute_knots(knots, within=within)  # all knots at once
         return prox.distance, prox.gradient
 
     def _rows(self, knots: KnotStates | tuple[KnotStates, ...], within: float

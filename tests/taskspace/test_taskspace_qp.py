@@ -22,7 +22,9 @@ from uagrasp.taskspace import (
     TrajectoryProblem,
     assemble,
 )
-from uagrasp.taskspace.qp import QP, banded_solve
+from uagrasp.taskspace.qp import QP, banded_solve, redamp
+from uagrasp.taskspace.surface import read_surface
+from uagrasp.taskspace.tasks.base import KnotStates
 
 HAND = HandSpec()
 BACKENDS = ["proxsuite", "proxsuite-sparse", "piqp", "osqp"]
@@ -197,3 +199,33 @@ def test_reused_solver_sees_every_new_hessian(robot, sphere_gp, table_proximity,
         # solver tolerance (eps_abs 1e-7, warm start) allows ~1e-5; a stale H is off by ~1
         np.testing.assert_allclose(x, fresh, rtol=0, atol=1e-4)
         assert _kkt_violation(qp, x) < 1e-5
+
+
+def test_redamped_qp_equals_the_assembly_at_the_new_damping(qp_case):
+    """A rejected step is solved again with only lambda changed: the re-damped QP is the
+    assembly at the new lambda, entry for entry."""
+    prob, ev = qp_case
+    again = redamp(assemble(prob, ev, 0.01), 0.36)
+    fresh = assemble(prob, ev, 0.37)
+    np.testing.assert_allclose(again.values, fresh.values, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(again.g, fresh.g)
+    assert not np.array_equal(again.values, assemble(prob, ev, 0.01).values)
+
+
+def test_evaluation_equals_the_per_knot_states(robot, sphere_gp, table_proximity):
+    """evaluate reads all knots from one batched FK (and the collision TVs its placements):
+    every residual and Jacobian equals those from Pinocchio's per-knot states and the
+    proximities computed from q alone."""
+    prob = small_problem(robot, sphere_gp, table_proximity, T=4)
+    X = trajectory(robot, np.random.default_rng(5), prob.T)
+    ev = prob.evaluate(X)
+    assert np.any(ev.residuals["table"] != 0)  # rows active: the reused placements matter
+    states = KnotStates.stack([prob.kinematics.state(X[t]) for t in range(1, prob.T + 1)])
+    assert states.placements is None  # stacked states carry none: compute_knots uses q
+    for term in prob.terms:
+        sub = states.take(term.knots - 1)
+        request = term.tv.request(sub)
+        reading = None if request is None else read_surface(sphere_gp, [request])[0]
+        r, J = term.tv.residual(sub, reading, term.scale)
+        np.testing.assert_allclose(ev.residuals[term.name], r, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(ev.jacobians[term.name], J, rtol=0, atol=1e-9)
