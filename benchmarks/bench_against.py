@@ -35,7 +35,7 @@ from uagrasp.robot import ProximityModel, Robot, default_table
 from uagrasp.taskspace import GaussNewton, GraspSettings, grasp_problem
 from uagrasp.experiments.loop import belief_surface_variance
 robot = Robot()
-gp = belief(200)
+gp = belief(int(sys.argv[1]))
 obstacles = ProximityModel(robot, [default_table()])
 settings = GraspSettings(n_knots=20)
 v_star = max(belief_surface_variance(gp), settings.variance_floor)
@@ -51,12 +51,12 @@ print(json.dumps({"plan_ms": 1e3 * seconds, "iterations": res.n_iterations,
 """
 
 
-def plan_in(checkout: Path) -> dict[str, Any]:
+def plan_in(checkout: Path, contacts: int = 200) -> dict[str, Any]:
     python = checkout / ".venv" / "bin" / "python"
     if not python.exists():
         raise SystemExit(f"error: {checkout} has no .venv (run make .venv/.installed-run there)")
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    out = subprocess.run([str(python), "-c", SNIPPET], cwd=checkout, env=env, check=True,
+    out = subprocess.run([str(python), "-c", SNIPPET, str(contacts)], cwd=checkout, env=env, check=True,
                          capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -65,13 +65,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--base", type=Path, required=True, help="the other checkout")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--contacts", type=int, default=200,
+                        help="contacts in the belief (200: bench_planner's; 20-40: the paper "
+                             "run's beliefs)")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
     here = HERE.parent
     runs: dict[str, list[dict[str, Any]]] = {"this": [], "base": []}
     for _ in range(max(args.repeats, 3)):
-        runs["this"].append(plan_in(here))
-        runs["base"].append(plan_in(args.base.resolve()))
+        runs["this"].append(plan_in(here, args.contacts))
+        runs["base"].append(plan_in(args.base.resolve(), args.contacts))
     summary = {k: {"plan_ms": median(r["plan_ms"] for r in v),
                    "iteration_ms": median(r["iteration_ms"] for r in v),
                    "iterations": v[-1]["iterations"], "cost": v[-1]["cost"],
@@ -81,6 +84,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     this_commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here,
                                  capture_output=True, text=True, check=False).stdout.strip()
     report = {"benchmark": "bench_against", "this": this_commit, "base": base_commit,
+              "contacts": args.contacts,
               "summary": summary,
               "plan_ratio": summary["this"]["plan_ms"] / summary["base"]["plan_ms"],
               "iteration_ratio": summary["this"]["iteration_ms"] / summary["base"]["iteration_ms"],

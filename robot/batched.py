@@ -235,27 +235,33 @@ def _segment_box_parameter(x0: FloatArray, D: FloatArray, h: FloatArray
     """
     N = len(x0)
     moving = D != 0.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ta, tb = (-h - x0) / D, (h - x0) / D
-    inside = np.abs(x0) <= h  # a coordinate that does not move: in its slab always or never
-    lo = np.where(moving, np.minimum(ta, tb), np.where(inside, -np.inf, np.inf))
-    hi = np.where(moving, np.maximum(ta, tb), np.where(inside, np.inf, -np.inf))
+    # Slab crossings where the coordinate moves, 0 elsewhere (no division by zero).
+    ta = np.divide(-h - x0, D, out=np.zeros_like(D), where=moving)
+    tb = np.divide(h - x0, D, out=np.zeros_like(D), where=moving)
+    # A coordinate that does not move is in its slab always (-inf, inf) or never (inf, -inf).
+    still = np.where(np.abs(x0) <= h, np.inf, -np.inf)
+    lo = np.where(moving, np.minimum(ta, tb), -still)
+    hi = np.where(moving, np.maximum(ta, tb), still)
     meets = np.maximum(lo.max(axis=1), 0.0) <= np.minimum(hi.min(axis=1), 1.0)
-    T = np.empty((N, 8))
-    T[:, 0], T[:, 1] = 0.0, 1.0
-    T[:, 2:5] = np.where(moving, np.clip(lo, 0.0, 1.0), 0.0)
-    T[:, 5:8] = np.where(moving, np.clip(hi, 0.0, 1.0), 0.0)
+    T = np.zeros((N, 8))
+    T[:, 1] = 1.0
+    # The breakpoints in [0, 1] (0 for a coordinate that does not move: a duplicate of t = 0).
+    T[:, 2:] = np.minimum(np.maximum(np.concatenate([lo, hi], axis=1), 0.0), 1.0) \
+        * np.concatenate([moving, moving], axis=1)
     T.sort(axis=1)
     X = x0[:, None, :] + T[..., None] * D[:, None, :]  # (N, 8, 3)
-    G = np.einsum("nki,ni->nk", X - np.clip(X, -h[:, None, :], h[:, None, :]), D)
+    hh = h[:, None, :]
+    G = np.einsum("nki,ni->nk", X - np.minimum(np.maximum(X, -hh), hh), D)
     up = G >= 0.0
     j = np.argmax(up, axis=1)  # the first breakpoint where f stops decreasing
     rows = np.arange(N)
     jm = np.maximum(j - 1, 0)
     t0, t1, g0, g1 = T[rows, jm], T[rows, j], G[rows, jm], G[rows, j]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.clip(t0 - g0 * (t1 - t0) / (g1 - g0), t0, t1)
-    t = np.where(j == 0, T[:, 0], t)  # g(0) >= 0: the start is closest
+    dg = g1 - g0
+    # Where dg = 0 (j = 0, or a flat piece) the interpolation is not used or t0 is a root.
+    t = t0 - g0 * np.divide(t1 - t0, dg, out=np.zeros_like(dg), where=dg != 0.0)
+    t = np.minimum(np.maximum(t, t0), t1)
+    t = np.where(j == 0, 0.0, t)  # g(0) >= 0: the start is closest
     t = np.where(up[:, -1], t, 1.0)  # g < 0 up to the end: the end is closest
     return t, meets
 

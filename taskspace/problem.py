@@ -239,12 +239,20 @@ class TrajectoryProblem:
         states = KnotStates.from_batch(self.kinematics.batch(X[first:]),
                                        self.kinematics.frame_names)
         subs: list = []
+        taken: dict[bytes, KnotStates] = {}  # terms share knot sets (the grasp knots, ...)
+
+        def take(knots: FloatArray) -> KnotStates:
+            key = knots.tobytes()
+            if key not in taken:
+                taken[key] = states.take(knots)
+            return taken[key]
+
         for term in self.terms:
             if term.order == 0:
-                subs.append(states.take(term.knots - first))
+                subs.append(take(term.knots - first))
             else:
                 w = term.window()
-                subs.append(tuple(states.take(w[:, j] - first) for j in range(term.order + 1)))
+                subs.append(tuple(take(w[:, j] - first) for j in range(term.order + 1)))
         requests = [term.tv.request(sub) if term.order == 0 else None
                     for term, sub in zip(self.terms, subs)]
         readings = (read_surface(self.surface, requests) if any(r is not None for r in requests)

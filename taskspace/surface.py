@@ -9,7 +9,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -56,6 +56,7 @@ class SurfaceReading:
         variance_gradient: grad V, (K, m, 3); None unless requested.
         hessian: Hessian of psi, (K, m, 3, 3), by central differences of grad psi; None unless
             requested.
+        carry: the request's ``carry``, handed back unchanged.
     """
 
     mean: FloatArray
@@ -63,6 +64,7 @@ class SurfaceReading:
     variance: FloatArray | None = None
     variance_gradient: FloatArray | None = None
     hessian: FloatArray | None = None
+    carry: Any = None
 
 
 @dataclass(frozen=True)
@@ -72,12 +74,15 @@ class SurfaceRequest:
     ``project_variance``: read the variance (and its gradient) not at the point but at its
     projection onto the belief's zero level set, one Newton step x - psi g / |g|^2 (at most
     MAX_PROJECTION metres; no projection where |g| vanishes).
+    ``carry``: anything the term computed with its points and needs again in ``value`` (the
+    points' Jacobians): the reading hands it back, so it is not computed twice.
     """
 
     points: FloatArray
     variance: bool = False
     hessian: bool = False
     project_variance: bool = False
+    carry: Any = field(default=None, compare=False)
 
 
 # Longest projection step (m): beyond about a length scale the linearisation means nothing.
@@ -149,5 +154,6 @@ def read_surface(model: SurfaceModel, requests: Sequence[SurfaceRequest | None]
             var = f_var[j:j + n].reshape(K, m)
             vgrad = f_vgrad[j:j + n].reshape(K, m, 3)
             j += n
-        out.append(SurfaceReading(mean.reshape(K, m), grad.reshape(K, m, 3), var, vgrad, hess))
+        out.append(SurfaceReading(mean.reshape(K, m), grad.reshape(K, m, 3), var, vgrad, hess,
+                                  req.carry))
     return out

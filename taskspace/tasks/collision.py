@@ -185,13 +185,20 @@ class BeliefCollision(TaskVariable):
         return len(self.point_frames)
 
     def request(self, knots: KnotStates) -> SurfaceRequest:
-        x, _ = frame_points(knots, knots.frame(self.point_frames), np.asarray(self.offsets, float))
-        return SurfaceRequest(x)
+        x, Jx = frame_points(knots, knots.frame(self.point_frames), np.asarray(self.offsets, float))
+        return SurfaceRequest(x, carry=Jx)
+
+    def _point_jacobians(self, knots: KnotStates, reading: SurfaceReading) -> FloatArray:
+        """J_x (K, m, 3, nv): from the request (its reading carries them), else computed."""
+        if reading.carry is not None:
+            return reading.carry
+        return frame_points(knots, knots.frame(self.point_frames),
+                            np.asarray(self.offsets, float))[1]
 
     def value(self, knots: KnotStates, reading: SurfaceReading | None
               ) -> tuple[FloatArray, FloatArray]:
         reading = need_reading(reading, self.name)
-        _, Jx = frame_points(knots, knots.frame(self.point_frames), np.asarray(self.offsets, float))
+        Jx = self._point_jacobians(knots, reading)
         gap = np.asarray(self.margins)[None, :] - reading.mean
         active = gap > 0
         phi = np.where(active, gap, 0.0)
@@ -203,6 +210,6 @@ class BeliefCollision(TaskVariable):
         """g_i = margin_i - psi(x_i) <= 0, unhinged (psi flattens to the prior mean far from
         the contacts, so the row fades out by itself)."""
         reading = need_reading(reading, self.name)
-        _, Jx = frame_points(knots, knots.frame(self.point_frames), np.asarray(self.offsets, float))
+        Jx = self._point_jacobians(knots, reading)
         g = np.asarray(self.margins)[None, :] - reading.mean
         return g, -np.einsum("kmi,kmij->kmj", reading.gradient, Jx)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uagrasp.errors import InputError
+from uagrasp.robot.batched import cross
 from uagrasp.taskspace.surface import SurfaceReading, SurfaceRequest
 from uagrasp.taskspace.tasks.base import FramePointsTaskVariable, KnotStates, need_reading
 from uagrasp.types import FloatArray
@@ -64,8 +65,9 @@ class SurfaceAlignment(FramePointsTaskVariable):
         phi = np.sum(a * n, axis=-1)
         J = knots.jacobians[:, idx]
         # d a / dq = J_ang x a  ->  n . (w x a) = w . (a x n)
-        row_ang = np.einsum("kmi,kmij->kmj", np.cross(a, n), J[:, :, 3:, :])
-        P = np.eye(3) - n[..., :, None] * n[..., None, :]
-        dn_dx = P @ reading.hessian / gn[..., None]  # (K, m, 3, 3)
-        row_lin = np.einsum("kmi,kmij,kmjl->kml", a, dn_dx, J[:, :, :3, :])
+        row_ang = np.einsum("kmi,kmij->kmj", cross(a, n), J[:, :, 3:, :])
+        # a^T dn/dx = (a - (a.n) n)^T Hess / |g|: the projector applied to a, not to Hess.
+        a_perp = (a - phi[..., None] * n) / gn
+        row_lin = np.einsum("kmi,kmij->kmj", (a_perp[..., None, :] @ reading.hessian)[..., 0, :],
+                            J[:, :, :3, :])
         return phi, row_ang + row_lin
