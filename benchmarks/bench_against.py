@@ -56,8 +56,8 @@ def plan_in(checkout: Path, contacts: int = 200) -> dict[str, Any]:
     if not python.exists():
         raise SystemExit(f"error: {checkout} has no .venv (run make .venv/.installed-run there)")
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    out = subprocess.run([str(python), "-c", SNIPPET, str(contacts)], cwd=checkout, env=env, check=True,
-                         capture_output=True, text=True).stdout
+    out = subprocess.run([str(python), "-c", SNIPPET, str(contacts)], cwd=checkout, env=env,
+                         check=True, capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 

@@ -329,11 +329,18 @@ def _constraint_rows(problem: TrajectoryProblem, ev: Evaluation, kind: Kind
         rhs.append(-g[k_idx, d_idx])
         count += R
     if not count:
-        return sp.csc_matrix((0, n)), np.zeros(0)
+        return _no_rows(n), np.zeros(0)
     M = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                       shape=(count, n))
     M.sort_indices()
     return M, np.concatenate(rhs)
+
+
+@functools.lru_cache(maxsize=16)
+def _no_rows(n: int) -> sp.csc_matrix:
+    """An empty (0, n) CSC matrix, built once per n (scipy's constructor costs ~0.1 ms; the
+    unconstrained grasp problem needs two per iteration). Shared: callers never write to it."""
+    return sp.csc_matrix((0, n))
 
 
 def linear_violation(qp: QP, x: FloatArray) -> float:
