@@ -235,7 +235,8 @@ def bench_preset(name: str, args: argparse.Namespace) -> dict:
     knot_prox = knot_proximities(robot, kin, q_goal, args)
     Q21 = np.linspace(robot.home, q_goal, 21)
     st = _interleaved({"state": lambda: [kin.state(q, check=False) for q in Q21],
-                       "states": lambda: kin.states(Q21, check=False)},
+                       "states": lambda: kin.states(Q21, check=False),
+                       "batch": lambda: kin.batch(Q21)},
                       args.repeats, args.knot_calls)
     return {
         "knot_proximities": knot_prox,
@@ -243,8 +244,10 @@ def bench_preset(name: str, args: argparse.Namespace) -> dict:
             "state_per_knot": st["state"][0] * 1e6, "states_batched": st["states"][0] * 1e6,
             "batched_per_knot": st["states"][0] * 1e6 / 21,
             "ratio": st["state"][0] / st["states"][0],
+            "batch": st["batch"][0] * 1e6, "batch_per_knot": st["batch"][0] * 1e6 / 21,
             "what": "[Kinematics.state(q) for 21 knots] vs Kinematics.states(Q) (batched "
-                    "forward kinematics), interleaved"},
+                    "forward kinematics) vs Kinematics.batch(Q) (the same arrays stacked, "
+                    "no per-knot objects: what TrajectoryProblem.evaluate calls), interleaved"},
         "nq": robot.nq, "bodies": len(robot.bodies), "self_pairs": len(robot.self_pairs),
         "task_frames": len(robot.task_frames),
         "kinematic_state_us": _old_vs_new(

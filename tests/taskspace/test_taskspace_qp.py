@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from qp_reference import dense_reference
 
-from uagrasp.robot import HandSpec
+from uagrasp.robot import HandSpec, ProximityModel
 from uagrasp.taskspace import (
     CollisionAvoidance,
     FingertipVariance,
@@ -229,3 +229,13 @@ def test_evaluation_equals_the_per_knot_states(robot, sphere_gp, table_proximity
         r, J = term.tv.residual(sub, reading, term.scale)
         np.testing.assert_allclose(ev.residuals[term.name], r, rtol=0, atol=1e-10)
         np.testing.assert_allclose(ev.jacobians[term.name], J, rtol=0, atol=1e-9)
+    # the self pairs too, gradients included (the twists are reused with the placements)
+    self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
+    batch = KnotStates.from_batch(prob.kinematics.batch(X[1:]), prob.kinematics.frame_names)
+    assert batch.placements is not None and batch.robot is robot
+    reused = self_model.compute_knots(batch, within=0.05)
+    plain = self_model.compute_knots(batch.q, within=0.05)
+    assert reused.near.any()
+    np.testing.assert_array_equal(reused.near, plain.near)
+    np.testing.assert_allclose(reused.distance, plain.distance, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(reused.gradient, plain.gradient, rtol=0, atol=1e-12)
