@@ -245,6 +245,9 @@ def bench_preset(name: str, args: argparse.Namespace) -> dict:
             "batched_per_knot": st["states"][0] * 1e6 / 21,
             "ratio": st["state"][0] / st["states"][0],
             "batch": st["batch"][0] * 1e6, "batch_per_knot": st["batch"][0] * 1e6 / 21,
+            "batch_per_knot_within_state_budget": (None if state_budget is None else
+                                                   bool(st["batch"][0] * 1e6 / 21
+                                                        <= state_budget)),
             "what": "[Kinematics.state(q) for 21 knots] vs Kinematics.states(Q) (batched "
                     "forward kinematics) vs Kinematics.batch(Q) (the same arrays stacked, "
                     "no per-knot objects: what TrajectoryProblem.evaluate calls), interleaved"},
