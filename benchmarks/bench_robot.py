@@ -183,6 +183,18 @@ def knot_proximities(robot, kin: Kinematics, q_goal: np.ndarray, args: argparse.
 def _plan_times(robot, table_model: ProximityModel, repeats: int) -> tuple[list[float], object]:
     """Seconds of ``repeats`` explore grasp plans (T = 20) on a belief of 50 contacts on a
     cylinder in the workspace, after a warm-up; and the last plan's result."""
+    solver, problem = _plan_setup(robot, table_model)
+    solver.solve(problem)  # warm-up
+    plans = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = solver.solve(problem)
+        plans.append(time.perf_counter() - t0)
+    return plans, res
+
+
+def _plan_setup(robot, table_model: ProximityModel) -> tuple[GaussNewton, object]:
+    """The solver and the explore grasp problem (T = 20) of ``_plan_times``."""
     obj = WorldObject("object", Cylinder(0.04, 0.1), pose((0.0, -0.65, 0.74)))
     points, normals = obj.sample_surface(50, np.random.default_rng(0))
     gp = GPISP()
@@ -191,14 +203,24 @@ def _plan_times(robot, table_model: ProximityModel, repeats: int) -> tuple[list[
     v_star = max(belief_surface_variance(gp), settings.variance_floor)  # the loop's V*
     problem = grasp_problem(robot, gp, table_model, settings,
                             variance_target=[v_star] * len(robot.hand.fingertips))
-    solver = GaussNewton(backend="proxsuite-sparse")
-    solver.solve(problem)  # warm-up
-    plans = []
+    return GaussNewton(backend="proxsuite-sparse"), problem
+
+
+def interleaved_plans(names: list[str], repeats: int) -> dict[str, list[float]]:
+    """Plan seconds of every preset, timed in turns (one plan of each per round), so that the
+    machine's load falls on all alike: the plan-time ratios from one run."""
+    setups = {}
+    for name in names:
+        robot = load_robot(name)
+        setups[name] = _plan_setup(robot, ProximityModel(robot, [default_table()]))
+        setups[name][0].solve(setups[name][1])  # warm-up
+    times: dict[str, list[float]] = {n: [] for n in names}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        res = solver.solve(problem)
-        plans.append(time.perf_counter() - t0)
-    return plans, res
+        for name, (solver, problem) in setups.items():
+            t0 = time.perf_counter()
+            solver.solve(problem)
+            times[name].append(time.perf_counter() - t0)
+    return times
 
 
 def bench_preset(name: str, args: argparse.Namespace) -> dict:
@@ -328,11 +350,19 @@ def main() -> dict:
         names.insert(0, "schunk_sdh")  # the reference of the plan-time ratios
     robots = {n: bench_preset(n, args) for n in names}
     ref = robots["schunk_sdh"]["plan_T20_ms"]["median"]
+    # The ratios the targets are judged on: the presets' plans timed in turns (the per-preset
+    # medians above are minutes apart, and the load of the moment moved them by 1.5-3x).
+    turns = interleaved_plans(names, max(args.plan_repeats, 5))
+    ref_turns = float(np.median(turns["schunk_sdh"]))
     for name, r in robots.items():
         budget = BUDGETS.get(name, (None, None, None))[2]
-        ratio = r["plan_T20_ms"]["median"] / ref
-        r["plan_T20_ms"].update({"ratio_to_schunk": ratio, "target_ratio": budget,
-                                 "within_target": None if budget is None else ratio <= budget})
+        ratio = float(np.median(turns[name])) / ref_turns
+        r["plan_T20_ms"].update({
+            "ratio_to_schunk_separate": r["plan_T20_ms"]["median"] / ref,
+            "interleaved_median": float(np.median(turns[name])) * 1e3,
+            "interleaved": [t * 1e3 for t in turns[name]],
+            "ratio_to_schunk": ratio, "target_ratio": budget,
+            "within_target": None if budget is None else ratio <= budget})
     result = {
         "benchmark": "robot",
         "machine": {

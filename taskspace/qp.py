@@ -401,6 +401,59 @@ def banded_solve(qp: QP) -> FloatArray | None:
         return None
 
 
+def box_banded_solve(qp: QP, max_rounds: int = 25) -> tuple[FloatArray, int] | None:
+    """The minimiser of a QP with only its box (no rows) by a primal active set on the banded
+    Cholesky: (x, rounds), or None (rows present, H not positive definite, or no convergence
+    within ``max_rounds``: the caller then takes an iterative solver).
+
+    Each round fixes the coordinates that left the box at their bound and frees the fixed ones
+    whose multiplier has the wrong sign (grad_i < 0 at a lower bound, > 0 at an upper one),
+    then solves H_FF x_F = -g_F - H_FA x_A with the fixed rows and columns of the band replaced
+    by the identity: the same banded Cholesky as ``banded_solve``, so a box that binds costs a
+    few banded solves instead of an iterative QP. The result satisfies the KKT conditions to
+    1e-9 relative (checked): it is the QP's unique solution, H being positive definite.
+    """
+    if qp.A.shape[0] or qp.C.shape[0]:
+        return None
+    pat = qp.pattern
+    band = pat.banded(qp.values)
+    u, n = pat.u, qp.n
+    lb, ub, g = qp.lb, qp.ub, qp.g
+    H = qp.H
+    scale = max(1.0, float(np.abs(g).max(initial=0.0)))
+    tol = 1e-9 * scale
+    state = np.zeros(n, dtype=np.int8)  # 0 free, -1 at lb, +1 at ub
+    try:
+        x = scipy.linalg.solveh_banded(band, -g, check_finite=False)
+        for rounds in range(1, max_rounds + 1):
+            low, high = x < lb, x > ub
+            grad = H @ x + g
+            # Fixed coordinates whose multiplier says the bound holds them back wrongly.
+            release = ((state == -1) & (grad < -tol)) | ((state == 1) & (grad > tol))
+            if not (low.any() or high.any() or release.any()):
+                return np.clip(x, lb, ub), rounds
+            state[low], state[high] = -1, 1
+            if not (low.any() or high.any()):
+                state[release] = 0
+            fixed = np.flatnonzero(state)
+            xa = np.zeros(n)
+            xa[fixed] = np.where(state[fixed] < 0, lb[fixed], ub[fixed])
+            rhs = -g - H @ xa
+            rhs[fixed] = xa[fixed]
+            ab = band.copy()
+            ab[:, fixed] = 0.0  # column j: H[i, j], i <= j
+            for k in range(1, u + 1):  # row j: H[j, j + k] at ab[u - k, j + k]
+                cols = fixed + k
+                cols = cols[cols < n]
+                ab[u - k, cols] = 0.0
+            ab[u, fixed] = 1.0
+            x = scipy.linalg.solveh_banded(ab, rhs, check_finite=False)
+            x[fixed] = xa[fixed]
+    except np.linalg.LinAlgError:
+        return None
+    return None
+
+
 @dataclass(frozen=True)
 class QPSolution:
     """x (n,); status; iterations; seconds; multiplier: the largest |dual| of the equality
@@ -469,6 +522,12 @@ class QPSolver:
             if x is not None and np.all(x >= qp.lb - 1e-12) and np.all(x <= qp.ub + 1e-12) \
                     and (qp.C.shape[0] == 0 or np.all(qp.C @ x <= qp.u + 1e-12)):
                 return QPSolution(x, "unconstrained", 0, time.perf_counter() - t0)
+            if x is not None and qp.C.shape[0] == 0 and isinstance(qp, QP):
+                # Only the box binds: an active set on the same banded factorisation.
+                boxed = box_banded_solve(qp)
+                if boxed is not None:
+                    return QPSolution(boxed[0], "box active set", boxed[1],
+                                      time.perf_counter() - t0)
         rows = qp.constrained if constrained is None else constrained
         backend = self.constrained_backend if rows else self.backend
         x, status, it, mult = self._backend(qp, backend)

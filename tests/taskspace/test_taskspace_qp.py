@@ -8,6 +8,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from qp_reference import dense_reference
 
 from uagrasp.robot import HandSpec, ProximityModel
@@ -22,7 +23,7 @@ from uagrasp.taskspace import (
     TrajectoryProblem,
     assemble,
 )
-from uagrasp.taskspace.qp import QP, banded_solve, redamp
+from uagrasp.taskspace.qp import QP, banded_solve, box_banded_solve, redamp
 from uagrasp.taskspace.surface import read_surface
 from uagrasp.taskspace.tasks.base import KnotStates
 
@@ -149,11 +150,39 @@ def test_backends_agree_when_the_box_binds(boxed_qp, backend):
     np.testing.assert_allclose(sol.x, reference, rtol=0, atol=1e-4)
     assert _kkt_violation(qp, sol.x) < 1e-4
     assert sol.status != "unconstrained"
-    # the shortcut sees the box binds and hands over to the backend
+    # the shortcut sees the box binds (and solves the box QP by the banded active set)
     assert not np.all((x_free >= qp.lb) & (x_free <= qp.ub))
     shortcut = QPSolver(backend, unconstrained_first=True).solve(qp)
     assert shortcut.status != "unconstrained"
     np.testing.assert_allclose(shortcut.x, reference, rtol=0, atol=1e-4)
+
+
+def test_box_active_set_is_the_box_qp_solution(boxed_qp):
+    """The banded active set returns the box QP's unique minimiser: the tight ProxSuite
+    reference to its tolerance, and the KKT conditions to 1e-9, on the real grasp-problem QP
+    with a shrunk box and on many random boxes of it (some binding only at upper bounds, some
+    only at lower ones, some not at all)."""
+    qp, x_free = boxed_qp
+    reference = QPSolver("proxsuite", eps_abs=1e-11, unconstrained_first=False).solve(qp).x
+    x, rounds = box_banded_solve(qp)
+    assert rounds >= 2  # the box binds: at least one active-set round after the free solve
+    np.testing.assert_allclose(x, reference, rtol=0, atol=1e-6)
+    assert _kkt_violation(qp, x) < 1e-9
+    sol = QPSolver("proxsuite-sparse").solve(qp)  # the default path takes it
+    assert sol.status == "box active set"
+    np.testing.assert_allclose(sol.x, x, rtol=0, atol=0)
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        lo = -np.abs(x_free) * rng.uniform(0.0, 1.5, qp.n) - rng.uniform(0, 1e-3, qp.n)
+        hi = np.abs(x_free) * rng.uniform(0.0, 1.5, qp.n) + rng.uniform(0, 1e-3, qp.n)
+        box = dataclasses.replace(qp, lb=lo, ub=hi)
+        got = box_banded_solve(box)
+        assert got is not None
+        assert np.all(got[0] >= lo) and np.all(got[0] <= hi)
+        assert _kkt_violation(box, got[0]) < 1e-9
+    # rows present: not its problem
+    assert box_banded_solve(dataclasses.replace(qp, C=sp.identity(qp.n, format="csc"),
+                                                u=np.ones(qp.n))) is None
 
 
 def test_unconstrained_shortcut_equals_dense_solve(qp_case):
