@@ -171,10 +171,7 @@ class Kinematics:
         if check and (np.any(robot.lower - 1e-9 > Q) or np.any(robot.upper + 1e-9 < Q)):
             for k, q in enumerate(Q):  # the first bad knot, named by check_q's message
                 robot.check_q(q, f"states: Q[{k}]")
-        batch = self.batch(Q)
-        return [KinematicState._trusted(batch.q[k], self.frame_names, batch.positions[k],
-                                        batch.rotations[k], batch.jacobians[k], batch.twists[k])
-                for k in range(len(Q))]
+        return list(self.batch(Q).states())
 
     def batch(self, Q: FloatArray) -> KnotBatch:
         """``states``' arrays for K configurations (K, nq), not checked: the frames of all knots
@@ -196,7 +193,7 @@ class Kinematics:
         p = H[..., :3, 3]
         # v_p = v_0 + w x p, column by column.
         J[:, :, :3] += cross(J[:, :, 3:], p[..., :, None], axis=2)
-        return KnotBatch(self.robot, Q.copy(), p, H[..., :3, :3], J, cols, T)
+        return KnotBatch(self.robot, self.frame_names, Q.copy(), p, H[..., :3, :3], J, cols, T)
 
 
 @dataclass(frozen=True)
@@ -205,6 +202,7 @@ class KnotBatch:
 
     Attributes:
         robot: the robot they belong to.
+        frame_names: the F task frames.
         q: (K, nq), radians.
         positions: task frame origins (K, F, 3), metres, world frame.
         rotations: (K, F, 3, 3).
@@ -214,12 +212,19 @@ class KnotBatch:
     """
 
     robot: Robot
+    frame_names: tuple[str, ...]
     q: FloatArray
     positions: FloatArray
     rotations: FloatArray
     jacobians: FloatArray
     twists: FloatArray
     placements: FloatArray
+
+    def states(self) -> tuple[KinematicState, ...]:
+        """One KinematicState per knot, views into the batch's arrays (read, do not write)."""
+        return tuple(KinematicState._trusted(self.q[k], self.frame_names, self.positions[k],
+                                             self.rotations[k], self.jacobians[k],
+                                             self.twists[k]) for k in range(len(self.q)))
 
 
 # [[I, -[p]x], [0, I]] (6 x 6, flattened) as a linear map of [1, p]: rows 0-2 of -[p]x are

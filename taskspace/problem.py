@@ -236,8 +236,7 @@ class TrajectoryProblem:
         first = 0 if any(t.order > 0 for t in self.terms) else 1
         # All knots' frames from one batched forward kinematics (robot/batched.py), whose
         # joint placements the collision TVs reuse.
-        states = KnotStates.from_batch(self.kinematics.batch(X[first:]),
-                                       self.kinematics.frame_names)
+        states = KnotStates.from_batch(self.kinematics.batch(X[first:]))
         subs: list = []
         taken: dict[bytes, KnotStates] = {}  # terms share knot sets (the grasp knots, ...)
 

@@ -255,11 +255,8 @@ def redamp(qp: QP, damping_change: float) -> QP:
     """The QP with lambda changed by ``damping_change`` on the diagonal of H: what
     ``assemble`` gives at the same evaluation with the new damping (a rejected step is solved
     again at the same linearisation; only lambda differs)."""
-    pat = qp.pattern
-    T, m = qp.n_knots, qp.nv
     values = qp.values.copy()
-    diag = pat.offsets[0] + (np.arange(T)[:, None] * m * m + np.arange(m)[None, :] * (m + 1))
-    values[diag.ravel()] += damping_change
+    values[qp.pattern.diagonal_index] += damping_change
     return replace(qp, values=values)
 
 
@@ -401,10 +398,12 @@ def banded_solve(qp: QP) -> FloatArray | None:
         return None
 
 
-def box_banded_solve(qp: QP, max_rounds: int = 25) -> tuple[FloatArray, int] | None:
+def box_banded_solve(qp: QP, max_rounds: int = 25, unconstrained: FloatArray | None = None
+                     ) -> tuple[FloatArray, int] | None:
     """The minimiser of a QP with only its box (no rows) by a primal active set on the banded
     Cholesky: (x, rounds), or None (rows present, H not positive definite, or no convergence
-    within ``max_rounds``: the caller then takes an iterative solver).
+    within ``max_rounds``: the caller then takes an iterative solver). ``unconstrained``: the
+    unconstrained minimiser (``banded_solve``), when the caller has it.
 
     Each round fixes the coordinates that left the box at their bound and frees the fixed ones
     whose multiplier has the wrong sign (grad_i < 0 at a lower bound, > 0 at an upper one),
@@ -424,7 +423,8 @@ def box_banded_solve(qp: QP, max_rounds: int = 25) -> tuple[FloatArray, int] | N
     tol = 1e-9 * scale
     state = np.zeros(n, dtype=np.int8)  # 0 free, -1 at lb, +1 at ub
     try:
-        x = scipy.linalg.solveh_banded(band, -g, check_finite=False)
+        x = (scipy.linalg.solveh_banded(band, -g, check_finite=False) if unconstrained is None
+             else unconstrained.copy())
         for rounds in range(1, max_rounds + 1):
             low, high = x < lb, x > ub
             grad = H @ x + g
@@ -524,7 +524,7 @@ class QPSolver:
                 return QPSolution(x, "unconstrained", 0, time.perf_counter() - t0)
             if x is not None and qp.C.shape[0] == 0 and isinstance(qp, QP):
                 # Only the box binds: an active set on the same banded factorisation.
-                boxed = box_banded_solve(qp)
+                boxed = box_banded_solve(qp, unconstrained=x)
                 if boxed is not None:
                     return QPSolution(boxed[0], "box active set", boxed[1],
                                       time.perf_counter() - t0)

@@ -57,13 +57,10 @@ class KnotStates:
                    tuple(states), states[0].frame_names)
 
     @classmethod
-    def from_batch(cls, batch: KnotBatch, frame_names: tuple[str, ...]) -> KnotStates:
+    def from_batch(cls, batch: KnotBatch) -> KnotStates:
         """The knots of one ``Kinematics.batch`` call (its arrays, not copies)."""
-        states = tuple(KinematicState._trusted(batch.q[k], frame_names, batch.positions[k],
-                                               batch.rotations[k], batch.jacobians[k],
-                                               batch.twists[k]) for k in range(len(batch.q)))
-        return cls(batch.q, batch.positions, batch.rotations, batch.jacobians, states,
-                   frame_names, batch.robot, batch.placements, batch.twists)
+        return cls(batch.q, batch.positions, batch.rotations, batch.jacobians, batch.states(),
+                   batch.frame_names, batch.robot, batch.placements, batch.twists)
 
     def take(self, knots: FloatArray) -> KnotStates:
         """The sub-batch of the given knot indices (the batch itself when they are all of

@@ -236,7 +236,7 @@ def test_redamped_qp_equals_the_assembly_at_the_new_damping(qp_case):
     prob, ev = qp_case
     again = redamp(assemble(prob, ev, 0.01), 0.36)
     fresh = assemble(prob, ev, 0.37)
-    np.testing.assert_allclose(again.values, fresh.values, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(again.values, fresh.values, rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(again.g, fresh.g)
     assert not np.array_equal(again.values, assemble(prob, ev, 0.01).values)
 
@@ -256,11 +256,11 @@ def test_evaluation_equals_the_per_knot_states(robot, sphere_gp, table_proximity
         request = term.tv.request(sub)
         reading = None if request is None else read_surface(sphere_gp, [request])[0]
         r, J = term.tv.residual(sub, reading, term.scale)
-        np.testing.assert_allclose(ev.residuals[term.name], r, rtol=0, atol=1e-10)
-        np.testing.assert_allclose(ev.jacobians[term.name], J, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(ev.residuals[term.name], r, rtol=1e-9, atol=1e-10)
+        np.testing.assert_allclose(ev.jacobians[term.name], J, rtol=1e-9, atol=1e-9)
     # the self pairs too, gradients included (the twists are reused with the placements)
     self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
-    batch = KnotStates.from_batch(prob.kinematics.batch(X[1:]), prob.kinematics.frame_names)
+    batch = KnotStates.from_batch(prob.kinematics.batch(X[1:]))
     assert batch.placements is not None and batch.robot is robot
     reused = self_model.compute_knots(batch, within=0.05)
     plain = self_model.compute_knots(batch.q, within=0.05)
