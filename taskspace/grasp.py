@@ -67,12 +67,18 @@ class GraspSettings:
     robot went through the arm's base. 1 cm leaves room for the straight joint-space segments
     between knots, on which play() stops at a self-contact: at 3 mm 2.7 % of the paper run's
     grasps did, at 1 cm 1.5 % (two fingers crossing between knots).
+    ``finger_table_relief`` (m, at most table_margin; default 0): the finger bodies' clearance
+    from the table and obstacles is table_margin minus this, the arm's and palm's stays
+    table_margin (docs/paper/variants.md).
     ``collision_constraints`` (0 or 1): 1 states the table and self clearances as inequality
     rows of the QP (d + J dq >= margin for the pairs within ``collision_activation`` m beyond
     their margin; 2 cm: at 5 cm the SDH's neighbouring finger links gave 780 rows at home and a
     30 ms QP, at 2 cm 40 rows and 3-13 ms) instead of penalties, and keeps the straight segments
     between knots clear of self-contact by ``self_swept_margin`` m (CollisionAvoidance(swept=True));
     0, the default, the penalties at table_precision / self_precision.
+    ``self_swept`` (0 or 1): 1 keeps the segments between knots clear of self-contact with the
+    penalties too (the swept rows as hinge costs at self_precision; with constraints they are
+    always on).
     """
 
     n_knots: int = 20
@@ -82,6 +88,7 @@ class GraspSettings:
     arm_metric: float = 1.0
     hand_metric: float = 0.2
     table_margin: float = 0.03
+    finger_table_relief: float = 0.0
     table_precision: float = 1e4
     self_margin: float = 0.01
     self_precision: float = 1e5
@@ -105,6 +112,7 @@ class GraspSettings:
     collision_constraints: int = 0
     collision_activation: float = 0.02
     self_swept_margin: float = 0.002
+    self_swept: int = 0
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], where: str = "planner") -> GraspSettings:
@@ -119,9 +127,13 @@ class GraspSettings:
                 or s.variance_knots < 1:
             raise ConfigError("planner: need n_knots >= 2, 1 <= grasp_knots <= n_knots, and "
                               "align_knots, variance_knots >= 1")
-        if s.collision_constraints not in (0, 1) or s.collision_activation <= 0:
-            raise ConfigError("planner: collision_constraints must be 0 or 1, and "
-                              "collision_activation > 0 m")
+        if s.finger_table_relief > s.table_margin:
+            raise ConfigError(f"{where}.finger_table_relief: at most table_margin "
+                              f"({s.table_margin} m), got {s.finger_table_relief!r}")
+        if s.collision_constraints not in (0, 1) or s.collision_activation <= 0 \
+                or s.self_swept not in (0, 1):
+            raise ConfigError("planner: collision_constraints and self_swept must be 0 or 1, "
+                              "and collision_activation > 0 m")
         return s
 
 
@@ -178,16 +190,25 @@ def _clearance_terms(prob: TrajectoryProblem, obstacles: ProximityModel,
     robot = prob.robot
     hard = bool(s.collision_constraints)
     kind = "ineq" if hard else "cost"
+    margin: float | tuple[float, ...] = s.table_margin
+    if s.finger_table_relief > 0:
+        # The finger bodies (Body.finger >= 0) may come nearer the table and obstacles than
+        # the arm and palm: a 3 cm margin for every body kept every contact at least ~3 cm
+        # above the table, so the lower walls of an object standing on it were never touched.
+        finger = s.table_margin - s.finger_table_relief
+        margin = tuple(finger if robot.bodies[b].finger >= 0 else s.table_margin
+                       for b in obstacles.body)
     prob.add(CollisionAvoidance("table", precision=s.table_precision, proximity=obstacles,
-                                margin=s.table_margin,
-                                activation=s.table_margin + s.collision_activation), kind=kind)
+                                margin=margin, activation=s.table_margin + s.collision_activation),
+             kind=kind)
     if s.self_margin > 0 and robot.self_pairs:
         if self_proximity is None:
             self_proximity = ProximityModel(robot, (), self_pairs=robot.self_pairs)
         prob.add(CollisionAvoidance("self_collision", precision=s.self_precision,
                                     proximity=self_proximity, margin=s.self_margin,
                                     activation=s.self_margin + s.collision_activation,
-                                    swept=hard, swept_margin=s.self_swept_margin), kind=kind)
+                                    swept=hard or bool(s.self_swept),
+                                    swept_margin=s.self_swept_margin), kind=kind)
     prob.add(JointLimits("limits", precision=s.limit_precision, lower=tuple(robot.lower),
                          upper=tuple(robot.upper), margin=s.limit_margin))
     prob.add(Posture("posture", precision=s.posture_precision, reference=tuple(robot.home),

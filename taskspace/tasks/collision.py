@@ -20,11 +20,13 @@ class CollisionAvoidance(TaskVariable):
     the straight joint-space segments between them.
 
     d_p(q) is the signed distance of pair p of ``proximity`` (a robot.ProximityModel), metres.
+    ``margin`` is one clearance for every pair, or a tuple of one per pair (m_p; e.g. the
+    fingers nearer the table than the arm, ``GraspSettings.finger_table_margin``).
 
-    As a cost: phi_p = max(0, margin - d_p), dimension P, target 0; J_p = -dd_p/dq where the
+    As a cost: phi_p = max(0, m_p - d_p), dimension P, target 0; J_p = -dd_p/dq where the
     hinge is active, 0 elsewhere (so the row count, and the QP pattern, never change).
 
-    As a constraint (``kind="ineq"``, ``constraint``): g_p = margin - d_p <= 0 for the pairs
+    As a constraint (``kind="ineq"``, ``constraint``): g_p = m_p - d_p <= 0 for the pairs
     within ``activation`` metres (default margin + 5 cm), so the QP sees an obstacle before
     the plan reaches it; farther pairs give the constant g_p = margin - activation with a zero
     row, which the QP leaves out.
@@ -44,7 +46,7 @@ class CollisionAvoidance(TaskVariable):
     # Its coal buffers are scratch space: GJK's warm start is off, so no call depends on an
     # earlier one and the TV's value depends on q alone.
     proximity: ProximityModel = field(compare=False)
-    margin: float = 0.03
+    margin: float | tuple[float, ...] = 0.03
     activation: float | None = None
     swept: bool = False
     swept_margin: float = 0.0
@@ -53,12 +55,18 @@ class CollisionAvoidance(TaskVariable):
         super().__post_init__()
         if self.proximity is None:
             raise InputError(f"{self.name}: a robot.ProximityModel is required")
-        if not np.isfinite(self.margin) or self.margin < 0:
+        if not isinstance(self.margin, (int, float)):
+            object.__setattr__(self, "margin", tuple(float(m) for m in self.margin))
+            if len(self.margin) != self.proximity.size:
+                raise InputError(f"{self.name}: margin needs one value per pair "
+                                 f"({self.proximity.size}), got {len(self.margin)}")
+        m = np.asarray(self.margin, dtype=float)
+        if not np.all(np.isfinite(m)) or np.any(m < 0):
             raise InputError(f"{self.name}: margin must be finite and >= 0 m, got {self.margin!r}")
         if self.activation is not None and not (np.isfinite(self.activation)
-                                                and self.activation > self.margin):
+                                                and self.activation > m.max(initial=0.0)):
             raise InputError(f"{self.name}: activation must be finite and > margin "
-                             f"({self.margin} m), got {self.activation!r}")
+                             f"({m.max(initial=0.0)} m), got {self.activation!r}")
         if not np.isfinite(self.swept_margin) or self.swept_margin < 0:
             raise InputError(f"{self.name}: swept_margin must be finite and >= 0 m")
 
@@ -67,9 +75,15 @@ class CollisionAvoidance(TaskVariable):
         return 1 if self.swept else 0
 
     @property
+    def margins(self) -> FloatArray:
+        """m_p per pair (P,), metres."""
+        return np.broadcast_to(np.asarray(self.margin, dtype=float), (self.proximity.size,))
+
+    @property
     def reach(self) -> float:
         """The distance (m) within which a pair has a constraint row."""
-        return self.margin + 0.05 if self.activation is None else float(self.activation)
+        return (float(self.margins.max(initial=0.0)) + 0.05 if self.activation is None
+                else float(self.activation))
 
     def dim(self, nv: int) -> int:
         return int(self.proximity.size) * (2 if self.swept else 1)
@@ -86,7 +100,7 @@ class CollisionAvoidance(TaskVariable):
         Jacobian blocks (K, P, 2, nv) (None otherwise). Gradients only within ``within``."""
         if not self.swept:
             d, grad = self._gaps(knots, within)  # type: ignore[arg-type]
-            return self.margin - d, -grad, None, None
+            return self.margins - d, -grad, None, None
         prev, cur = knots  # type: ignore[misc]
         # The window's knots share states: each distinct configuration is computed once.
         states = {id(s): s for s in (*prev.states, *cur.states)}
@@ -106,7 +120,7 @@ class CollisionAvoidance(TaskVariable):
         J = np.zeros((len(cur), self.proximity.size, 2, cur.nv))
         J[:, :, 0] = -0.5 * g0 - 0.5 * W[None] * da[:, None, :]
         J[:, :, 1] = -0.5 * g1 + 0.5 * W[None] * da[:, None, :]
-        return self.margin - d1, -g1, seg, J
+        return self.margins - d1, -g1, seg, J
 
     def _rates_bound(self, prev: KnotStates, cur: KnotStates) -> float:
         """How much farther than ``within`` a pair may be at a knot and still be within it
@@ -116,7 +130,7 @@ class CollisionAvoidance(TaskVariable):
 
     def value(self, knots: KnotStates | tuple[KnotStates, ...], reading: SurfaceReading | None
               ) -> tuple[FloatArray, FloatArray]:
-        gap, Jk, seg, Js = self._rows(knots, self.margin)
+        gap, Jk, seg, Js = self._rows(knots, float(self.margins.max(initial=0.0)))
         phi = np.maximum(gap, 0.0)
         Jk = Jk * (gap > 0)[..., None]
         if seg is None:
@@ -129,7 +143,7 @@ class CollisionAvoidance(TaskVariable):
 
     def constraint(self, knots: KnotStates | tuple[KnotStates, ...],
                    reading: SurfaceReading | None) -> tuple[FloatArray, FloatArray]:
-        floor = self.margin - self.reach  # g of a pair at the activation distance (< 0)
+        floor = self.margins - self.reach  # g of a pair at the activation distance (< 0), (P,)
         gap, Jk, seg, Js = self._rows(knots, self.reach)
         live = gap > floor
         g = np.where(live, gap, floor)

@@ -156,7 +156,9 @@ def test_grasp_settings_from_mapping():
     with pytest.raises(ConfigError, match="tip_precision"):
         GraspSettings.from_mapping({"tip_precision": 1.0})  # a typo is not ignored
     for bad in ({"n_knots": "many"}, {"n_knots": 10.5}, {"n_knots": True}, {"c_w": -1.0},
-                {"c_w": float("nan")}, {"n_knots": 1}, {"grasp_knots": 30}):
+                {"c_w": float("nan")}, {"n_knots": 1}, {"grasp_knots": 30},
+                {"finger_table_relief": 0.05}, {"finger_table_relief": -0.01},
+                {"self_swept": 2}):
         with pytest.raises(ConfigError):
             GraspSettings.from_mapping(bad)
     assert issubclass(ConfigError, InputError) and issubclass(InputError, UagraspError)

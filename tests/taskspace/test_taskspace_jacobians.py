@@ -137,6 +137,11 @@ CASES = [
     Case("table_collision", CollisionAvoidance,
          lambda robot, prox: CollisionAvoidance("table", proximity=prox, margin=0.2),
          _lower_arm, surface=None, eps=1e-5, rtol=1e-5, atol=1e-7, min_active=6),
+    # One margin per pair (the fingers nearer the table than the arm: finger_table_relief).
+    Case("table_collision_per_pair", CollisionAvoidance,
+         lambda robot, prox: CollisionAvoidance(
+             "table_pp", proximity=prox, margin=tuple(np.linspace(0.12, 0.2, prox.size))),
+         _lower_arm, surface=None, eps=1e-5, rtol=1e-5, atol=1e-7, min_active=4),
     Case("table_collision_penetrating", CollisionAvoidance,
          lambda robot, prox: CollisionAvoidance("table", proximity=prox, margin=0.03),
          _into_table, surface=None, eps=1e-5, rtol=1e-5, atol=1e-7, min_active=6),
@@ -193,7 +198,7 @@ def _switch_gap(tv, kinematics, q, surface) -> np.ndarray:
     """Per row, how far the hinge TVs are from switching (inf for smooth TVs)."""
     state = kinematics.state(q, check=False)
     if isinstance(tv, CollisionAvoidance):
-        return np.abs(tv.margin - tv.proximity.compute(state, gradients=False).distance)
+        return np.abs(tv.margins - tv.proximity.compute(state, gradients=False).distance)
     if isinstance(tv, JointLimits):
         lo, up = np.asarray(tv.lower), np.asarray(tv.upper)
         m = tv.margin * (up - lo)
@@ -488,6 +493,7 @@ def test_window_jacobian_matches_finite_differences(case, form, robot, table_pro
 
 
 CONSTRAINT_CASES = [c for c in CASES if c.id in ("joint_limits", "table_collision",
+                                                 "table_collision_per_pair",
                                                  "table_collision_penetrating",
                                                  "belief_collision_active")]
 
@@ -499,7 +505,7 @@ def test_constraint_rows_match_finite_differences(case, request, robot, kinemati
     distance of a collision TV, where g is smooth) and g <= 0 exactly where the hinge phi = 0."""
     tv = case.make(robot, table_proximity)
     if isinstance(tv, CollisionAvoidance):
-        tv = replace(tv, activation=tv.margin + 0.3)
+        tv = replace(tv, activation=float(np.max(tv.margins)) + 0.3)
     surface = _surface(case.surface, request)
 
     def rows(q):

@@ -34,6 +34,7 @@ from uagrasp.taskspace import (
     grasp_problem,
 )
 from uagrasp.taskspace.surface import SurfaceReading
+from uagrasp.taskspace.tasks.base import Kind
 
 HAND = HandSpec()
 
@@ -212,6 +213,38 @@ def test_grasp_problem_reach_and_approach_terms(robot, grasp_plans):
     off = grasp_problem(robot, gp, prox, replace(s, reach_precision=0.0, finger_belief_margin=0.0))
     names = {t.tv.name for t in off.terms}
     assert "reach" not in names and "finger_belief_collision" not in names
+
+
+def test_finger_table_relief_lowers_the_fingers_margin_only(robot, grasp_plans):
+    """finger_table_relief: the finger bodies' table pairs get table_margin - relief, every
+    other body's keeps table_margin; the default is one margin for all."""
+    prox, plans = grasp_plans
+    _, gp, _, _ = plans["naive"]
+    s = GraspSettings(n_knots=10, align_knots=5)
+    table = {t.tv.name: t.tv for t in grasp_problem(robot, gp, prox, s).terms}["table"]
+    assert table.margin == s.table_margin
+    relieved = grasp_problem(robot, gp, prox, replace(s, finger_table_relief=0.02))
+    table = {t.tv.name: t.tv for t in relieved.terms}["table"]
+    finger = np.array([robot.bodies[b].finger >= 0 for b in prox.body])
+    assert finger.any() and (~finger).any()
+    np.testing.assert_allclose(table.margins[finger], s.table_margin - 0.02)
+    np.testing.assert_allclose(table.margins[~finger], s.table_margin)
+    assert table.reach == pytest.approx(s.table_margin + s.collision_activation)
+
+
+def test_self_swept_penalty_adds_the_segment_rows(robot, grasp_plans):
+    """self_swept=1 with the penalties: the self-collision cost becomes the order-1 swept TV
+    (a knot row and a segment row per pair); the default stays knot-wise."""
+    prox, plans = grasp_plans
+    _, gp, _, _ = plans["naive"]
+    s = GraspSettings(n_knots=10, align_knots=5)
+    plain = {t.tv.name: t for t in grasp_problem(robot, gp, prox, s).terms}["self_collision"]
+    swept = {t.tv.name: t for t in grasp_problem(robot, gp, prox, replace(s, self_swept=1)).terms
+             }["self_collision"]
+    assert not plain.tv.swept and plain.kind is Kind.COST
+    assert swept.tv.swept and swept.kind is Kind.COST and swept.tv.order == 1
+    P = swept.tv.proximity.size
+    assert swept.tv.dim(robot.nv) == 2 * P == 2 * plain.tv.dim(robot.nv)
 
 
 def test_fingers_stay_out_of_the_belief_on_the_approach(robot, kinematics, grasp_plans):
