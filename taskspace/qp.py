@@ -130,8 +130,10 @@ class QP(QPRows):
     nv: int
     pattern: HessianPattern
 
-    @property
+    @functools.cached_property
     def H(self) -> sp.csc_matrix:
+        """H as CSC (n, n), built once per QP (the solve, the step's predicted decrease and
+        the box active set all read it). Read-only: a changed QP is a new one (replace)."""
         return self.pattern.csc(self.values)
 
     @property
@@ -327,9 +329,14 @@ def _constraint_rows(problem: TrajectoryProblem, ev: Evaluation, kind: Kind
         count += R
     if not count:
         return _no_rows(n), np.zeros(0)
-    M = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+    # CSC directly (entries sorted by column, then row): a row's columns are distinct (a
+    # window's knots are), so there are no duplicates to sum; 45 against 110 us through COO.
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    order = np.lexsort((r, c))
+    indptr = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(np.bincount(c, minlength=n), out=indptr[1:])
+    M = sp.csc_matrix((np.concatenate(vals)[order], r[order].astype(np.int32), indptr),
                       shape=(count, n))
-    M.sort_indices()
     return M, np.concatenate(rhs)
 
 
@@ -357,9 +364,11 @@ def least_norm_correction(qp: QP) -> FloatArray | None:
     violated = qp.u < 0
     if qp.A.shape[0] == 0 and not violated.any():
         return None
-    J = sp.vstack([qp.A, qp.C[violated]], format="csr")
+    # Dense: a few dozen rows of a few hundred columns. scipy.sparse's row slicing, stacking
+    # and products cost ~1 ms of bookkeeping here, the dense products a few microseconds.
+    J = np.vstack([qp.A.toarray(), qp.C.toarray()[violated]])
     v = np.concatenate([qp.b, qp.u[violated]])
-    G = (J @ J.T).toarray()
+    G = J @ J.T
     G[np.diag_indices_from(G)] += 1e-12 * max(1.0, float(np.trace(G)))
     try:
         return J.T @ np.linalg.solve(G, v)
@@ -558,7 +567,34 @@ class QPSolver:
             return self._proxsuite_dense(qp)
         if backend == "proxsuite-sparse":
             return self._proxsuite_sparse(qp)
+        if backend == "piqp":
+            return self._piqp(qp)
         return self._qpsolvers(qp, backend)
+
+    def _piqp(self, qp: QP | ElasticQP) -> tuple[FloatArray | None, str, int, float]:
+        """PIQP's sparse interior point, called directly: the same setup as qpsolvers' PIQP
+        wrapper (which adds ~0.3 ms of checks and conversions per QP, a third of a solve of
+        the constrained plans' 140-variable QPs)."""
+        import piqp
+
+        n_eq, n_in = qp.A.shape[0], qp.C.shape[0]
+        solver = piqp.SparseSolver()
+        solver.settings.verbose = False
+        # Same tolerance as the other backends (PIQP's defaults are 1e-8 abs / 1e-9 rel).
+        solver.settings.eps_abs = self.eps_abs
+        solver.settings.eps_rel = 0.0
+        solver.settings.max_iter = self.max_iter
+        solver.setup(qp.H, qp.g, qp.A, qp.b, qp.C, None, qp.u, qp.lb, qp.ub)
+        status = solver.solve()
+        result = solver.result
+        name = str(status).split(".")[-1]
+        iterations = int(result.info.iter)
+        if status != piqp.PIQP_SOLVED:
+            return None, f"not found ({name})", iterations, 0.0
+        duals = [np.abs(np.asarray(result.y)) if n_eq else np.zeros(0),
+                 np.abs(np.asarray(result.z_u)) if n_in else np.zeros(0)]
+        mult = max((float(d.max()) for d in duals if d.size), default=0.0)
+        return np.array(result.x), name, iterations, mult
 
     def _proxsuite_dense(self, qp: QP | ElasticQP) -> tuple[FloatArray | None, str, int, float]:
         import proxsuite
