@@ -510,6 +510,13 @@ def plan_ours(robot: Robot, T: int, obstacles: ProximityModel, formulation: str)
     t0 = time.perf_counter()
     problem = uagrasp_problem(robot, T, obstacles, formulation)
     solver = GaussNewton()
+    evaluate, count = problem.evaluate, [0]
+
+    def counted(X: FloatArray) -> Any:  # the evaluations, for the time breakdown
+        count[0] += 1
+        return evaluate(X)
+
+    problem.evaluate = counted  # type: ignore[method-assign]
     t1, c1 = time.perf_counter(), time.process_time()
     res = solver.solve(problem)
     t2, c2 = time.perf_counter(), time.process_time()
@@ -518,6 +525,7 @@ def plan_ours(robot: Robot, T: int, obstacles: ProximityModel, formulation: str)
             "info": {"status": str(getattr(res.status, "value", res.status)),
                      "iterations": res.n_iterations,
                      "rejected": sum(not lg.accepted for lg in res.iterations), "cost": res.cost,
+                     "evaluations": count[0],
                      "violation": float(getattr(res, "violation", 0.0)),
                      "qp_ms": 1e3 * sum(lg.qp_time for lg in res.iterations),
                      "eval_ms": 1e3 * sum(lg.eval_time for lg in res.iterations),
@@ -634,6 +642,30 @@ def table(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def breakdown(per: dict[str, Any]) -> list[str]:
+    """Where each planner's time goes (the last timed plan's log): evaluations (kinematics,
+    distances, residuals and Jacobians of every term at every knot), QP solves and the rest
+    (assembly, relaxation, merit bookkeeping); KOMO's evaluations from its solver's count."""
+    komo = per["planners"]["KOMO"]
+    k_evals = int(komo["info"].get("evals", 0) or 0)
+    lines = []
+    for name, r in per["planners"].items():
+        info = r["info"]
+        if not name.startswith("uagrasp") or "eval_ms" not in info:
+            continue
+        evals = int(info.get("evaluations", 0) or 0)
+        plan, ev, qp = r["plan_ms"], info["eval_ms"], info["qp_ms"]
+        each = f", {ev / evals:.2f} ms each" if evals else ""
+        lines.append(f"T={per['T']} {name}: {info['iterations']} iterations, {evals} "
+                     f"evaluations {ev:.0f} ms{each}; QPs {qp:.0f} ms; the rest "
+                     f"{max(plan - ev - qp, 0.0):.0f} ms; its evaluations alone are "
+                     f"{ev / komo['plan_ms']:.2f} x KOMO's whole plan")
+    if k_evals:
+        lines.append(f"T={per['T']} KOMO: {k_evals} evaluations in {komo['plan_ms']:.0f} ms "
+                     f"({komo['plan_ms'] / k_evals:.2f} ms per evaluation with its Newton step)")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=7,
@@ -712,6 +744,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     finally:
         left = driver.close()
 
+    for per in results.values():
+        per["breakdown"] = breakdown(per)
     report = {
         "benchmark": "bench_komo",
         "problem": {"robot": robot.name, "frozen": [robot.dof_names[k] for k in robot.hand_dofs],
@@ -748,6 +782,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             print(f"{case} uagrasp {f} vs KOMO: time ratio {c['plan_time_ratio']:.2f} "
                   f"(CPU {c['plan_cpu_ratio']:.2f}), "
                   f"sum dq^2 ratio {c['sum_dq2_ratio']:.2f}; {flags}")
+    for per in results.values():
+        for line in per["breakdown"]:
+            print(line)
     print(f"KOMO process start {1e3 * driver.start_s:.0f} ms "
           f"(import {1e3 * driver.hello['import_s']:.0f} ms); "
           f"box blocking depth {mm(box_info['blocking_depth_m'])}; wrote {args.out}")

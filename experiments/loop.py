@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -238,6 +238,10 @@ class GraspRecord:
     d_earlier: float = float("nan")  # the new observations' least distance to earlier ones, m
     min_height: float = float("nan")  # lowest new observation above the table top, m
     candidates: int = 1  # plans considered for this grasp
+    # loop.check_plan: 0 the plan's dry run was clear (or no check); 1 it stopped at the robot
+    # or the table and the constrained repair was played; 2 the repair stopped too (or failed),
+    # the plan was played as planned.
+    replanned: int = 0
 
     def row(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -288,6 +292,7 @@ class Planned:
     biased: bool
     candidates: int
     seconds: float
+    replanned: int = 0  # see GraspRecord.replanned
 
 
 @dataclass
@@ -323,6 +328,13 @@ class GraspLoop:
         self.env = ProximityModel(robot, [scene.table])
         self.self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
         self.kin = Kinematics(robot)
+        # What the robot knows of the world without touching it: its own body and the table.
+        # The dry run's contact tolerance is 3x play's, so that a plan it passes cannot stop
+        # at either in play() (conservative advancement keeps every gap above 1.5x play's
+        # tolerance between the dry run's samples).
+        self.known = (World(robot, None, scene.table,
+                            contact_tolerance=min(3.0 * loop.contact_tolerance, 0.049))
+                      if loop.check_plan else None)
         self.sensor = ContactSensor(loop.point_noise_std, loop.normal_noise_std)
         self.solver = GaussNewton(max_iterations=loop.max_iterations, backend=loop.backend)
         self.gp = make_belief(settings)
@@ -363,8 +375,28 @@ class GraspLoop:
         if (ctrl.repeat_bias or self.self_stopped) and self._repeats(plan):
             plan = _plan(self.solver, problem, self._biased_start(plan, problem))
             biased = True
+        plan, replanned = self._checked(plan, targets, reach)
         self.previous = plan.trajectory
-        return Planned(plan, v_star, biased, n_candidates, time.perf_counter() - t0)
+        return Planned(plan, v_star, biased, n_candidates, time.perf_counter() - t0, replanned)
+
+    def _stops(self, plan: Any) -> bool:
+        """The plan's dry run against the known world (the robot itself and the table)
+        stops at a contact."""
+        return bool(self.known is not None and self.known.play(plan.trajectory).contacts)
+
+    def _checked(self, plan: Any, targets: Any, reach: Any) -> tuple[Any, int]:
+        """loop.check_plan: the plan, or its repair with the table and self clearances as
+        constraints when its dry run stops (see GraspRecord.replanned for the code)."""
+        if not self._stops(plan):
+            return plan, 0
+        hard = grasp_problem(self.robot, self.gp, self.env,
+                             replace(self.settings.planner, collision_constraints=1), targets,
+                             self_proximity=self.self_model, reach_target=reach)
+        try:
+            repaired = self.solver.solve(hard, plan.trajectory)
+        except SolverError:
+            return plan, 2
+        return (repaired, 1) if not self._stops(repaired) else (plan, 2)
 
     def _repeats(self, plan: Any) -> bool:
         """The plan ends within loop.repeat_tolerance (rad, max abs) of the last one."""
@@ -557,7 +589,8 @@ def _record(g: int, planned: Planned, touched: Touched, obs: list[Contact],
         t_plan=planned.seconds, t_play=touched.t_play, t_close=touched.t_close,
         t_update=t_update, t_metrics=t_metrics, v_star=planned.v_star,
         first_touch=float(motion.time) if motion.contacts else float("nan"),
-        self_stop=touched.self_stop, candidates=planned.candidates, **diag)
+        self_stop=touched.self_stop, candidates=planned.candidates,
+        replanned=planned.replanned, **diag)
 
 
 def _diagnose(gp: GPISP, obs: list[Contact], table_top: float) -> dict[str, Any]:

@@ -92,6 +92,14 @@ class LoopSettings:
         TV acts on the fingertips, which stay within a few cm of the palm's target: with the
         palm aimed at the known part, explore can only shuffle them around it
         (docs/paper/variants.md measures this).
+    check_plan: before play(), the robot follows its plan against what it knows of the world,
+        its own body and the table (never the object): if that dry run stops at a self- or
+        table contact, the plan is solved again with those clearances as constraints (the
+        SQP of docs/taskspace.md, swept self rows between knots), warm-started from it, and
+        the repaired plan is played when its dry run is clear. A penalty plan cut short by
+        its iteration bound can leave two fingers crossing between knots; such a grasp
+        stopped at the robot itself and taught the belief nothing (1.1 % of the paper run's
+        grasps). False: every plan is played as planned.
     max_iterations: Gauss-Newton iterations per plan. backend: the QP backend; ProxSuite's
     sparse solver by default, because its dense solver's results differ in the last bits from
     one process to the next, which over 20 grasps changes runs: same seed, same numbers needs
@@ -113,6 +121,7 @@ class LoopSettings:
     home: str = "top_down"
     candidates: int = 0
     explore_reach: bool = False
+    check_plan: bool = True
 
 
 @dataclass(frozen=True)
@@ -278,6 +287,7 @@ RULES: dict[str, Rule] = {
     "loop.stop_on_flat_variance": _between(0.0, 1.0),
     "loop.close_after_contact": _ANY,
     "loop.explore_reach": _ANY,
+    "loop.check_plan": _ANY,
     "loop.warm_start": _ANY,
     "loop.max_iterations": _between(1, MAX_ITERATIONS),
     "loop.home": _HOME,

@@ -1,0 +1,77 @@
+"""loop.check_plan: the dry run of a plan against the known world, and its constrained repair."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from tests.robot.robot_helpers import overlapping_hand_configuration
+from uagrasp.experiments.loop import GraspLoop, controller, run_episode
+from uagrasp.experiments.scenes import sample_scene
+from uagrasp.experiments.settings import load_settings
+from uagrasp.robot import ProximityModel, Robot, World
+
+
+@pytest.fixture(scope="module")
+def loop_and_plan():
+    settings = load_settings(None, ["planner.n_knots=10", "loop.max_iterations=20",
+                                    "loop.backend=proxsuite-sparse"])
+    robot = Robot()
+    scene = sample_scene(settings.scene, 0, seed=0)
+    run = GraspLoop(settings, scene, controller("naive"), 0, robot)
+    return run, run.plan().plan
+
+
+def _crossing(run, plan):
+    """The plan with two fingers driven into each other over its last three knots."""
+    robot = run.robot
+    self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
+    q_bad = overlapping_hand_configuration(robot, self_model, seed=3, depth=0.005)
+    X = plan.trajectory.copy()
+    hand = list(robot.hand_dofs)
+    for k, w in zip((-3, -2, -1), (0.5, 0.8, 1.0)):
+        X[k, hand] = (1 - w) * X[k, hand] + w * q_bad[hand]
+    return replace(plan, trajectory=X)
+
+
+def test_a_crossing_plan_is_repaired_by_the_constrained_solve(loop_and_plan):
+    """A plan whose fingers cross stops in its dry run (the robot and the table only); its
+    repair (the clearances as constraints, warm-started from it) is played instead, and its
+    own dry run, and the real play against the object, never stop at the robot itself."""
+    run, plan = loop_and_plan
+    assert not run._stops(plan)  # the planner's own plan is clear
+    bad = _crossing(run, plan)
+    dry = run.known.play(bad.trajectory)
+    assert dry.contacts and all(c.other in run.robot_bodies or c.other == run.scene.table.name
+                                for c in dry.contacts)
+    repaired, code = run._checked(bad, None, None)
+    assert code == 1
+    assert repaired.trajectory.shape == bad.trajectory.shape
+    assert not run._stops(repaired)
+    real = run.world.play(repaired.trajectory)
+    assert not any(c.other in run.robot_bodies for c in real.contacts)
+    # the repair keeps the plan's start and stays within the joint limits
+    np.testing.assert_allclose(repaired.trajectory[0], bad.trajectory[0])
+    assert np.all(repaired.trajectory >= run.robot.lower - 1e-9)
+    assert np.all(repaired.trajectory <= run.robot.upper + 1e-9)
+
+
+def test_the_dry_run_knows_only_the_robot_and_the_table(loop_and_plan):
+    """The known world holds no object: the hidden truth never reaches the planner."""
+    run, _ = loop_and_plan
+    assert isinstance(run.known, World) and run.known.true_object is None
+    assert [o.name for o in run.known.obstacles] == [run.scene.table.name]
+    assert run.known.tol == pytest.approx(3 * run.world.tol)
+
+
+def test_check_plan_off_plays_every_plan_as_planned():
+    settings = load_settings(None, ["planner.n_knots=8", "loop.max_iterations=5",
+                                    "metrics.resolution=16", "metrics.surface_samples=100",
+                                    "loop.grasps=2", "loop.check_plan=false"])
+    scene = sample_scene(settings.scene, 1, seed=0)
+    run = GraspLoop(settings, scene, controller("naive"), 0, Robot())
+    assert run.known is None and not run._stops(run.plan().plan)
+    episode = run_episode(settings, scene, "naive", seed=0)
+    assert all(r.replanned == 0 for r in episode.records)
