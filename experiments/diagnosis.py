@@ -70,6 +70,11 @@ def _diagnosis_rows(rows: list[dict[str, str]], n_knots: int, grasp_knots: int
             "table stops": float(np.mean(col("table_hit") * (obs == 0))),
             "self stops": float(np.mean(col("self_stop"))),
             "biased plans": float(np.mean(col("biased"))),
+            # loop.check_plan (older results have no such column): plans whose dry run stopped
+            # at the robot or the table, then repaired (1) or played as planned (2).
+            **({"plans repaired by the plan check": float(np.mean(col("replanned") == 1)),
+                "plans whose repair failed": float(np.mean(col("replanned") == 2))}
+               if "replanned" in rs[0] else {}),
             "top / side / bottom contacts": faces / max(faces.sum(), 1),
             "V at the new contact (median)": float(np.nanmedian(col("v_contact"))),
             "new contact within 5 mm of an earlier one": float(np.mean(d[np.isfinite(d)] < 0.005))
@@ -116,7 +121,7 @@ def _diagnosis_md(rows: list[dict[str, Any]]) -> list[str]:
             elif isinstance(v, int):
                 cells.append(str(v))
             elif k.startswith(("grasps with", "close", "table", "self", "biased", "new contact",
-                               "lowest", "first touch before")):
+                               "lowest", "first touch before", "plans")):
                 cells.append(f"{100 * v:.1f} %")
             elif "V at" in k:
                 cells.append(f"{v:.2g}")

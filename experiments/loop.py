@@ -239,8 +239,8 @@ class GraspRecord:
     min_height: float = float("nan")  # lowest new observation above the table top, m
     candidates: int = 1  # plans considered for this grasp
     # loop.check_plan: 0 the plan's dry run was clear (or no check); 1 it stopped at the robot
-    # or the table and the constrained repair was played; 2 the repair stopped too (or failed),
-    # the plan was played as planned.
+    # or the table and the constrained repair was played; 2 no repair was clear: the plan was
+    # played up to where its dry run stopped.
     replanned: int = 0
 
     def row(self) -> dict[str, Any]:
@@ -293,6 +293,9 @@ class Planned:
     candidates: int
     seconds: float
     replanned: int = 0  # see GraspRecord.replanned
+    # What play() follows when it is not the plan's own trajectory (loop.check_plan: a plan
+    # whose repair failed, cut where its dry run stopped), (M, nq).
+    play_trajectory: np.ndarray | None = None
 
 
 @dataclass
@@ -307,6 +310,10 @@ class Touched:
     t_play: float
     closed: bool = False
     t_close: float = 0.0
+
+
+REPAIR_ROUNDS = 2
+"""Constrained solves loop.check_plan tries on a plan whose dry run stops."""
 
 
 class GraspLoop:
@@ -329,11 +336,11 @@ class GraspLoop:
         self.self_model = ProximityModel(robot, (), self_pairs=robot.self_pairs)
         self.kin = Kinematics(robot)
         # What the robot knows of the world without touching it: its own body and the table.
-        # The dry run's contact tolerance is 3x play's, so that a plan it passes cannot stop
-        # at either in play() (conservative advancement keeps every gap above 1.5x play's
-        # tolerance between the dry run's samples).
+        # The dry run's contact tolerance is 2.5x play's, so that a plan it passes cannot stop
+        # at either in play() (conservative advancement keeps every gap above half the dry
+        # run's tolerance, 1.25x play's, between its samples).
         self.known = (World(robot, None, scene.table,
-                            contact_tolerance=min(3.0 * loop.contact_tolerance, 0.049))
+                            contact_tolerance=min(2.5 * loop.contact_tolerance, 0.049))
                       if loop.check_plan else None)
         self.sensor = ContactSensor(loop.point_noise_std, loop.normal_noise_std)
         self.solver = GaussNewton(max_iterations=loop.max_iterations, backend=loop.backend)
@@ -375,28 +382,57 @@ class GraspLoop:
         if (ctrl.repeat_bias or self.self_stopped) and self._repeats(plan):
             plan = _plan(self.solver, problem, self._biased_start(plan, problem))
             biased = True
-        plan, replanned = self._checked(plan, targets, reach)
+        plan, replanned, cut = self._checked(plan, targets, reach)
         self.previous = plan.trajectory
-        return Planned(plan, v_star, biased, n_candidates, time.perf_counter() - t0, replanned)
+        return Planned(plan, v_star, biased, n_candidates, time.perf_counter() - t0, replanned,
+                       cut)
+
+    def _dry_run(self, trajectory: np.ndarray) -> Motion | None:
+        """The trajectory followed against the known world (the robot itself and the table;
+        None without loop.check_plan)."""
+        return None if self.known is None else self.known.play(trajectory)
 
     def _stops(self, plan: Any) -> bool:
-        """The plan's dry run against the known world (the robot itself and the table)
-        stops at a contact."""
-        return bool(self.known is not None and self.known.play(plan.trajectory).contacts)
+        """The plan's dry run against the known world stops at a contact."""
+        dry = self._dry_run(plan.trajectory)
+        return dry is not None and bool(dry.contacts)
 
-    def _checked(self, plan: Any, targets: Any, reach: Any) -> tuple[Any, int]:
-        """loop.check_plan: the plan, or its repair with the table and self clearances as
-        constraints when its dry run stops (see GraspRecord.replanned for the code)."""
-        if not self._stops(plan):
-            return plan, 0
+    def _checked(self, plan: Any, targets: Any, reach: Any
+                 ) -> tuple[Any, int, np.ndarray | None]:
+        """loop.check_plan: (the plan to keep, GraspRecord.replanned's code, what play()
+        follows instead of the plan's trajectory, or None).
+
+        A plan whose dry run stops is repaired with the table and self clearances as
+        constraints. If no repair is clear, the plan is cut where its dry run stopped: every
+        configuration up to that stop keeps every gap above half the dry run's tolerance
+        (conservative advancement), more than play()'s, so play() cannot stop at the robot or
+        the table on the cut plan, and close() then runs from its end instead of the grasp
+        being lost."""
+        dry = self._dry_run(plan.trajectory)
+        if dry is None or not dry.contacts:
+            return plan, 0, None
+        # The swept self rows keep the segments at least twice the dry run's tolerance clear:
+        # at the default 2 mm a repair could pass its rows and still fail the dry run.
+        planner = self.settings.planner
+        swept = max(planner.self_swept_margin, 2.0 * self.known.tol)  # type: ignore[union-attr]
         hard = grasp_problem(self.robot, self.gp, self.env,
-                             replace(self.settings.planner, collision_constraints=1), targets,
-                             self_proximity=self.self_model, reach_target=reach)
-        try:
-            repaired = self.solver.solve(hard, plan.trajectory)
-        except SolverError:
-            return plan, 2
-        return (repaired, 1) if not self._stops(repaired) else (plan, 2)
+                             replace(planner, collision_constraints=1, self_swept_margin=swept),
+                             targets, self_proximity=self.self_model, reach_target=reach)
+        start = plan.trajectory
+        # Two rounds: a constrained solve cut short by its iteration bound may still end just
+        # inside a clearance (56 of 2,400 grasps after one round, 40 pairs); the second round
+        # continues from where the first stopped.
+        for _ in range(REPAIR_ROUNDS):
+            try:
+                repaired = self.solver.solve(hard, start)
+            except SolverError:
+                break
+            if not self._stops(repaired):
+                return repaired, 1, None
+            start = repaired.trajectory
+        knot = int(np.floor(dry.time))
+        cut = np.vstack([plan.trajectory[:knot + 1], dry.q[None]])
+        return plan, 2, cut
 
     def _repeats(self, plan: Any) -> bool:
         """The plan ends within loop.repeat_tolerance (rad, max abs) of the last one."""
@@ -450,7 +486,9 @@ class GraspLoop:
         """Follow the plan until any robot body touches something (the truth, the table or
         itself)."""
         t0 = time.perf_counter()
-        motion = self.world.play(planned.plan.trajectory, self.sensor, self.rng)
+        path = (planned.plan.trajectory if planned.play_trajectory is None
+                else planned.play_trajectory)
+        motion = self.world.play(path, self.sensor, self.rng)
         t_play = time.perf_counter() - t0
         contacts = list(motion.contacts)
         self.self_stopped = bool(contacts) and all(c.other in self.robot_bodies

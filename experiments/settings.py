@@ -96,7 +96,9 @@ class LoopSettings:
         its own body and the table (never the object): if that dry run stops at a self- or
         table contact, the plan is solved again with those clearances as constraints (the
         SQP of docs/taskspace.md, swept self rows between knots), warm-started from it, and
-        the repaired plan is played when its dry run is clear. A penalty plan cut short by
+        the repaired plan is played when its dry run is clear; when no repair is (2 rounds),
+        the plan is played up to where its dry run stopped, and close() runs from there.
+        A penalty plan cut short by
         its iteration bound can leave two fingers crossing between knots; such a grasp
         stopped at the robot itself and taught the belief nothing (1.1 % of the paper run's
         grasps). False: every plan is played as planned.

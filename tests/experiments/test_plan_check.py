@@ -46,8 +46,8 @@ def test_a_crossing_plan_is_repaired_by_the_constrained_solve(loop_and_plan):
     dry = run.known.play(bad.trajectory)
     assert dry.contacts and all(c.other in run.robot_bodies or c.other == run.scene.table.name
                                 for c in dry.contacts)
-    repaired, code = run._checked(bad, None, None)
-    assert code == 1
+    repaired, code, cut = run._checked(bad, None, None)
+    assert code == 1 and cut is None
     assert repaired.trajectory.shape == bad.trajectory.shape
     assert not run._stops(repaired)
     real = run.world.play(repaired.trajectory)
@@ -58,12 +58,33 @@ def test_a_crossing_plan_is_repaired_by_the_constrained_solve(loop_and_plan):
     assert np.all(repaired.trajectory <= run.robot.upper + 1e-9)
 
 
+def test_a_plan_without_a_clear_repair_is_cut_where_its_dry_run_stopped(loop_and_plan,
+                                                                        monkeypatch):
+    """With no repair round (forced here), the crossing plan is kept for the warm start but
+    play() follows it only up to its dry run's stop: the real play cannot stop at the robot or
+    the table on that cut, and the grasp goes on to close()."""
+    import uagrasp.experiments.loop as loop_module
+
+    run, plan = loop_and_plan
+    bad = _crossing(run, plan)
+    monkeypatch.setattr(loop_module, "REPAIR_ROUNDS", 0)
+    kept, code, cut = run._checked(bad, None, None)
+    assert code == 2 and kept is bad
+    dry = run.known.play(bad.trajectory)
+    assert 0 < dry.time < len(bad.trajectory) - 1
+    np.testing.assert_allclose(cut[-1], dry.q)
+    np.testing.assert_allclose(cut[:-1], bad.trajectory[:int(dry.time) + 1])
+    real = run.world.play(cut)
+    assert not any(c.other in run.robot_bodies or c.other == run.scene.table.name
+                   for c in real.contacts)
+
+
 def test_the_dry_run_knows_only_the_robot_and_the_table(loop_and_plan):
     """The known world holds no object: the hidden truth never reaches the planner."""
     run, _ = loop_and_plan
     assert isinstance(run.known, World) and run.known.true_object is None
     assert [o.name for o in run.known.obstacles] == [run.scene.table.name]
-    assert run.known.tol == pytest.approx(3 * run.world.tol)
+    assert run.known.tol == pytest.approx(2.5 * run.world.tol)
 
 
 def test_check_plan_off_plays_every_plan_as_planned():
