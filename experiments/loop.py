@@ -312,10 +312,6 @@ class Touched:
     t_close: float = 0.0
 
 
-REPAIR_ROUNDS = 2
-"""Constrained solves loop.check_plan tries on a plan whose dry run stops."""
-
-
 class GraspLoop:
     """The steps of Algorithm 1 on one scene, for one controller, with their shared state:
     the world (the hidden truth), the belief ``gp`` and the run's random stream ``rng``.
@@ -411,6 +407,8 @@ class GraspLoop:
         dry = self._dry_run(plan.trajectory)
         if dry is None or not dry.contacts:
             return plan, 0, None
+        if self.settings.loop.repair_rounds == 0:
+            return plan, 2, _cut(plan.trajectory, dry)
         # The swept self rows keep the segments at least twice the dry run's tolerance clear:
         # at the default 2 mm a repair could pass its rows and still fail the dry run.
         planner = self.settings.planner
@@ -419,10 +417,9 @@ class GraspLoop:
                              replace(planner, collision_constraints=1, self_swept_margin=swept),
                              targets, self_proximity=self.self_model, reach_target=reach)
         start = plan.trajectory
-        # Two rounds: a constrained solve cut short by its iteration bound may still end just
-        # inside a clearance (56 of 2,400 grasps after one round, 40 pairs); the second round
-        # continues from where the first stopped.
-        for _ in range(REPAIR_ROUNDS):
+        # Each round continues from where the last stopped: a constrained solve cut short by
+        # its iteration bound may still end inside a clearance.
+        for _ in range(self.settings.loop.repair_rounds):
             try:
                 repaired = self.solver.solve(hard, start)
             except SolverError:
@@ -430,9 +427,7 @@ class GraspLoop:
             if not self._stops(repaired):
                 return repaired, 1, None
             start = repaired.trajectory
-        knot = int(np.floor(dry.time))
-        cut = np.vstack([plan.trajectory[:knot + 1], dry.q[None]])
-        return plan, 2, cut
+        return plan, 2, _cut(plan.trajectory, dry)
 
     def _repeats(self, plan: Any) -> bool:
         """The plan ends within loop.repeat_tolerance (rad, max abs) of the last one."""
@@ -629,6 +624,13 @@ def _record(g: int, planned: Planned, touched: Touched, obs: list[Contact],
         first_touch=float(motion.time) if motion.contacts else float("nan"),
         self_stop=touched.self_stop, candidates=planned.candidates,
         replanned=planned.replanned, **diag)
+
+
+def _cut(trajectory: np.ndarray, dry: Motion) -> np.ndarray:
+    """The knots of ``trajectory`` up to where its dry run ``dry`` stopped, then that stop
+    configuration: (M, nq)."""
+    knot = int(np.floor(dry.time))
+    return np.vstack([trajectory[:knot + 1], dry.q[None]])
 
 
 def _diagnose(gp: GPISP, obs: list[Contact], table_top: float) -> dict[str, Any]:

@@ -94,11 +94,12 @@ class LoopSettings:
         (docs/paper/variants.md measures this).
     check_plan: before play(), the robot follows its plan against what it knows of the world,
         its own body and the table (never the object): if that dry run stops at a self- or
-        table contact, the plan is solved again with those clearances as constraints (the
-        SQP of docs/taskspace.md, swept self rows between knots), warm-started from it, and
-        the repaired plan is played when its dry run is clear; when no repair is (2 rounds),
-        the plan is played up to where its dry run stopped, and close() runs from there.
-        A penalty plan cut short by
+        table contact, the plan is played only up to where its dry run stopped, and close()
+        runs from there. repair_rounds > 0 first solves the plan again that many times with
+        those clearances as constraints (the SQP of docs/taskspace.md, swept self rows between
+        knots, warm-started from it) and plays the first repair whose dry run is clear: the
+        same eps on 40 pairs, at ~3 s per repair, which doubled the run's time (the default is
+        0). A penalty plan cut short by
         its iteration bound can leave two fingers crossing between knots; such a grasp
         stopped at the robot itself and taught the belief nothing (1.1 % of the paper run's
         grasps). False: every plan is played as planned.
@@ -124,6 +125,7 @@ class LoopSettings:
     candidates: int = 0
     explore_reach: bool = False
     check_plan: bool = True
+    repair_rounds: int = 0
 
 
 @dataclass(frozen=True)
@@ -290,6 +292,7 @@ RULES: dict[str, Rule] = {
     "loop.close_after_contact": _ANY,
     "loop.explore_reach": _ANY,
     "loop.check_plan": _ANY,
+    "loop.repair_rounds": _between(0, 10),
     "loop.warm_start": _ANY,
     "loop.max_iterations": _between(1, MAX_ITERATIONS),
     "loop.home": _HOME,

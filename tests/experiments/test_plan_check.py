@@ -17,7 +17,7 @@ from uagrasp.robot import ProximityModel, Robot, World
 @pytest.fixture(scope="module")
 def loop_and_plan():
     settings = load_settings(None, ["planner.n_knots=10", "loop.max_iterations=20",
-                                    "loop.backend=proxsuite-sparse"])
+                                    "loop.backend=proxsuite-sparse", "loop.repair_rounds=1"])
     robot = Robot()
     scene = sample_scene(settings.scene, 0, seed=0)
     run = GraspLoop(settings, scene, controller("naive"), 0, robot)
@@ -58,16 +58,14 @@ def test_a_crossing_plan_is_repaired_by_the_constrained_solve(loop_and_plan):
     assert np.all(repaired.trajectory <= run.robot.upper + 1e-9)
 
 
-def test_a_plan_without_a_clear_repair_is_cut_where_its_dry_run_stopped(loop_and_plan,
-                                                                        monkeypatch):
-    """With no repair round (forced here), the crossing plan is kept for the warm start but
+def test_a_plan_without_a_clear_repair_is_cut_where_its_dry_run_stopped(loop_and_plan):
+    """With no repair round (the default), the crossing plan is kept for the warm start but
     play() follows it only up to its dry run's stop: the real play cannot stop at the robot or
     the table on that cut, and the grasp goes on to close()."""
-    import uagrasp.experiments.loop as loop_module
-
     run, plan = loop_and_plan
     bad = _crossing(run, plan)
-    monkeypatch.setattr(loop_module, "REPAIR_ROUNDS", 0)
+    cut_only = replace(run.settings, loop=replace(run.settings.loop, repair_rounds=0))
+    run = GraspLoop(cut_only, run.scene, run.ctrl, 0, run.robot)
     kept, code, cut = run._checked(bad, None, None)
     assert code == 2 and kept is bad
     dry = run.known.play(bad.trajectory)

@@ -114,3 +114,21 @@ def test_rejects_a_malformed_trajectory(bench, robot):
         bench.evaluate_trajectory(robot, prox, np.zeros((3, robot.nv - 1)))
     with pytest.raises(InputError, match="trajectory"):
         bench.evaluate_trajectory(robot, prox, np.full((3, robot.nv), np.nan))
+
+
+def test_plan_ours_counts_evaluations_and_the_breakdown_reads_them(bench, robot):
+    """plan_ours records how many evaluations a plan made (the problem's evaluate, wrapped),
+    and breakdown() turns them, with KOMO's count, into the time split bench_komo prints."""
+    from uagrasp.robot import default_table
+
+    obstacles = ProximityModel(robot, [default_table()])
+    run = bench.plan_ours(robot, 6, obstacles, "constrained")
+    info = run["info"]
+    assert info["evaluations"] >= info["iterations"] + 1  # the start, then one per trial
+    per = {"T": 6, "planners": {
+        "uagrasp constrained": {"plan_ms": 1e3 * run["solve_s"], "info": info},
+        "KOMO": {"plan_ms": 100.0, "info": {"evals": 20}}}}
+    lines = bench.breakdown(per)
+    assert len(lines) == 2
+    assert f"{info['evaluations']} evaluations" in lines[0] and "x KOMO's whole plan" in lines[0]
+    assert lines[1].startswith("T=6 KOMO: 20 evaluations in 100 ms (5.00 ms per evaluation")
