@@ -71,9 +71,9 @@ def _diagnosis_rows(rows: list[dict[str, str]], n_knots: int, grasp_knots: int
             "self stops": float(np.mean(col("self_stop"))),
             "biased plans": float(np.mean(col("biased"))),
             # loop.check_plan (older results have no such column): plans whose dry run stopped
-            # at the robot or the table, then repaired (1) or played as planned (2).
+            # at the robot or the table, then repaired (1) or cut where it stopped (2).
             **({"plans repaired by the plan check": float(np.mean(col("replanned") == 1)),
-                "plans whose repair failed": float(np.mean(col("replanned") == 2))}
+                "plans cut where their dry run stopped": float(np.mean(col("replanned") == 2))}
                if "replanned" in rs[0] else {}),
             "top / side / bottom contacts": faces / max(faces.sum(), 1),
             "V at the new contact (median)": float(np.nanmedian(col("v_contact"))),

@@ -18,7 +18,7 @@ from uagrasp.experiments.scenes import sample_scene
 from uagrasp.experiments.settings import load_settings
 from uagrasp.robot import Robot
 
-BEFORE = ["loop.home=urdf", "planner.tips_target=0.0", "loop.candidates=0"]
+BEFORE = ["loop.home=urdf", "planner.tips_target=0.0", "loop.candidates=0", "loop.check_plan=false"]
 
 
 def main() -> None:
