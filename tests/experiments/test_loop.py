@@ -96,8 +96,10 @@ def test_a_self_stopped_grasp_gets_the_bias_for_every_controller(scene, robot, m
         return replace(plan, trajectory=crossing) if len(calls) in (2, 3) else plan
 
     monkeypatch.setattr(loop_mod, "_plan", planner)
-    ep = run_episode(load_settings(None, ["loop.grasps=4"]), scene, "naive", seed=0,
-                     robot=robot, keep_traces=True)
+    # Without the plan check: with it, the crossing plan is cut before the fingers meet
+    # (tests/experiments/test_plan_check.py), and no grasp stops at the robot itself.
+    ep = run_episode(load_settings(None, ["loop.grasps=4", "loop.check_plan=false"]), scene,
+                     "naive", seed=0, robot=robot, keep_traces=True)
     bodies = {b.name for b in robot.bodies}
     stopped = [r.grasp for r, t in zip(ep.records, ep.traces)
                if t.contacts and all(c.other in bodies for c in t.contacts)]
