@@ -525,7 +525,7 @@ def plan_ours(robot: Robot, T: int, obstacles: ProximityModel, formulation: str)
             "info": {"status": str(getattr(res.status, "value", res.status)),
                      "iterations": res.n_iterations,
                      "rejected": sum(not lg.accepted for lg in res.iterations), "cost": res.cost,
-                     "evaluations": count[0],
+                     "evaluations": count[0], "solve_ms": 1e3 * (t2 - t1),
                      "violation": float(getattr(res, "violation", 0.0)),
                      "qp_ms": 1e3 * sum(lg.qp_time for lg in res.iterations),
                      "eval_ms": 1e3 * sum(lg.eval_time for lg in res.iterations),
@@ -654,10 +654,11 @@ def breakdown(per: dict[str, Any]) -> list[str]:
         if not name.startswith("uagrasp") or "eval_ms" not in info:
             continue
         evals = int(info.get("evaluations", 0) or 0)
-        plan, ev, qp = r["plan_ms"], info["eval_ms"], info["qp_ms"]
+        # The same plan's own time (the log is the last timed plan's), not the median.
+        plan, ev, qp = info.get("solve_ms", r["plan_ms"]), info["eval_ms"], info["qp_ms"]
         each = f", {ev / evals:.2f} ms each" if evals else ""
-        lines.append(f"T={per['T']} {name}: {info['iterations']} iterations, {evals} "
-                     f"evaluations {ev:.0f} ms{each}; QPs {qp:.0f} ms; the rest "
+        lines.append(f"T={per['T']} {name}: {plan:.0f} ms, {info['iterations']} iterations, "
+                     f"{evals} evaluations {ev:.0f} ms{each}; QPs {qp:.0f} ms; the rest "
                      f"{max(plan - ev - qp, 0.0):.0f} ms; its evaluations alone are "
                      f"{ev / komo['plan_ms']:.2f} x KOMO's whole plan")
     if k_evals:

@@ -239,8 +239,8 @@ class GraspRecord:
     min_height: float = float("nan")  # lowest new observation above the table top, m
     candidates: int = 1  # plans considered for this grasp
     # loop.check_plan: 0 the plan's dry run was clear (or no check); 1 it stopped at the robot
-    # or the table and the constrained repair was played; 2 no repair was clear: the plan was
-    # played up to where its dry run stopped.
+    # or the table and a constrained repair was played (loop.repair_rounds > 0); 2 the plan
+    # was played only up to where its dry run stopped (no repair tried, or none was clear).
     replanned: int = 0
 
     def row(self) -> dict[str, Any]:
@@ -293,8 +293,8 @@ class Planned:
     candidates: int
     seconds: float
     replanned: int = 0  # see GraspRecord.replanned
-    # What play() follows when it is not the plan's own trajectory (loop.check_plan: a plan
-    # whose repair failed, cut where its dry run stopped), (M, nq).
+    # What play() follows when it is not the plan's own trajectory (loop.check_plan: the plan
+    # cut where its dry run stopped), (M, nq).
     play_trajectory: np.ndarray | None = None
 
 
@@ -399,7 +399,8 @@ class GraspLoop:
         follows instead of the plan's trajectory, or None).
 
         A plan whose dry run stops is repaired with the table and self clearances as
-        constraints. If no repair is clear, the plan is cut where its dry run stopped: every
+        constraints (loop.repair_rounds times, default 0). If no repair is clear, or none
+        was tried, the plan is cut where its dry run stopped: every
         configuration up to that stop keeps every gap above half the dry run's tolerance
         (conservative advancement), more than play()'s, so play() cannot stop at the robot or
         the table on the cut plan, and close() then runs from its end instead of the grasp

@@ -21,7 +21,7 @@ class CollisionAvoidance(TaskVariable):
 
     d_p(q) is the signed distance of pair p of ``proximity`` (a robot.ProximityModel), metres.
     ``margin`` is one clearance for every pair, or a tuple of one per pair (m_p; e.g. the
-    fingers nearer the table than the arm, ``GraspSettings.finger_table_margin``).
+    fingers nearer the table than the arm, ``GraspSettings.finger_table_relief``).
 
     As a cost: phi_p = max(0, m_p - d_p), dimension P, target 0; J_p = -dd_p/dq where the
     hinge is active, 0 elsewhere (so the row count, and the QP pattern, never change).

@@ -131,4 +131,5 @@ def test_plan_ours_counts_evaluations_and_the_breakdown_reads_them(bench, robot)
     lines = bench.breakdown(per)
     assert len(lines) == 2
     assert f"{info['evaluations']} evaluations" in lines[0] and "x KOMO's whole plan" in lines[0]
+    assert info["solve_ms"] > 0
     assert lines[1].startswith("T=6 KOMO: 20 evaluations in 100 ms (5.00 ms per evaluation")
