@@ -99,10 +99,10 @@ class LoopSettings:
         those clearances as constraints (the SQP of docs/taskspace.md, swept self rows between
         knots, warm-started from it) and plays the first repair whose dry run is clear: the
         same eps on 40 pairs, at ~3 s per repair, which doubled the run's time (the default is
-        0). A penalty plan cut short by
-        its iteration bound can leave two fingers crossing between knots; such a grasp
-        stopped at the robot itself and taught the belief nothing (1.1 % of the paper run's
-        grasps). False: every plan is played as planned.
+        0). A penalty plan cut short by its iteration bound can leave two fingers crossing
+        between knots; such a grasp stopped at the robot itself and taught the belief nothing
+        (1.1 % of the paper run's grasps before the check). False: every plan is played as
+        planned.
     max_iterations: Gauss-Newton iterations per plan. backend: the QP backend; ProxSuite's
     sparse solver by default, because its dense solver's results differ in the last bits from
     one process to the next, which over 20 grasps changes runs: same seed, same numbers needs

@@ -94,3 +94,12 @@ def test_check_plan_off_plays_every_plan_as_planned():
     assert run.known is None and not run._stops(run.plan().plan)
     episode = run_episode(settings, scene, "naive", seed=0)
     assert all(r.replanned == 0 for r in episode.records)
+
+
+def test_bad_plan_check_settings_name_the_key():
+    from uagrasp.errors import ConfigError
+
+    for bad in ("loop.repair_rounds=-1", "loop.repair_rounds=11", "loop.repair_rounds=1.5",
+                "loop.check_plan=maybe"):
+        with pytest.raises(ConfigError, match=bad.split("=")[0].split(".")[1]):
+            load_settings(None, [bad])
