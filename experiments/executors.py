@@ -11,6 +11,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
@@ -134,6 +135,12 @@ class LocalPool:
             proc = self._procs.get(pid)
             if proc is not None:
                 proc.join(timeout=10)
+                # The pool's own manager thread reaps a dead worker too. When its waitpid wins,
+                # ours sees ECHILD and reads no code, and the code lands on the process object
+                # a moment later (a CI run saw "without an exit status" for a SIGKILL).
+                deadline = time.monotonic() + 2.0
+                while proc.exitcode is None and time.monotonic() < deadline:
+                    time.sleep(0.01)
             out[name] = proc.exitcode if proc is not None else None
         return out
 
