@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tests.robot.robot_helpers import overlapping_hand_configuration
-from uagrasp.experiments.loop import GraspLoop, controller, run_episode
+from uagrasp.experiments.loop import GraspLoop, controller
 from uagrasp.experiments.scenes import sample_scene
 from uagrasp.experiments.settings import load_settings
 from uagrasp.robot import ProximityModel, Robot, World
@@ -85,15 +85,14 @@ def test_the_dry_run_knows_only_the_robot_and_the_table(loop_and_plan):
     assert run.known.tol == pytest.approx(2.5 * run.world.tol)
 
 
-def test_check_plan_off_plays_every_plan_as_planned():
-    settings = load_settings(None, ["planner.n_knots=8", "loop.max_iterations=5",
-                                    "metrics.resolution=16", "metrics.surface_samples=100",
-                                    "loop.grasps=2", "loop.check_plan=false"])
-    scene = sample_scene(settings.scene, 1, seed=0)
-    run = GraspLoop(settings, scene, controller("naive"), 0, Robot())
-    assert run.known is None and not run._stops(run.plan().plan)
-    episode = run_episode(settings, scene, "naive", seed=0)
-    assert all(r.replanned == 0 for r in episode.records)
+def test_check_plan_off_plays_every_plan_as_planned(loop_and_plan):
+    """With loop.check_plan = false even the crossing plan is played as planned."""
+    run, plan = loop_and_plan
+    off = replace(run.settings, loop=replace(run.settings.loop, check_plan=False))
+    run = GraspLoop(off, run.scene, run.ctrl, 0, run.robot)
+    bad = _crossing(run, plan)
+    kept, code, cut = run._checked(bad, None, None)
+    assert run.known is None and kept is bad and code == 0 and cut is None
 
 
 def test_bad_plan_check_settings_name_the_key():
