@@ -1,6 +1,8 @@
 """The ``uagrasp`` command line: experiment, report, demo, run, objects, doctor.
 
-Settings come from defaults < ``--config FILE`` (TOML) < ``--set section.key=value`` <
+Settings come from defaults < ``--profile NAME`` (a bundled profile, experiments/profiles:
+"paper", the default, or "best"; or a TOML file) < ``--config FILE`` (TOML) <
+``--set section.key=value`` <
 the dedicated flags (``--grasps``, ``--object``). Any project error (uagrasp.errors.UagraspError:
 a bad setting, an unknown object, a malformed mesh, an unwritable or locked directory) prints
 ``error: <message>`` to stderr and exits with status 2, without a traceback, before anything is
@@ -67,6 +69,11 @@ def _controller_list(text: str) -> list[str]:
 # --- settings -----------------------------------------------------------------------------
 def _add_settings_arguments(p: argparse.ArgumentParser, grasps_default: str = "20") -> None:
     g = p.add_argument_group("settings")
+    g.add_argument("--profile", metavar="NAME|FILE", default=None,
+                   help="a bundled profile: 'paper' (the default: faithful wherever the paper "
+                        "is explicit) or 'best' (what measurably beats it, "
+                        "docs/paper/variants.md), or a TOML file; --config and --set apply "
+                        "on top")
     g.add_argument("--config", metavar="FILE", help="TOML settings file (see config.toml of a "
                    "finished experiment for every key)")
     g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
@@ -122,6 +129,10 @@ def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None
         preset, _ = get_preset(args.robot)
         base = build_settings({"robot": {"preset": args.robot}, "scene": preset.scene},
                               Settings())
+    if getattr(args, "profile", None) is not None:
+        from uagrasp.experiments.settings import profile_settings
+
+        base = profile_settings(args.profile, base)
     settings = load_settings(args.config, args.overrides, base)
     data: dict[str, dict[str, Any]] = {}
     grasps = args.grasps

@@ -90,6 +90,68 @@ def _diagnosis_rows(rows: list[dict[str, str]], n_knots: int, grasp_knots: int
     return out
 
 
+COVERAGE_COLUMNS = ("low_contacts", "far_contacts", "faces", "coverage")
+"""Columns of experiments.coverage in results.csv (issue 23), when it has them."""
+
+
+def coverage_rows(path: str | Path, grasps: tuple[int, ...] = (5, 10, 20)
+                  ) -> list[dict[str, Any]]:
+    """Where the observations land, per object and controller, from results.csv: the share
+    of all observations in the object's lower half, on each face (experiments.coverage.FACES),
+    and the mean coverage of the exposed true surface after the given grasps (each run's last
+    value carried forward when it stopped early). [] for results without the columns."""
+    from uagrasp.experiments.coverage import FACES
+
+    if not Path(path).is_file():
+        return []
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        if not set(COVERAGE_COLUMNS) <= set(reader.fieldnames or []):
+            return []
+        rows = list(reader)
+    out = []
+    for obj in sorted({r["object"] for r in rows}):
+        for c in sorted({r["controller"] for r in rows if r["object"] == obj},
+                        key=_controller_rank):
+            rs = [r for r in rows if r["object"] == obj and r["controller"] == c]
+            n_obs = sum(int(r["n_observations"]) for r in rs)
+            faces = [f for r in rs for f in filter(None, r["faces"].split(";"))]
+            runs: dict[str, list[dict[str, str]]] = {}
+            for r in rs:
+                runs.setdefault(r["sample"], []).append(r)
+            cover = {}
+            for g in grasps:
+                vals = []
+                for run in runs.values():
+                    done = [r for r in run if int(r["grasp"]) <= g]
+                    if done:
+                        vals.append(float(max(done, key=lambda r: int(r["grasp"]))["coverage"]))
+                cover[g] = float(np.mean(vals)) if vals else float("nan")
+            out.append({"object": obj, "controller": c, "runs": len(runs),
+                        "observations": n_obs,
+                        "lower half": sum(int(r["low_contacts"]) for r in rs) / max(n_obs, 1),
+                        **{f: faces.count(f) / max(len(faces), 1) for f in FACES},
+                        **{f"coverage @{g}": v for g, v in cover.items()}})
+    return out
+
+
+def _coverage_md(rows: list[dict[str, Any]]) -> list[str]:
+    if not rows:
+        return []
+    keys = [k for k in rows[0] if k not in ("object", "controller")]
+    lines = ["Per object and controller (experiments.coverage; it reads the truth, the "
+             "controllers never do): the share of all observations in the lower half of the "
+             "object's height and on each face (top, the side facing the robot, the far side, "
+             "left, right, bottom), and the mean share of the exposed true surface within 3 cm "
+             "of an observation after grasps 5, 10 and 20.", "",
+             "| object | controller | " + " | ".join(keys) + " |",
+             "|---|---|" + "---|" * len(keys)]
+    for r in rows:
+        cells = [str(r[k]) if isinstance(r[k], int) else f"{100 * r[k]:.1f} %" for k in keys]
+        lines.append(f"| {r['object']} | {r['controller']} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def _knots(directory: Path) -> tuple[int, int]:
     """(n_knots, grasp_knots) of the experiment's config.toml (the defaults without one), so
     that "first touch before the grasp knots" counts this run's grasp knots."""

@@ -8,30 +8,12 @@
 :func:`run_episode` is that loop, one named step a line (:class:`GraspLoop`: ``plan``,
 ``play``, ``close``, ``update``, ``backw``, then ``measure``, the metrics after the grasp).
 
-Controllers differ in the variance task variable (paper V-A) and, by default, in the repeat
-bias of IV-C, which the paper gives to "repeating explore cases" (every controller gets it
-after a grasp that stopped at a self-contact, see LoopSettings): "naive" has neither,
-"explore" targets V_max at every fingertip (the paper's uncertainty-aware controller),
-"exploit" targets 0, "mixed" lets the thumb explore while fingers 1 and 2 exploit.
-
-Your own controller: a :class:`Controller` (or a subclass overriding ``variance_targets``),
-passed to :func:`run_episode` as it is, or registered by name with
-:func:`register_controller` for ``runner.run_sweep`` in the same process (a sweep's tasks
-carry the controller object to their workers, so its class must be importable there: define
-it in a module, or in a script guarded by ``if __name__ == "__main__":``). The command line
-knows the built-in controllers. The loop reads only ``variance_targets``, ``aware`` and
-``repeat_bias``::
-
-    @dataclass(frozen=True)
-    class ThumbAndIndex(Controller):
-        def variance_targets(self, v_star, n_fingers):
-            return [v_star] + [0.0] * (n_fingers - 2) + [v_star]
-
-    register_controller(ThumbAndIndex("thumb-index", variance="custom", repeat_bias=True))
+The controllers and homes live in :mod:`uagrasp.experiments.controllers` (re-exported here).
 """
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -40,6 +22,17 @@ from typing import Any
 import numpy as np
 
 from uagrasp.errors import InputError, SolverError
+from uagrasp.experiments.controllers import (  # noqa: F401  (re-exported: the loop's API)
+    CONTROLLERS,
+    HOMES,
+    Controller,
+    Oracle,
+    controller,
+    controller_names,
+    home_posture,
+    register_controller,
+)
+from uagrasp.experiments.coverage import SurfaceProbe
 from uagrasp.experiments.scenes import Scene
 from uagrasp.experiments.settings import Settings
 from uagrasp.gpisp import GPISP, Observations
@@ -50,123 +43,6 @@ from uagrasp.robot.proximity import ProximityModel
 from uagrasp.robot.sim import Contact, ContactSensor, Motion, World
 from uagrasp.taskspace.grasp import grasp_problem
 from uagrasp.taskspace.solver import GaussNewton
-
-
-@dataclass(frozen=True)
-class Controller:
-    """A controller of paper IV-C: what the variance TV targets, and who takes the random bias.
-
-    Attributes:
-        name: as on the command line.
-        variance: None (no variance TV: naive), "explore" (V* at every fingertip), "exploit"
-            (0 at every fingertip) or "mixed" (thumb explores, fingers 1 and 2 exploit); a
-            subclass that overrides :meth:`variance_targets` names its own kind here.
-        repeat_bias: takes the random approach bias of IV-C when its plan repeats the last one.
-    """
-
-    name: str
-    variance: str | None
-    repeat_bias: bool
-
-    @property
-    def aware(self) -> bool:
-        """Uncertainty aware: it has the variance TV (and chooses among candidates by V)."""
-        return self.variance is not None
-
-    def variance_targets(self, v_star: float, n_fingers: int) -> list[float] | None:
-        """Per-fingertip targets of the variance TV, in the order of ``HandSpec.fingertips``
-        (the thumb last), psi^2 units (None: no variance TV). ``v_star``: the explore target
-        of this grasp (nan for a controller that is not aware)."""
-        if self.variance is None:
-            return None
-        if self.variance == "explore":
-            return [v_star] * n_fingers
-        if self.variance == "exploit":
-            return [0.0] * n_fingers
-        if self.variance == "mixed":
-            return [0.0] * (n_fingers - 1) + [v_star]
-        raise InputError(f"controller {self.name!r}: unknown variance kind {self.variance!r}; "
-                         f"override Controller.variance_targets for a kind of your own")
-
-
-_CONTROLLERS: dict[str, Controller] = {}
-
-
-def register_controller(c: Controller) -> Controller:
-    """Make ``c`` known by its name to :func:`controller` and sweeps of this process.
-
-    Raises:
-        InputError: the name is empty, has a comma or a path separator (names become file
-            names of the runs), or is taken by another controller.
-    """
-    if not c.name or any(ch in c.name for ch in ",/\\ ") or c.name.startswith("."):
-        raise InputError(f"controller name {c.name!r}: must be non-empty, without commas, "
-                         f"slashes or spaces")
-    if _CONTROLLERS.get(c.name, c) != c:
-        raise InputError(f"controller {c.name!r} is already registered as {_CONTROLLERS[c.name]}")
-    _CONTROLLERS[c.name] = c
-    return c
-
-
-for _c in (
-    Controller("naive", None, False),
-    # The fair baseline: naive with exactly explore's random bias, from the same draws.
-    Controller("naive-bias", None, True),
-    Controller("explore", "explore", True),
-    Controller("exploit", "exploit", True),
-    Controller("mixed", "mixed", True),
-):
-    register_controller(_c)
-CONTROLLERS = tuple(_CONTROLLERS)
-"""The built-in controllers' names (:func:`controller_names` includes registered ones)."""
-
-
-def controller_names() -> tuple[str, ...]:
-    """Every known controller's name: the built-in ones, then those registered."""
-    return tuple(_CONTROLLERS)
-
-
-def controller(name: str | Controller, settings: Settings | None = None) -> Controller:
-    """The named controller (a Controller passes as it is); ``loop.repeat_bias_naive = true``
-    makes "naive" take the bias (the older spelling of "naive-bias")."""
-    c = name if isinstance(name, Controller) else _CONTROLLERS.get(name)
-    if c is None:
-        raise InputError(f"unknown controller {name!r}; controllers: {list(_CONTROLLERS)}")
-    if c.name == "naive" and settings is not None and settings.loop.repeat_bias_naive:
-        c = Controller("naive", None, True)
-    return c
-
-
-# Home postures the loop can start every grasp from (loop.home). "urdf": q = 0 of the URDF,
-# the hand level, pointing away from the robot, 7-19 cm above the object tops. "top_down": the
-# hand pointing down above the middle of the object area (palm centre at (0, -0.66, 1.00) m),
-# found by IK; joints 2 and 7 are about 6 % of their range from their limits.
-HOMES = {
-    "urdf": None,
-    "top_down": (-0.086, -1.754, -0.137, -0.777, -1.554, -0.744, 1.760),
-}
-
-
-def home_posture(robot: Robot, name: str) -> np.ndarray:
-    """The configuration (nq,) named by ``loop.home`` for this robot (hand joints at 0).
-
-    The homes are the Schunk's: "urdf" is q = 0 clipped into the limits (``Robot.home``),
-    "top_down" an arm posture found for it. Any other robot (a ``uagrasp.robots`` preset or
-    robot file) has one home, its preset's posture (the Panda's and the Allegro's: the hand
-    pointing down above the table), whatever ``loop.home`` names: the Schunk's joint values
-    mean nothing on another arm."""
-    if name not in HOMES:
-        raise InputError(f"loop.home: unknown home {name!r}; homes: {list(HOMES)}")
-    arm = HOMES[name]
-    if arm is None or getattr(robot, "name", "schunk_sdh") != "schunk_sdh":
-        return robot.home.copy()
-    q = np.zeros(robot.nq)
-    arm_dofs = [k for k in range(robot.nv) if k not in robot.hand_dofs]
-    if len(arm_dofs) != len(arm):
-        raise InputError(f"loop.home: {name!r} is for a 7-joint arm, this robot's arm has "
-                         f"{len(arm_dofs)} joints")
-    q[arm_dofs] = arm
-    return np.clip(q, robot.lower, robot.upper)
 
 
 def belief_surface_variance(gp: GPISP, resolution: int = 20, margin: float = 0.1) -> float:
@@ -238,6 +114,15 @@ class GraspRecord:
     d_earlier: float = float("nan")  # the new observations' least distance to earlier ones, m
     min_height: float = float("nan")  # lowest new observation above the table top, m
     candidates: int = 1  # plans considered for this grasp
+    # Coverage (experiments.coverage, reads the truth; never seen by a controller): the new
+    # observations in the object's lower half and on its far side, each one's height fraction
+    # and face, and the share of the exposed true surface within 3 cm of an observation after
+    # the grasp.
+    low_contacts: int = 0
+    far_contacts: int = 0
+    heights: str = ""
+    faces: str = ""
+    coverage: float = float("nan")
     # loop.check_plan: 0 the plan's dry run was clear (or no check); 1 it stopped at the robot
     # or the table and a constrained repair was played (loop.repair_rounds > 0); 2 the plan
     # was played only up to where its dry run stopped (no repair tried, or none was clear).
@@ -341,6 +226,10 @@ class GraspLoop:
         self.sensor = ContactSensor(loop.point_noise_std, loop.normal_noise_std)
         self.solver = GaussNewton(max_iterations=loop.max_iterations, backend=loop.backend)
         self.gp = make_belief(settings)
+        self.support: list[np.ndarray] = []  # belief.table_support's points on the table
+        # The robot's own touches (the initial observation, then every grasp's), without the
+        # support observations: what the coverage and the repeat diagnosis count.
+        self.touches = scene.initial_point[None].copy()
         self.gp.add(scene.initial_point[None], scene.initial_normal[None])
         self.truth = scene.true_object.mesh()
         self.lower, self.upper = scene.metric_box(settings.metrics.padding)
@@ -348,6 +237,10 @@ class GraspLoop:
         # The same surface samples after every grasp, so omega's changes are the belief's alone.
         self.metric_seed = [seed, scene.sample, 0x3E7]
         self.table_top = float(scene.table.bounds()[1, 2])
+        self._add_support(self.touches)
+        # Joint 1's placement is the arm's base: "near" and "far" faces are seen from there.
+        base = np.asarray(robot.model.jointPlacements[1].translation)[:2]
+        self.probe = SurfaceProbe.of(scene.true_object, base, seed=scene.sample)
         self.robot_bodies = {b.name for b in robot.bodies}
         self.arm = [k for k in range(robot.nv) if k not in robot.hand_dofs]
         self.previous: np.ndarray | None = None  # the last grasp's trajectory
@@ -371,6 +264,8 @@ class GraspLoop:
         problem = grasp_problem(self.robot, self.gp, self.env, planner, targets,
                                 self_proximity=self.self_model, reach_target=reach)
         plan = _plan(self.solver, problem, self.previous if loop.warm_start else None)
+        if isinstance(ctrl, Oracle):
+            return self._oracle(plan, problem, targets, reach, v_star, t0)
         plan, n_candidates = self._best_candidate(plan, problem)
         biased = False
         # After a self-stopped grasp the belief is unchanged, so the plan would repeat and
@@ -382,6 +277,48 @@ class GraspLoop:
         self.previous = plan.trajectory
         return Planned(plan, v_star, biased, n_candidates, time.perf_counter() - t0, replanned,
                        cut)
+
+    def _oracle(self, plan: Any, problem: Any, targets: Any, reach: Any, v_star: float,
+                t0: float) -> Planned:
+        """The Oracle's choice (it reads the truth): the plain plan and candidates - 1 plans
+        from biased starts, each checked, played and closed on the true world and added to
+        a copy of the belief; the plan whose copy has the lowest eps is kept."""
+        ctrl = self.ctrl
+        assert isinstance(ctrl, Oracle)
+        plans = [plan] + [_plan(self.solver, problem, self._biased_start(plan, problem))
+                          for _ in range(ctrl.candidates - 1)]
+        best: tuple[float, Planned] | None = None
+        for k, p in enumerate(plans):
+            p, replanned, cut = self._checked(p, targets, reach)
+            planned = Planned(p, v_star, k > 0, len(plans), 0.0, replanned, cut)
+            eps = self._eps_after(planned)
+            if best is None or eps < best[0]:
+                best = (eps, planned)
+        assert best is not None
+        chosen = best[1]
+        self.previous = chosen.plan.trajectory
+        return replace(chosen, seconds=time.perf_counter() - t0)
+
+    def _eps_after(self, planned: Planned) -> float:
+        """eps of the belief after ``planned`` were played, closed and its contacts added,
+        on copies: the belief, the run's random stream and the loop's state are unchanged."""
+        rng, stopped = self.rng, self.self_stopped
+        self.rng = copy.deepcopy(rng)
+        try:
+            touched = self.close(self.play(planned))
+        finally:
+            self.rng, self.self_stopped = rng, stopped
+        obs = [c for c in touched.contacts if c.observation]
+        gp = self.gp
+        if obs:
+            gp = gp.copy()
+            pts = np.array([c.point for c in obs])
+            gp.add(pts, np.array([c.normal for c in obs]))
+            self._add_support(pts, gp)
+        m = shape_metrics(gp, self.truth, lower=self.lower, upper=self.upper,
+                          spacing=self.spacing, n_samples=16,
+                          rng=np.random.default_rng(self.metric_seed))
+        return float(m.approximation_error)
 
     def _dry_run(self, trajectory: np.ndarray) -> Motion | None:
         """The trajectory followed against the known world (the robot itself and the table;
@@ -517,11 +454,38 @@ class GraspLoop:
         Returns (the observations added, the diagnosis read before adding them (see
         :func:`_diagnose`), seconds)."""
         obs = [c for c in touched.contacts if c.observation]
-        diag = _diagnose(self.gp, obs, self.table_top)
+        diag = _diagnose(self.gp, self.touches, obs, self.table_top)
         t0 = time.perf_counter()
+        pts = np.array([c.point for c in obs]).reshape(-1, 3)
+        nrm = np.array([c.normal for c in obs]).reshape(-1, 3)
         if obs:
-            self.gp.add(np.array([c.point for c in obs]), np.array([c.normal for c in obs]))
-        return obs, diag, time.perf_counter() - t0
+            self.gp.add(pts, nrm)
+            self._add_support(pts)
+        t_update = time.perf_counter() - t0
+        self.touches = np.vstack([self.touches, pts])
+        diag.update(self.probe.record(pts, nrm, self.touches))
+        return obs, diag, t_update
+
+    def _add_support(self, touches: np.ndarray, gp: GPISP | None = None) -> None:
+        """belief.table_support: a support observation on the table top below each touch
+        (f = 0, normal -z), none within belief.support_spacing of another or below a touch
+        that is itself within that distance of the table. Added to ``gp`` (default the
+        belief; the belief's support points are then remembered)."""
+        b = self.settings.belief
+        if not b.table_support:
+            return
+        new: list[np.ndarray] = []
+        for p in touches:
+            s = np.array([p[0], p[1], self.table_top])
+            if p[2] - self.table_top < b.support_spacing or any(
+                    np.linalg.norm(s - o) < b.support_spacing for o in self.support + new):
+                continue
+            new.append(s)
+        if new:
+            (self.gp if gp is None else gp).add(np.array(new),
+                                                np.tile([0.0, 0.0, -1.0], (len(new), 1)))
+            if gp is None:
+                self.support += new
 
     # --- backw(Q_p) -----------------------------------------------------------------------
     def backw(self, touched: Touched) -> np.ndarray:
@@ -634,13 +598,14 @@ def _cut(trajectory: np.ndarray, dry: Motion) -> np.ndarray:
     return np.vstack([trajectory[:knot + 1], dry.q[None]])
 
 
-def _diagnose(gp: GPISP, obs: list[Contact], table_top: float) -> dict[str, Any]:
-    """Where the new observations landed, read before they update the belief."""
+def _diagnose(gp: GPISP, earlier: np.ndarray, obs: list[Contact], table_top: float
+              ) -> dict[str, Any]:
+    """Where the new observations landed, read before they update the belief (``earlier``:
+    the robot's touches so far, (N, 3))."""
     if not obs:
         return {}
     pts = np.array([c.point for c in obs])
     nz = np.array([c.normal[2] for c in obs])
-    earlier = np.asarray(gp.observations.points)
     d = np.linalg.norm(pts[:, None] - earlier[None], axis=-1).min() if len(earlier) else np.nan
     return {"top_contacts": int(np.sum(nz > 0.7)), "side_contacts": int(np.sum(np.abs(nz) <= 0.7)),
             "bottom_contacts": int(np.sum(nz < -0.7)),

@@ -26,7 +26,14 @@ from typing import Any
 import numpy as np
 
 from uagrasp.errors import InputError
-from uagrasp.experiments.diagnosis import DIAGNOSIS_COLUMNS, _diagnosis_md, _knots, diagnosis_rows
+from uagrasp.experiments.diagnosis import (
+    DIAGNOSIS_COLUMNS,
+    _coverage_md,
+    _diagnosis_md,
+    _knots,
+    coverage_rows,
+    diagnosis_rows,
+)
 from uagrasp.experiments.results import (
     BASELINES,
     CONTROLLER_ORDER,
@@ -295,6 +302,48 @@ def headline(res: Results, aware: str, baseline: str | None = None) -> Headline:
         eps_floor=floor)
 
 
+def oracle_gap_rows(res: Results, grasps: tuple[int, ...] = (5, 10, 20)
+                    ) -> list[dict[str, Any]]:
+    """Where each controller lies between naive-bias (0) and the oracle (1): the share of the
+    mean-eps gap it closes, (eps_naive-bias - eps_c) / (eps_naive-bias - eps_oracle), at the
+    given grasps, on the samples every controller finished. [] without both controllers."""
+    from uagrasp.experiments.results import ORACLE
+
+    if ORACLE not in res.controllers or "naive-bias" not in res.controllers:
+        return []
+    eps = res.values["eps"]
+    ok = np.all([np.isfinite(eps[c]).all(axis=1) for c in res.controllers], axis=0)
+    out = []
+    for c in res.controllers:
+        row: dict[str, Any] = {"controller": c, "n": int(ok.sum())}
+        for g in grasps:
+            if g > res.n_grasps:
+                continue
+            mean = {k: float(np.mean(eps[k][ok, g - 1])) for k in (c, "naive-bias", ORACLE)}
+            gap = mean["naive-bias"] - mean[ORACLE]
+            row[f"eps @{g}"] = mean[c]
+            row[f"gap closed @{g}"] = ((mean["naive-bias"] - mean[c]) / gap
+                                       if abs(gap) > 1e-12 else float("nan"))
+        out.append(row)
+    return out
+
+
+def _oracle_md(rows: list[dict[str, Any]]) -> list[str]:
+    if not rows:
+        return []
+    keys = [k for k in rows[0] if k not in ("controller", "n")]
+    lines = ["## Between naive-bias and the oracle", "",
+             f"The oracle reads the truth (experiments.controllers.Oracle): of its candidate "
+             f"plans it keeps the one whose update gives the lowest eps. Share of the mean-eps "
+             f"gap naive-bias -> oracle each controller closes (0: naive-bias, 1: the oracle), "
+             f"on the {rows[0]['n']} samples every controller finished.", "",
+             "| controller | " + " | ".join(keys) + " |", "|---|" + "---|" * len(keys)]
+    for r in rows:
+        cells = [(f"{100 * r[k]:.0f} %" if k.startswith("gap") else f"{r[k]:.3f}") for k in keys]
+        lines.append(f"| {r['controller']} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def _grasps(n: int) -> str:
     return f"{n} grasp" + ("" if n == 1 else "s")
 
@@ -428,8 +477,10 @@ def summary_markdown(res: Results, directory: Path, paths: dict[str, list[Path]]
         for p in paths.get(key, []):
             lines.append(f"- `{p.relative_to(directory)}`")
     lines += ["- `paired_tests.csv`: paired t-test and Wilcoxon signed-rank test per grasp", ""]
+    lines += _oracle_md(oracle_gap_rows(res))
     lines += ["## Per object", ""] + _object_tables(res)
     lines += _diagnosis_md(diagnosis_rows(directory / "results.csv", *_knots(directory)))
+    lines += _coverage_md(coverage_rows(directory / "results.csv"))
     lines += ["## Timing", ""] + _timing_table(res)
     if manifest.get("elapsed") and manifest.get("runs", {}).get("finished"):
         runs = manifest["runs"]["finished"]
@@ -494,6 +545,8 @@ __all__ = [
     "headline",
     "load_results",
     "make_report",
+    "oracle_gap_rows",
+    "coverage_rows",
     "mean_se",
     "paired",
     "summary_markdown",

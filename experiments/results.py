@@ -23,7 +23,7 @@ METRICS = ("eps", "omega")
 # filled cavity as overestimation (and can exceed 1), IoU and Chamfer do not.
 EXTRA_METRICS = ("iou", "chamfer")
 PHASES = ("plan", "play", "close", "update", "metrics")
-CONTROLLER_ORDER = ("naive", "naive-bias", "explore", "exploit", "mixed")
+CONTROLLER_ORDER = ("naive", "naive-bias", "explore", "exploit", "mixed", "oracle")
 # Controllers without the variance TV: the baselines the aware ones are compared with.
 BASELINES = ("naive", "naive-bias")
 
@@ -57,7 +57,9 @@ class Results:
 
     @property
     def aware(self) -> list[str]:
-        return [c for c in self.controllers if c not in self.baselines]
+        """The controllers compared against the baselines: every other one but the oracle
+        (it reads the truth; the report places the others between naive-bias and it)."""
+        return [c for c in self.controllers if c not in self.baselines and c != ORACLE]
 
     @property
     def comparisons(self) -> list[tuple[str, str]]:
@@ -67,6 +69,10 @@ class Results:
         if len(self.baselines) > 1:
             pairs.append((self.baselines[1], self.baselines[0]))
         return pairs
+
+
+ORACLE = "oracle"
+"""The name of experiments.controllers.Oracle, the upper bound that reads the truth."""
 
 
 def _controller_rank(name: str) -> tuple[int, str]:

@@ -50,13 +50,25 @@ class SceneSettings:
 @dataclass(frozen=True)
 class BeliefSettings:
     """The GPISP's hyperparameters (see gpisp.GPISP, which explains the defaults): metres and
-    psi units."""
+    psi units.
+
+    table_support: beyond the paper's GP, the belief knows that the object stands on the known
+    table: below every new touch it adds a support observation on the table top (f = 0, outward
+    normal -z, the object's bottom face), unless one lies within support_spacing (m) already.
+    The paper's prior reads everything far from a contact as outside, so a belief of touches on
+    the top is a lid with nothing under it; with support it is a solid on the table, and the
+    grasp TVs aim at walls that reach down to it. It assumes walls that do not overhang their
+    footprint (boxes, cylinders, bottles; an L-block's overhang is not). Reported apart from the
+    paper's GP (docs/paper/variants.md).
+    """
 
     length_scale: float = gpisp.DEFAULT_LENGTH_SCALE
     signal_std: float = gpisp.DEFAULT_SIGNAL_STD
     prior_mean: float = 1.0
     value_noise_std: float = gpisp.DEFAULT_VALUE_NOISE_STD
     gradient_noise_std: float = gpisp.DEFAULT_GRADIENT_NOISE_STD
+    table_support: bool = False
+    support_spacing: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -77,7 +89,7 @@ class LoopSettings:
     close_after_contact: beyond the paper, close the fingers after an object contact too (the
     paper closes only when the approach touched nothing), for more contacts per grasp.
     warm_start: start each plan from the previous grasp's trajectory (else from home).
-    home: the configuration every grasp starts from and returns to (experiments.loop.HOMES):
+    home: the configuration every grasp starts from and returns to (experiments.controllers.HOMES):
     "top_down" (the default: the hand pointing down above the object area) or "urdf" (q = 0
     of our URDF, the hand level just above the objects). The paper's q_1 = 0 is its own
     robot's, whose posture it does not show; with ours the hand came in level and touched the
@@ -228,12 +240,12 @@ def _available_backends() -> list[str]:
 
 
 def _homes() -> list[str]:
-    from uagrasp.experiments.loop import HOMES  # the loop imports these settings: import late
+    from uagrasp.experiments.controllers import HOMES  # it imports these settings: import late
 
     return list(HOMES)
 
 
-_HOME = Rule("a home posture of experiments.loop.HOMES", lambda v: v in _homes(),
+_HOME = Rule("a home posture of experiments.controllers.HOMES", lambda v: v in _homes(),
              lambda: f"homes: {', '.join(_homes())}")
 _BACKEND = Rule("an installed QP backend", lambda v: v in _available_backends(),
                 lambda: f"available: {', '.join(_available_backends())}")
@@ -281,6 +293,8 @@ RULES: dict[str, Rule] = {
     "belief.prior_mean": _between(-1e3, 1e3),
     "belief.value_noise_std": _GP_STD,
     "belief.gradient_noise_std": _GP_STD,
+    "belief.table_support": _ANY,
+    "belief.support_spacing": _between(0.0, 1.0, lo_open=True),
     "loop.grasps": _between(1, MAX_GRASPS),
     "loop.contact_tolerance": _between(0.0, 0.05, lo_open=True, hi_open=True),
     "loop.point_noise_std": _STD,
@@ -378,6 +392,29 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     """The TOML table of a settings file; ConfigError naming the file for unreadable bytes,
     text that is not UTF-8 (TOML is UTF-8 by definition) or invalid TOML."""
     return config.read_toml(path, "config file")
+
+
+PROFILES_DIR = Path(__file__).parent / "profiles"
+"""The bundled profiles: one TOML file each (paper.toml: the defaults; best.toml)."""
+
+
+def profile_names() -> list[str]:
+    """The bundled profiles' names ("paper" first)."""
+    names = sorted(p.stem for p in PROFILES_DIR.glob("*.toml"))
+    return sorted(names, key=lambda n: n != "paper")
+
+
+def profile_settings(name: str | Path, base: Settings | None = None) -> Settings:
+    """The settings of a profile over ``base`` (default Settings()): a bundled profile's name
+    (:func:`profile_names`; "paper" is the defaults, "best" what measurably beats them) or a
+    TOML file of the same form. ConfigError naming it when it is neither."""
+    path = PROFILES_DIR / f"{name}.toml"
+    if not path.is_file():
+        path = Path(name)
+        if path.suffix.lower() != ".toml" or not path.is_file():
+            raise ConfigError(f"profile {str(name)!r}: not a bundled profile "
+                              f"({', '.join(profile_names())}) nor a TOML file")
+    return build_settings(read_toml(path), base or Settings())
 
 
 def load_settings(path: str | Path | None = None, overrides: list[str] | None = None,

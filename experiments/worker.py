@@ -126,7 +126,21 @@ def episode_record(task: RunTask, episode: Any) -> dict[str, Any]:
         "stopped_early": bool(episode.stopped_early),
         "records": [{k: _plain(v) for k, v in r.row().items() if k not in TIMING_FIELDS}
                     for r in episode.records],
+        # The final belief's observations (world frame, m; unit outward normals), in the order
+        # they were added: the initial one, then every grasp's. With the run's settings they
+        # rebuild its final GPISP exactly (docs/paper/scripts/fill_probe.py reads them).
+        **_final_observations(episode),
     }
+
+
+def _final_observations(episode: Any) -> dict[str, Any]:
+    import numpy as np  # not at import time: single_thread_env must run before numpy loads
+
+    if episode.belief is None:
+        return {}
+    obs = episode.belief.observations
+    return {"final_points": np.round(np.asarray(obs.points), 9).tolist(),
+            "final_normals": np.round(np.asarray(obs.normals), 9).tolist()}
 
 
 def timing_record(task: RunTask, episode: Any, started: str, elapsed: float,
