@@ -115,7 +115,8 @@ for _c in (
 ):
     register_controller(_c)
 CONTROLLERS = tuple(n for n in _CONTROLLERS if n != "oracle")
-"""The built-in controllers' names (the oracle, which reads the truth, apart) (:func:`controller_names` includes registered ones)."""
+"""The built-in controllers' names but the oracle's, which reads the truth
+(:func:`controller_names` includes it and the registered ones)."""
 
 
 def controller_names() -> tuple[str, ...]:

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from uagrasp.errors import InputError, SolverError
+from uagrasp.errors import SolverError
 from uagrasp.experiments.controllers import (  # noqa: F401  (re-exported: the loop's API)
     CONTROLLERS,
     HOMES,

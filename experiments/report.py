@@ -538,6 +538,7 @@ __all__ = [
     "PHASES",
     "Report",
     "Results",
+    "coverage_rows",
     "curve_rows",
     "diagnosis_rows",
     "difference_rows",
@@ -545,9 +546,8 @@ __all__ = [
     "headline",
     "load_results",
     "make_report",
-    "oracle_gap_rows",
-    "coverage_rows",
     "mean_se",
+    "oracle_gap_rows",
     "paired",
     "summary_markdown",
 ]
