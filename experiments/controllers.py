@@ -165,3 +165,60 @@ def home_posture(robot: Robot, name: str) -> np.ndarray:
                          f"{len(arm_dofs)} joints")
     q[arm_dofs] = arm
     return np.clip(q, robot.lower, robot.upper)
+
+
+@dataclass(frozen=True)
+class Approach:
+    """An approach direction (issue 23) and its pre-approach posture, the Schunk's.
+
+    Attributes:
+        name: as in ``loop.approaches``.
+        direction: the unit world vector (3,) the hand moves along toward the object (from
+            above: (0, 0, -1)); the face of the belief's shell it meets first is the one whose
+            outward normal points against it.
+        arm: the arm's joint values (7,) at the pre-approach posture (rad), which the plan
+            passes at ``loop.approach_knots``; None: the home itself (no waypoint).
+        palm: the palm centre there (world, m), what the posture was solved for by IK (with
+            the hand axis along ``direction``), for the record.
+    """
+
+    name: str
+    direction: tuple[float, float, float]
+    arm: tuple[float, ...] | None
+    palm: tuple[float, float, float]
+
+
+_D = 0.7071067811865476
+APPROACHES = {a.name: a for a in (
+    # From above: the top_down home itself.
+    Approach("top", (0.0, 0.0, -1.0), None, (0.0, -0.66, 1.00)),
+    # From the robot's side of the object, the hand level and pointing away from the robot.
+    Approach("front", (0.0, -1.0, 0.0),
+             (-0.223, 0.273, -0.171, 1.003, 0.09, 0.149, 1.689), (0.0, -0.40, 0.84)),
+    # From the front-left and front-right (as the robot looks at the object), diagonally.
+    Approach("front_left", (_D, -_D, 0.0),
+             (0.055, 0.343, -0.832, 0.096, -0.491, -1.631, -1.017), (-0.26, -0.52, 0.84)),
+    Approach("front_right", (-_D, -_D, 0.0),
+             (-1.303, -0.265, 0.078, -0.787, -0.103, 0.551, 1.72), (0.28, -0.55, 0.84)),
+)}
+"""The approach directions of ``loop.approaches``: postures of the Schunk arm found by IK for
+the palm centre and hand axis given (joints at least 5 % of their range from the limits, the
+hand at least 7 cm above the table). The far side is out of the arm's reach except from above."""
+
+
+def approach_posture(robot: Robot, name: str) -> np.ndarray | None:
+    """The pre-approach configuration (nq,) of approach ``name`` (hand joints at 0), or None
+    for "top" (the home). InputError for an unknown name, or for an approach other than "top"
+    on a robot other than the Schunk (the postures are its joint values)."""
+    if name not in APPROACHES:
+        raise InputError(f"loop.approaches: unknown approach {name!r}; approaches: "
+                         f"{list(APPROACHES)}")
+    arm = APPROACHES[name].arm
+    if arm is None:
+        return None
+    if getattr(robot, "name", "schunk_sdh") != "schunk_sdh":
+        raise InputError(f"loop.approaches: {name!r} is a posture of the Schunk arm; robot "
+                         f"{robot.name!r} has only 'top'")
+    q = np.zeros(robot.nq)
+    q[[k for k in range(robot.nv) if k not in robot.hand_dofs]] = arm
+    return np.clip(q, robot.lower, robot.upper)

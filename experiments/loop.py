@@ -15,18 +15,20 @@ from __future__ import annotations
 
 import copy
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from uagrasp.errors import SolverError
+from uagrasp.errors import InputError, SolverError
 from uagrasp.experiments.controllers import (  # noqa: F401  (re-exported: the loop's API)
+    APPROACHES,
     CONTROLLERS,
     HOMES,
     Controller,
     Oracle,
+    approach_posture,
     controller,
     controller_names,
     home_posture,
@@ -43,6 +45,35 @@ from uagrasp.robot.proximity import ProximityModel
 from uagrasp.robot.sim import Contact, ContactSensor, Motion, World
 from uagrasp.taskspace.grasp import grasp_problem
 from uagrasp.taskspace.solver import GaussNewton
+from uagrasp.taskspace.tasks import Posture
+
+
+def approach_scores(gp: GPISP, table_top: float, approaches: Sequence[str],
+                    resolution: int = 20, margin: float = 0.1) -> np.ndarray:
+    """How uncertain the part of the belief each approach faces first is: the mean V (psi^2)
+    on the belief's own zero-level surface (meshed around its observations, as
+    :func:`belief_surface_peak`) where the belief's outward normal points against the
+    approach's direction (cosine > 0.3) above the known table top; the prior variance where
+    the belief has no such surface (nothing is known there). Reads only the belief and the
+    table: never the truth."""
+    from uagrasp.gpisp.meshing import zero_level_mesh
+
+    pts = np.asarray(gp.observations.points)
+    verts = np.zeros((0, 3))
+    if len(pts):
+        mesh = zero_level_mesh(gp, pts.min(0) - margin, pts.max(0) + margin, resolution)
+        verts = np.asarray(mesh.vertices)[:: max(1, len(mesh.vertices) // 400)]
+    verts = verts[verts[:, 2] > table_top + 0.005] if len(verts) else verts
+    if len(verts):
+        res = gp.query(verts)
+        var, g = np.asarray(res.variance), np.asarray(res.gradient)
+        n = g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
+    scores = []
+    for name in approaches:
+        d = np.asarray(APPROACHES[name].direction)
+        facing = (n @ -d > 0.3) if len(verts) else np.zeros(0, dtype=bool)
+        scores.append(float(np.mean(var[facing])) if facing.any() else gp.max_variance)
+    return np.array(scores)
 
 
 def belief_surface_variance(gp: GPISP, resolution: int = 20, margin: float = 0.1) -> float:
@@ -123,6 +154,7 @@ class GraspRecord:
     heights: str = ""
     faces: str = ""
     coverage: float = float("nan")
+    approach: str = "top"  # the approach direction taken (loop.approaches)
     # loop.check_plan: 0 the plan's dry run was clear (or no check); 1 it stopped at the robot
     # or the table and a constrained repair was played (loop.repair_rounds > 0); 2 the plan
     # was played only up to where its dry run stopped (no repair tried, or none was clear).
@@ -181,6 +213,7 @@ class Planned:
     # What play() follows when it is not the plan's own trajectory (loop.check_plan: the plan
     # cut where its dry run stopped), (M, nq).
     play_trajectory: np.ndarray | None = None
+    approach: str = "top"  # loop.approaches: the direction taken
 
 
 @dataclass
@@ -243,7 +276,13 @@ class GraspLoop:
         self.probe = SurfaceProbe.of(scene.true_object, base, seed=scene.sample)
         self.robot_bodies = {b.name for b in robot.bodies}
         self.arm = [k for k in range(robot.nv) if k not in robot.hand_dofs]
-        self.previous: np.ndarray | None = None  # the last grasp's trajectory
+        self.previous: np.ndarray | None = None  # the last trajectory of this approach
+        self.previous_by: dict[str, np.ndarray] = {}  # per approach (loop.approaches)
+        self.pre_approach = {a: approach_posture(robot, a) for a in loop.approaches}
+        late = [k for k in loop.approach_knots if k > settings.planner.n_knots]
+        if len(loop.approaches) > 1 and late:
+            raise InputError(f"loop.approach_knots: {late} beyond planner.n_knots "
+                             f"({settings.planner.n_knots})")
         self.self_stopped = False  # the last approach stopped at a self-contact only
         self.omega_hat: list[float] = []
 
@@ -261,11 +300,12 @@ class GraspLoop:
             v_star = max(v_max, planner.variance_floor)
             reach = peak if loop.explore_reach else None
         targets = ctrl.variance_targets(v_star, len(self.robot.hand.fingertips))
-        problem = grasp_problem(self.robot, self.gp, self.env, planner, targets,
-                                self_proximity=self.self_model, reach_target=reach)
-        plan = _plan(self.solver, problem, self.previous if loop.warm_start else None)
         if isinstance(ctrl, Oracle):
-            return self._oracle(plan, problem, targets, reach, v_star, t0)
+            return self._oracle(targets, reach, v_star, t0)
+        approach = self._approach()
+        problem = self._problem(targets, reach, approach)
+        self.previous = self.previous_by.get(approach)
+        plan = _plan(self.solver, problem, self.previous if loop.warm_start else None)
         plan, n_candidates = self._best_candidate(plan, problem)
         biased = False
         # After a self-stopped grasp the belief is unchanged, so the plan would repeat and
@@ -274,29 +314,64 @@ class GraspLoop:
             plan = _plan(self.solver, problem, self._biased_start(plan, problem))
             biased = True
         plan, replanned, cut = self._checked(plan, targets, reach)
-        self.previous = plan.trajectory
+        self.previous_by[approach] = plan.trajectory
         return Planned(plan, v_star, biased, n_candidates, time.perf_counter() - t0, replanned,
-                       cut)
+                       cut, approach)
 
-    def _oracle(self, plan: Any, problem: Any, targets: Any, reach: Any, v_star: float,
-                t0: float) -> Planned:
-        """The Oracle's choice (it reads the truth): the plain plan and candidates - 1 plans
-        from biased starts, each checked, played and closed on the true world and added to
-        a copy of the belief; the plan whose copy has the lowest eps is kept."""
+    def _approach(self) -> str:
+        """loop.approaches: the direction of this grasp. naive keeps the first; the others
+        draw one at random from the run's stream (naive-bias takes it); an aware controller
+        draws too, so that the streams stay paired, and takes the highest approach_scores."""
+        names = self.settings.loop.approaches
+        if len(names) == 1 or not self.ctrl.repeat_bias:
+            return names[0]
+        k = int(self.rng.integers(len(names)))
+        if self.ctrl.aware:
+            k = int(np.argmax(approach_scores(self.gp, self.table_top, names)))
+        return names[k]
+
+    def _problem(self, targets: Any, reach: Any, approach: str) -> Any:
+        """The grasp problem on the belief, through approach's pre-approach posture."""
+        problem = grasp_problem(self.robot, self.gp, self.env, self.settings.planner, targets,
+                                self_proximity=self.self_model, reach_target=reach)
+        q_pre = self.pre_approach[approach]
+        if q_pre is not None:
+            loop = self.settings.loop
+            w = np.zeros(self.robot.nv)
+            w[self.arm] = 1.0
+            problem.add(Posture("approach", precision=loop.approach_precision,
+                                reference=tuple(q_pre), weights=tuple(w)),
+                        list(loop.approach_knots))
+        return problem
+
+    def _oracle(self, targets: Any, reach: Any, v_star: float, t0: float) -> Planned:
+        """The Oracle's choice (it reads the truth): the plain plan of every approach, then
+        plans from biased starts of the first one's, up to ``candidates`` plans, each checked,
+        played and closed on the true world and added to a copy of the belief; the plan whose
+        copy has the lowest eps is kept."""
         ctrl = self.ctrl
         assert isinstance(ctrl, Oracle)
-        plans = [plan] + [_plan(self.solver, problem, self._biased_start(plan, problem))
-                          for _ in range(ctrl.candidates - 1)]
+        warm = self.settings.loop.warm_start
+        options: list[tuple[str, Any, bool]] = []
+        for name in self.settings.loop.approaches[:ctrl.candidates]:
+            problem = self._problem(targets, reach, name)
+            plain = _plan(self.solver, problem, self.previous_by.get(name) if warm else None)
+            options.append((name, plain, False))
+        name, first, _ = options[0]
+        problem = self._problem(targets, reach, name)
+        while len(options) < ctrl.candidates:
+            options.append((name, _plan(self.solver, problem,
+                                        self._biased_start(first, problem)), True))
         best: tuple[float, Planned] | None = None
-        for k, p in enumerate(plans):
+        for name, p, biased in options:
             p, replanned, cut = self._checked(p, targets, reach)
-            planned = Planned(p, v_star, k > 0, len(plans), 0.0, replanned, cut)
+            planned = Planned(p, v_star, biased, len(options), 0.0, replanned, cut, name)
             eps = self._eps_after(planned)
             if best is None or eps < best[0]:
                 best = (eps, planned)
         assert best is not None
         chosen = best[1]
-        self.previous = chosen.plan.trajectory
+        self.previous_by[chosen.approach] = chosen.plan.trajectory
         return replace(chosen, seconds=time.perf_counter() - t0)
 
     def _eps_after(self, planned: Planned) -> float:
@@ -588,7 +663,7 @@ def _record(g: int, planned: Planned, touched: Touched, obs: list[Contact],
         t_update=t_update, t_metrics=t_metrics, v_star=planned.v_star,
         first_touch=float(motion.time) if motion.contacts else float("nan"),
         self_stop=touched.self_stop, candidates=planned.candidates,
-        replanned=planned.replanned, **diag)
+        replanned=planned.replanned, approach=planned.approach, **diag)
 
 
 def _cut(trajectory: np.ndarray, dry: Motion) -> np.ndarray:

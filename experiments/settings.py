@@ -115,6 +115,14 @@ class LoopSettings:
         between knots; such a grasp stopped at the robot itself and taught the belief nothing
         (1.1 % of the paper run's grasps before the check). False: every plan is played as
         planned.
+    approaches: beyond the paper, the approach directions a grasp may take
+    (experiments.controllers.APPROACHES: "top", "front", "front_left", "front_right"), each
+    through its own pre-approach posture, which the plan passes at approach_knots (a posture
+    term of precision approach_precision per rad^2 on the arm joints). With more than one, an
+    aware controller takes the direction whose approach faces the most uncertain part of its
+    belief (the largest mean V on the part of its own surface that faces the approach:
+    experiments.loop.approach_scores), naive-bias a random one (from the same
+    draws), naive the first. ("top",), the default, is the paper's single approach from home.
     max_iterations: Gauss-Newton iterations per plan. backend: the QP backend; ProxSuite's
     sparse solver by default, because its dense solver's results differ in the last bits from
     one process to the next, which over 20 grasps changes runs: same seed, same numbers needs
@@ -138,6 +146,9 @@ class LoopSettings:
     explore_reach: bool = False
     check_plan: bool = True
     repair_rounds: int = 0
+    approaches: tuple[str, ...] = ("top",)
+    approach_precision: float = 100.0
+    approach_knots: tuple[int, ...] = (6, 7, 8)
 
 
 @dataclass(frozen=True)
@@ -245,6 +256,12 @@ def _homes() -> list[str]:
     return list(HOMES)
 
 
+def _approaches() -> list[str]:
+    from uagrasp.experiments.controllers import APPROACHES
+
+    return list(APPROACHES)
+
+
 _HOME = Rule("a home posture of experiments.controllers.HOMES", lambda v: v in _homes(),
              lambda: f"homes: {', '.join(_homes())}")
 _BACKEND = Rule("an installed QP backend", lambda v: v in _available_backends(),
@@ -312,6 +329,12 @@ RULES: dict[str, Rule] = {
     "loop.home": _HOME,
     "loop.candidates": _between(0, MAX_CANDIDATES),
     "loop.backend": _BACKEND,
+    "loop.approaches": Rule("a non-empty list of names of experiments.controllers.APPROACHES",
+                            lambda v: len(v) > 0 and all(a in _approaches() for a in v),
+                            lambda: f"approaches: {', '.join(_approaches())}"),
+    "loop.approach_precision": _between(0.0, 1e9),
+    "loop.approach_knots": Rule(f"a non-empty list of knots in 1..{MAX_KNOTS}",
+                                lambda v: len(v) > 0 and all(1 <= k <= MAX_KNOTS for k in v)),
     "metrics.resolution": _between(8, MAX_RESOLUTION),
     "metrics.padding": _between(0.0, 1.0),
     "metrics.surface_samples": _between(10, MAX_SURFACE_SAMPLES),

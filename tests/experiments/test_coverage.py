@@ -1,0 +1,224 @@
+"""Issue 23's diagnosis and studies: coverage on analytic shapes, the table support of the
+belief, the oracle, the profiles, and the report's tables on results with known answers."""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uagrasp.errors import ConfigError
+from uagrasp.experiments.coverage import COVER_RADIUS, SurfaceProbe
+from uagrasp.experiments.diagnosis import coverage_rows
+from uagrasp.experiments.report import oracle_gap_rows
+from uagrasp.experiments.results import load_results
+from uagrasp.experiments.settings import Settings, load_settings, profile_names, profile_settings
+from uagrasp.experiments.store import RECORD_FIELDS, TIMING_FIELDS
+from uagrasp.robot.world import Box, WorldObject, pose
+
+# The big box of the paper experiment, standing on the table at z = 0.69, 0.66 m in front of
+# the robot's base (which is at the world origin).
+SIZE = np.array([0.16, 0.14, 0.12])
+BOX = WorldObject("big", Box(tuple(SIZE)), pose((0.0, -0.66, 0.69 + SIZE[2] / 2)))
+
+
+@pytest.fixture(scope="module")
+def probe() -> SurfaceProbe:
+    return SurfaceProbe.of(BOX, base_xy=(0.0, 0.0), seed=3)
+
+
+def test_height_fraction_and_faces(probe: SurfaceProbe) -> None:
+    pts = np.array([[0.0, -0.66, 0.69], [0.0, -0.66, 0.75], [0.08, -0.66, 0.81]])
+    assert np.allclose(probe.height_fraction(pts), [0.0, 0.5, 1.0])
+    # The base is at +y of the box: a normal toward +y faces the robot ("near"), -y is "far";
+    # the robot looks along -y, so its right hand is world -x.
+    normals = np.array([[0, 0, 1], [0, 0, -1], [0, 1, 0], [0, -1, 0], [1, 0, 0], [-1, 0, 0],
+                        [0.6, 0.8, 0.0]])
+    assert probe.faces(normals) == ["top", "bottom", "near", "far", "left", "right", "near"]
+
+
+def test_coverage_is_the_covered_share_of_the_exposed_surface(probe: SurfaceProbe) -> None:
+    """One touch in the middle of the top face covers a disc of radius 3 cm; the exposed area
+    is the top and the four walls (the bottom stands on the table)."""
+    assert probe.coverage(np.zeros((0, 3))) == 0.0
+    exposed = SIZE[0] * SIZE[1] + 2 * (SIZE[0] + SIZE[1]) * SIZE[2]
+    expect = math.pi * COVER_RADIUS ** 2 / exposed
+    got = probe.coverage(np.array([[0.0, -0.66, 0.81]]))
+    # binomial sampling error of 2000 samples is ~0.004 at this share
+    assert abs(got - expect) < 0.015 and got > 0
+    # no sample is on the bottom face, and a touch on the table under the box covers none of
+    # the walls' upper parts: the whole surface is covered only by touches everywhere
+    assert np.all(probe.exposed[:, 2] > 0.69 - 1e-9)
+    assert probe.coverage(probe.exposed[::5]) == 1.0
+
+
+def test_record_fields(probe: SurfaceProbe) -> None:
+    pts = np.array([[0.0, -0.73, 0.70], [0.0, -0.66, 0.81]])
+    nrm = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, 1.0]])
+    rec = probe.record(pts, nrm, pts)
+    assert rec["low_contacts"] == 1 and rec["far_contacts"] == 1
+    assert rec["faces"] == "far;top" and rec["heights"] == "0.083;1.000"
+    assert 0 < rec["coverage"] < 0.2
+
+
+def test_table_support_makes_the_belief_a_solid_on_the_table() -> None:
+    """With belief.table_support a touch on the top face gives a support observation below
+    it on the table: the belief's lower part, far from the touch, reads inside (psi < 0)."""
+    from uagrasp.experiments.loop import GraspLoop, controller
+    from uagrasp.experiments.scenes import sample_scene
+    from uagrasp.robot.presets import load_robot
+
+    robot = load_robot("schunk_sdh")
+    plain = load_settings(None, ["scene.objects=['big']"])
+    scene = sample_scene(plain.scene, 0)
+    top = scene.true_object.bounds()[1, 2]
+    touch = np.array([[*scene.true_object.pose[:2, 3], top]])
+    below = np.array([[*touch[0, :2], scene.table.bounds()[1, 2] + 0.02]])
+    psi = {}
+    for support in (False, True):
+        s = replace(plain, belief=replace(plain.belief, table_support=support))
+        run = GraspLoop(s, scene, controller("naive"), 0, robot)
+        n0, k0 = len(run.gp.observations.points), len(run.support)
+        run.gp.add(touch, np.array([[0.0, 0.0, 1.0]]))
+        run._add_support(touch)
+        obs = run.gp.observations
+        if support:
+            # the touch's support point: on the table right below it, normal -z
+            assert len(run.support) == k0 + 1 and len(obs.points) == n0 + 2
+            assert np.allclose(run.support[-1], [*touch[0, :2], scene.table.bounds()[1, 2]])
+            assert np.allclose(np.asarray(run.support)[:, 2], scene.table.bounds()[1, 2])
+            assert np.allclose(np.asarray(obs.normals)[-1], [0, 0, -1])
+            # one support point per 2 cm: the same touch again adds none
+            k = len(run.support)
+            run._add_support(touch)
+            assert len(run.support) == k
+        psi[support] = float(run.gp.query(below).mean[0])
+    assert psi[False] > 0 > psi[True]
+
+
+def test_the_oracle_is_no_worse_than_the_plain_plan() -> None:
+    """At the first grasp the oracle's candidates include the plain plan, which is naive's:
+    its eps can only be lower or equal (eps is a volume measure, the same computation)."""
+    from uagrasp.experiments.loop import run_episode
+    from uagrasp.experiments.scenes import sample_scene
+
+    s = load_settings(None, ["loop.grasps=1", "scene.objects=['big']"])
+    scene = sample_scene(s.scene, 2)
+    naive = run_episode(s, scene, "naive", seed=0)
+    oracle = run_episode(s, scene, "oracle", seed=0)
+    assert oracle.records[0].candidates == 4
+    assert oracle.records[0].eps <= naive.records[0].eps + 1e-9
+    # the trial plays left nothing behind: one initial observation plus this grasp's
+    assert oracle.belief is not None
+    assert len(oracle.belief.observations.points) == 1 + oracle.records[0].n_observations
+
+
+def test_profiles() -> None:
+    assert profile_names()[0] == "paper" and "best" in profile_names()
+    assert profile_settings("paper") == Settings()
+    best = profile_settings("best")
+    assert best != Settings() and best.belief.table_support
+    with pytest.raises(ConfigError, match="'fastest'"):
+        profile_settings("fastest")
+
+
+def test_profile_on_the_command_line(tmp_path: Path) -> None:
+    from uagrasp.experiments.cli import main
+
+    out = tmp_path / "run"
+    code = main(["run", "--profile", "best", "--object", "small", "--controller", "naive",
+                 "--grasps", "1", "--out", str(out)])
+    assert code == 0
+    assert "table_support = true" in (out / "config.toml").read_text()
+    assert main(["run", "--profile", "nope", "--grasps", "1", "--out", str(tmp_path / "x")]) == 2
+
+
+def _write(path: Path, eps: dict[str, list[float]]) -> None:
+    """results.csv of 3 samples x the given controllers x 2 grasps, eps per controller."""
+    columns = ["sample", "object", "controller", *RECORD_FIELDS, *TIMING_FIELDS]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns)
+        w.writeheader()
+        for s in range(3):
+            for c, values in eps.items():
+                for g in (1, 2):
+                    row = {k: 0 for k in columns}
+                    row.update(sample=s, object="big", controller=c, grasp=g,
+                               eps=values[s] + (0.1 if g == 1 else 0.0), omega=0.01,
+                               bodies="", plan_status="converged", faces="top;far" if g == 2
+                               else "", heights="", n_observations=2 if g == 2 else 0,
+                               low_contacts=1 if g == 2 else 0, coverage=0.1 * g)
+                    w.writerow(row)
+
+
+def test_oracle_gap_and_coverage_tables(tmp_path: Path) -> None:
+    path = tmp_path / "results.csv"
+    _write(path, {"naive-bias": [0.6, 0.6, 0.6], "explore": [0.5, 0.5, 0.5],
+                  "oracle": [0.2, 0.2, 0.2]})
+    rows = {r["controller"]: r for r in oracle_gap_rows(load_results(path), grasps=(2,))}
+    assert rows["naive-bias"]["gap closed @2"] == pytest.approx(0.0)
+    assert rows["explore"]["gap closed @2"] == pytest.approx(0.25)
+    assert rows["oracle"]["gap closed @2"] == pytest.approx(1.0)
+    cover = {r["controller"]: r for r in coverage_rows(path, grasps=(1, 2))}
+    assert cover["explore"]["lower half"] == pytest.approx(0.5)
+    assert cover["explore"]["top"] == cover["explore"]["far"] == pytest.approx(0.5)
+    assert cover["explore"]["coverage @1"] == pytest.approx(0.1)
+    assert cover["explore"]["coverage @2"] == pytest.approx(0.2)
+    assert oracle_gap_rows(load_results(path).__class__(**{
+        **load_results(path).__dict__, "controllers": ["naive-bias", "explore"]})) == []
+
+
+def test_approach_scores_face_the_unseen_side() -> None:
+    """Touches spread over a box's top face only (normals +z): the belief's surface facing up
+    is known, its rims and walls are not. "top" scores lowest, every side approach higher;
+    with touches on the robot's side too, "front" drops below the diagonals."""
+    from uagrasp.experiments.loop import approach_scores, make_belief
+
+    names = ("top", "front", "front_left", "front_right")
+    xs, ys = np.meshgrid(np.linspace(-0.07, 0.07, 5), np.linspace(-0.72, -0.60, 4))
+    top = np.c_[xs.ravel(), ys.ravel(), np.full(xs.size, 0.81)]
+    gp = make_belief(Settings())
+    gp.add(top, np.tile([0.0, 0.0, 1.0], (len(top), 1)))
+    s = approach_scores(gp, 0.69, names)
+    assert s.shape == (4,) and np.all((s >= 0) & (s <= gp.max_variance + 1e-9))
+    assert s[0] == s.min() and s[1:].min() > 2 * s[0]
+    xs, zs = np.meshgrid(np.linspace(-0.07, 0.07, 5), np.linspace(0.72, 0.80, 3))
+    near = np.c_[xs.ravel(), np.full(xs.size, -0.59), zs.ravel()]
+    gp.add(near, np.tile([0.0, 1.0, 0.0], (len(near), 1)))
+    s2 = approach_scores(gp, 0.69, names)
+    assert s2[1] < s[1] and s2[1] < min(s2[2], s2[3])
+
+
+def test_approaches_pass_their_pre_approach_posture() -> None:
+    """A plan through "front" passes its pre-approach posture at loop.approach_knots (the
+    palm near where the posture was solved for), a plan from "top" does not pass there."""
+    from uagrasp.experiments.controllers import APPROACHES, approach_posture, controller
+    from uagrasp.experiments.loop import GraspLoop
+    from uagrasp.experiments.scenes import sample_scene
+    from uagrasp.robot.kinematics import Kinematics
+    from uagrasp.robot.presets import load_robot
+
+    robot = load_robot("schunk_sdh")
+    s = load_settings(None, ["scene.objects=['big']",
+                             "loop.approaches=['top', 'front']"])
+    scene = sample_scene(s.scene, 1)
+    run = GraspLoop(s, scene, controller("naive"), 0, robot)
+    kin = Kinematics(robot)
+    palm = {}
+    for name in ("top", "front"):
+        problem = run._problem(None, None, name)
+        plan = run.solver.solve(problem, None)
+        st = kin.state(plan.trajectory[7], check=False)
+        palm[name] = st.positions[st.index(robot.hand.palm_center)]
+    target = np.array(APPROACHES["front"].palm)
+    assert np.linalg.norm(palm["front"] - target) < 0.05
+    assert np.linalg.norm(palm["top"] - target) > 0.15
+    assert approach_posture(robot, "top") is None
+    with pytest.raises(Exception, match="unknown approach 'side'"):
+        approach_posture(robot, "side")
+    with pytest.raises(ConfigError, match="loop.approaches"):
+        load_settings(None, ["loop.approaches=['sideways']"])
