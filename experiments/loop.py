@@ -155,9 +155,9 @@ class GraspRecord:
     faces: str = ""
     coverage: float = float("nan")
     approach: str = "top"  # the approach direction taken (loop.approaches)
-    # loop.check_plan: 0 the plan's dry run was clear (or no check); 1 it stopped at the robot
-    # or the table and a constrained repair was played (loop.repair_rounds > 0); 2 the plan
-    # was played only up to where its dry run stopped (no repair tried, or none was clear).
+    # loop.check_plan: 0 the plan's dry run was clear (or no check); 2 it stopped at the robot
+    # or the table and the plan was played only up to there (1, a constrained repair, was
+    # removed with loop.repair_rounds: docs/paper/variants.md).
     replanned: int = 0
 
     def row(self) -> dict[str, Any]:
@@ -294,29 +294,26 @@ class GraspLoop:
         loop, planner, ctrl = self.settings.loop, self.settings.planner, self.ctrl
         # V* relative to the belief (its largest V on its own surface, with a floor), so that
         # the explore target can be reached (the prior variance cannot be, on the belief).
-        v_star, reach = float("nan"), None
+        v_star = float("nan")
         if ctrl.aware:
-            v_max, peak = belief_surface_peak(self.gp, above=self.table_top + planner.table_margin)
-            v_star = max(v_max, planner.variance_floor)
-            reach = peak if loop.explore_reach else None
+            v_star = max(belief_surface_variance(self.gp), planner.variance_floor)
         targets = ctrl.variance_targets(v_star, len(self.robot.hand.fingertips))
         if isinstance(ctrl, Oracle):
-            return self._oracle(targets, reach, v_star, t0)
+            return self._oracle(targets, v_star, t0)
         approach = self._approach()
-        problem = self._problem(targets, reach, approach)
+        problem = self._problem(targets, approach)
         self.previous = self.previous_by.get(approach)
         plan = _plan(self.solver, problem, self.previous if loop.warm_start else None)
-        plan, n_candidates = self._best_candidate(plan, problem)
         biased = False
         # After a self-stopped grasp the belief is unchanged, so the plan would repeat and
         # fail the same way: every controller gets the bias then (a recovery, not exploration).
         if (ctrl.repeat_bias or self.self_stopped) and self._repeats(plan):
             plan = _plan(self.solver, problem, self._biased_start(plan, problem))
             biased = True
-        plan, replanned, cut = self._checked(plan, targets, reach)
+        plan, replanned, cut = self._checked(plan)
         self.previous_by[approach] = plan.trajectory
-        return Planned(plan, v_star, biased, n_candidates, time.perf_counter() - t0, replanned,
-                       cut, approach)
+        return Planned(plan, v_star, biased, 1, time.perf_counter() - t0, replanned, cut,
+                       approach)
 
     def _approach(self) -> str:
         """loop.approaches: the direction of this grasp. naive keeps the first; the others
@@ -330,10 +327,10 @@ class GraspLoop:
             k = int(np.argmax(approach_scores(self.gp, self.table_top, names)))
         return names[k]
 
-    def _problem(self, targets: Any, reach: Any, approach: str) -> Any:
+    def _problem(self, targets: Any, approach: str) -> Any:
         """The grasp problem on the belief, through approach's pre-approach posture."""
         problem = grasp_problem(self.robot, self.gp, self.env, self.settings.planner, targets,
-                                self_proximity=self.self_model, reach_target=reach)
+                                self_proximity=self.self_model)
         q_pre = self.pre_approach[approach]
         if q_pre is not None:
             loop = self.settings.loop
@@ -344,7 +341,7 @@ class GraspLoop:
                         list(loop.approach_knots))
         return problem
 
-    def _oracle(self, targets: Any, reach: Any, v_star: float, t0: float) -> Planned:
+    def _oracle(self, targets: Any, v_star: float, t0: float) -> Planned:
         """The Oracle's choice (it reads the truth): the plain plan of every approach, then
         plans from biased starts of the first one's, up to ``candidates`` plans, each checked,
         played and closed on the true world and added to a copy of the belief; the plan whose
@@ -354,17 +351,17 @@ class GraspLoop:
         warm = self.settings.loop.warm_start
         options: list[tuple[str, Any, bool]] = []
         for name in self.settings.loop.approaches[:ctrl.candidates]:
-            problem = self._problem(targets, reach, name)
+            problem = self._problem(targets, name)
             plain = _plan(self.solver, problem, self.previous_by.get(name) if warm else None)
             options.append((name, plain, False))
         name, first, _ = options[0]
-        problem = self._problem(targets, reach, name)
+        problem = self._problem(targets, name)
         while len(options) < ctrl.candidates:
             options.append((name, _plan(self.solver, problem,
                                         self._biased_start(first, problem)), True))
         best: tuple[float, Planned] | None = None
         for name, p, biased in options:
-            p, replanned, cut = self._checked(p, targets, reach)
+            p, replanned, cut = self._checked(p)
             planned = Planned(p, v_star, biased, len(options), 0.0, replanned, cut, name)
             eps = self._eps_after(planned)
             if best is None or eps < best[0]:
@@ -400,46 +397,17 @@ class GraspLoop:
         None without loop.check_plan)."""
         return None if self.known is None else self.known.play(trajectory)
 
-    def _stops(self, plan: Any) -> bool:
-        """The plan's dry run against the known world stops at a contact."""
-        dry = self._dry_run(plan.trajectory)
-        return dry is not None and bool(dry.contacts)
+    def _checked(self, plan: Any) -> tuple[Any, int, np.ndarray | None]:
+        """loop.check_plan: (the plan, GraspRecord.replanned's code, what play() follows
+        instead of the plan's trajectory, or None).
 
-    def _checked(self, plan: Any, targets: Any, reach: Any
-                 ) -> tuple[Any, int, np.ndarray | None]:
-        """loop.check_plan: (the plan to keep, GraspRecord.replanned's code, what play()
-        follows instead of the plan's trajectory, or None).
-
-        A plan whose dry run stops is repaired with the table and self clearances as
-        constraints (loop.repair_rounds times, default 0). If no repair is clear, or none
-        was tried, the plan is cut where its dry run stopped: every
-        configuration up to that stop keeps every gap above half the dry run's tolerance
-        (conservative advancement), more than play()'s, so play() cannot stop at the robot or
-        the table on the cut plan, and close() then runs from its end instead of the grasp
-        being lost."""
+        A plan whose dry run stops is cut where it stopped: every configuration up to that
+        stop keeps every gap above half the dry run's tolerance (conservative advancement),
+        more than play()'s, so play() cannot stop at the robot or the table on the cut plan,
+        and close() then runs from its end instead of the grasp being lost."""
         dry = self._dry_run(plan.trajectory)
         if dry is None or not dry.contacts:
             return plan, 0, None
-        if self.settings.loop.repair_rounds == 0:
-            return plan, 2, _cut(plan.trajectory, dry)
-        # The swept self rows keep the segments at least twice the dry run's tolerance clear:
-        # at the default 2 mm a repair could pass its rows and still fail the dry run.
-        planner = self.settings.planner
-        swept = max(planner.self_swept_margin, 2.0 * self.known.tol)  # type: ignore[union-attr]
-        hard = grasp_problem(self.robot, self.gp, self.env,
-                             replace(planner, collision_constraints=1, self_swept_margin=swept),
-                             targets, self_proximity=self.self_model, reach_target=reach)
-        start = plan.trajectory
-        # Each round continues from where the last stopped: a constrained solve cut short by
-        # its iteration bound may still end inside a clearance.
-        for _ in range(self.settings.loop.repair_rounds):
-            try:
-                repaired = self.solver.solve(hard, start)
-            except SolverError:
-                break
-            if not self._stops(repaired):
-                return repaired, 1, None
-            start = repaired.trajectory
         return plan, 2, _cut(plan.trajectory, dry)
 
     def _repeats(self, plan: Any) -> bool:
@@ -447,23 +415,6 @@ class GraspLoop:
         return self.previous is not None and bool(
             np.max(np.abs(plan.trajectory[-1] - self.previous[-1]))
             < self.settings.loop.repeat_tolerance)
-
-    def _best_candidate(self, plan: Any, problem: Any) -> tuple[Any, int]:
-        """Beyond the paper (loop.candidates): plans from biased starts besides the plain one.
-
-        An aware controller keeps the one whose fingertips reach the most uncertain belief
-        surface; a controller without the variance TV keeps a random one, drawn from the same
-        stream (the fair baseline sees the same candidates). Returns (plan, plans considered).
-        """
-        if self.settings.loop.candidates <= 0 or not self.ctrl.repeat_bias \
-                or self.previous is None:
-            return plan, 1
-        plans = [plan] + [_plan(self.solver, problem, self._biased_start(plan, problem))
-                          for _ in range(self.settings.loop.candidates)]
-        pick = int(self.rng.integers(len(plans)))
-        if self.ctrl.aware:
-            pick = int(np.argmax([self._tip_variance(p) for p in plans]))
-        return plans[pick], len(plans)
 
     def _biased_start(self, plan: Any, problem: Any) -> np.ndarray:
         """Paper IV-C, against repeating the same grasp: the plan with a slight random bias of
@@ -473,21 +424,6 @@ class GraspLoop:
         bias[self.arm] = self.rng.normal(0.0, self.settings.loop.repeat_bias, len(self.arm))
         ramp = np.linspace(0.0, 1.0, problem.T + 1)[:, None]
         return np.clip(plan.trajectory + ramp * bias, robot.lower, robot.upper)
-
-    def _tip_variance(self, plan: Any) -> float:
-        """Mean V at the planned fingertips' projections onto the belief, over the grasp
-        knots (psi^2 units)."""
-        from uagrasp.taskspace.surface import project_to_surface
-
-        tips = self.robot.hand.fingertips
-        pts = []
-        for q in plan.trajectory[-self.settings.planner.grasp_knots:]:
-            st = self.kin.state(q, check=False)
-            pts.extend(st.positions[st.index(t)] for t in tips)
-        pts = np.array(pts)
-        mg = self.gp.query_mean_gradient(pts)
-        return float(np.mean(self.gp.query(project_to_surface(pts, mg.mean,
-                                                              mg.gradient)).variance))
 
     # --- (Q_p, contacts) = play(GP, real) -----------------------------------------------
     def play(self, planned: Planned) -> Touched:

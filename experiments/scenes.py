@@ -215,15 +215,14 @@ def check_placement(settings: SceneSettings, robot: Any, clearance: float = HOME
 
 
 def _place(shape: Shape, settings: SceneSettings, rng: np.random.Generator) -> WorldObject:
-    """A pose drawn from the sample's stream: centre (x, y), yaw, its lowest point
-    ``settings.lift`` m above the table top (0: resting on it)."""
+    """A pose drawn from the sample's stream: centre (x, y), yaw, resting on the table top."""
     x = rng.uniform(*settings.x_range)
     y = rng.uniform(*settings.y_range)
     yaw = rng.uniform(*settings.yaw_range)
     T = pose((x, y, 0.0), yaw)
-    # Rest the object on the table (or hold it lift m above): its lowest point at the top.
+    # Rest the object on the table: its lowest point at the top.
     z_min = float(WorldObject("object", shape, T).bounds()[0, 2])
-    T[2, 3] = settings.table_top + settings.lift - z_min
+    T[2, 3] = settings.table_top - z_min
     return WorldObject("object", shape, T)
 
 

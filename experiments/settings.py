@@ -29,10 +29,6 @@ class SceneSettings:
     yaw_range: uniform yaw about world z.
     mesh_scale: factor converting mesh file units to metres (0.001 for a file in mm).
     table_top: height of the table surface.
-    lift: height (m) of the object's lowest point above the table top; 0 (the default) rests it
-        on the table. The paper's objects are "placed above" the table, which "makes it harder
-        to explore the objects from below": a simulated object is fixed, so it may hang in the
-        air with the table below it (docs/paper/variants.md measures this reading).
     repair_mesh: repair nearly closed mesh files (drop degenerate and duplicate faces, merge
         vertices, fix winding, fill small holes) and say what changed; else they are refused.
     """
@@ -43,7 +39,6 @@ class SceneSettings:
     yaw_range: tuple[float, float] = (0.0, 3.141592653589793)
     mesh_scale: float = 1.0
     table_top: float = 0.69
-    lift: float = 0.0
     repair_mesh: bool = False
 
 
@@ -94,27 +89,12 @@ class LoopSettings:
     of our URDF, the hand level just above the objects). The paper's q_1 = 0 is its own
     robot's, whose posture it does not show; with ours the hand came in level and touched the
     top face on the way in (docs/paper/variants.md measures both).
-    candidates: beyond the paper, from the second grasp on, plan this many more times from
-    random biased starts; an aware controller keeps the plan whose fingertips reach the most
-    uncertain belief surface, naive-bias keeps a random one (0: the paper's single plan).
-    explore_reach: beyond the paper's fingertip TV, an aware controller's palm is pulled toward
-        the most uncertain reachable point of its belief's own surface (the largest V where the
-        belief's normal does not point down and the point is above the table's margin) instead
-        of the contacts' centroid; naive and naive-bias keep the centroid. The paper's variance
-        TV acts on the fingertips, which stay within a few cm of the palm's target: with the
-        palm aimed at the known part, explore can only shuffle them around it
-        (docs/paper/variants.md measures this).
     check_plan: before play(), the robot follows its plan against what it knows of the world,
         its own body and the table (never the object): if that dry run stops at a self- or
         table contact, the plan is played only up to where its dry run stopped, and close()
-        runs from there. repair_rounds > 0 first solves the plan again that many times with
-        those clearances as constraints (the SQP of docs/taskspace.md, swept self rows between
-        knots, warm-started from it) and plays the first repair whose dry run is clear: the
-        same eps on 40 pairs, at ~3 s per repair, which doubled the run's time (the default is
-        0). A penalty plan cut short by its iteration bound can leave two fingers crossing
-        between knots; such a grasp stopped at the robot itself and taught the belief nothing
-        (1.1 % of the paper run's grasps before the check). False: every plan is played as
-        planned.
+        runs from there: a penalty plan cut short by its iteration bound can leave two fingers
+        crossing between knots, and such a grasp stopped at the robot itself and taught the
+        belief nothing. False: every plan is played as planned.
     approaches: beyond the paper, the approach directions a grasp may take
     (experiments.controllers.APPROACHES: "top", "front", "front_left", "front_right"), each
     through its own pre-approach posture, which the plan passes at approach_knots (a posture
@@ -142,10 +122,7 @@ class LoopSettings:
     max_iterations: int = 30
     backend: str = "proxsuite-sparse"
     home: str = "top_down"
-    candidates: int = 0
-    explore_reach: bool = False
     check_plan: bool = True
-    repair_rounds: int = 0
     approaches: tuple[str, ...] = ("top",)
     approach_precision: float = 100.0
     approach_knots: tuple[int, ...] = (6, 7, 8)
@@ -275,8 +252,6 @@ MAX_GRASPS = 10_000
 """Upper bound of loop.grasps: the paper runs 20; 10,000 grasps are ~10 CPU hours per run."""
 MAX_ITERATIONS = 1_000
 """Upper bound of loop.max_iterations (Gauss-Newton iterations per plan; 30 by default)."""
-MAX_CANDIDATES = 100
-"""Upper bound of loop.candidates (extra plans per grasp; each costs one more plan)."""
 MAX_RESOLUTION = 256
 """Upper bound of metrics.resolution: 256^3 grid cells per metric evaluation (~1 GB)."""
 MAX_SURFACE_SAMPLES = 1_000_000
@@ -303,7 +278,6 @@ RULES: dict[str, Rule] = {
                             lambda v: v[0] <= v[1] and all(abs(x) <= 100 for x in v)),
     "scene.mesh_scale": _between(1e-6, 1e3, lo_open=False),
     "scene.table_top": _between(0.3, 1.2),
-    "scene.lift": _between(0.0, 0.3),
     "scene.repair_mesh": _ANY,
     "belief.length_scale": _between(0.0, 10.0, lo_open=True),
     "belief.signal_std": _between(0.0, 1e3, lo_open=True),
@@ -321,13 +295,10 @@ RULES: dict[str, Rule] = {
     "loop.repeat_bias_naive": _ANY,
     "loop.stop_on_flat_variance": _between(0.0, 1.0),
     "loop.close_after_contact": _ANY,
-    "loop.explore_reach": _ANY,
     "loop.check_plan": _ANY,
-    "loop.repair_rounds": _between(0, 10),
     "loop.warm_start": _ANY,
     "loop.max_iterations": _between(1, MAX_ITERATIONS),
     "loop.home": _HOME,
-    "loop.candidates": _between(0, MAX_CANDIDATES),
     "loop.backend": _BACKEND,
     "loop.approaches": Rule("a non-empty list of names of experiments.controllers.APPROACHES",
                             lambda v: len(v) > 0 and all(a in _approaches() for a in v),

@@ -76,9 +76,6 @@ class GraspSettings:
     30 ms QP, at 2 cm 40 rows and 3-13 ms) instead of penalties, and keeps the straight segments
     between knots clear of self-contact by ``self_swept_margin`` m (CollisionAvoidance(swept=True));
     0, the default, the penalties at table_precision / self_precision.
-    ``self_swept`` (0 or 1): 1 keeps the segments between knots clear of self-contact with the
-    penalties too (the swept rows as hinge costs at self_precision; with constraints they are
-    always on).
     """
 
     n_knots: int = 20
@@ -112,7 +109,6 @@ class GraspSettings:
     collision_constraints: int = 0
     collision_activation: float = 0.02
     self_swept_margin: float = 0.002
-    self_swept: int = 0
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], where: str = "planner") -> GraspSettings:
@@ -130,10 +126,9 @@ class GraspSettings:
         if s.finger_table_relief > s.table_margin:
             raise ConfigError(f"{where}.finger_table_relief: at most table_margin "
                               f"({s.table_margin} m), got {s.finger_table_relief!r}")
-        if s.collision_constraints not in (0, 1) or s.collision_activation <= 0 \
-                or s.self_swept not in (0, 1):
-            raise ConfigError("planner: collision_constraints and self_swept must be 0 or 1, "
-                              "and collision_activation > 0 m")
+        if s.collision_constraints not in (0, 1) or s.collision_activation <= 0:
+            raise ConfigError("planner: collision_constraints must be 0 or 1, and "
+                              "collision_activation > 0 m")
         return s
 
 
@@ -207,7 +202,7 @@ def _clearance_terms(prob: TrajectoryProblem, obstacles: ProximityModel,
         prob.add(CollisionAvoidance("self_collision", precision=s.self_precision,
                                     proximity=self_proximity, margin=s.self_margin,
                                     activation=s.self_margin + s.collision_activation,
-                                    swept=hard or bool(s.self_swept),
+                                    swept=hard,
                                     swept_margin=s.self_swept_margin), kind=kind)
     prob.add(JointLimits("limits", precision=s.limit_precision, lower=tuple(robot.lower),
                          upper=tuple(robot.upper), margin=s.limit_margin))

@@ -68,15 +68,6 @@ def _tiny():
     return TINY
 
 
-def test_candidates_are_planned_for_controllers_that_take_the_bias(robot):
-    scene = sample_scene(load_settings().scene, 1, seed=0)
-    settings = load_settings(None, [*_tiny(), "loop.grasps=3", "loop.candidates=2"])
-    for name, expect in (("naive", 1), ("naive-bias", 3), ("explore", 3)):
-        ep = run_episode(settings, scene, name, seed=0, robot=robot)
-        # the first grasp has no previous plan to bias from
-        assert [r.candidates for r in ep.records] == [1, expect, expect], name
-
-
 def test_top_down_home_points_the_hand_down_clear_of_the_table(robot):
     q = home_posture(robot, "top_down")
     robot.check_q(q)
@@ -180,24 +171,6 @@ def test_a_kind_without_targets_is_named():
         Controller("odd", "sideways", True).variance_targets(0.03, 3)
 
 
-def test_scene_lift_holds_the_object_above_the_table():
-    """scene.lift puts the object's lowest point that many metres above the table top, at the
-    same (x, y, yaw) as resting; the table stays where it is, and the initial observation is on
-    the lifted object."""
-    rest = sample_scene(load_settings().scene, 3, seed=0)
-    lifted = sample_scene(load_settings(None, ["scene.lift=0.05"]).scene, 3, seed=0)
-    top = float(rest.table.bounds()[1, 2])
-    assert float(lifted.table.bounds()[1, 2]) == pytest.approx(top)
-    assert float(rest.true_object.bounds()[0, 2]) == pytest.approx(top, abs=1e-9)
-    assert float(lifted.true_object.bounds()[0, 2]) == pytest.approx(top + 0.05, abs=1e-9)
-    np.testing.assert_allclose(lifted.true_object.pose[:3, :3], rest.true_object.pose[:3, :3])
-    np.testing.assert_allclose(lifted.true_object.pose[:2, 3], rest.true_object.pose[:2, 3])
-    # the initial observation is the resting one's, carried up with the object
-    np.testing.assert_allclose(lifted.initial_point, rest.initial_point + [0, 0, 0.05], atol=1e-9)
-    with pytest.raises(InputError, match="scene.lift"):
-        load_settings(None, ["scene.lift=-0.01"])
-
-
 def test_belief_surface_peak_is_the_most_uncertain_reachable_surface_point():
     """Contacts on the top half of a ball: the peak lies on the belief's zero level, far from
     every contact, faces sideways or up, is above the height asked for, and is the largest V
@@ -223,17 +196,3 @@ def test_belief_surface_peak_is_the_most_uncertain_reachable_surface_point():
     v_none, none = belief_surface_peak(gp, above=2.0)
     assert none is None and v_none == pytest.approx(v_max)
     assert belief_surface_peak(GPISP()) == (0.0, None)
-
-
-def test_explore_reach_moves_explore_only(robot):
-    """loop.explore_reach changes explore's runs and leaves naive-bias's, draw for draw."""
-    scene = sample_scene(load_settings().scene, 4, seed=0)
-    plain = tiny_settings(3)
-    reach = load_settings(None, [*_tiny(), "loop.grasps=3", "loop.explore_reach=true"])
-    runs = {(name, s is reach): run_episode(s, scene, name, seed=0, robot=robot, keep_traces=True)
-            for name in ("naive-bias", "explore") for s in (plain, reach)}
-    paths = {k: np.concatenate([t.approach for t in ep.traces]) for k, ep in runs.items()}
-    np.testing.assert_array_equal(paths[("naive-bias", False)], paths[("naive-bias", True)])
-    # the palm's target moved: explore's motions differ by more than roundoff
-    a, b = paths[("explore", False)], paths[("explore", True)]
-    assert a.shape != b.shape or np.max(np.abs(a - b)) > 1e-3

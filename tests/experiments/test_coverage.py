@@ -210,7 +210,7 @@ def test_approaches_pass_their_pre_approach_posture() -> None:
     kin = Kinematics(robot)
     palm = {}
     for name in ("top", "front"):
-        problem = run._problem(None, None, name)
+        problem = run._problem(None, name)
         plan = run.solver.solve(problem, None)
         st = kin.state(plan.trajectory[7], check=False)
         palm[name] = st.positions[st.index(robot.hand.palm_center)]

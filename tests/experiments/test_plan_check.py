@@ -1,4 +1,4 @@
-"""loop.check_plan: the dry run of a plan against the known world, and its constrained repair."""
+"""loop.check_plan: the dry run of a plan against the known world, and the cut where it stops."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from uagrasp.robot import ProximityModel, Robot, World
 @pytest.fixture(scope="module")
 def loop_and_plan():
     settings = load_settings(None, ["planner.n_knots=10", "loop.max_iterations=20",
-                                    "loop.backend=proxsuite-sparse", "loop.repair_rounds=1"])
+                                    "loop.backend=proxsuite-sparse"])
     robot = Robot()
     scene = sample_scene(settings.scene, 0, seed=0)
     run = GraspLoop(settings, scene, controller("naive"), 0, robot)
@@ -36,37 +36,16 @@ def _crossing(run, plan):
     return replace(plan, trajectory=X)
 
 
-def test_a_crossing_plan_is_repaired_by_the_constrained_solve(loop_and_plan):
-    """A plan whose fingers cross stops in its dry run (the robot and the table only); its
-    repair (the clearances as constraints, warm-started from it) is played instead, and its
-    own dry run, and the real play against the object, never stop at the robot itself."""
+def test_a_crossing_plan_is_cut_where_its_dry_run_stopped(loop_and_plan):
+    """A plan whose fingers cross stops in its dry run (the robot and the table only); it is
+    kept for the warm start but play() follows it only up to its dry run's stop: the real play
+    cannot stop at the robot or the table on that cut, and the grasp goes on to close()."""
     run, plan = loop_and_plan
-    assert not run._stops(plan)  # the planner's own plan is clear
     bad = _crossing(run, plan)
     dry = run.known.play(bad.trajectory)
     assert dry.contacts and all(c.other in run.robot_bodies or c.other == run.scene.table.name
                                 for c in dry.contacts)
-    repaired, code, cut = run._checked(bad, None, None)
-    assert code == 1 and cut is None
-    assert repaired.trajectory.shape == bad.trajectory.shape
-    assert not run._stops(repaired)
-    real = run.world.play(repaired.trajectory)
-    assert not any(c.other in run.robot_bodies for c in real.contacts)
-    # the repair keeps the plan's start and stays within the joint limits
-    np.testing.assert_allclose(repaired.trajectory[0], bad.trajectory[0])
-    assert np.all(repaired.trajectory >= run.robot.lower - 1e-9)
-    assert np.all(repaired.trajectory <= run.robot.upper + 1e-9)
-
-
-def test_a_plan_without_a_clear_repair_is_cut_where_its_dry_run_stopped(loop_and_plan):
-    """With no repair round (the default), the crossing plan is kept for the warm start but
-    play() follows it only up to its dry run's stop: the real play cannot stop at the robot or
-    the table on that cut, and the grasp goes on to close()."""
-    run, plan = loop_and_plan
-    bad = _crossing(run, plan)
-    cut_only = replace(run.settings, loop=replace(run.settings.loop, repair_rounds=0))
-    run = GraspLoop(cut_only, run.scene, run.ctrl, 0, run.robot)
-    kept, code, cut = run._checked(bad, None, None)
+    kept, code, cut = run._checked(bad)
     assert code == 2 and kept is bad
     dry = run.known.play(bad.trajectory)
     assert 0 < dry.time < len(bad.trajectory) - 1
@@ -91,14 +70,14 @@ def test_check_plan_off_plays_every_plan_as_planned(loop_and_plan):
     off = replace(run.settings, loop=replace(run.settings.loop, check_plan=False))
     run = GraspLoop(off, run.scene, run.ctrl, 0, run.robot)
     bad = _crossing(run, plan)
-    kept, code, cut = run._checked(bad, None, None)
+    kept, code, cut = run._checked(bad)
     assert run.known is None and kept is bad and code == 0 and cut is None
 
 
 def test_bad_plan_check_settings_name_the_key():
     from uagrasp.errors import ConfigError
 
-    for bad in ("loop.repair_rounds=-1", "loop.repair_rounds=11", "loop.repair_rounds=1.5",
-                "loop.check_plan=maybe"):
+    for bad in ("loop.check_plan=maybe", "loop.repair_rounds=1"):
+        # a removed setting is an unknown key, named as such
         with pytest.raises(ConfigError, match=bad.split("=")[0].split(".")[1]):
             load_settings(None, [bad])

@@ -157,8 +157,7 @@ def test_grasp_settings_from_mapping():
         GraspSettings.from_mapping({"tip_precision": 1.0})  # a typo is not ignored
     for bad in ({"n_knots": "many"}, {"n_knots": 10.5}, {"n_knots": True}, {"c_w": -1.0},
                 {"c_w": float("nan")}, {"n_knots": 1}, {"grasp_knots": 30},
-                {"finger_table_relief": 0.05}, {"finger_table_relief": -0.01},
-                {"self_swept": 2}):
+                {"finger_table_relief": 0.05}, {"finger_table_relief": -0.01}):
         with pytest.raises(ConfigError):
             GraspSettings.from_mapping(bad)
     assert issubclass(ConfigError, InputError) and issubclass(InputError, UagraspError)

@@ -34,7 +34,6 @@ from uagrasp.taskspace import (
     grasp_problem,
 )
 from uagrasp.taskspace.surface import SurfaceReading
-from uagrasp.taskspace.tasks.base import Kind
 
 HAND = HandSpec()
 
@@ -230,21 +229,6 @@ def test_finger_table_relief_lowers_the_fingers_margin_only(robot, grasp_plans):
     np.testing.assert_allclose(table.margins[finger], s.table_margin - 0.02)
     np.testing.assert_allclose(table.margins[~finger], s.table_margin)
     assert table.reach == pytest.approx(s.table_margin + s.collision_activation)
-
-
-def test_self_swept_penalty_adds_the_segment_rows(robot, grasp_plans):
-    """self_swept=1 with the penalties: the self-collision cost becomes the order-1 swept TV
-    (a knot row and a segment row per pair); the default stays knot-wise."""
-    prox, plans = grasp_plans
-    _, gp, _, _ = plans["naive"]
-    s = GraspSettings(n_knots=10, align_knots=5)
-    plain = {t.tv.name: t for t in grasp_problem(robot, gp, prox, s).terms}["self_collision"]
-    swept = {t.tv.name: t for t in grasp_problem(robot, gp, prox, replace(s, self_swept=1)).terms
-             }["self_collision"]
-    assert not plain.tv.swept and plain.kind is Kind.COST
-    assert swept.tv.swept and swept.kind is Kind.COST and swept.tv.order == 1
-    P = swept.tv.proximity.size
-    assert swept.tv.dim(robot.nv) == 2 * P == 2 * plain.tv.dim(robot.nv)
 
 
 def test_fingers_stay_out_of_the_belief_on_the_approach(robot, kinematics, grasp_plans):
