@@ -285,6 +285,8 @@ class GraspLoop:
                              f"({settings.planner.n_knots})")
         self.self_stopped = False  # the last approach stopped at a self-contact only
         self.omega_hat: list[float] = []
+        self.seed, self.grasp = seed, 0  # loop.grasp_height's stream
+        self.height: float | None = None  # this grasp's fingertip height (loop.grasp_height)
 
     # --- Q = plan(GP) -------------------------------------------------------------------
     def plan(self) -> Planned:
@@ -298,6 +300,7 @@ class GraspLoop:
         if ctrl.aware:
             v_star = max(belief_surface_variance(self.gp), planner.variance_floor)
         targets = ctrl.variance_targets(v_star, len(self.robot.hand.fingertips))
+        self.height = self._grasp_height()
         if isinstance(ctrl, Oracle):
             return self._oracle(targets, v_star, t0)
         approach = self._approach()
@@ -315,6 +318,19 @@ class GraspLoop:
         return Planned(plan, v_star, biased, 1, time.perf_counter() - t0, replanned, cut,
                        approach)
 
+    def _grasp_height(self) -> float | None:
+        """loop.grasp_height: this grasp's fingertip height (world z, m), drawn between the
+        known table top and the robot's highest touch from a stream of (seed, sample, grasp)
+        alone; None without planner.tips_height_precision."""
+        if self.settings.planner.tips_height_precision <= 0:
+            return None
+        self.grasp += 1
+        lo, hi = self.settings.loop.grasp_height
+        stream = np.random.default_rng([self.seed, self.scene.sample, self.grasp, 0x4E16])
+        f = stream.uniform(lo, hi)
+        top = float(self.touches[:, 2].max())
+        return self.table_top + f * max(top - self.table_top, 0.0)
+
     def _approach(self) -> str:
         """loop.approaches: the direction of this grasp. naive keeps the first; the others
         draw one at random from the run's stream (naive-bias takes it); an aware controller
@@ -328,9 +344,10 @@ class GraspLoop:
         return names[k]
 
     def _problem(self, targets: Any, approach: str) -> Any:
-        """The grasp problem on the belief, through approach's pre-approach posture."""
+        """The grasp problem on the belief, through approach's pre-approach posture, with this
+        grasp's height (loop.grasp_height)."""
         problem = grasp_problem(self.robot, self.gp, self.env, self.settings.planner, targets,
-                                self_proximity=self.self_model)
+                                self_proximity=self.self_model, tips_height=self.height)
         q_pre = self.pre_approach[approach]
         if q_pre is not None:
             loop = self.settings.loop

@@ -103,6 +103,11 @@ class LoopSettings:
     belief (the largest mean V on the part of its own surface that faces the approach:
     experiments.loop.approach_scores), naive-bias a random one (from the same
     draws), naive the first. ("top",), the default, is the paper's single approach from home.
+    grasp_height: beyond the paper, with planner.tips_height_precision > 0 the fingertips aim
+    at a height drawn every grasp uniformly in this range of fractions of the believed height
+    (0: the known table top, 1: the robot's highest touch): objects stand on the table, so the
+    fingers may aim between the belief and the table. The draw comes from a stream of (seed,
+    sample, grasp) alone, so every controller of a pair aims at the same heights.
     max_iterations: Gauss-Newton iterations per plan. backend: the QP backend; ProxSuite's
     sparse solver by default, because its dense solver's results differ in the last bits from
     one process to the next, which over 20 grasps changes runs: same seed, same numbers needs
@@ -126,6 +131,7 @@ class LoopSettings:
     approaches: tuple[str, ...] = ("top",)
     approach_precision: float = 100.0
     approach_knots: tuple[int, ...] = (6, 7, 8)
+    grasp_height: tuple[float, float] = (0.15, 0.6)
 
 
 @dataclass(frozen=True)
@@ -304,6 +310,8 @@ RULES: dict[str, Rule] = {
                             lambda v: len(v) > 0 and all(a in _approaches() for a in v),
                             lambda: f"approaches: {', '.join(_approaches())}"),
     "loop.approach_precision": _between(0.0, 1e9),
+    "loop.grasp_height": Rule("[lo, hi] with 0 <= lo <= hi <= 1 (fractions of the believed "
+                              "height)", lambda v: 0.0 <= v[0] <= v[1] <= 1.0),
     "loop.approach_knots": Rule(f"a non-empty list of knots in 1..{MAX_KNOTS}",
                                 lambda v: len(v) > 0 and all(1 <= k <= MAX_KNOTS for k in v)),
     "metrics.resolution": _between(8, MAX_RESOLUTION),

@@ -28,6 +28,7 @@ from uagrasp.taskspace.tasks import (
     BeliefCollision,
     CollisionAvoidance,
     FingertipVariance,
+    HeightTarget,
     JointLimits,
     PositionTarget,
     Posture,
@@ -41,41 +42,49 @@ class GraspSettings:
     """Weights and shapes of the grasp problem. Precisions rho are per unit residual^2.
 
     Distances are metres, angles radians; the potential psi ~ signed distance near contacts.
-    The grasp TVs act on the last ``grasp_knots`` knots; the two alignment TVs on the last
-    ``align_knots`` (at most n_knots), so the hand turns to face the belief before it arrives:
-    with both at 5 of 20 knots the hand came in at its home orientation, level above the
-    object, and nearly every first contact was on the object's top face (mean eps 0.82 vs 0.64
-    for align_knots = 10, naive controller with the repeat bias, 12 samples x 12 grasps).
-    ``reach_precision`` (per m^2) weakly pulls the palm centre toward the contacts' centroid.
-    ``finger_belief_margin`` (psi units, ~m; 0 disables) keeps fingertips and pads out of the
-    belief on the approach.
-    ``tips_target``: the fingertips' potential target (psi units, ~m): 0 puts them on the
-    belief surface (the paper's "fingertips to the surface"); the default 0.02 aims a
-    pre-grasp 2 cm outside it. The belief lies inside the true object (it is a shrink-wrap of
-    the contacts), so tips aimed at psi = 0 always ran into the object on the way in; aimed
-    outside, 40-60 % of plans reach their end untouched and Algorithm 1's close() finds the
-    object's sides (docs/paper/diagnosis.md).
-    ``variance_precision`` is per (V / V* - 1)^2: the variance residual is normalised by the
-    explore target V*, which the loop sets to the largest V on the belief's own surface with a
-    floor ``variance_floor`` (the paper's "V_max"; the prior variance sigma_p^2 = 1 cannot be
-    reached anywhere near the belief, where V is 0.001-0.008, and made the term a constant).
-    ``variance_knots``: the last knots the variance TV acts on (at most n_knots; 10 or 20
-    instead of 5 made the explore controller no better, 30 samples x 20 grasps).
-    ``self_margin`` (m; 0 disables) keeps the robot's own bodies that far apart at the knots
-    (``Robot.self_pairs``): without it the variance TV drove one finger through another on 5 %
-    of the explore approaches (up to 12 mm deep), and a hand reaching for an object close to the
-    robot went through the arm's base. 1 cm leaves room for the straight joint-space segments
-    between knots, on which play() stops at a self-contact: at 3 mm 2.7 % of the paper run's
-    grasps did, at 1 cm 1.5 % (two fingers crossing between knots).
-    ``finger_table_relief`` (m, at most table_margin; default 0): the finger bodies' clearance
-    from the table and obstacles is table_margin minus this, the arm's and palm's stays
-    table_margin (docs/paper/variants.md).
-    ``collision_constraints`` (0 or 1): 1 states the table and self clearances as inequality
-    rows of the QP (d + J dq >= margin for the pairs within ``collision_activation`` m beyond
-    their margin; 2 cm: at 5 cm the SDH's neighbouring finger links gave 780 rows at home and a
-    30 ms QP, at 2 cm 40 rows and 3-13 ms) instead of penalties, and keeps the straight segments
-    between knots clear of self-contact by ``self_swept_margin`` m (CollisionAvoidance(swept=True));
-    0, the default, the penalties at table_precision / self_precision.
+    Why each default is what it is, with the runs that measured it: docs/paper/variants.md.
+
+    - ``n_knots``: knots after the start; ``grasp_knots``: the last knots the grasp TVs act on
+      (ramped by ``ramp_power``); ``align_knots``: the last knots the palm and finger alignment
+      TVs act on (at most n_knots), longer than the grasp knots so that the hand turns to face
+      the belief before it arrives instead of sweeping in at its home orientation.
+    - ``c_w``, ``arm_metric``, ``hand_metric``: the transition cost c_w dq^T W dq, W diagonal
+      (rad^-2), paper IV-D-2.
+    - ``table_margin`` (m) at ``table_precision``: every body's clearance from the table and
+      obstacles; ``finger_table_relief`` (m, at most table_margin): the finger bodies'
+      clearance is table_margin minus this, the arm's and palm's stays table_margin.
+    - ``self_margin`` (m; 0 disables) at ``self_precision``: the robot's own bodies kept that far
+      apart at the knots (``Robot.self_pairs``), with room for the straight joint-space segments
+      between knots, on which play() stops at a self-contact.
+    - ``limit_margin`` (fraction of each joint's range) at ``limit_precision``: the joint-limit
+      band; ``posture_precision``: a mild pull toward home.
+    - ``belief_margin`` (psi units, ~m) at ``belief_precision``: the palm housing kept out of
+      the belief at every knot; ``finger_belief_margin`` (0 disables): the fingertips and pads
+      kept out of it on the approach, so that the first touch lands at the frontier of the
+      known surface rather than cutting through the known part.
+    - ``reach_precision`` (per m^2): the palm centre weakly toward the contacts' centroid ("move
+      wrist towards the object"), a pull that never vanishes where psi is flat.
+    - ``palm_target`` / ``tips_target`` (psi units, ~m) at ``palm_precision`` /
+      ``tips_precision``: the palm centre's and fingertips' potential targets. 0 puts them on
+      the belief surface (the paper's "fingertips to the surface"); the default 0.02 aims a
+      pre-grasp 2 cm outside it: the belief lies inside the true object (a shrink-wrap of the
+      contacts), so tips aimed at psi = 0 run into the object on the way in, and aimed
+      outside, Algorithm 1's close() finds the object's sides.
+    - ``tips_height_precision`` (per m^2; 0, the default, disables): the fingertips toward a
+      grasp height, a world z the caller gives (``grasp_problem(tips_height=...)``; the loop
+      draws it between the known table and the belief's top, loop.grasp_height).
+    - ``palm_alignment_precision``, ``tips_alignment_precision``: the palm's inner side and the
+      finger pads facing the belief surface.
+    - ``variance_precision`` is per (V / V* - 1)^2: the variance residual is normalised by the
+      explore target V*, which the loop sets to the largest V on the belief's own surface with
+      the floor ``variance_floor`` (the paper's "V_max"; the prior variance sigma_p^2 cannot be
+      reached near the belief and made the term a constant). ``variance_knots``: the last knots
+      the variance TV acts on (at most n_knots).
+    - ``collision_constraints`` (0 or 1): 1 states the table and self clearances as inequality
+      rows of the QP (d + J dq >= margin for the pairs within ``collision_activation`` m beyond
+      their margin) instead of penalties, and keeps the straight segments between knots clear
+      of self-contact by ``self_swept_margin`` m (CollisionAvoidance(swept=True)); 0, the
+      default, the penalties.
     """
 
     n_knots: int = 20
@@ -102,6 +111,7 @@ class GraspSettings:
     tips_target: float = 0.02
     tips_precision: float = 1e3
     tips_alignment_precision: float = 1e1
+    tips_height_precision: float = 0.0
     variance_precision: float = 3.0
     variance_floor: float = 0.02
     variance_knots: int = 5
@@ -137,7 +147,8 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
                   variance_target: Sequence[float] | None = None,
                   start: np.ndarray | None = None, tangential: bool = True,
                   reach_target: Sequence[float] | None = None,
-                  self_proximity: ProximityModel | None = None) -> TrajectoryProblem:
+                  self_proximity: ProximityModel | None = None,
+                  tips_height: float | None = None) -> TrajectoryProblem:
     """The paper's grasp trajectory problem on a belief.
 
     Args:
@@ -153,6 +164,8 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
             centroid of the belief's ``observations`` (SurfaceModel) when it has any, else none.
         self_proximity: the robot's self pairs (default: built from ``robot.self_pairs``; pass
             one to reuse it across plans).
+        tips_height: the fingertips' grasp height (world z, m) at tips_height_precision over
+            the grasp knots; None (or precision 0): none.
     """
     s = settings or GraspSettings()
     metric = np.full(robot.nv, s.arm_metric)
@@ -167,6 +180,11 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
         pts = np.asarray(belief.observations.points)
         reach_target = pts.mean(axis=0) if len(pts) else None
     _grasp_terms(prob, s, knots, ramp, reach_target)
+    if tips_height is not None and s.tips_height_precision > 0:
+        hand = robot.hand
+        prob.add(HeightTarget("tips_height", target=float(tips_height),
+                              precision=s.tips_height_precision, points=hand.fingertips),
+                 knots, ramp)
     if variance_target is not None:
         v_knots, v_ramp = prob.ramp(s.variance_knots, s.ramp_power)
         # Normalised by the largest target: the residual is (V - V*) / V*, of order 1.

@@ -9,7 +9,7 @@ from uagrasp.taskspace.tasks.motion import (
            JointAcceleration,
            JointVelocity,
 )
-from uagrasp.taskspace.tasks.position import PositionTarget
+from uagrasp.taskspace.tasks.position import HeightTarget, PositionTarget
 from uagrasp.taskspace.tasks.surface_tasks import SurfaceAlignment, SurfacePotential
 from uagrasp.taskspace.tasks.variance import FingertipVariance
 
@@ -19,6 +19,7 @@ __all__ = [
            "FingertipVariance",
            "FrameAcceleration",
            "FrameVelocity",
+           "HeightTarget",
            "JointAcceleration",
            "JointLimits",
            "JointVelocity",

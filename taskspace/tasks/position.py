@@ -27,3 +27,17 @@ class PositionTarget(FramePointsTaskVariable):
         K = len(knots)
         return (self.positions(knots).reshape(K, -1),
                 self.linear_jacobians(knots).reshape(K, -1, knots.nv))
+
+
+@dataclass(frozen=True, repr=False, kw_only=True)
+class HeightTarget(FramePointsTaskVariable):
+    """phi = the frame origins' heights (z_1, ..., z_m), world metres; dim = m.
+
+    ``target``: one world height per frame (or one for all). With the fingertips and a height
+    between the belief and the known table this is a grasp height: objects stand on the
+    table, so the fingers may aim below the belief's lowest part. J = the z row of J_lin.
+    """
+
+    def value(self, knots: KnotStates, reading: SurfaceReading | None
+              ) -> tuple[FloatArray, FloatArray]:
+        return self.positions(knots)[..., 2], self.linear_jacobians(knots)[:, :, 2, :]
