@@ -193,6 +193,10 @@ class Episode:
     stopped_early: bool = False
 
 
+SUPPORT_FOOT = 0.01
+"""Metres above the known table top of belief.table_support's wall-foot observations."""
+
+
 def make_belief(settings: Settings) -> GPISP:
     b = settings.belief
     return GPISP(length_scale=b.length_scale, signal_std=b.signal_std, prior_mean=b.prior_mean,
@@ -270,7 +274,7 @@ class GraspLoop:
         # The same surface samples after every grasp, so omega's changes are the belief's alone.
         self.metric_seed = [seed, scene.sample, 0x3E7]
         self.table_top = float(scene.table.bounds()[1, 2])
-        self._add_support(self.touches)
+        self._add_support(self.touches, scene.initial_normal[None])
         # Joint 1's placement is the arm's base: "near" and "far" faces are seen from there.
         base = np.asarray(robot.model.jointPlacements[1].translation)[:2]
         self.probe = SurfaceProbe.of(scene.true_object, base, seed=scene.sample)
@@ -402,8 +406,9 @@ class GraspLoop:
         if obs:
             gp = gp.copy()
             pts = np.array([c.point for c in obs])
-            gp.add(pts, np.array([c.normal for c in obs]))
-            self._add_support(pts, gp)
+            nrm = np.array([c.normal for c in obs])
+            gp.add(pts, nrm)
+            self._add_support(pts, nrm, gp)
         m = shape_metrics(gp, self.truth, lower=self.lower, upper=self.upper,
                           spacing=self.spacing, n_samples=16,
                           rng=np.random.default_rng(self.metric_seed))
@@ -488,30 +493,35 @@ class GraspLoop:
         nrm = np.array([c.normal for c in obs]).reshape(-1, 3)
         if obs:
             self.gp.add(pts, nrm)
-            self._add_support(pts)
+            self._add_support(pts, nrm)
         t_update = time.perf_counter() - t0
         self.touches = np.vstack([self.touches, pts])
         diag.update(self.probe.record(pts, nrm, self.touches))
         return obs, diag, t_update
 
-    def _add_support(self, touches: np.ndarray, gp: GPISP | None = None) -> None:
-        """belief.table_support: a support observation on the table top below each touch
-        (f = 0, normal -z), none within belief.support_spacing of another or below a touch
-        that is itself within that distance of the table. Added to ``gp`` (default the
-        belief; the belief's support points are then remembered)."""
+    def _add_support(self, touches: np.ndarray, normals: np.ndarray,
+                     gp: GPISP | None = None) -> None:
+        """belief.table_support: below each touch on a wall (outward normal |n_z| <= 0.7)
+        more than belief.support_spacing above the table, a support observation at the wall's
+        foot, SUPPORT_FOOT above the known table top, with the touch's horizontal normal (the
+        wall continues down to the table); none within support_spacing of another. Added to
+        ``gp`` (default the belief; the belief's support points are then remembered)."""
         b = self.settings.belief
         if not b.table_support:
             return
         new: list[np.ndarray] = []
-        for p in touches:
-            s = np.array([p[0], p[1], self.table_top])
-            if p[2] - self.table_top < b.support_spacing or any(
-                    np.linalg.norm(s - o) < b.support_spacing for o in self.support + new):
+        normal: list[np.ndarray] = []
+        for p, n in zip(touches, normals):
+            h = np.array([n[0], n[1], 0.0])
+            if abs(n[2]) > 0.7 or p[2] - self.table_top < b.support_spacing:
                 continue
-            new.append(s)
+            foot = np.array([p[0], p[1], self.table_top + SUPPORT_FOOT])
+            if any(np.linalg.norm(foot - o) < b.support_spacing for o in self.support + new):
+                continue
+            new.append(foot)
+            normal.append(h / np.linalg.norm(h))
         if new:
-            (self.gp if gp is None else gp).add(np.array(new),
-                                                np.tile([0.0, 0.0, -1.0], (len(new), 1)))
+            (self.gp if gp is None else gp).add(np.array(new), np.array(normal))
             if gp is None:
                 self.support += new
 

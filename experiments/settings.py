@@ -48,13 +48,14 @@ class BeliefSettings:
     psi units.
 
     table_support: beyond the paper's GP, the belief knows that the object stands on the known
-    table: below every new touch it adds a support observation on the table top (f = 0, outward
-    normal -z, the object's bottom face), unless one lies within support_spacing (m) already.
+    table with walls that reach down to it: below every new touch on a wall (outward normal
+    |n_z| <= 0.7) it adds a support observation at the wall's foot, 1 cm above the table top,
+    with the touch's horizontal normal, unless one lies within support_spacing (m) already.
     The paper's prior reads everything far from a contact as outside, so a belief of touches on
-    the top is a lid with nothing under it; with support it is a solid on the table, and the
-    grasp TVs aim at walls that reach down to it. It assumes walls that do not overhang their
-    footprint (boxes, cylinders, bottles; an L-block's overhang is not). Reported apart from the
-    paper's GP (docs/paper/variants.md).
+    the upper walls is a lid with nothing under it; with support its walls reach the table,
+    and the grasp TVs aim at them. It assumes walls that neither overhang nor slope much
+    (boxes, cylinders, bottles; an L-block's overhang is not). Reported apart from the paper's
+    GP (docs/paper/variants.md).
     """
 
     length_scale: float = gpisp.DEFAULT_LENGTH_SCALE

@@ -65,38 +65,42 @@ def test_record_fields(probe: SurfaceProbe) -> None:
     assert 0 < rec["coverage"] < 0.2
 
 
-def test_table_support_makes_the_belief_a_solid_on_the_table() -> None:
-    """With belief.table_support a touch on the top face gives a support observation below
-    it on the table: the belief's lower part, far from the touch, reads inside (psi < 0)."""
-    from uagrasp.experiments.loop import GraspLoop, controller
+def test_table_support_carries_a_wall_down_to_the_table() -> None:
+    """With belief.table_support a touch high on a wall gives a support observation at the
+    wall's foot, 1 cm above the table, with the touch's horizontal normal: just inside the
+    wall near the table the belief then reads inside (psi < 0), without it outside. A touch on
+    the top face adds none, and neither does a second touch within 2 cm of the first's foot."""
+    from uagrasp.experiments.loop import SUPPORT_FOOT, GraspLoop, controller
     from uagrasp.experiments.scenes import sample_scene
     from uagrasp.robot.presets import load_robot
 
     robot = load_robot("schunk_sdh")
     plain = load_settings(None, ["scene.objects=['big']"])
     scene = sample_scene(plain.scene, 0)
-    top = scene.true_object.bounds()[1, 2]
-    touch = np.array([[*scene.true_object.pose[:2, 3], top]])
-    below = np.array([[*touch[0, :2], scene.table.bounds()[1, 2] + 0.02]])
+    table = float(scene.table.bounds()[1, 2])
+    n = np.array([[0.6, 0.8, 0.0]])  # a wall's outward normal
+    touch = np.array([[0.0, -0.6, table + 0.10]])
+    inside = touch - 0.02 * n
+    inside[0, 2] = table + 0.02
     psi = {}
     for support in (False, True):
         s = replace(plain, belief=replace(plain.belief, table_support=support))
         run = GraspLoop(s, scene, controller("naive"), 0, robot)
         n0, k0 = len(run.gp.observations.points), len(run.support)
-        run.gp.add(touch, np.array([[0.0, 0.0, 1.0]]))
-        run._add_support(touch)
+        run.gp.add(touch, n)
+        run._add_support(touch, n)
         obs = run.gp.observations
         if support:
-            # the touch's support point: on the table right below it, normal -z
             assert len(run.support) == k0 + 1 and len(obs.points) == n0 + 2
-            assert np.allclose(run.support[-1], [*touch[0, :2], scene.table.bounds()[1, 2]])
-            assert np.allclose(np.asarray(run.support)[:, 2], scene.table.bounds()[1, 2])
-            assert np.allclose(np.asarray(obs.normals)[-1], [0, 0, -1])
-            # one support point per 2 cm: the same touch again adds none
+            np.testing.assert_allclose(run.support[-1], [0.0, -0.6, table + SUPPORT_FOOT])
+            np.testing.assert_allclose(np.asarray(obs.normals)[-1], n[0])
             k = len(run.support)
-            run._add_support(touch)
+            run._add_support(touch + [0.005, 0.0, -0.03], n)  # its foot is 5 mm away
+            run._add_support(touch + [0.05, 0.0, 0.0], np.array([[0.0, 0.0, 1.0]]))  # the top
             assert len(run.support) == k
-        psi[support] = float(run.gp.query(below).mean[0])
+        else:
+            assert len(obs.points) == n0 + 1 and not run.support
+        psi[support] = float(run.gp.query(inside).mean[0])
     assert psi[False] > 0 > psi[True]
 
 
