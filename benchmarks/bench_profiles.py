@@ -26,11 +26,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from uagrasp.experiments.loop import run_episode  # noqa: E402
-from uagrasp.experiments.runner import machine_info, package_versions  # noqa: E402
-from uagrasp.experiments.scenes import sample_scene  # noqa: E402
-from uagrasp.experiments.settings import load_settings, profile_settings  # noqa: E402
-from uagrasp.experiments.worker import home_robot, worker_robot  # noqa: E402
+from uagrasp.experiments.loop import run_episode
+from uagrasp.experiments.runner import machine_info, package_versions
+from uagrasp.experiments.scenes import sample_scene
+from uagrasp.experiments.settings import load_settings, profile_settings
+from uagrasp.experiments.worker import home_robot, worker_robot
 
 PHASES = ("plan", "play", "close", "update", "metrics")
 PROFILES = ("paper", "best")
