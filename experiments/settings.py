@@ -374,6 +374,25 @@ def validate_settings(settings: Settings) -> Settings:
     return settings
 
 
+REMOVED = {
+    "loop.candidates": "choosing among biased plans by their fingertips' variance",
+    "loop.explore_reach": "the aware palm pulled toward the belief's most uncertain point",
+    "loop.repair_rounds": "the constrained repair of a plan whose dry run stops",
+    "scene.lift": "the object held above the table",
+    "planner.self_swept": "the swept self rows as penalties",
+}
+"""Settings that were measured worse and left the code (their numbers and the git revision
+that had them: docs/paper/variants.md): a file that still sets one is refused, naming it."""
+
+
+def _check_removed(section: str, data: Mapping[str, Any]) -> None:
+    for key in data:
+        what = REMOVED.get(f"{section}.{key}")
+        if what is not None:
+            raise ConfigError(f"{section}.{key}: removed ({what}, measured worse: "
+                              f"docs/paper/variants.md); delete it from the settings")
+
+
 def build_settings(data: Mapping[str, Any] | None = None, base: Settings | None = None) -> Settings:
     """Settings from a nested mapping {section: {key: value}} over ``base`` (default Settings())."""
     base = base or Settings()
@@ -387,6 +406,7 @@ def build_settings(data: Mapping[str, Any] | None = None, base: Settings | None 
         if not isinstance(value, Mapping):
             raise ConfigError(f"settings section [{name}] must be a table of key = value")
         current = getattr(base, name)
+        _check_removed(name, value)
         updates[name] = _section(type(current), name, value, current)
     return dataclasses.replace(base, **updates)
 

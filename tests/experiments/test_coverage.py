@@ -121,6 +121,12 @@ def test_the_oracle_is_no_worse_than_the_plain_plan() -> None:
     assert len(oracle.belief.observations.points) == 1 + oracle.records[0].n_observations
 
 
+def test_removed_settings_are_refused_by_name() -> None:
+    for key in ("loop.candidates=2", "scene.lift=0.05", "planner.self_swept=1"):
+        with pytest.raises(ConfigError, match=f"{key.split('=')[0]}: removed"):
+            load_settings(None, [key])
+
+
 def test_profiles() -> None:
     assert profile_names()[0] == "paper" and "best" in profile_names()
     assert profile_settings("paper") == Settings()
