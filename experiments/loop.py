@@ -15,20 +15,18 @@ from __future__ import annotations
 
 import copy
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from uagrasp.errors import InputError, SolverError
+from uagrasp.errors import SolverError
 from uagrasp.experiments.controllers import (  # noqa: F401  (re-exported: the loop's API)
-    APPROACHES,
     CONTROLLERS,
     HOMES,
     Controller,
     Oracle,
-    approach_posture,
     controller,
     controller_names,
     home_posture,
@@ -45,35 +43,6 @@ from uagrasp.robot.proximity import ProximityModel
 from uagrasp.robot.sim import Contact, ContactSensor, Motion, World
 from uagrasp.taskspace.grasp import grasp_problem
 from uagrasp.taskspace.solver import GaussNewton
-from uagrasp.taskspace.tasks import Posture
-
-
-def approach_scores(gp: GPISP, table_top: float, approaches: Sequence[str],
-                    resolution: int = 20, margin: float = 0.1) -> np.ndarray:
-    """How uncertain the part of the belief each approach faces first is: the mean V (psi^2)
-    on the belief's own zero-level surface (meshed around its observations, as
-    :func:`belief_surface_peak`) where the belief's outward normal points against the
-    approach's direction (cosine > 0.3) above the known table top; the prior variance where
-    the belief has no such surface (nothing is known there). Reads only the belief and the
-    table: never the truth."""
-    from uagrasp.gpisp.meshing import zero_level_mesh
-
-    pts = np.asarray(gp.observations.points)
-    verts = np.zeros((0, 3))
-    if len(pts):
-        mesh = zero_level_mesh(gp, pts.min(0) - margin, pts.max(0) + margin, resolution)
-        verts = np.asarray(mesh.vertices)[:: max(1, len(mesh.vertices) // 400)]
-    verts = verts[verts[:, 2] > table_top + 0.005] if len(verts) else verts
-    if len(verts):
-        res = gp.query(verts)
-        var, g = np.asarray(res.variance), np.asarray(res.gradient)
-        n = g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
-    scores = []
-    for name in approaches:
-        d = np.asarray(APPROACHES[name].direction)
-        facing = (n @ -d > 0.3) if len(verts) else np.zeros(0, dtype=bool)
-        scores.append(float(np.mean(var[facing])) if facing.any() else gp.max_variance)
-    return np.array(scores)
 
 
 def belief_surface_variance(gp: GPISP, resolution: int = 20, margin: float = 0.1) -> float:
@@ -154,7 +123,6 @@ class GraspRecord:
     heights: str = ""
     faces: str = ""
     coverage: float = float("nan")
-    approach: str = "top"  # the approach direction taken (loop.approaches)
     # loop.check_plan: 0 the plan's dry run was clear (or no check); 2 it stopped at the robot
     # or the table and the plan was played only up to there (1, a constrained repair, was
     # removed with loop.repair_rounds: docs/paper/variants.md).
@@ -217,7 +185,6 @@ class Planned:
     # What play() follows when it is not the plan's own trajectory (loop.check_plan: the plan
     # cut where its dry run stopped), (M, nq).
     play_trajectory: np.ndarray | None = None
-    approach: str = "top"  # loop.approaches: the direction taken
 
 
 @dataclass
@@ -280,17 +247,9 @@ class GraspLoop:
         self.probe = SurfaceProbe.of(scene.true_object, base, seed=scene.sample)
         self.robot_bodies = {b.name for b in robot.bodies}
         self.arm = [k for k in range(robot.nv) if k not in robot.hand_dofs]
-        self.previous: np.ndarray | None = None  # the last trajectory of this approach
-        self.previous_by: dict[str, np.ndarray] = {}  # per approach (loop.approaches)
-        self.pre_approach = {a: approach_posture(robot, a) for a in loop.approaches}
-        late = [k for k in loop.approach_knots if k > settings.planner.n_knots]
-        if len(loop.approaches) > 1 and late:
-            raise InputError(f"loop.approach_knots: {late} beyond planner.n_knots "
-                             f"({settings.planner.n_knots})")
+        self.previous: np.ndarray | None = None  # the last grasp's trajectory
         self.self_stopped = False  # the last approach stopped at a self-contact only
         self.omega_hat: list[float] = []
-        self.seed, self.grasp = seed, 0  # loop.grasp_height's stream
-        self.height: float | None = None  # this grasp's fingertip height (loop.grasp_height)
 
     # --- Q = plan(GP) -------------------------------------------------------------------
     def plan(self) -> Planned:
@@ -304,12 +263,9 @@ class GraspLoop:
         if ctrl.aware:
             v_star = max(belief_surface_variance(self.gp), planner.variance_floor)
         targets = ctrl.variance_targets(v_star, len(self.robot.hand.fingertips))
-        self.height = self._grasp_height()
         if isinstance(ctrl, Oracle):
             return self._oracle(targets, v_star, t0)
-        approach = self._approach()
-        problem = self._problem(targets, approach)
-        self.previous = self.previous_by.get(approach)
+        problem = self._problem(targets)
         plan = _plan(self.solver, problem, self.previous if loop.warm_start else None)
         biased = False
         # After a self-stopped grasp the belief is unchanged, so the plan would repeat and
@@ -318,78 +274,37 @@ class GraspLoop:
             plan = _plan(self.solver, problem, self._biased_start(plan, problem))
             biased = True
         plan, replanned, cut = self._checked(plan)
-        self.previous_by[approach] = plan.trajectory
-        return Planned(plan, v_star, biased, 1, time.perf_counter() - t0, replanned, cut,
-                       approach)
+        self.previous = plan.trajectory
+        return Planned(plan, v_star, biased, 1, time.perf_counter() - t0, replanned, cut)
 
-    def _grasp_height(self) -> float | None:
-        """loop.grasp_height: this grasp's fingertip height (world z, m), drawn between the
-        known table top and the robot's highest touch from a stream of (seed, sample, grasp)
-        alone; None without planner.tips_height_precision."""
-        if self.settings.planner.tips_height_precision <= 0:
-            return None
-        self.grasp += 1
-        lo, hi = self.settings.loop.grasp_height
-        stream = np.random.default_rng([self.seed, self.scene.sample, self.grasp, 0x4E16])
-        f = stream.uniform(lo, hi)
-        top = float(self.touches[:, 2].max())
-        return self.table_top + f * max(top - self.table_top, 0.0)
-
-    def _approach(self) -> str:
-        """loop.approaches: the direction of this grasp. naive keeps the first; the others
-        draw one at random from the run's stream (naive-bias takes it); an aware controller
-        draws too, so that the streams stay paired, and takes the highest approach_scores."""
-        names = self.settings.loop.approaches
-        if len(names) == 1 or not self.ctrl.repeat_bias:
-            return names[0]
-        k = int(self.rng.integers(len(names)))
-        if self.ctrl.aware:
-            k = int(np.argmax(approach_scores(self.gp, self.table_top, names)))
-        return names[k]
-
-    def _problem(self, targets: Any, approach: str) -> Any:
-        """The grasp problem on the belief, through approach's pre-approach posture, with this
-        grasp's height (loop.grasp_height)."""
-        problem = grasp_problem(self.robot, self.gp, self.env, self.settings.planner, targets,
-                                self_proximity=self.self_model, tips_height=self.height)
-        q_pre = self.pre_approach[approach]
-        if q_pre is not None:
-            loop = self.settings.loop
-            w = np.zeros(self.robot.nv)
-            w[self.arm] = 1.0
-            problem.add(Posture("approach", precision=loop.approach_precision,
-                                reference=tuple(q_pre), weights=tuple(w)),
-                        list(loop.approach_knots))
-        return problem
+    def _problem(self, targets: Any) -> Any:
+        """The grasp problem of IV-D-3 on the belief, with the controller's variance targets."""
+        return grasp_problem(self.robot, self.gp, self.env, self.settings.planner, targets,
+                             self_proximity=self.self_model)
 
     def _oracle(self, targets: Any, v_star: float, t0: float) -> Planned:
-        """The Oracle's choice (it reads the truth): the plain plan of every approach, then
-        plans from biased starts of the first one's, up to ``candidates`` plans, each checked,
-        played and closed on the true world and added to a copy of the belief; the plan whose
-        copy has the lowest eps is kept."""
+        """The Oracle's choice (it reads the truth): the plain plan, then plans from biased
+        starts of it (the random approach bias of IV-C), ``candidates`` plans in all, each
+        checked, played and closed on the true world and added to a copy of the belief; the
+        plan whose copy has the lowest eps is kept."""
         ctrl = self.ctrl
         assert isinstance(ctrl, Oracle)
-        warm = self.settings.loop.warm_start
-        options: list[tuple[str, Any, bool]] = []
-        for name in self.settings.loop.approaches[:ctrl.candidates]:
-            problem = self._problem(targets, name)
-            plain = _plan(self.solver, problem, self.previous_by.get(name) if warm else None)
-            options.append((name, plain, False))
-        name, first, _ = options[0]
-        problem = self._problem(targets, name)
-        while len(options) < ctrl.candidates:
-            options.append((name, _plan(self.solver, problem,
-                                        self._biased_start(first, problem)), True))
+        problem = self._problem(targets)
+        first = _plan(self.solver, problem,
+                      self.previous if self.settings.loop.warm_start else None)
+        options = [(first, False)] + [(_plan(self.solver, problem,
+                                             self._biased_start(first, problem)), True)
+                                      for _ in range(ctrl.candidates - 1)]
         best: tuple[float, Planned] | None = None
-        for name, p, biased in options:
+        for p, biased in options:
             p, replanned, cut = self._checked(p)
-            planned = Planned(p, v_star, biased, len(options), 0.0, replanned, cut, name)
+            planned = Planned(p, v_star, biased, len(options), 0.0, replanned, cut)
             eps = self._eps_after(planned)
             if best is None or eps < best[0]:
                 best = (eps, planned)
         assert best is not None
         chosen = best[1]
-        self.previous_by[chosen.approach] = chosen.plan.trajectory
+        self.previous = chosen.plan.trajectory
         return replace(chosen, seconds=time.perf_counter() - t0)
 
     def _eps_after(self, planned: Planned) -> float:
@@ -626,7 +541,7 @@ def _record(g: int, planned: Planned, touched: Touched, obs: list[Contact],
         t_update=t_update, t_metrics=t_metrics, v_star=planned.v_star,
         first_touch=float(motion.time) if motion.contacts else float("nan"),
         self_stop=touched.self_stop, candidates=planned.candidates,
-        replanned=planned.replanned, approach=planned.approach, **diag)
+        replanned=planned.replanned, **diag)
 
 
 def _cut(trajectory: np.ndarray, dry: Motion) -> np.ndarray:

@@ -96,19 +96,6 @@ class LoopSettings:
         runs from there: a penalty plan cut short by its iteration bound can leave two fingers
         crossing between knots, and such a grasp stopped at the robot itself and taught the
         belief nothing. False: every plan is played as planned.
-    approaches: beyond the paper, the approach directions a grasp may take
-    (experiments.controllers.APPROACHES: "top", "front", "front_left", "front_right"), each
-    through its own pre-approach posture, which the plan passes at approach_knots (a posture
-    term of precision approach_precision per rad^2 on the arm joints). With more than one, an
-    aware controller takes the direction whose approach faces the most uncertain part of its
-    belief (the largest mean V on the part of its own surface that faces the approach:
-    experiments.loop.approach_scores), naive-bias a random one (from the same
-    draws), naive the first. ("top",), the default, is the paper's single approach from home.
-    grasp_height: beyond the paper, with planner.tips_height_precision > 0 the fingertips aim
-    at a height drawn every grasp uniformly in this range of fractions of the believed height
-    (0: the known table top, 1: the robot's highest touch): objects stand on the table, so the
-    fingers may aim between the belief and the table. The draw comes from a stream of (seed,
-    sample, grasp) alone, so every controller of a pair aims at the same heights.
     max_iterations: Gauss-Newton iterations per plan. backend: the QP backend; ProxSuite's
     sparse solver by default, because its dense solver's results differ in the last bits from
     one process to the next, which over 20 grasps changes runs: same seed, same numbers needs
@@ -129,10 +116,6 @@ class LoopSettings:
     backend: str = "proxsuite-sparse"
     home: str = "top_down"
     check_plan: bool = True
-    approaches: tuple[str, ...] = ("top",)
-    approach_precision: float = 100.0
-    approach_knots: tuple[int, ...] = (6, 7, 8)
-    grasp_height: tuple[float, float] = (0.15, 0.6)
 
 
 @dataclass(frozen=True)
@@ -240,12 +223,6 @@ def _homes() -> list[str]:
     return list(HOMES)
 
 
-def _approaches() -> list[str]:
-    from uagrasp.experiments.controllers import APPROACHES
-
-    return list(APPROACHES)
-
-
 _HOME = Rule("a home posture of experiments.controllers.HOMES", lambda v: v in _homes(),
              lambda: f"homes: {', '.join(_homes())}")
 _BACKEND = Rule("an installed QP backend", lambda v: v in _available_backends(),
@@ -307,14 +284,6 @@ RULES: dict[str, Rule] = {
     "loop.max_iterations": _between(1, MAX_ITERATIONS),
     "loop.home": _HOME,
     "loop.backend": _BACKEND,
-    "loop.approaches": Rule("a non-empty list of names of experiments.controllers.APPROACHES",
-                            lambda v: len(v) > 0 and all(a in _approaches() for a in v),
-                            lambda: f"approaches: {', '.join(_approaches())}"),
-    "loop.approach_precision": _between(0.0, 1e9),
-    "loop.grasp_height": Rule("[lo, hi] with 0 <= lo <= hi <= 1 (fractions of the believed "
-                              "height)", lambda v: 0.0 <= v[0] <= v[1] <= 1.0),
-    "loop.approach_knots": Rule(f"a non-empty list of knots in 1..{MAX_KNOTS}",
-                                lambda v: len(v) > 0 and all(1 <= k <= MAX_KNOTS for k in v)),
     "metrics.resolution": _between(8, MAX_RESOLUTION),
     "metrics.padding": _between(0.0, 1.0),
     "metrics.surface_samples": _between(10, MAX_SURFACE_SAMPLES),
@@ -375,22 +344,42 @@ def validate_settings(settings: Settings) -> Settings:
 
 
 REMOVED = {
-    "loop.candidates": "choosing among biased plans by their fingertips' variance",
-    "loop.explore_reach": "the aware palm pulled toward the belief's most uncertain point",
-    "loop.repair_rounds": "the constrained repair of a plan whose dry run stops",
-    "scene.lift": "the object held above the table",
-    "planner.self_swept": "the swept self rows as penalties",
+    "loop.candidates": ("choosing among biased plans by their fingertips' variance", 0),
+    "loop.explore_reach": ("the aware palm pulled toward the belief's most uncertain point",
+                           False),
+    "loop.repair_rounds": ("the constrained repair of a plan whose dry run stops", 0),
+    "scene.lift": ("the object held above the table", 0.0),
+    "planner.self_swept": ("the swept self rows as penalties", 0),
+    "loop.approaches": ("approach directions from the front and the sides, the aware "
+                        "controller taking the most uncertain one", ["top"]),
+    "loop.approach_precision": ("the pre-approach posture's precision of loop.approaches",
+                                100.0),
+    "loop.approach_knots": ("the pre-approach posture's knots of loop.approaches", [6, 7, 8]),
+    "loop.grasp_height": ("the fingertips aimed at a drawn height between the table and the "
+                          "belief's top", [0.15, 0.6]),
+    "planner.tips_height_precision": ("the precision of loop.grasp_height's fingertip target",
+                                      0.0),
 }
-"""Settings that were measured worse and left the code (their numbers and the git revision
-that had them: docs/paper/variants.md): a file that still sets one is refused, naming it."""
+"""Settings that were measured worse and left the code, with what they were and the value that
+did nothing (their numbers and the git revision that had them: docs/paper/variants.md). A file
+that sets one to that value still reads (an experiment's config.toml written before the
+removal says what its runs did), the key ignored; any other value is refused, naming it."""
 
 
-def _check_removed(section: str, data: Mapping[str, Any]) -> None:
-    for key in data:
-        what = REMOVED.get(f"{section}.{key}")
-        if what is not None:
+def _check_removed(section: str, data: Mapping[str, Any]) -> dict[str, Any]:
+    """``data`` without the removed keys that hold their no-op value; ConfigError naming a
+    removed key set to anything else."""
+    kept = {}
+    for key, value in data.items():
+        removed = REMOVED.get(f"{section}.{key}")
+        if removed is None:
+            kept[key] = value
+            continue
+        what, noop = removed
+        if _plain({"v": value})["v"] != noop:
             raise ConfigError(f"{section}.{key}: removed ({what}, measured worse: "
                               f"docs/paper/variants.md); delete it from the settings")
+    return kept
 
 
 def build_settings(data: Mapping[str, Any] | None = None, base: Settings | None = None) -> Settings:
@@ -406,8 +395,7 @@ def build_settings(data: Mapping[str, Any] | None = None, base: Settings | None 
         if not isinstance(value, Mapping):
             raise ConfigError(f"settings section [{name}] must be a table of key = value")
         current = getattr(base, name)
-        _check_removed(name, value)
-        updates[name] = _section(type(current), name, value, current)
+        updates[name] = _section(type(current), name, _check_removed(name, value), current)
     return dataclasses.replace(base, **updates)
 
 

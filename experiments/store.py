@@ -58,7 +58,7 @@ RECORD_FIELDS = (
     "table_hit", "closed", "plan_status", "plan_iterations", "biased",
     "v_star", "first_touch", "self_stop", "top_contacts", "side_contacts", "bottom_contacts",
     "v_contact", "d_earlier", "min_height", "candidates", "low_contacts", "far_contacts",
-    "heights", "faces", "coverage", "approach",
+    "heights", "faces", "coverage",
 )
 """GraspRecord.row() keys, in the order results.csv writes them (unknown extra keys follow)."""
 

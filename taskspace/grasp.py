@@ -28,7 +28,6 @@ from uagrasp.taskspace.tasks import (
     BeliefCollision,
     CollisionAvoidance,
     FingertipVariance,
-    HeightTarget,
     JointLimits,
     PositionTarget,
     Posture,
@@ -70,9 +69,6 @@ class GraspSettings:
       pre-grasp 2 cm outside it: the belief lies inside the true object (a shrink-wrap of the
       contacts), so tips aimed at psi = 0 run into the object on the way in, and aimed
       outside, Algorithm 1's close() finds the object's sides.
-    - ``tips_height_precision`` (per m^2; 0, the default, disables): the fingertips toward a
-      grasp height, a world z the caller gives (``grasp_problem(tips_height=...)``; the loop
-      draws it between the known table and the belief's top, loop.grasp_height).
     - ``palm_alignment_precision``, ``tips_alignment_precision``: the palm's inner side and the
       finger pads facing the belief surface.
     - ``variance_precision`` is per (V / V* - 1)^2: the variance residual is normalised by the
@@ -111,7 +107,6 @@ class GraspSettings:
     tips_target: float = 0.02
     tips_precision: float = 1e3
     tips_alignment_precision: float = 1e1
-    tips_height_precision: float = 0.0
     variance_precision: float = 3.0
     variance_floor: float = 0.02
     variance_knots: int = 5
@@ -147,8 +142,7 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
                   variance_target: Sequence[float] | None = None,
                   start: np.ndarray | None = None, tangential: bool = True,
                   reach_target: Sequence[float] | None = None,
-                  self_proximity: ProximityModel | None = None,
-                  tips_height: float | None = None) -> TrajectoryProblem:
+                  self_proximity: ProximityModel | None = None) -> TrajectoryProblem:
     """The paper's grasp trajectory problem on a belief.
 
     Args:
@@ -164,8 +158,6 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
             centroid of the belief's ``observations`` (SurfaceModel) when it has any, else none.
         self_proximity: the robot's self pairs (default: built from ``robot.self_pairs``; pass
             one to reuse it across plans).
-        tips_height: the fingertips' grasp height (world z, m) at tips_height_precision over
-            the grasp knots; None (or precision 0): none.
     """
     s = settings or GraspSettings()
     metric = np.full(robot.nv, s.arm_metric)
@@ -180,11 +172,6 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
         pts = np.asarray(belief.observations.points)
         reach_target = pts.mean(axis=0) if len(pts) else None
     _grasp_terms(prob, s, knots, ramp, reach_target)
-    if tips_height is not None and s.tips_height_precision > 0:
-        hand = robot.hand
-        prob.add(HeightTarget("tips_height", target=float(tips_height),
-                              precision=s.tips_height_precision, points=hand.fingertips),
-                 knots, ramp)
     if variance_target is not None:
         v_knots, v_ramp = prob.ramp(s.variance_knots, s.ramp_power)
         # Normalised by the largest target: the residual is (V - V*) / V*, of order 1.

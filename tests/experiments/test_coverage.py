@@ -121,10 +121,20 @@ def test_the_oracle_is_no_worse_than_the_plain_plan() -> None:
     assert len(oracle.belief.observations.points) == 1 + oracle.records[0].n_observations
 
 
-def test_removed_settings_are_refused_by_name() -> None:
-    for key in ("loop.candidates=2", "scene.lift=0.05", "planner.self_swept=1"):
+def test_removed_settings_are_refused_by_name(tmp_path: Path) -> None:
+    for key in ("loop.candidates=2", "scene.lift=0.05", "planner.self_swept=1",
+                "loop.approaches=['top', 'front']", "planner.tips_height_precision=300"):
         with pytest.raises(ConfigError, match=f"{key.split('=')[0]}: removed"):
             load_settings(None, [key])
+    # An experiment's config.toml written before a removal holds the removed keys at the value
+    # that did nothing: it still reads, as the runs it describes; any other value is refused.
+    old = tmp_path / "config.toml"
+    old.write_text('[loop]\ngrasps = 3\napproaches = ["top"]\ngrasp_height = [0.15, 0.6]\n'
+                   "[planner]\ntips_height_precision = 0.0\n[scene]\nlift = 0.0\n")
+    assert load_settings(old).loop.grasps == 3
+    old.write_text('[loop]\napproaches = ["top", "front"]\n')
+    with pytest.raises(ConfigError, match="loop.approaches: removed"):
+        load_settings(old)
 
 
 def test_profiles() -> None:
@@ -180,55 +190,3 @@ def test_oracle_gap_and_coverage_tables(tmp_path: Path) -> None:
     assert cover["explore"]["coverage @2"] == pytest.approx(0.2)
     assert oracle_gap_rows(load_results(path).__class__(**{
         **load_results(path).__dict__, "controllers": ["naive-bias", "explore"]})) == []
-
-
-def test_approach_scores_face_the_unseen_side() -> None:
-    """Touches spread over a box's top face only (normals +z): the belief's surface facing up
-    is known, its rims and walls are not. "top" scores lowest, every side approach higher;
-    with touches on the robot's side too, "front" drops below the diagonals."""
-    from uagrasp.experiments.loop import approach_scores, make_belief
-
-    names = ("top", "front", "front_left", "front_right")
-    xs, ys = np.meshgrid(np.linspace(-0.07, 0.07, 5), np.linspace(-0.72, -0.60, 4))
-    top = np.c_[xs.ravel(), ys.ravel(), np.full(xs.size, 0.81)]
-    gp = make_belief(Settings())
-    gp.add(top, np.tile([0.0, 0.0, 1.0], (len(top), 1)))
-    s = approach_scores(gp, 0.69, names)
-    assert s.shape == (4,) and np.all((s >= 0) & (s <= gp.max_variance + 1e-9))
-    assert s[0] == s.min() and s[1:].min() > 2 * s[0]
-    xs, zs = np.meshgrid(np.linspace(-0.07, 0.07, 5), np.linspace(0.72, 0.80, 3))
-    near = np.c_[xs.ravel(), np.full(xs.size, -0.59), zs.ravel()]
-    gp.add(near, np.tile([0.0, 1.0, 0.0], (len(near), 1)))
-    s2 = approach_scores(gp, 0.69, names)
-    assert s2[1] < s[1] and s2[1] < min(s2[2], s2[3])
-
-
-def test_approaches_pass_their_pre_approach_posture() -> None:
-    """A plan through "front" passes its pre-approach posture at loop.approach_knots (the
-    palm near where the posture was solved for), a plan from "top" does not pass there."""
-    from uagrasp.experiments.controllers import APPROACHES, approach_posture, controller
-    from uagrasp.experiments.loop import GraspLoop
-    from uagrasp.experiments.scenes import sample_scene
-    from uagrasp.robot.kinematics import Kinematics
-    from uagrasp.robot.presets import load_robot
-
-    robot = load_robot("schunk_sdh")
-    s = load_settings(None, ["scene.objects=['big']",
-                             "loop.approaches=['top', 'front']"])
-    scene = sample_scene(s.scene, 1)
-    run = GraspLoop(s, scene, controller("naive"), 0, robot)
-    kin = Kinematics(robot)
-    palm = {}
-    for name in ("top", "front"):
-        problem = run._problem(None, name)
-        plan = run.solver.solve(problem, None)
-        st = kin.state(plan.trajectory[7], check=False)
-        palm[name] = st.positions[st.index(robot.hand.palm_center)]
-    target = np.array(APPROACHES["front"].palm)
-    assert np.linalg.norm(palm["front"] - target) < 0.05
-    assert np.linalg.norm(palm["top"] - target) > 0.15
-    assert approach_posture(robot, "top") is None
-    with pytest.raises(Exception, match="unknown approach 'side'"):
-        approach_posture(robot, "side")
-    with pytest.raises(ConfigError, match="loop.approaches"):
-        load_settings(None, ["loop.approaches=['sideways']"])
