@@ -16,6 +16,7 @@ import json
 import os
 import socket
 import tempfile
+import threading
 import time
 import traceback
 from collections.abc import Callable
@@ -47,9 +48,33 @@ def single_thread_env() -> None:
         os.environ[name] = "1"
 
 
+ORPHAN_POLL = 1.0
+"""Seconds between a pool worker's checks that the sweep that started it still runs."""
+
+
 def init_worker() -> None:
-    """Process-pool initializer (the env is also set in the parent before spawning)."""
+    """Process-pool initializer (the env is also set in the parent before spawning); the
+    worker ends itself when its parent is gone (:func:`exit_with_parent`)."""
     single_thread_env()
+    exit_with_parent()
+
+
+def exit_with_parent(poll: float = ORPHAN_POLL) -> threading.Thread:
+    """A daemon thread that ends this process when its parent dies. A sweep killed by a signal
+    (SIGKILL, or SIGTERM from a scheduler) cannot shut its pool down, and the pool's workers
+    would go on with their runs for nobody, holding the cores; the finished runs are on disk
+    already (experiments.store), the unfinished ones run again when the same command is rerun."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll)
+            if os.getppid() != parent:
+                os._exit(1)  # no cleanup to wait for: the parent that would read us is gone
+
+    thread = threading.Thread(target=watch, name="uagrasp-exit-with-parent", daemon=True)
+    thread.start()
+    return thread
 
 
 @functools.lru_cache(maxsize=4)

@@ -468,3 +468,48 @@ def test_fig3_picture_has_a_legend(robot) -> None:
     labels = [t.get_text() for t in legend.get_texts()]
     assert labels[:3] == ["true object", "belief (zero level set)",
                           "contacts (and the initial observation)"]
+
+
+def _running(pid: int) -> bool:
+    """Whether ``pid`` runs: an ended orphan stays a zombie until its new parent reaps it
+    (a container's init may never), and a zombie runs no more."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    except OSError:  # no /proc: ask the kernel
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+    return state not in ("Z", "X")
+
+
+def test_pool_workers_end_with_a_killed_sweep(tmp_path: Path) -> None:
+    """A sweep killed by SIGKILL cannot shut its pool down: the workers end themselves
+    (worker.exit_with_parent) instead of holding the cores for nobody."""
+    script = tmp_path / "sweep.py"
+    script.write_text(
+        "import multiprocessing as mp, os, sys, time\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "from uagrasp.experiments.worker import init_worker\n"
+        "if __name__ == '__main__':\n"
+        "    pool = ProcessPoolExecutor(1, mp_context=mp.get_context('spawn'),\n"
+        "                               initializer=init_worker)\n"
+        "    print(pool.submit(os.getpid).result(), flush=True)\n"
+        "    time.sleep(60)\n")
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        worker = int(parent.stdout.readline())
+        os.kill(worker, 0)  # alive while its parent is
+        parent.kill()
+        parent.wait(10)
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and _running(worker):
+            time.sleep(0.2)
+        if _running(worker):
+            os.kill(worker, signal.SIGKILL)
+            pytest.fail(f"pool worker {worker} outlived its killed sweep by 15 s")
+    finally:
+        parent.kill()
