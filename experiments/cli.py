@@ -25,6 +25,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import uagrasp
 from uagrasp.errors import UagraspError
 
 DEFAULT_SAMPLES = 200
@@ -423,9 +424,10 @@ def cmd_doctor(args: argparse.Namespace) -> int:
         failures += ok is False
         print(f"[{mark}] {what}: {detail}")
 
+    print(f"uagrasp {uagrasp.__version__}")
     print(f"python {platform.python_version()} ({sys.executable}) on {platform.platform()}, "
           f"{os.cpu_count()} cpus")
-    for name in VERSION_PACKAGES:
+    for name in (n for n in VERSION_PACKAGES if n != "uagrasp"):  # uagrasp's is printed above
         try:
             line(True, name, importlib.metadata.version(name))
         except importlib.metadata.PackageNotFoundError:
@@ -473,11 +475,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="uagrasp",
         description="Uncertainty aware grasping and tactile exploration (Dragiev, Toussaint, "
                     "Gienger): experiments, reports and demos.")
-    try:
-        version = importlib.metadata.version("uagrasp")
-    except importlib.metadata.PackageNotFoundError:
-        version = "unknown"
-    parser.add_argument("--version", action="version", version=f"uagrasp {version}")
+    parser.add_argument("--version", action="version", version=f"uagrasp {uagrasp.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     p = sub.add_parser("experiment", help="the paired sweep of the paper's experiment (Fig. 4)",

@@ -274,10 +274,10 @@ def _completed_local(pool: LocalPool, tasks: Sequence[RunTask], say: Callable[[s
                 deaths[task.key] = deaths.get(task.key, 0) + 1
                 how = _how_died(dead[name])
                 if deaths[task.key] >= 2:
-                    exc = WorkerDied(f"the worker process running {name} died twice ({how}), "
-                                     f"on its first try and on its retry in a fresh process")
+                    died = WorkerDied(f"the worker process running {name} died twice ({how}), "
+                                      f"on its first try and on its retry in a fresh process")
                     payload = {"status": "error", "html": None,
-                               "record": {**error_record(task, exc, "", where="worker"),
+                               "record": {**error_record(task, died, "", where="worker"),
                                           "exit": _how_died(dead[name])}}
                     yield task, payload
                     continue

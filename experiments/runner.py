@@ -148,6 +148,9 @@ def package_versions() -> dict[str, str | None]:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
             out[name] = None
+    # uagrasp.__version__ is where the version is set; an editable install's metadata keeps
+    # the version it was installed at
+    out["uagrasp"] = uagrasp.__version__
     return out
 
 

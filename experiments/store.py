@@ -395,7 +395,7 @@ class ExperimentStore:
 
     def run_records(self) -> list[dict[str, Any]]:
         """All finished run records, ordered by (sample, controller)."""
-        out = []
+        out: list[dict[str, Any]] = []
         if not self.runs_dir.is_dir():
             return out
         for path in self.runs_dir.glob("*.json"):
@@ -412,7 +412,7 @@ class ExperimentStore:
 
     def error_records(self) -> list[dict[str, Any]]:
         """All failed-run records, ordered by (sample, controller)."""
-        out = []
+        out: list[dict[str, Any]] = []
         if not self.runs_dir.is_dir():
             return out
         for path in self.runs_dir.glob("*.error.json"):

@@ -206,7 +206,8 @@ def evaluate(
         h = float(spacing)
         if not (np.isfinite(h) and h > 0.0):
             raise InputError(f"spacing: expected a positive length in metres, got {spacing!r}")
-    res = tuple(int(max(2, np.ceil((hi[i] - lo[i]) / h) + 1)) for i in range(3))
+    nx, ny, nz = (int(max(2, np.ceil((hi[i] - lo[i]) / h) + 1)) for i in range(3))
+    res = (nx, ny, nz)
     hi = lo + h * (np.array(res) - 1)  # exact spacing h on every axis
     g = _rng(rng)
     belief = zero_level_mesh(gp, lo, hi, res)

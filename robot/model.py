@@ -166,6 +166,7 @@ class Robot:
         visual: the visual GeometryModel (meshes for recordings), or None (draw the bodies).
         task_frames: the frames of every KinematicState: the hand's, then any others.
         close_target: where close() drives each finger joint (nq,), rad or m.
+        preset: the ``RobotPreset`` it was built from (``uagrasp.robots``), or None.
     """
 
     def __init__(self, urdf_path: str | Path | None = None, hand: HandSpec | None = None,
@@ -183,6 +184,7 @@ class Robot:
         self.hand = hand if hand is not None else HandSpec()
         self.model, self.geometry = models if models is not None else _load(self.urdf_path)
         self.visual = visual
+        self.preset: Any = None  # the RobotPreset it was built from (robot.presets), if any
         self.neighbour_gap = NEIGHBOUR_GAP if neighbour_gap is None else float(neighbour_gap)
         self.adjacency = int(adjacency)
         extra = [f for f in task_frames if f not in self.hand.task_frames]

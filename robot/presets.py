@@ -392,7 +392,7 @@ def _vec(value: Any, where: str) -> Vec3:
         v = ()
     if len(v) != 3 or not all(math.isfinite(x) for x in v):
         raise InputError(f"{where}: expected 3 finite numbers, got {value!r}")
-    return v  # type: ignore[return-value]
+    return v
 
 
 def _keys(data: Mapping[str, Any], known: set[str], where: str) -> None:

@@ -224,11 +224,11 @@ class World:
                     + self._contacts(selfm, q, "play", time, sensor, rng))
 
         if len(Q) == 1:  # no segment to follow: the robot only stands at knots[0]
-            d, ds_ = distances(Q[0])
-            if min(d.min(initial=np.inf), ds_.min(initial=np.inf)) <= self.tol:
+            d0, ds_ = distances(Q[0])
+            if min(d0.min(initial=np.inf), ds_.min(initial=np.inf)) <= self.tol:
                 return Motion(np.array([Q[0], Q[0]]), Q[0].copy(), stop(Q[0], 0.0), 0.0, 1)
             return Motion(Q.copy(), Q[0].copy(), (), 0.0, 1)
-        d = None  # distances at the current configuration, once evaluated
+        d: FloatArray | None = None  # distances at the current configuration, once evaluated
         for k in range(len(Q) - 1):
             dq = Q[k + 1] - Q[k]
             rate = self.robot.motion_bound(dq)  # metres per unit path parameter, per body

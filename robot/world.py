@@ -190,9 +190,9 @@ class Capsule(Shape):
 
 COLLISION_FACE_LIMIT = 20_000
 """Meshes with more faces are simulated on a decimated copy of this many faces (quadric
-decimation, checked to stay closed); the metrics keep the original. A 327,680-face sphere cost
-~12 s per grasp in play()/close() before; 20,000 faces keep a 0.1 m object's surface within
-~0.2 mm of the original."""
+decimation, checked to stay closed); the metrics keep the original. The bound keeps play() and
+close() against a huge mesh as fast as against a modest one, at a surface error far below the
+contact tolerance (docs/robot.md, "Large meshes")."""
 
 
 class MeshShape(Shape):

@@ -1,68 +1,30 @@
-"""The README's worked example (a user-defined task variable) must run and reach its target."""
+"""README.md is the front door: short, its commands and code run, its links resolve.
+
+The tutorials' code lives in examples/ (tests/test_examples.py runs it); the README keeps the
+top-level import and one run of Algorithm 1, which run here as written.
+"""
 
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+MAX_LINES = 150
 
 
-def _run_example(marker: str) -> dict:
-    """Run the README's first Python block that contains ``marker``; returns its names."""
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
-    examples = [b for b in blocks if marker in b]
-    assert examples, f"README.md has no example with {marker!r}"
-    namespace: dict = {}
-    exec(compile(examples[0], "README.md", "exec"), namespace)
-    return namespace
+def _python_blocks() -> list[str]:
+    return re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
 
 
-def test_readme_task_variable_example_runs_and_converges() -> None:
-    namespace = _run_example("GaussNewton().solve")
-    plan, robot = namespace["plan"], namespace["robot"]
-    from uagrasp.robot import Kinematics
-
-    state = Kinematics(robot).state(plan.trajectory[-1])
-    reached = state.positions[state.index("palm_center")]
-    assert np.linalg.norm(reached - np.array([0.05, -0.6, 0.8])) < 5e-3
-    assert (np.all(plan.trajectory >= robot.lower - 1e-9)
-            and np.all(plan.trajectory <= robot.upper + 1e-9))
-
-
-def test_readme_constrained_example_holds_its_constraints() -> None:
-    """The constrained continuation: the reach equality and the height and clearance
-    inequalities hold at the plan, and the frozen hand never moved."""
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
-    examples = [b for b in blocks if "GaussNewton().solve" in b]
-    assert len(examples) >= 2, "README.md has no constrained example"
-    namespace: dict = {}
-    for block in examples[:2]:
-        exec(compile(block, "README.md", "exec"), namespace)
-    plan, robot, obstacles = namespace["plan"], namespace["robot"], namespace["obstacles"]
-    from uagrasp.robot import Kinematics
-
-    assert plan.status == "converged" and plan.feasible
-    kin = Kinematics(robot)
-    for q in plan.trajectory[1:]:
-        state = kin.state(q)
-        assert state.positions[state.index("palm_center"), 2] >= 0.76 - 1e-6
-        assert obstacles.distances(q).min() >= 0.03 - 1e-6
-    reached = kin.state(plan.trajectory[-1]).positions[kin.frame_names.index("palm_center")]
-    assert np.linalg.norm(reached - np.array([0.2, -0.7, 0.85])) < 1e-5
-    np.testing.assert_array_equal(plan.trajectory[:, 7:], np.tile(robot.home[7:], (21, 1)))
-
-
-def test_readme_controller_example_runs_without_touching_the_loop() -> None:
-    episode = _run_example("register_controller")["episode"]
-    assert episode.controller == "fingers" and len(episode.records) == 2
-    assert all(np.isfinite(r.v_star) for r in episode.records)  # it set variance targets
-
-    from uagrasp.experiments.loop import controller_names
-
-    assert "fingers" in controller_names()
+def test_readme_is_short() -> None:
+    lines = README.read_text().splitlines()
+    assert len(lines) <= MAX_LINES, f"README.md has {len(lines)} lines, at most {MAX_LINES}"
 
 
 def test_readme_starts_with_the_two_make_commands() -> None:
@@ -76,19 +38,45 @@ def test_readme_links_and_pictures_exist() -> None:
     """Every relative link or picture in README.md points at a file in the repository."""
     targets = re.findall(r"\]\(([^)#\s]+)\)", README.read_text())
     local = [t for t in targets if "://" not in t]
-    assert local, "README.md links nothing local"
+    assert any(t.endswith(".png") for t in local), "README.md shows no picture"
     missing = [t for t in local if not (README.parent / t).exists()]
     assert not missing, missing
 
 
+def test_readme_points_at_every_example() -> None:
+    examples = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "examples").glob("*.py"))
+    linked = set(re.findall(r"\]\((examples/[^)]+\.py)\)", README.read_text()))
+    assert examples and set(examples) == linked, set(examples) ^ linked
+
+
+def test_readme_headline_is_one_table_between_its_markers() -> None:
+    """The lead replaces the table between the markers with each run's figures."""
+    text = README.read_text()
+    assert text.count("<!-- headline -->") == 1 and text.count("<!-- /headline -->") == 1
+    table = text.split("<!-- headline -->", 1)[1].split("<!-- /headline -->", 1)[0]
+    rows = [line for line in table.strip().splitlines() if line.startswith("|")]
+    assert len(rows) >= 3 and rows[1].replace("|", "").strip("-: ") == ""
+    assert "explore - naive-bias" in table
+
+
 def test_readme_top_level_api_imports() -> None:
     """The README's ``from uagrasp import ...`` line works, lazily (no subpackage on import)."""
-    import subprocess
-    import sys
-
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
-    line = next(b for b in blocks if b.startswith("from uagrasp import Robot"))
+    line = next(b for b in _python_blocks() if b.startswith("from uagrasp import Robot"))
     code = ("import sys, uagrasp; assert 'uagrasp.robot' not in sys.modules; "
             "assert 'pinocchio' not in sys.modules\n" + line +
             "print(Robot, GPISP, TrajectoryProblem, GaussNewton, grasp_problem, run_episode)")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_readme_quick_start_runs_algorithm_1() -> None:
+    """The import line and the run below it, executed as written: three grasps whose metrics
+    are those the README names."""
+    blocks = [b for b in _python_blocks() if "from uagrasp" in b]
+    assert len(blocks) == 2, "README.md should hold the import line and one run"
+    namespace: dict[str, object] = {}
+    for block in blocks:
+        exec(compile(block, "README.md", "exec"), namespace)
+    episode = namespace["episode"]
+    records = episode.records  # type: ignore[attr-defined]
+    assert [r.grasp for r in records] == [1, 2, 3]
+    assert all(np.isfinite(r.eps) and r.omega > 0 for r in records)

@@ -50,6 +50,7 @@ log = logging.getLogger("uagrasp.experiments.recording")  # one logger for the p
 TIMELINE_ID = "uagrasp-timeline"
 """id of the embedded JSON manifest's ``<script>`` element."""
 TIMELINE_FORMAT = "uagrasp-timeline/1"
+"""The manifest's ``format``: its name and version, raised when its layout changes."""
 
 
 _OVERLAY = """
@@ -197,7 +198,7 @@ def _deterministic_ids() -> Iterator[None]:
             return uuid.UUID(int=next(counter))
 
     saved = mg.uuid
-    mg.uuid = _Numbered  # type: ignore[assignment]
+    mg.uuid = _Numbered
     try:
         yield
     finally:

@@ -34,6 +34,7 @@ OTHER_CONTACT_COLOR = 0xFF9A00
 TABLE_COLOR = 0xD8D8D0
 
 ROOT = "uagrasp"
+"""The meshcat path under which a run's scene is drawn (``/meshcat/uagrasp/...``)."""
 
 
 class _InProcessWindow:

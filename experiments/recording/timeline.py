@@ -30,6 +30,7 @@ HOLD_UPDATE = 0.5
 HOLD_AFTER = 0.4
 """Seconds the robot rests at its contact configuration after the update."""
 GAP = 0.3
+"""Seconds between one grasp's return home and the next grasp's start."""
 
 
 @dataclass(frozen=True)
@@ -127,12 +128,12 @@ def _resample(path: FloatArray, max_frames: int) -> tuple[FloatArray, FloatArray
     extra = np.floor(share).astype(int)
     for i in np.argsort(extra - share)[: n - len(rows) - int(extra.sum())]:
         extra[i] += 1
-    u = [s[rows[0]]]
+    points = [s[rows[0]]]
     for i in range(len(rows) - 1):
         a, b = s[rows[i]], s[rows[i + 1]]
-        u.extend(a + (b - a) * (j + 1) / (extra[i] + 1) for j in range(extra[i]))
-        u.append(b)
-    u = np.array(u)
+        points.extend(a + (b - a) * (j + 1) / (extra[i] + 1) for j in range(extra[i]))
+        points.append(b)
+    u = np.array(points)
     frames = np.column_stack([np.interp(u, s[rows], P[rows, j]) for j in range(P.shape[1])])
     return frames, u / total, s / total
 
@@ -145,8 +146,8 @@ def _closing_fractions(robot: Robot, closing: FloatArray) -> FloatArray | None:
     """
     q0 = closing[0]
     per_finger = []
-    for dofs in robot.finger_dofs:
-        dofs = list(dofs)
+    for finger in robot.finger_dofs:
+        dofs = list(finger)
         span = robot.close_target[dofs] - q0[dofs]
         j = int(np.argmax(np.abs(span)))
         if abs(span[j]) < 1e-9:

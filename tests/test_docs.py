@@ -1,0 +1,146 @@
+"""The documentation site: every public module is in the API reference, every public name is
+documented, and the house's plain-text docstrings render as they read.
+
+The inventory checks read the built site (``make docs`` writes build/docs/objects.inv); without
+a build they are skipped, except under CI=true, where .ci/run builds the site first and a
+missing build is a failure.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import re
+import sys
+import zlib
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+API = ROOT / "docs" / "api"
+INVENTORY = ROOT / "build" / "docs" / "objects.inv"
+# repository folder -> import name (setup.py maps the folders into uagrasp.*)
+FOLDERS = {"uagrasp": "uagrasp", "robot": "uagrasp.robot", "gpisp": "uagrasp.gpisp",
+           "taskspace": "uagrasp.taskspace", "experiments": "uagrasp.experiments"}
+
+sys.path.insert(0, str(ROOT / "docs" / "_ext"))
+from plaintext_docstrings import normalise
+
+
+def public_modules() -> list[str]:
+    """Every module of the package whose dotted name has no part starting with '_'."""
+    names = []
+    for folder, package in FOLDERS.items():
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            parts = list(path.relative_to(ROOT / folder).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            if any(p.startswith("_") for p in parts):
+                continue
+            names.append(".".join([package, *parts]))
+    return names
+
+
+def packages_with_all() -> list[ModuleType]:
+    """The package and every subpackage that declares ``__all__``: its public names."""
+    found = []
+    for name in public_modules():
+        module = importlib.import_module(name)
+        if hasattr(module, "__path__") and hasattr(module, "__all__"):
+            found.append(module)
+    return found
+
+
+def documented_modules() -> set[str]:
+    text = "\n".join(p.read_text() for p in API.glob("*.rst"))
+    return set(re.findall(r"^\.\. automodule:: (\S+)$", text, flags=re.MULTILINE))
+
+
+def read_inventory(path: Path) -> set[str]:
+    """The object names of a Sphinx objects.inv (four header lines, then zlib'd lines)."""
+    header_end = 0
+    data = path.read_bytes()
+    for _ in range(4):
+        header_end = data.index(b"\n", header_end) + 1
+    body = zlib.decompress(data[header_end:]).decode()
+    return {line.split(" ", 1)[0] for line in body.splitlines() if line.strip()}
+
+
+def _documented_as(package: ModuleType, name: str, inventory: set[str]) -> bool:
+    obj: Any = getattr(package, name)
+    if isinstance(obj, (type, type(public_modules))) or callable(obj):
+        return f"{obj.__module__}.{obj.__qualname__}" in inventory
+    # a constant: documented in the module of the package that defines it
+    prefix = package.__name__ + "."
+    return any(entry.startswith(prefix) and entry.endswith("." + name) for entry in inventory) \
+        or f"{package.__name__}.{name}" in inventory
+
+
+def test_every_public_module_is_in_the_api_reference() -> None:
+    missing = sorted(set(public_modules()) - documented_modules())
+    assert not missing, f"add these to docs/api/*.rst: {missing}"
+    assert not documented_modules() - set(public_modules()), "docs/api names a missing module"
+
+
+@pytest.fixture(scope="module")
+def inventory() -> set[str]:
+    if not INVENTORY.is_file():
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"{INVENTORY} missing: .ci/run builds the site (make docs) first")
+        pytest.skip("the site is not built (make docs)")
+    return read_inventory(INVENTORY)
+
+
+def test_every_public_name_is_documented(inventory: set[str]) -> None:
+    """Each name of ``__all__`` of the package and its subpackages is an object of the built
+    reference, where it is defined."""
+    assert len(packages_with_all()) >= 5
+    missing = [f"{p.__name__}.{n}" for p in packages_with_all() for n in p.__all__
+               if not _documented_as(p, n, inventory)]
+    assert not missing, missing
+
+
+def test_the_main_api_is_in_the_reference(inventory: set[str]) -> None:
+    for name in ("uagrasp.taskspace.solver.GaussNewton",
+                 "uagrasp.taskspace.problem.TrajectoryProblem",
+                 "uagrasp.gpisp.model.GPISP", "uagrasp.robot.model.Robot",
+                 "uagrasp.experiments.loop.run_episode"):
+        assert name in inventory, name
+
+
+# --- the docstring normaliser (docs/_ext/plaintext_docstrings.py) -----------------------------
+def test_an_indented_listing_after_a_blank_line_stays_verbatim() -> None:
+    lines = ["Algorithm 1:", "", "    loop:  Q = plan(GP)", "           GP = update(c)", "",
+             "Then."]
+    out = normalise(lines)
+    assert out[:3] == ["Algorithm 1:", "", "::"]
+    assert "           GP = update(c)" in out  # its own indentation kept
+    assert out[-1] == "Then."
+
+
+def test_bars_are_prose_outside_literals() -> None:
+    assert normalise(["the step |dq| and ``a|b``"]) == [r"the step \|dq\| and ``a|b``"]
+    assert normalise(["in runs/*.json, *emphasis* kept"]) == [r"in runs/\*.json, *emphasis* kept"]
+
+
+def test_a_list_after_its_paragraph_gets_its_blank_line() -> None:
+    out = normalise(["Objects:", "- small: a cylinder;", "  of radius 3 cm", "- big: a box.",
+                     "After."])
+    assert out == ["Objects:", "", "- small: a cylinder;", "  of radius 3 cm", "- big: a box.", "",
+                   "After."]
+
+
+def test_a_hanging_indent_continues_its_line() -> None:
+    out = normalise(["grasps: grasps per run, counted", "    from one; see loop.", "home: where."])
+    assert out == ["grasps: grasps per run, counted", "from one; see loop.", "home: where."]
+
+
+def test_google_sections_are_left_to_napoleon() -> None:
+    lines = ["Plan it.", "Args:", "    q: start (nv,),", "        radians.", "    T: knots.",
+             "Returns:", "    the plan."]
+    out = normalise(lines)
+    assert out == ["Plan it.", "", "Args:", "    q: start (nv,),", "        radians.",
+                   "    T: knots.", "", "Returns:", "    the plan."]
