@@ -45,7 +45,7 @@ class SurfaceProbe:
     exposed: FloatArray
 
     @classmethod
-    def of(cls, true_object: object, base_xy: Sequence[float] = (0.0, 0.0),
+    def of(cls, true_object: object, base_xy: Sequence[float] | FloatArray = (0.0, 0.0),
            seed: int = 0) -> SurfaceProbe:
         """The probe of a ``robot.world.WorldObject`` for a robot whose base stands at
         ``base_xy`` (world x, y in m); the surface sample is drawn from ``seed`` alone."""

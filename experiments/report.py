@@ -217,7 +217,8 @@ def figures(res: Results, out_dir: Path) -> dict[str, list[Path]]:
                     ax_d = fd.subplots()
             else:
                 ax_a = axes[0, col]
-                ax_d = axes[1, col] if paired_panels else None
+                if paired_panels:
+                    ax_d = axes[1, col]
             _plot_curves(ax_a, curves, "mean", "se", lambda c: label[c])
             ax_a.set_ylabel(f"{metric} (mean \u00b1 1 s.e.)")
             ax_a.set_title(f"({a}) {METRIC_LABELS[metric]}", fontsize=10)
@@ -396,9 +397,10 @@ def _object_tables(res: Results) -> list[str]:
     lines = []
     flags = []
     for obj in objects:
-        c = _convexity(obj)
-        if c is not None and c < 0.95:
-            flags.append(f"- **{obj} is non-convex** (volume {100 * c:.0f} % of its convex hull): "
+        hull = _convexity(obj)
+        if hull is not None and hull < 0.95:
+            flags.append(f"- **{obj} is non-convex** (volume {100 * hull:.0f} % of its convex "
+                         "hull): "
                          "the smooth belief fills its concavities, which eps counts as "
                          "overestimation (eps can exceed 1); read IoU and Chamfer for it.")
     if flags:

@@ -17,6 +17,8 @@ memory corruption, not an exception. Only the lower triangle of a triangular ope
 from __future__ import annotations
 
 import ctypes
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from scipy.linalg import blas as _f2py_blas
@@ -30,7 +32,7 @@ _dp = ctypes.POINTER(ctypes.c_double)
 _ch = ctypes.c_char_p
 _vp = ctypes.c_void_p
 
-_SIGNATURES = {  # Fortran argument lists (all by reference)
+_SIGNATURES: dict[str, list[Any]] = {  # Fortran argument lists (all by reference)
     "dtrmm": [_ch, _ch, _ch, _ch, _ip, _ip, _dp, _vp, _ip, _vp, _ip],
     "dsyrk": [_ch, _ch, _ip, _ip, _dp, _vp, _ip, _dp, _vp, _ip],
     "dpotrf": [_ch, _ip, _vp, _ip, _ip],
@@ -38,7 +40,7 @@ _SIGNATURES = {  # Fortran argument lists (all by reference)
 }
 
 
-def _load(name: str):  # pragma: no cover - depends on the installed scipy
+def _load(name: str) -> Callable[..., None] | None:  # pragma: no cover - on the installed scipy
     try:
         if name.startswith(("dpo", "dtrtri")):
             from scipy.linalg import cython_lapack as mod
@@ -60,7 +62,7 @@ def _load(name: str):  # pragma: no cover - depends on the installed scipy
         return None
 
 
-_fn = {name: _load(name) for name in _SIGNATURES}
+_fn: dict[str, Any] = {name: _load(name) for name in _SIGNATURES}  # None: not available
 HAVE_FAST_TRMM = _fn["dtrmm"] is not None
 """Whether the copy-free pointer path is available (informational; results are the same)."""
 _use_fast = all(f is not None for f in _fn.values())

@@ -28,7 +28,7 @@ from uagrasp.robot.kinematics import Kinematics
 from uagrasp.robot.model import Robot, nearest_names
 from uagrasp.taskspace.surface import SurfaceModel, read_surface
 from uagrasp.taskspace.tasks.base import Kind, KnotStates, TaskVariable
-from uagrasp.types import FloatArray
+from uagrasp.types import FloatArray, IntArray
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ class Term:
     as a cost or as a constraint (``kind``)."""
 
     tv: TaskVariable
-    knots: FloatArray
+    knots: IntArray
     scale: FloatArray
     kind: Kind = Kind.COST
 
@@ -49,7 +49,7 @@ class Term:
     def order(self) -> int:
         return self.tv.order
 
-    def window(self) -> FloatArray:
+    def window(self) -> IntArray:
         """Knot indices (K, order + 1) the TV reads at each of its knots; knots before the
         start are the start (index 0)."""
         o = self.order
@@ -169,7 +169,7 @@ class TrajectoryProblem:
             raise InputError(f"term {tv.name!r} reads the belief but the problem has no surface")
         return kind
 
-    def _knot_indices(self, name: str, knots: Sequence[int] | slice | None) -> FloatArray:
+    def _knot_indices(self, name: str, knots: Sequence[int] | slice | None) -> IntArray:
         """Distinct integer knot indices in 1..T (default all); InputError naming the term."""
         if knots is None:
             return np.arange(1, self.T + 1)
@@ -240,7 +240,7 @@ class TrajectoryProblem:
         subs: list = []
         taken: dict[bytes, KnotStates] = {}  # terms share knot sets (the grasp knots, ...)
 
-        def take(knots: FloatArray) -> KnotStates:
+        def take(knots: IntArray) -> KnotStates:
             key = knots.tobytes()
             if key not in taken:
                 taken[key] = states.take(knots)
@@ -254,7 +254,8 @@ class TrajectoryProblem:
                 subs.append(tuple(take(w[:, j] - first) for j in range(term.order + 1)))
         requests = [term.tv.request(sub) if term.order == 0 else None
                     for term, sub in zip(self.terms, subs)]
-        readings = (read_surface(self.surface, requests) if any(r is not None for r in requests)
+        readings = (read_surface(self.surface, requests)
+                    if self.surface is not None and any(r is not None for r in requests)
                     else [None] * len(requests))
         residuals, jacobians, cost_terms = {}, {}, {}
         constraints, violations = {}, {}

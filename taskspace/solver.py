@@ -20,7 +20,7 @@ from uagrasp.taskspace.qp import (
     redamp,
     relax,
 )
-from uagrasp.types import FloatArray
+from uagrasp.types import FloatArray, IntArray
 
 
 class PlanStatus(str, Enum):
@@ -76,7 +76,7 @@ class PlanResult:
     cost: float
     cost_terms: dict[str, float]
     residuals: dict[str, FloatArray]
-    term_knots: dict[str, FloatArray]
+    term_knots: dict[str, IntArray]
     status: PlanStatus
     iterations: list[IterationLog] = field(default_factory=list)
     seconds: float = 0.0

@@ -7,3 +7,6 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 """A float64 numpy array; docstrings state its shape and units."""
+
+IntArray = npt.NDArray[np.intp]
+"""An integer numpy array of indices (knots, rows, bodies); docstrings state its shape."""

@@ -20,7 +20,7 @@ from uagrasp.errors import InputError
 from uagrasp.robot.kinematics import KinematicState, KnotBatch
 from uagrasp.robot.model import Robot
 from uagrasp.taskspace.surface import SurfaceReading, SurfaceRequest
-from uagrasp.types import FloatArray
+from uagrasp.types import FloatArray, IntArray
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ class KnotStates:
         return cls(batch.q, batch.positions, batch.rotations, batch.jacobians, batch.states(),
                    batch.frame_names, batch.robot, batch.placements, batch.twists)
 
-    def take(self, knots: FloatArray) -> KnotStates:
+    def take(self, knots: IntArray) -> KnotStates:
         """The sub-batch of the given knot indices (the batch itself when they are all of
         its knots in order: most terms act at every knot, and copying the Jacobians of all
         knots per term was 10 % of an evaluation)."""

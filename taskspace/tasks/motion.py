@@ -45,7 +45,8 @@ class _Difference(TaskVariable):
               ) -> tuple[FloatArray, FloatArray]:
         c = self._stencil()
         parts = [self._quantity(w) for w in knots]
-        phi = sum(cj * x for cj, (x, _) in zip(c, parts))
+        phi: FloatArray = sum((cj * x for cj, (x, _) in zip(c, parts)),
+                              np.zeros_like(parts[0][0]))
         J = np.stack([cj * Jx for cj, (_, Jx) in zip(c, parts)], axis=2)  # (K, d, k + 1, nv)
         return phi, J
 

@@ -60,9 +60,9 @@ class FingertipVariance(FramePointsTaskVariable):
 
     def value(self, knots: KnotStates, reading: SurfaceReading | None
               ) -> tuple[FloatArray, FloatArray]:
-        if reading is None or reading.variance is None:
+        if reading is None or reading.variance is None or reading.variance_gradient is None:
             raise InputError(f"{self.name}: needs a belief reading with the variance")
-        v = reading.variance_gradient
+        v: FloatArray = reading.variance_gradient
         if self.on_surface:
             v = np.einsum("kmji,kmj->kmi", projection_jacobian(reading), v)
         elif self.tangential:
