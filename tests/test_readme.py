@@ -49,14 +49,27 @@ def test_readme_points_at_every_example() -> None:
     assert examples and set(examples) == linked, set(examples) ^ linked
 
 
+def _cells(row: str) -> list[str]:
+    return [c.strip() for c in row.strip().strip("|").split("|")]
+
+
 def test_readme_headline_is_one_table_between_its_markers() -> None:
-    """The lead replaces the table between the markers with each run's figures."""
+    """The paper's headline: one row per figure, one column per settings profile, each headed
+    by a link to the run that measured it, every cell filled (a profile's column is added
+    when its run exists, never as a placeholder)."""
     text = README.read_text()
     assert text.count("<!-- headline -->") == 1 and text.count("<!-- /headline -->") == 1
     table = text.split("<!-- headline -->", 1)[1].split("<!-- /headline -->", 1)[0]
     rows = [line for line in table.strip().splitlines() if line.startswith("|")]
     assert len(rows) >= 3 and rows[1].replace("|", "").strip("-: ") == ""
     assert "explore - naive-bias" in table
+    header, body = _cells(rows[0]), [_cells(r) for r in rows[2:]]
+    profiles = header[1:]
+    assert profiles and all(re.fullmatch(r"\[[\w-]+\]\([^)]+\)", h) for h in profiles), header
+    assert "[paper](docs/paper/README.md)" in profiles
+    assert all(len(r) == len(header) for r in body), "every row needs a cell per profile"
+    placeholder = re.compile(r"^(|-|\?|n/a|tbd|todo|\.\.\.|…)$|tbd|todo|pending", re.IGNORECASE)
+    assert not [c for r in body for c in r if placeholder.search(c)], body
 
 
 def test_readme_top_level_api_imports() -> None:
