@@ -32,7 +32,7 @@ $(VENV)/.installed-test: pyproject.toml setup.py | $(BIN)/python
 $(VENV)/.installed-docs: pyproject.toml setup.py $(VENV)/.installed-test
 	@echo ">>> installing the documentation tools into $(VENV) (pinned: the docs extra)"
 	$(EDITABLE_ENV) $(PIP) install --progress-bar off -e ".[test,docs]" | grep -E "^(Collecting|Successfully)" || true
-	$(BIN)/python -c "import sphinx, myst_parser, furo" && touch $@
+	$(BIN)/python -c "import sphinx, myst_parser, furo, sphinx_gallery" && touch $@
 
 $(VENV)/.installed-typing: pyproject.toml setup.py $(VENV)/.installed-test
 	@echo ">>> installing the type checker into $(VENV) (pinned: the typing extra)"
@@ -64,10 +64,10 @@ typecheck: $(VENV)/.installed-typing
 # The site: build/docs/index.html. Warnings are errors; the reference's inventory is then
 # checked against every public name (tests/test_docs.py).
 docs: $(VENV)/.installed-docs
-	rm -rf build/docs
+	rm -rf build/docs build/gallery-output docs/gallery
 	$(BIN)/python -m sphinx -b html -q -W --keep-going docs build/docs
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests/test_docs.py
 	@echo ">>> the site: build/docs/index.html"
 
 clean:
-	rm -rf $(VENV) demo-output examples-output build .pytest_cache
+	rm -rf $(VENV) demo-output examples-output build docs/gallery .pytest_cache

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -21,6 +22,7 @@ extensions = [
     "sphinx.ext.mathjax",
     "sphinx.ext.viewcode",
     "myst_parser",
+    "sphinx_gallery.gen_gallery",
     "plaintext_docstrings",
 ]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
@@ -49,3 +51,31 @@ suppress_warnings = ["ref.python"]
 html_theme = "furo"
 html_title = f"uagrasp {release}"
 
+
+# The gallery: every script of examples/ runs in its quick mode at build time (about 30 s), and
+# its page shows the code, what it printed and the pictures it wrote (docs/_ext/gallery_outputs).
+# Generated into docs/gallery/ (not in git). An example that fails fails the build.
+# The sweep example's local Dask cluster logs every worker's start and stop at INFO.
+os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")
+sphinx_gallery_conf = {
+    "examples_dirs": str(ROOT / "examples"),
+    "gallery_dirs": "gallery",
+    "filename_pattern": r"/[a-z_]+\.py$",
+    "ignore_pattern": r"__init__\.py",
+    "reset_argv": "gallery_outputs.reset_argv",
+    "image_scrapers": ("gallery_outputs.png_scraper",),
+    "reset_modules": (),
+    "within_subsection_order": "FileNameSortKey",
+    "abort_on_example_error": True,
+    "only_warn_on_example_error": False,
+    "download_all_examples": False,
+    "show_memory": False,
+    "show_signature": False,
+    "capture_repr": (),
+    "min_reported_time": 3600,  # no "Total running time" lines: they change every build
+    "backreferences_dir": None,
+    "doc_module": (),
+    "inspect_global_variables": False,
+    "remove_config_comments": True,
+    "write_computation_times": False,
+}

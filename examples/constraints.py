@@ -1,4 +1,7 @@
-"""A constrained problem: reach over a box, as KOMO's sos / eq / ineq objectives.
+"""A constrained problem
+=====================
+
+Reach over a box, as KOMO's sos / eq / ineq objectives.
 
 Any term can be a constraint instead of a cost: ``add(tv, knots, kind="eq")`` asks phi = y*
 exactly, ``kind="ineq"`` asks g <= 0 (g = phi - y* by default). Here the palm must end exactly
@@ -68,6 +71,6 @@ def main(quick: bool = False) -> tuple[Robot, ProximityModel, PlanResult]:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer knots (the tests)")
     main(parser.parse_args().quick)

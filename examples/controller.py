@@ -1,4 +1,7 @@
-"""A controller of your own: fingers 1 and 2 explore, the thumb exploits.
+"""A controller of your own
+========================
+
+Fingers 1 and 2 explore, the thumb exploits.
 
 A controller (``experiments.loop.Controller``) says only the variance targets it sets per
 fingertip (``variance_targets(v_star, n_fingers)``, the thumb last; None for no variance TV)
@@ -38,6 +41,6 @@ def main(quick: bool = False) -> Episode:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--quick", action="store_true", help="two grasps (the tests)")
     main(parser.parse_args().quick)

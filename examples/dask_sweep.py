@@ -1,4 +1,7 @@
-"""A small paired sweep on a Dask cluster (or a local process pool), and its report.
+"""A small paired sweep on Dask
+============================
+
+A small paired sweep on a Dask cluster (or a local process pool), and its report.
 
 ``run_sweep`` runs every controller on every sample's scene (paired), writes one record per
 run and rebuilds results.csv as each finishes; rerunning the same call resumes. It runs on a
@@ -34,7 +37,7 @@ def main(quick: bool = False, out: Path = Path("examples-output/dask_sweep"),
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--quick", action="store_true", help="one grasp per run (the tests)")
     parser.add_argument("--pool", action="store_true", help="a local process pool, not Dask")
     parser.add_argument("--out", type=Path, default=Path("examples-output/dask_sweep"))

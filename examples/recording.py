@@ -1,4 +1,7 @@
-"""Recordings: a run as one self-contained HTML file, its Fig. 3 picture and a robot still.
+"""Recordings
+==========
+
+A run as one self-contained HTML file, its Fig. 3 picture and a robot still.
 
 ``run_episode(..., keep_traces=True)`` keeps what a recording needs (each grasp's motions,
 contacts and the belief's observations after it), so a recording never runs anything again.
@@ -57,7 +60,7 @@ def main(quick: bool = False, out: Path = Path("examples-output/recording"),
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--quick", action="store_true", help="two grasps (the tests)")
     parser.add_argument("--viewer", action="store_true", help="show the run live too")
     parser.add_argument("--out", type=Path, default=Path("examples-output/recording"))

@@ -1,4 +1,7 @@
-"""A robot of your own: a TOML file naming a URDF, its hand frames and its workspace.
+"""A robot of your own
+===================
+
+A TOML file naming a URDF, its hand frames and its workspace.
 
 The file below is the Franka Panda with its gripper, from example-robot-data: the fingertip
 frames are added where the URDF has none, the fingers close to 0, and the workspace sets the
@@ -87,7 +90,7 @@ def main(quick: bool = False, out: Path = Path("examples-output/robot_toml")) ->
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--quick", action="store_true", help="one grasp (the tests)")
     parser.add_argument("--out", type=Path, default=Path("examples-output/robot_toml"))
     args = parser.parse_args()

@@ -1,4 +1,7 @@
-"""A task variable of your own: the palm reaches a point, planned by Gauss-Newton.
+"""A task variable of your own
+===========================
+
+The palm reaches a point, planned by Gauss-Newton.
 
 A task variable (TV) is a frozen dataclass with ``dim`` and ``value``: phi and its Jacobian,
 vectorised over the knots it acts on. The residual r = sqrt(rho) (phi - y*) is formed for you;
@@ -56,6 +59,6 @@ def main(quick: bool = False) -> tuple[Robot, PlanResult]:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--quick", action="store_true", help="a shorter plan (the tests)")
     main(parser.parse_args().quick)

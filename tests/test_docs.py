@@ -1,5 +1,6 @@
 """The documentation site: every public module is in the API reference, every public name is
-documented, and the house's plain-text docstrings render as they read.
+documented, the house's plain-text docstrings render as they read, every picture is drawn by the
+code, and the gallery shows every example.
 
 The inventory checks read the built site (``make docs`` writes build/docs/objects.inv); without
 a build they are skipped, except under CI=true, where .ci/run builds the site first and a
@@ -8,6 +9,7 @@ missing build is a failure.
 
 from __future__ import annotations
 
+import fnmatch
 import importlib
 import os
 import re
@@ -109,6 +111,63 @@ def test_the_main_api_is_in_the_reference(inventory: set[str]) -> None:
                  "uagrasp.gpisp.model.GPISP", "uagrasp.robot.model.Robot",
                  "uagrasp.experiments.loop.run_episode"):
         assert name in inventory, name
+
+
+# --- the pictures: every one is drawn by the code, none placed by hand ------------------------
+# Where a committed picture comes from (fnmatch patterns: * spans folders). The gallery's
+# pictures (docs/gallery/, not in git) are drawn by examples/ at build time.
+PRODUCERS = {
+    "docs/*/fig4*.png": "experiments/report.py",  # make_report / `uagrasp report` of a run
+    "docs/paper/diagnosis/*.png": "docs/paper/scripts/diagnosis_pictures.py",
+    "docs/robots/still_*.png": "docs/scripts/robot_stills.py",
+}
+
+
+def _pictures() -> list[Path]:
+    """Every local picture README.md and the site's pages show (not the generated gallery)."""
+    pages = [ROOT / "README.md", *(p for p in (ROOT / "docs").rglob("*.md")
+                                   if "gallery" not in p.relative_to(ROOT / "docs").parts)]
+    found = []
+    for page in pages:
+        for target in re.findall(r"!\[[^\]]*\]\(([^)\s]+)\)", page.read_text()):
+            if "://" not in target:
+                found.append((page.parent / target).resolve())
+    return found
+
+
+def test_every_picture_is_drawn_by_the_code() -> None:
+    pictures = _pictures()
+    assert len(pictures) >= 5
+    missing = [p for p in pictures if not p.is_file()]
+    assert not missing, missing
+    for producer in PRODUCERS.values():
+        assert (ROOT / producer).is_file(), producer
+    orphans = [p.relative_to(ROOT).as_posix() for p in pictures
+               if not any(fnmatch.fnmatchcase(p.relative_to(ROOT).as_posix(), g)
+                          for g in PRODUCERS)]
+    assert not orphans, f"pictures with no producer in PRODUCERS: {orphans}"
+
+
+def test_the_stills_script_draws_the_stills_it_is_named_for() -> None:
+    script = (ROOT / "docs/scripts/robot_stills.py").read_text()
+    robots = re.search(r"ROBOTS = \(([^)]*)\)", script)
+    assert robots is not None
+    names = {n.strip().strip('"') for n in robots.group(1).split(",") if n.strip()}
+    shown = {p.stem.removeprefix("still_") for p in _pictures() if p.name.startswith("still_")}
+    assert shown and shown <= names, shown - names
+
+
+def test_the_gallery_shows_every_example_with_its_pictures(inventory: set[str]) -> None:
+    """The built site has a page per script of examples/, run at build time; the recording
+    example's page shows the two pictures it wrote, the sweep's its Fig. 4."""
+    site = INVENTORY.parent / "gallery"
+    for example in sorted((ROOT / "examples").glob("*.py")):
+        assert (site / f"{example.stem}.html").is_file(), example.name
+    for name, n_images in (("recording", 2), ("dask_sweep", 1)):
+        page = (site / f"{name}.html").read_text()
+        images = re.findall(r'<img [^>]*src="../_images/(sphx_glr_[^"]+)"', page)
+        assert len(set(images)) >= n_images, (name, images)
+        assert all((INVENTORY.parent / "_images" / i).is_file() for i in images)
 
 
 # --- the docstring normaliser (docs/_ext/plaintext_docstrings.py) -----------------------------
