@@ -39,6 +39,12 @@ def test_the_package_is_typed_and_the_marker_ships() -> None:
     assert "py.typed" in data["uagrasp"]
 
 
+def test_the_wheel_describes_itself_with_the_readme_and_the_changelog() -> None:
+    """pip show / PyPI carry the history (.ci/run checks the built wheel's description)."""
+    dynamic = read_toml(ROOT / "pyproject.toml")["tool"]["setuptools"]["dynamic"]
+    assert dynamic["readme"]["file"] == ["README.md", "CHANGELOG.md"]
+
+
 def test_the_changelog_covers_the_versions() -> None:
     text = (ROOT / "CHANGELOG.md").read_text()
     for version in ("0.1.0", uagrasp.__version__):
