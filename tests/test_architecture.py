@@ -25,9 +25,6 @@ OVERSIZE = {
     # Split by concept into the package taskspace/qp/ (assembly, relaxation, solvers) on the
     # speed branch; the file is gone once that branch merges.
     "taskspace/qp.py": "split on the speed branch",
-    # Being edited on main for issue 23 (the best profile); it is split after that lands, so the
-    # two changes do not collide.
-    "experiments/loop.py": "split after issue 23 lands on main",
 }
 # Forbidden imports: (importing subpackage, imported subpackage).
 FORBIDDEN = {("robot", "gpisp"), ("robot", "taskspace"), ("robot", "experiments"),
