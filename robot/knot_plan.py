@@ -111,6 +111,21 @@ class _BatchPlan:
         self._points = np.ones((B, 4, 3))
         self._points[:, :3, 0], self._points[:, :3, 1] = ends[:B, 0], ends[:B, 1]
         self._points[:, :3, 2] = center[:B]
+        self._compiled: tuple[FloatArray, ...] | None = None
+
+    def compiled_arrays(self, model: ProximityModel) -> tuple[FloatArray, ...]:
+        """The arguments of robot/_jit.py's ``knot_rows`` after T (and before ``within``),
+        contiguous and of the kernel's dtypes, built once."""
+        if self._compiled is None:
+            B = self.n_bodies
+            member_joint = np.concatenate([self.joint, np.zeros(len(self.obb_c), dtype=int)])
+            c = np.ascontiguousarray
+            self._compiled = (
+                c(self.joint, dtype=np.int64), c(self._points), c(self.bound[:B]),
+                c(model.pairs, dtype=np.int64), c(self.pair_kind, dtype=np.int64),
+                c(self.radius), c(self.half), c(self._ends), c(self._box_T),
+                c(member_joint, dtype=np.int64), c(self.obb_R), c(self.obb_c), c(self.obb_h))
+        return self._compiled
 
     def body_points(self, T: FloatArray) -> FloatArray:
         """World points of every robot body (K, B, 3, 3) from the joint placements T

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from uagrasp import kernels
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
 from uagrasp.robot import batched
@@ -342,6 +343,8 @@ class ProximityModel:
             and getattr(knots, "placements", None) is not None
         T = knots.placements if reuse else plan.kinematics.placements(Q)
         twists = knots.twists if reuse else None
+        if kernels.compiled():
+            return self._compiled_knots(plan, Q, T, twists, within, gradients)
         points = plan.body_points(T)  # (K, B, 3, 3)
         d = plan.bounds(points[:, :, 2])
         check = np.ones((K, P), dtype=bool) if within is None else d < within
@@ -356,6 +359,42 @@ class ProximityModel:
         near = np.ones((K, P), dtype=bool) if within is None else d < within
         grad = self._gradients(plan, T, near, pa, pb, n, twists) if gradients else None
         return KnotProximities(self.names, self.body, self.other_body, d, near, pa, pb, n, grad)
+
+    def _compiled_knots(self, plan: _BatchPlan, Q: FloatArray, T: FloatArray,
+                        twists: FloatArray | None, within: float | None,
+                        gradients: bool) -> KnotProximities:
+        """compute_knots through robot/_jit.py: the broad phase, the batched pairs and the
+        gradient rows in two compiled passes (the coal pairs as in the numpy path)."""
+        from uagrasp.robot import _jit  # numba's import, only when used
+
+        K, P = len(Q), self.size
+        d = np.empty((K, P))
+        pa, pb, n = np.full((3, K, P, 3), np.nan)
+        limit = np.inf if within is None else within
+        T = np.ascontiguousarray(T)
+        _jit.knot_rows(T, *plan.compiled_arrays(self), limit, d, pa, pb, n)
+        check = np.ones((K, P), dtype=bool) if within is None else d < within
+        self._coal_knots(Q, check, within, d, pa, pb, n)
+        near = np.ones((K, P), dtype=bool) if within is None else d < within
+        grad = None
+        if gradients:
+            grad = np.zeros((K, P, self.robot.nv))
+            cols = plan.kinematics.twists(T) if twists is None else twists
+            _jit.gradient_rows(np.ascontiguousarray(cols), near, self._body64,
+                               self._other64, self._columns64, pa, pb, n, grad)
+        return KnotProximities(self.names, self.body, self.other_body, d, near, pa, pb, n, grad)
+
+    @functools.cached_property
+    def _body64(self) -> FloatArray:
+        return np.ascontiguousarray(self.body, dtype=np.int64)
+
+    @functools.cached_property
+    def _other64(self) -> FloatArray:
+        return np.ascontiguousarray(self.other_body, dtype=np.int64)
+
+    @functools.cached_property
+    def _columns64(self) -> FloatArray:
+        return np.ascontiguousarray(self.robot.body_columns, dtype=np.int64)
 
     def _batched_pairs(self, plan: Any, T: FloatArray, points: FloatArray, check: FloatArray,
                        d: FloatArray) -> list[tuple[FloatArray, FloatArray, batched.Separation]]:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uagrasp import taskspace
+from uagrasp import kernels, taskspace
 from uagrasp.geometry import tangential
 from uagrasp.robot import HandSpec, ProximityModel
 from uagrasp.robot.kinematics import Kinematics
@@ -43,6 +43,15 @@ from uagrasp.taskspace.tasks import (
 )
 
 HAND = HandSpec()
+
+
+@pytest.fixture(autouse=True, params=["compiled", "numpy"])
+def kernel_path(request):
+    """Every check on both paths of the per-evaluation work (uagrasp.kernels): the compiled
+    kernels and their numpy reference."""
+    previous = kernels.set_kernels(request.param)
+    yield request.param
+    kernels.set_kernels(previous)
 TESTS_DIR = Path(__file__).resolve().parents[1]
 REPO_DIR = TESTS_DIR.parent
 
