@@ -375,6 +375,71 @@ def pair_rows(kind, a0, a1, ra, b0, b1, rb, box, half):
     return d, pa, pb, n
 
 
+@jit
+def knot_kinematics(Q, dof, scale, offset, basis, parent, revolute, scaled_axis, ext,
+                    frame_joint, frame_placement, frame_columns, T, H, cols, J):
+    """``Kinematics.batch`` (robot/batched.py's BatchedKinematics.placements and .twists, the
+    frames' poses and LOCAL_WORLD_ALIGNED Jacobians) for K configurations Q (K, nq).
+
+    Per joint j >= 1 (parents before children): the coordinate dof[j], its mimic scale and
+    offset, basis[j] (4, 16) with T_parent_j = [1, sin, 1 - cos, theta] @ basis[j], whether
+    it is revolute, its scaled axis and its column ext[j] of the twists. Per task frame: its
+    joint, placement (4, 4) and chain columns (nv,). Writes T (K, njoints, 4, 4), the frames'
+    poses H (K, F, 4, 4), the WORLD twists cols (K, 6, nvExtended + 1; zero-filled by the
+    caller) and J (K, F, 6, nv)."""
+    K = Q.shape[0]
+    nj = parent.shape[0]
+    F = frame_joint.shape[0]
+    nv = frame_columns.shape[1]
+    rel = np.empty(16)
+    for k in range(K):
+        for i in range(4):
+            for j in range(4):
+                T[k, 0, i, j] = 1.0 if i == j else 0.0
+        for j in range(1, nj):
+            th = Q[k, dof[j]] * scale[j] + offset[j]
+            c1, c2, c3 = math.sin(th), 1.0 - math.cos(th), th
+            for e in range(16):
+                rel[e] = basis[j, 0, e] + c1 * basis[j, 1, e] + c2 * basis[j, 2, e] \
+                    + c3 * basis[j, 3, e]
+            P = T[k, parent[j]]
+            for a in range(4):
+                for b in range(4):
+                    T[k, j, a, b] = (P[a, 0] * rel[b] + P[a, 1] * rel[4 + b]
+                                     + P[a, 2] * rel[8 + b] + P[a, 3] * rel[12 + b])
+            R = T[k, j]
+            w0 = R[0, 0] * scaled_axis[j, 0] + R[0, 1] * scaled_axis[j, 1] \
+                + R[0, 2] * scaled_axis[j, 2]
+            w1 = R[1, 0] * scaled_axis[j, 0] + R[1, 1] * scaled_axis[j, 1] \
+                + R[1, 2] * scaled_axis[j, 2]
+            w2 = R[2, 0] * scaled_axis[j, 0] + R[2, 1] * scaled_axis[j, 1] \
+                + R[2, 2] * scaled_axis[j, 2]
+            c = ext[j]
+            if revolute[j]:
+                v0, v1, v2 = _cross(R[0, 3], R[1, 3], R[2, 3], w0, w1, w2)
+                cols[k, 0, c], cols[k, 1, c], cols[k, 2, c] = v0, v1, v2
+                cols[k, 3, c], cols[k, 4, c], cols[k, 5, c] = w0, w1, w2
+            else:
+                cols[k, 0, c], cols[k, 1, c], cols[k, 2, c] = w0, w1, w2
+                cols[k, 3, c], cols[k, 4, c], cols[k, 5, c] = 0.0, 0.0, 0.0
+        for f in range(F):
+            Tj = T[k, frame_joint[f]]
+            M = frame_placement[f]
+            for a in range(4):
+                for b in range(4):
+                    H[k, f, a, b] = (Tj[a, 0] * M[0, b] + Tj[a, 1] * M[1, b]
+                                     + Tj[a, 2] * M[2, b] + Tj[a, 3] * M[3, b])
+            p0, p1, p2 = H[k, f, 0, 3], H[k, f, 1, 3], H[k, f, 2, 3]
+            for v in range(nv):
+                c = frame_columns[f, v]
+                a0, a1, a2 = cols[k, 3, c], cols[k, 4, c], cols[k, 5, c]
+                x0, x1, x2 = _cross(a0, a1, a2, p0, p1, p2)
+                J[k, f, 0, v] = cols[k, 0, c] + x0
+                J[k, f, 1, v] = cols[k, 1, c] + x1
+                J[k, f, 2, v] = cols[k, 2, c] + x2
+                J[k, f, 3, v], J[k, f, 4, v], J[k, f, 5, v] = a0, a1, a2
+
+
 @register_warm_up
 def _warm_up() -> None:
     """One capsule-capsule, capsule-box and box-capsule pair at one knot, and their rows."""
@@ -394,13 +459,20 @@ def _warm_up() -> None:
               np.array([0, 1, 0], dtype=i64),
               np.tile(np.eye(3), (1, 1, 1)), np.zeros((1, 3)), np.full((1, 3), 0.1), np.inf,
               d, pa, pb, n)
-    gradient_rows(np.zeros((1, 6, 3)), np.ones((1, 3), dtype=np.bool_), pairs[:, 0],
+    gradient_rows(np.zeros((1, 6, 3)), np.ones((1, 3), dtype=np.bool_), pairs[:, 0].copy(),
                   np.array([1, -1, 0], dtype=np.int64), np.zeros((3, 2), dtype=np.int64), pa, pb, n,
                   np.zeros((1, 3, 2)))
+    basis = np.zeros((2, 4, 16))
+    basis[:, 0] = np.eye(4).ravel()
+    knot_kinematics(np.zeros((1, 1)), np.zeros(2, dtype=i64), np.ones(2), np.zeros(2), basis,
+                    np.zeros(2, dtype=i64), np.ones(2, dtype=np.bool_), np.ones((2, 3)),
+                    np.zeros(2, dtype=i64), np.ones(1, dtype=i64), np.eye(4)[None],
+                    np.zeros((1, 1), dtype=i64), np.empty((1, 2, 4, 4)), np.empty((1, 1, 4, 4)),
+                    np.zeros((1, 6, 2)), np.empty((1, 1, 6, 1)))
     e = np.zeros((1, 3))
     for kind in (0, 1):
         pair_rows(kind, e, e + 0.1, np.ones(1), e + 0.2, e + 0.3, np.ones(1),
                   np.tile(np.eye(4), (1, 1, 1)), np.ones((1, 3)))
 
 
-__all__ = ["gradient_rows", "knot_rows", "pair_rows"]
+__all__ = ["gradient_rows", "knot_kinematics", "knot_rows", "pair_rows"]

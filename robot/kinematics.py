@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from uagrasp import kernels
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
 from uagrasp.robot.batched import BatchedKinematics, cross
@@ -186,6 +187,8 @@ class Kinematics:
                                               for f in self._frame_ids])
             self._frame_columns = np.array([self.robot.joint_columns(j)
                                             for j in self._frame_joint], dtype=int)
+        if kernels.compiled():
+            return self._compiled_batch(Q)
         T = self._batched.placements(Q)
         H = T[:, self._frame_joint] @ self._frame_placement  # (K, F, 4, 4)
         cols = self._batched.twists(T)  # (K, 6, n_ext + 1)
@@ -194,6 +197,22 @@ class Kinematics:
         # v_p = v_0 + w x p, column by column.
         J[:, :, :3] += cross(J[:, :, 3:], p[..., :, None], axis=2)
         return KnotBatch(self.robot, self.frame_names, Q.copy(), p, H[..., :3, :3], J, cols, T)
+
+    def _compiled_batch(self, Q: FloatArray) -> KnotBatch:
+        """``batch`` through robot/_jit.py's knot_kinematics (one compiled pass)."""
+        from uagrasp.robot import _jit  # numba's import, only when used
+
+        args = self._batched.compiled_arrays(self._frame_joint, self._frame_placement,
+                                             self._frame_columns)
+        K, nj, F = len(Q), self._batched.njoints, len(self._frame_joint)
+        T = np.empty((K, nj, 4, 4))
+        H = np.empty((K, F, 4, 4))
+        cols = np.zeros((K, 6, self._batched.n_ext + 1))
+        J = np.empty((K, F, 6, self.robot.nv))
+        Q = np.ascontiguousarray(Q)
+        _jit.knot_kinematics(Q, *args, T, H, cols, J)
+        return KnotBatch(self.robot, self.frame_names, Q.copy(), H[..., :3, 3], H[..., :3, :3], J,
+                         cols, T)
 
 
 @dataclass(frozen=True)

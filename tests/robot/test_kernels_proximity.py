@@ -1,4 +1,4 @@
-"""The compiled proximity kernels (robot/_jit.py) against their numpy reference.
+"""The compiled kinematics and proximity kernels (robot/_jit.py) against their numpy reference.
 
 ``UAGRASP_KERNELS`` / ``uagrasp.kernels.set_kernels`` select the path of
 ``ProximityModel.compute_knots``; the numpy path (robot/batched.py, robot/knot_plan.py) is
@@ -143,3 +143,19 @@ def test_compiled_pair_kernels_equal_numpy_on_random_and_degenerate_rows() -> No
         np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, rtol=0, atol=1e-12)
         inside += int(np.sum(got[0] < 0))
     assert inside > 100
+
+
+@pytest.mark.parametrize("name", ["schunk_sdh", "panda", "panda_allegro"])
+def test_compiled_knot_kinematics_equal_numpy_on_every_preset(name: str, path) -> None:
+    robot = load_robot(name)
+    kin = Kinematics(robot, robot.hand.task_frames)
+    rng = np.random.default_rng(9)
+    Q = np.array([robot.random_q(rng) for _ in range(21)])
+    path("numpy")
+    ref = kin.batch(Q)
+    path("compiled")
+    got = kin.batch(Q)
+    for field in ("positions", "rotations", "jacobians", "twists", "placements", "q"):
+        np.testing.assert_allclose(getattr(got, field), getattr(ref, field), rtol=RTOL,
+                                   atol=RTOL, err_msg=field)
+    assert np.abs(got.jacobians).max() > 0.1  # real Jacobians, not zeros
