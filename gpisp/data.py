@@ -41,6 +41,15 @@ class MeanGradient:
 
 
 @dataclass(frozen=True)
+class MeanGradientHessian:
+    """psi (M,), grad psi (M, 3) (1/m) and the Hessian of psi (M, 3, 3) (1/m^2) at M points."""
+
+    mean: FloatArray
+    gradient: FloatArray
+    hessian: FloatArray
+
+
+@dataclass(frozen=True)
 class Observations:
     """The contacts a GPISP holds, in the order they were added (arrays are copies).
 

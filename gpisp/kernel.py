@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from uagrasp import kernels
 from uagrasp.types import FloatArray
 
 N_OBS_PER_POINT = 4
@@ -157,6 +158,119 @@ def mean_gradient_from(
     grad = P[:, 1:4] - x * dpsi[:, None] + S
     grad *= inv_l2
     return dpsi, grad
+
+
+def mean_grid(c: list[FloatArray], pc: FloatArray, coef: FloatArray, length_scale: float,
+              signal_std: float) -> FloatArray:
+    """psi - mu0 on the grid c[0] x c[1] x c[2] (centred node coordinates) from the centred
+    contacts pc (N, 3) and :func:`mean_gradient_coefficients` ``coef``: GPISP.query_mean_grid.
+
+    The kernel factorises over axes, so only (nx + ny + nz) N exponentials are needed and the
+    rest is one GEMM per x-slab."""
+    nx, ny, nz = (len(a) for a in c)
+    N = pc.shape[0]
+    out = np.zeros((nx, ny, nz))
+    inv2l2 = 0.5 / (length_scale * length_scale)
+    inv_l2 = 2.0 * inv2l2
+    ex, ey, ez = (np.exp(-inv2l2 * (c[d][:, None] - pc[None, :, d]) ** 2) for d in range(3))
+    ex *= signal_std * signal_std
+    # psi - mu0 = sum_s E_s (b_s + a_g,s . x / l^2): coef's columns b, a_g (3).
+    rhs = np.concatenate([ez * coef[:, 0], ez * coef[:, 1], ez * coef[:, 2],
+                          ez * coef[:, 3]], axis=0)  # (4 nz, N)
+    step = max(1, (1 << 22) // max(1, ny * N))  # bound the (slab, ny, N) product
+    for i0 in range(0, nx, step):
+        i1 = min(nx, i0 + step)
+        P = ex[i0:i1, None, :] * ey[None, :, :]  # (slab, ny, N)
+        Q = (P.reshape(-1, N) @ rhs.T).reshape(i1 - i0, ny, 4, nz)
+        res = Q[:, :, 0, :]
+        res += (inv_l2 * c[0][i0:i1])[:, None, None] * Q[:, :, 1, :]
+        res += (inv_l2 * c[1])[None, :, None] * Q[:, :, 2, :]
+        res += (inv_l2 * c[2])[None, None, :] * Q[:, :, 3, :]
+        out[i0:i1] += res
+    return out
+
+
+def mean_reads(x: FloatArray, pc: FloatArray, coef: FloatArray, length_scale: float,
+               signal_std: float, prior_mean: float, hessian: bool, chunks: list[slice]
+               ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+    """(psi (M,), grad psi (M, 3), Hessian (M, 3, 3) or None) at the centred points x (M, 3)
+    from the centred contacts pc (N, 3) and their coefficients ``coef``
+    (:func:`mean_gradient_coefficients`), over the row ``chunks``: the kernel matrix from
+    :func:`sq_exp`, then the sums by the compiled kernel (gpisp/_jit.py) or the numpy GEMMs,
+    as uagrasp.kernels selects (tested against each other)."""
+    M, N = x.shape[0], pc.shape[0]
+    mean = np.full(M, prior_mean)
+    grad = np.zeros((M, 3))
+    hess = np.zeros((M, 3, 3)) if hessian else None
+    if N == 0 or M == 0:
+        return mean, grad, hess
+    fast = kernels.compiled()
+    if fast:
+        from uagrasp.gpisp import _jit  # numba's import, only when used
+
+        x, pc = np.ascontiguousarray(x), np.ascontiguousarray(pc)
+        dpsi = np.empty(M)
+    Y = hessian_coefficients(pc) if hessian and not fast else None
+    for sl in chunks:
+        e = sq_exp(x[sl], pc, length_scale, signal_std)
+        if fast:
+            d = dpsi[sl]
+            _jit.mean_sums(x[sl], pc, e, coef, length_scale, hessian, d, grad[sl],
+                           np.empty((1, 3, 3)) if hess is None else hess[sl])
+        elif hess is not None:
+            d, grad[sl], hess[sl] = mean_gradient_hessian_from(x[sl], e, coef, Y, length_scale)
+        else:
+            d, grad[sl] = mean_gradient_from(x[sl], e, coef, length_scale)
+        mean[sl] += d
+    return mean, grad, hess
+
+
+def hessian_coefficients(xs: FloatArray) -> FloatArray:
+    """Per-point columns Y (N, 13) = [1, xs (3), xs_i xs_j (9)] of
+    :func:`mean_gradient_hessian_from` (xs centred like the query points)."""
+    N = xs.shape[0]
+    Y = np.empty((N, 13))
+    Y[:, 0] = 1.0
+    Y[:, 1:4] = xs
+    Y[:, 4:] = (xs[:, :, None] * xs[:, None, :]).reshape(N, 9)
+    return Y
+
+
+def mean_gradient_hessian_from(
+    x: FloatArray, e: FloatArray, C: FloatArray, Y: FloatArray, length_scale: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """psi - mu0 (M,), grad psi (M, 3) and the Hessian of psi (M, 3, 3), analytic.
+
+    With r = x - xs_s, E_s the kernel and u_s = b_s + a_g,s . x / l^2 (as in
+    :func:`mean_gradient_coefficients`; C holds b and a_g), psi - mu0 = sum_s E_s u_s,
+    grad psi = sum_s E_s (a_g,s - r u_s) / l^2 and
+
+        Hess_ij = sum_s E_s / l^2 [(r_i r_j u_s - a_g,i r_j - r_i a_g,j) / l^2 - delta_ij u_s].
+
+    The sums over s expand in x into two GEMMs: W = E u against Y = [1, xs, xs_i xs_j]
+    (:func:`hessian_coefficients`) and E against [a_g, xs_i a_g,j] (C's columns 1-3, 7-15).
+    e (M, N) from :func:`sq_exp`; x (M, 3) centred like xs.
+    """
+    inv_l2 = 1.0 / (length_scale * length_scale)
+    M = x.shape[0]
+    W = x @ C[:, 1:4].T
+    W *= inv_l2
+    W += C[:, 0]
+    W *= e
+    P = W @ Y  # [S0, S1 (3), S2 (9)]
+    A = e @ C[:, 1:4]  # sum E a_g
+    B = (e @ C[:, 7:16]).reshape(M, 3, 3)  # [m, i, j] = sum E xs_i a_g,j
+    S0, S1, S2 = P[:, 0], P[:, 1:4], P[:, 4:].reshape(M, 3, 3)
+    grad = (A - x * S0[:, None] + S1) * inv_l2
+    xx = x[:, :, None] * x[:, None, :]
+    xs1 = x[:, :, None] * S1[:, None, :]
+    # Each term symmetric by construction (a + a^T), so H is exactly symmetric.
+    Wrr = xx * S0[:, None, None] - (xs1 + np.swapaxes(xs1, 1, 2)) + S2  # sum W r_i r_j
+    Ear = A[:, :, None] * x[:, None, :] - np.swapaxes(B, 1, 2)  # sum E a_g,i r_j
+    H = (Wrr - (Ear + np.swapaxes(Ear, 1, 2))) * inv_l2
+    H[:, [0, 1, 2], [0, 1, 2]] -= S0[:, None]
+    H *= inv_l2
+    return S0, grad, H
 
 
 CONTRACTION_COLUMNS = 10

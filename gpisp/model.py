@@ -29,6 +29,7 @@ from uagrasp.gpisp import kernel
 from uagrasp.gpisp._blas import append_rows, append_rows_via_upper, chol_inv_lower, trmm_lower
 from uagrasp.gpisp.data import (
     MeanGradient,
+    MeanGradientHessian,
     Observations,
     Query,
     _noise,
@@ -419,42 +420,25 @@ class GPISP:
         out = np.full((nx, ny, nz), self._mu0)
         if N == 0 or out.size == 0:
             return out
-        pc = self._pc[:N]
-        inv2l2 = 0.5 / (self._l * self._l)
-        inv_l2 = 2.0 * inv2l2
         c = [axes[d] - self._origin[d] for d in range(3)]  # centred, like the stored contacts
-        ex, ey, ez = (np.exp(-inv2l2 * (c[d][:, None] - pc[None, :, d]) ** 2) for d in range(3))
-        ex *= self._sp * self._sp
-        coef = self._coef  # columns: b, a_g (3), ...: psi - mu0 = sum_s E_s (b_s + a_g,s . x / l^2)
-        rhs = np.concatenate([ez * coef[:, 0], ez * coef[:, 1], ez * coef[:, 2],
-                              ez * coef[:, 3]], axis=0)  # (4 nz, N)
-        step = max(1, (1 << 22) // max(1, ny * N))  # bound the (slab, ny, N) product
-        for i0 in range(0, nx, step):
-            i1 = min(nx, i0 + step)
-            P = ex[i0:i1, None, :] * ey[None, :, :]  # (slab, ny, N)
-            Q = (P.reshape(-1, N) @ rhs.T).reshape(i1 - i0, ny, 4, nz)
-            res = Q[:, :, 0, :]
-            res += (inv_l2 * c[0][i0:i1])[:, None, None] * Q[:, :, 1, :]
-            res += (inv_l2 * c[1])[None, :, None] * Q[:, :, 2, :]
-            res += (inv_l2 * c[2])[None, None, :] * Q[:, :, 3, :]
-            out[i0:i1] += res
+        out += kernel.mean_grid(c, self._pc[:N], self._coef, self._l, self._sp)
         return out
 
     def query_mean_gradient(self, points: FloatArray) -> MeanGradient:
         """psi (M,) and grad psi (M, 3) at (M, 3) points: one GEMM, no variance (hot path)."""
-        x = self._points(points)
-        M, N = x.shape[0], self._n_points
-        mean = np.full(M, self._mu0)
-        grad = np.zeros((M, 3))
-        if N == 0:
-            return MeanGradient(mean, grad)
-        pc = self._pc[:N]
-        for sl in self._chunks(M):
-            e = kernel.sq_exp(x[sl], pc, self._l, self._sp)
-            dpsi, g = kernel.mean_gradient_from(x[sl], e, self._coef, self._l)
-            mean[sl] += dpsi
-            grad[sl] = g
+        mean, grad, _ = self._mean_reads(points, hessian=False)
         return MeanGradient(mean, grad)
+
+    def query_mean_hessian(self, points: FloatArray) -> MeanGradientHessian:
+        """psi (M,), grad psi (M, 3) and the analytic Hessian of psi (M, 3, 3), 1/m, at (M, 3)
+        points (world frame, metres); kernel.mean_gradient_hessian_from has the formulas."""
+        return MeanGradientHessian(*self._mean_reads(points, hessian=True))
+
+    def _mean_reads(self, points: FloatArray, hessian: bool
+                    ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+        x = self._points(points)
+        return kernel.mean_reads(x, self._pc[:self._n_points], self._coef, self._l, self._sp,
+                                 self._mu0, hessian, self._chunks(x.shape[0]))
 
     def query(self, points: FloatArray, *, clip_variance: bool = True) -> Query:
         """The full posterior at (M, 3) points in one batched call (world frame, metres).

@@ -32,6 +32,8 @@ class SurfaceModel(Protocol):
       ``gradient`` only), the cheap call most TVs need.
     - ``observations``: the contacts the belief was fitted to, with ``points`` (N, 3) world
       metres, or None for an analytic surface (the grasp problem's reach centroid reads it).
+    - optional, ``query_mean_hessian(points (M, 3))``: ``mean``, ``gradient`` and ``hessian``
+      (M, 3, 3) of psi; without it ``read_surface`` differentiates grad psi centrally.
     """
 
     @property
@@ -54,8 +56,9 @@ class SurfaceReading:
         gradient: grad psi, (K, m, 3), 1/m.
         variance: V, (K, m); None unless requested.
         variance_gradient: grad V, (K, m, 3); None unless requested.
-        hessian: Hessian of psi, (K, m, 3, 3), by central differences of grad psi; None unless
-            requested.
+        hessian: Hessian of psi, (K, m, 3, 3): the model's analytic one
+            (``query_mean_hessian``) if it has it, else by central differences of grad psi;
+            None unless requested.
         carry: the request's ``carry``, handed back unchanged.
     """
 
@@ -102,19 +105,30 @@ def read_surface(model: SurfaceModel, requests: Sequence[SurfaceRequest | None]
                  ) -> list[SurfaceReading | None]:
     """Answer all requests with at most two batched model calls (the hot path of planning).
 
-    One mean-and-gradient call covers every point and Hessian stencil; one full call covers
-    the points whose variance is needed (at the points, or at their surface projections).
+    One mean-and-gradient call covers every point (with the Hessian from the model's
+    ``query_mean_hessian`` if it has one, else from central-difference stencils in the same
+    call); one full call covers the points whose variance is needed (at the points, or at
+    their surface projections).
     """
+    # A model with an analytic Hessian (GPISP.query_mean_hessian) answers every point in one
+    # call when any request asks for it; the others get it by central differences.
+    analytic = hasattr(model, "query_mean_hessian") and any(
+        r is not None and r.hessian for r in requests)
     cheap: list[FloatArray] = []
     for req in requests:
         if req is None:
             continue
         pts = req.points.reshape(-1, 3)
         cheap.append(pts)
-        if req.hessian:
+        if req.hessian and not analytic:
             cheap.append((pts[:, None, :] + _STENCIL[None]).reshape(-1, 3))
+    c_hess = None
     if cheap:
-        res = model.query_mean_gradient(np.concatenate(cheap))
+        if analytic:
+            res = model.query_mean_hessian(np.concatenate(cheap))
+            c_hess = np.asarray(res.hessian)
+        else:
+            res = model.query_mean_gradient(np.concatenate(cheap))
         c_mean, c_grad = np.asarray(res.mean), np.asarray(res.gradient)
     partial: list[tuple[FloatArray, FloatArray, FloatArray | None] | None] = []
     full: list[FloatArray] = []
@@ -126,9 +140,11 @@ def read_surface(model: SurfaceModel, requests: Sequence[SurfaceRequest | None]
         K, m = req.points.shape[:2]
         n = K * m
         mean, grad = c_mean[i:i + n], c_grad[i:i + n]
-        i += n
         hess = None
-        if req.hessian:
+        if req.hessian and c_hess is not None:
+            hess = c_hess[i:i + n].reshape(K, m, 3, 3)
+        i += n
+        if req.hessian and c_hess is None:
             g = c_grad[i:i + 6 * n].reshape(n, 2, 3, 3)  # (point, +/-, axis, component)
             i += 6 * n
             H = (g[:, 0] - g[:, 1]) / (2 * HESSIAN_STEP)  # H[a, c] = d grad_c / d x_a

@@ -58,20 +58,25 @@ def compiled() -> bool:
     return _path == "compiled" and HAVE_NUMBA
 
 
-def jit(function: Callable[..., Any]) -> Callable[..., Any]:
+def jit(function: Callable[..., Any] | None = None, *, reassociate: bool = False) -> Any:
     """numba.njit(cache=True) where numba is installed; the function itself otherwise (the
-    kernels are then never called: ``compiled()`` is False)."""
+    kernels are then never called: ``compiled()`` is False). ``reassociate=True`` lets LLVM
+    reorder sums (numba's fastmath flags reassoc, contract, nsz; never the ones that assume
+    finite numbers), so that reductions over contacts vectorise: ~1 ulp per term."""
+    if function is None:
+        return lambda f: jit(f, reassociate=reassociate)
     if not HAVE_NUMBA:  # pragma: no cover
         return function
     import numba
 
     # error_model="numpy": a division by zero gives inf / NaN as in numpy (the reference),
     # not Python's ZeroDivisionError.
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(function)
+    fastmath = {"reassoc", "contract", "nsz"} if reassociate else False
+    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=fastmath)(function)
 
 
 _WARMERS: list[Callable[[], None]] = []
-_MODULES = ("uagrasp.robot._jit",)
+_MODULES = ("uagrasp.robot._jit", "uagrasp.gpisp._jit")
 
 
 def register_warm_up(function: Callable[[], None]) -> Callable[[], None]:

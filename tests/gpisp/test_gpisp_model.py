@@ -513,3 +513,57 @@ def test_query_reuses_its_work_space_and_copies_do_not_share_it() -> None:
     ref.add(np.vstack([pts, pts[:3] + 0.01]), np.vstack([nrm, nrm[:3]]))
     np.testing.assert_allclose(bigger.variance, ref.query(x).variance, atol=1e-12)
     np.testing.assert_array_equal(twin.query(x).variance, first.variance)
+
+
+@pytest.fixture
+def kernel_path():
+    """uagrasp.kernels.set_kernels, restored after the test."""
+    from uagrasp import kernels
+
+    previous = kernels.kernels()
+    yield kernels.set_kernels
+    kernels.set_kernels(previous)
+
+
+@pytest.mark.parametrize("hyper", HYPERS, ids=["defaults", "tight-noise"])
+def test_mean_hessian_matches_central_differences_on_both_paths(hyper: dict, kernel_path,
+                                                                monkeypatch) -> None:
+    """query_mean_hessian: the analytic Hessian against central differences of grad psi, its
+    mean and gradient equal to query_mean_gradient's, the compiled path equal to the numpy
+    reference (1e-10 relative), whole and in chunks."""
+    from uagrasp import kernels
+
+    rng = np.random.default_rng(19)
+    pts, nrm = sphere_contacts(rng, 40)
+    gp = GPISP(**hyper)
+    gp.add(pts, nrm)
+    x = np.vstack([probe_points(rng, 150), pts[:5] + rng.normal(scale=5e-3, size=(5, 3))])
+    out = {}
+    for path in ("numpy", "compiled") if kernels.HAVE_NUMBA else ("numpy",):
+        kernel_path(path)
+        out[path] = r = gp.query_mean_hessian(x)
+        mg = gp.query_mean_gradient(x)
+        np.testing.assert_allclose(r.mean, mg.mean, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(r.gradient, mg.gradient, rtol=0, atol=1e-10)
+        h = 1e-6
+        fd = np.empty_like(r.hessian)
+        for j in range(3):
+            e = np.zeros(3)
+            e[j] = h
+            fd[:, j] = (gp.query_mean_gradient(x + e).gradient
+                        - gp.query_mean_gradient(x - e).gradient) / (2 * h)
+        scale = np.abs(r.hessian).max()
+        np.testing.assert_allclose(r.hessian, fd, rtol=0, atol=1e-6 * scale)
+        np.testing.assert_array_equal(r.hessian, np.swapaxes(r.hessian, 1, 2))
+        monkeypatch.setattr(gpisp.model, "_QUERY_CHUNK_BYTES", 8 * 4 * 40 * 64)  # 64 points
+        assert len(gp._chunks(len(x))) > 1
+        chunked = gp.query_mean_hessian(x)
+        monkeypatch.undo()
+        np.testing.assert_allclose(chunked.hessian, r.hessian, rtol=0, atol=1e-12 * scale)
+    if "compiled" in out:
+        for name in ("mean", "gradient", "hessian"):
+            ref, got = getattr(out["numpy"], name), getattr(out["compiled"], name)
+            np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10 * np.abs(ref).max(),
+                                       err_msg=name)
+    empty = GPISP().query_mean_hessian(x)
+    assert np.all(empty.mean == 1.0) and not empty.hessian.any()

@@ -562,3 +562,23 @@ def test_swept_rows_bound_the_distance_along_the_segment(robot):
         assert np.all(d_min[live] >= bound[live] - 1e-9)
         checked += int(live.sum())
     assert checked > 10
+
+
+def test_analytic_belief_hessian_equals_the_stencil_one(robot, kinematics, sphere_gp):
+    """read_surface takes a GPISP's analytic Hessian (query_mean_hessian); a model without it
+    gets central differences of grad psi: both agree to the stencil's truncation error."""
+
+    class StencilOnly:  # the same GP without query_mean_hessian
+        max_variance = sphere_gp.max_variance
+        observations = sphere_gp.observations
+        query = staticmethod(sphere_gp.query)
+        query_mean_gradient = staticmethod(sphere_gp.query_mean_gradient)
+
+    knots = KnotStates.stack([kinematics.state(robot.home)])
+    tv = SurfaceAlignment("align", points=(*HAND.fingertips, HAND.palm_center))
+    analytic = read_surface(sphere_gp, [tv.request(knots)])[0]
+    stencil = read_surface(StencilOnly(), [tv.request(knots)])[0]
+    scale = np.abs(analytic.hessian).max()
+    assert scale > 1.0
+    np.testing.assert_allclose(analytic.hessian, stencil.hessian, rtol=0, atol=1e-5 * scale)
+    np.testing.assert_allclose(analytic.gradient, stencil.gradient, rtol=0, atol=1e-10)
