@@ -268,25 +268,7 @@ def knot_rows(T, joint, local, bound, pairs, pair_kind, radius, half, member_end
                                       + Tj[i, 2] * local[b, 2, c] + Tj[i, 3] * local[b, 3, c])
         for p in range(P):
             a, m = pairs[p, 0], pairs[p, 1]
-            if m < B:  # two bounding spheres
-                s = 0.0
-                for i in range(3):
-                    x = world[a, 2, i] - world[m, 2, i]
-                    s += x * x
-                lower = math.sqrt(s) - (bound[a] + bound[m])
-            else:  # a bounding sphere and an object's OBB
-                o = m - B
-                s = 0.0
-                top = -np.inf
-                for j in range(3):
-                    x = 0.0
-                    for i in range(3):
-                        x += (world[a, 2, i] - obb_c[o, i]) * obb_R[o, i, j]
-                    gap = abs(x) - obb_h[o, j]
-                    top = max(top, gap)
-                    ex = max(gap, 0.0)
-                    s += ex * ex
-                lower = math.sqrt(s) + min(top, 0.0) - bound[a]
+            lower = _lower_bound(world, a, m, bound, obb_R, obb_c, obb_h)
             d[k, p] = lower
             kind = pair_kind[p]
             if kind == 3 or not lower < within:
@@ -313,6 +295,31 @@ def knot_rows(T, joint, local, bound, pairs, pair_kind, radius, half, member_end
             if dist < within:
                 for i in range(3):
                     pa[k, p, i], pb[k, p, i], n[k, p, i] = wa[i], wb[i], wn[i]
+
+
+@jit
+def _lower_bound(world, a, m, bound, obb_R, obb_c, obb_h):
+    """knot_plan.bounds for one pair: two bounding spheres (m a body), or body a's bounding
+    sphere and object m's OBB (signed: a centre inside the box is max(gap) deep)."""
+    B = world.shape[0]
+    if m < B:
+        s = 0.0
+        for i in range(3):
+            x = world[a, 2, i] - world[m, 2, i]
+            s += x * x
+        return math.sqrt(s) - (bound[a] + bound[m])
+    o = m - B
+    s = 0.0
+    top = -np.inf
+    for j in range(3):
+        x = 0.0
+        for i in range(3):
+            x += (world[a, 2, i] - obb_c[o, i]) * obb_R[o, i, j]
+        gap = abs(x) - obb_h[o, j]
+        top = max(top, gap)
+        ex = max(gap, 0.0)
+        s += ex * ex
+    return math.sqrt(s) + min(top, 0.0) - bound[a]
 
 
 @jit
