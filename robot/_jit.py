@@ -364,7 +364,7 @@ def gradient_rows(twists, near, body, other_body, body_columns, pa, pb, n, grad)
 
 @jit
 def pair_rows(kind, a0, a1, ra, b0, b1, rb, box, half):
-    """The exact kernels on N independent rows (the tests' entry: robot/batched.py's
+    """The exact kernels on N independent rows (the tests' entry, not warmed up: robot/batched.py's
     capsule_capsule (kind 0) or capsule_box (kind 1) on the same arguments, box (N, 4, 4) the
     box poses). Returns (d (N,), pa, pb, n (N, 3))."""
     N = a0.shape[0]
@@ -476,10 +476,6 @@ def _warm_up() -> None:
                     np.zeros(2, dtype=i64), np.ones(1, dtype=i64), np.eye(4)[None],
                     np.zeros((1, 1), dtype=i64), np.empty((1, 2, 4, 4)), np.empty((1, 1, 4, 4)),
                     np.zeros((1, 6, 2)), np.empty((1, 1, 6, 1)))
-    e = np.zeros((1, 3))
-    for kind in (0, 1):
-        pair_rows(kind, e, e + 0.1, np.ones(1), e + 0.2, e + 0.3, np.ones(1),
-                  np.tile(np.eye(4), (1, 1, 1)), np.ones((1, 3)))
 
 
 __all__ = ["gradient_rows", "knot_kinematics", "knot_rows", "pair_rows"]
