@@ -69,10 +69,18 @@ class KnotStates:
         idx = np.asarray(knots, dtype=int)
         if idx.size == len(self.states) and np.array_equal(idx, np.arange(idx.size)):
             return self
-        return KnotStates(self.q[idx], self.positions[idx], self.rotations[idx],
-                          self.jacobians[idx], tuple(self.states[i] for i in idx), self.frame_names,
-                          self.robot, None if self.placements is None else self.placements[idx],
-                          None if self.twists is None else self.twists[idx])
+        sel: FloatArray | slice = idx
+        if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+            # Consecutive knots (the ramps over the last knots): views, not copies (the
+            # batch's arrays are read-only by convention, as its states' are).
+            sel = slice(int(idx[0]), int(idx[0]) + idx.size)
+            states = self.states[sel]
+        else:
+            states = tuple(self.states[i] for i in idx)
+        return KnotStates(self.q[sel], self.positions[sel], self.rotations[sel],
+                          self.jacobians[sel], states, self.frame_names, self.robot,
+                          None if self.placements is None else self.placements[sel],
+                          None if self.twists is None else self.twists[sel])
 
     def frame(self, names: Sequence[str]) -> list[int]:
         try:
