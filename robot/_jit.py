@@ -447,6 +447,31 @@ def knot_kinematics(Q, dof, scale, offset, basis, parent, revolute, scaled_axis,
                 J[k, f, 3, v], J[k, f, 4, v], J[k, f, 5, v] = a0, a1, a2
 
 
+@jit
+def frame_points(rotations, positions, jacobians, frames, offsets, x, Jx):
+    """taskspace.tasks.points.frame_points: x = p_f + R_f o (K, m, 3) and J_x = J_lin +
+    J_ang x (R_f o) (K, m, 3, nv) for the points (frames[i], offsets[i]), from the knots'
+    frame rotations (K, F, 3, 3), positions (K, F, 3) and Jacobians (K, F, 6, nv)."""
+    K, m = x.shape[0], frames.shape[0]
+    nv = Jx.shape[3]
+    for k in range(K):
+        for i in range(m):
+            f = frames[i]
+            R = rotations[k, f]
+            a0 = R[0, 0] * offsets[i, 0] + R[0, 1] * offsets[i, 1] + R[0, 2] * offsets[i, 2]
+            a1 = R[1, 0] * offsets[i, 0] + R[1, 1] * offsets[i, 1] + R[1, 2] * offsets[i, 2]
+            a2 = R[2, 0] * offsets[i, 0] + R[2, 1] * offsets[i, 1] + R[2, 2] * offsets[i, 2]
+            x[k, i, 0] = positions[k, f, 0] + a0
+            x[k, i, 1] = positions[k, f, 1] + a1
+            x[k, i, 2] = positions[k, f, 2] + a2
+            J = jacobians[k, f]
+            for v in range(nv):
+                w0, w1, w2 = J[3, v], J[4, v], J[5, v]
+                Jx[k, i, 0, v] = J[0, v] + (w1 * a2 - w2 * a1)
+                Jx[k, i, 1, v] = J[1, v] + (w2 * a0 - w0 * a2)
+                Jx[k, i, 2, v] = J[2, v] + (w0 * a1 - w1 * a0)
+
+
 @register_warm_up
 def _warm_up() -> None:
     """One capsule-capsule, capsule-box and box-capsule pair at one knot, and their rows."""
@@ -469,6 +494,9 @@ def _warm_up() -> None:
     gradient_rows(np.zeros((1, 6, 3)), np.ones((1, 3), dtype=np.bool_), pairs[:, 0].copy(),
                   np.array([1, -1, 0], dtype=np.int64), np.zeros((3, 2), dtype=np.int64), pa, pb, n,
                   np.zeros((1, 3, 2)))
+    frame_points(np.zeros((1, 1, 3, 3)), np.zeros((1, 1, 3)), np.zeros((1, 1, 6, 2)),
+                 np.zeros(1, dtype=i64), np.zeros((1, 3)), np.empty((1, 1, 3)),
+                 np.empty((1, 1, 3, 2)))
     basis = np.zeros((2, 4, 16))
     basis[:, 0] = np.eye(4).ravel()
     knot_kinematics(np.zeros((1, 1)), np.zeros(2, dtype=i64), np.ones(2), np.zeros(2), basis,
@@ -478,4 +506,4 @@ def _warm_up() -> None:
                     np.zeros((1, 6, 2)), np.empty((1, 1, 6, 1)))
 
 
-__all__ = ["gradient_rows", "knot_kinematics", "knot_rows", "pair_rows"]
+__all__ = ["frame_points", "gradient_rows", "knot_kinematics", "knot_rows", "pair_rows"]

@@ -212,7 +212,7 @@ class TaskVariable(ABC):
         K = phi.shape[0]
         w = np.full(K, self.precision) if scale is None else self.precision * scale
         sw = np.sqrt(w)
-        y = np.broadcast_to(np.asarray(self.target, dtype=float), phi.shape[1:])
+        y = np.asarray(self.target, dtype=float)  # () or (d,): broadcasts against (K, d)
         return sw[:, None] * (phi - y), sw.reshape((K,) + (1,) * (J.ndim - 1)) * J
 
     def __repr__(self) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -74,10 +75,12 @@ class CollisionAvoidance(TaskVariable):
     def order(self) -> int:
         return 1 if self.swept else 0
 
-    @property
+    @functools.cached_property
     def margins(self) -> FloatArray:
-        """m_p per pair (P,), metres."""
-        return np.broadcast_to(np.asarray(self.margin, dtype=float), (self.proximity.size,))
+        """m_p per pair (P,), metres (computed once: the TV is immutable)."""
+        m = np.broadcast_to(np.asarray(self.margin, dtype=float), (self.proximity.size,)).copy()
+        m.flags.writeable = False
+        return m
 
     @property
     def reach(self) -> float:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from uagrasp import kernels
 from uagrasp.taskspace.tasks.base import KnotStates
 from uagrasp.types import FloatArray
 
@@ -19,6 +20,15 @@ def frame_points(knots: KnotStates, frames: list[int], offsets: FloatArray
     Returns:
         x (K, m, 3) and J_x (K, m, 3, nv), with J_x = J_lin - [R o]x J_ang.
     """
+    if kernels.compiled():
+        from uagrasp.robot import _jit  # numba's import, only when used
+
+        K, m = len(knots), len(frames)
+        x, Jx = np.empty((K, m, 3)), np.empty((K, m, 3, knots.nv))
+        c = np.ascontiguousarray
+        _jit.frame_points(c(knots.rotations), c(knots.positions), c(knots.jacobians),
+                          np.asarray(frames, dtype=np.int64), c(offsets, dtype=float), x, Jx)
+        return x, Jx
     R = knots.rotations[:, frames]  # (K, m, 3, 3)
     arm = np.einsum("kmij,mj->kmi", R, offsets)
     x = knots.positions[:, frames] + arm
