@@ -225,6 +225,20 @@ def mean_reads(x: FloatArray, pc: FloatArray, coef: FloatArray, length_scale: fl
     return mean, grad, hess
 
 
+def small_posterior(x: FloatArray, pc: FloatArray, coef: FloatArray, R: FloatArray,
+                    obs: FloatArray, length_scale: float, signal_std: float, grad: FloatArray,
+                    var: FloatArray, vgrad: FloatArray) -> FloatArray:
+    """The compiled posterior (gpisp/_jit.py's ``posterior``) at a few centred points x
+    (M, 3): grad psi, V (unclipped) and grad V into the outputs; returns psi - mu0 (M,). R
+    (4N, 4N) is L^-1 in the model's observation order, obs (N, 4) that order per contact."""
+    from uagrasp.gpisp import _jit  # numba's import, only when used
+
+    dpsi = np.empty(x.shape[0])
+    _jit.posterior(np.ascontiguousarray(x), np.ascontiguousarray(pc), coef, R, obs,
+                   length_scale, signal_std, dpsi, grad, var, vgrad)
+    return dpsi
+
+
 def hessian_coefficients(xs: FloatArray) -> FloatArray:
     """Per-point columns Y (N, 13) = [1, xs (3), xs_i xs_j (9)] of
     :func:`mean_gradient_hessian_from` (xs centred like the query points)."""

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from uagrasp import kernels
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
 from uagrasp.gpisp import kernel
@@ -59,6 +60,8 @@ _QUERY_CHUNK_BYTES = 1 << 25
 
 _PASS_BLOCK_ELEMS = 1 << 16
 """Elements of one row block of the query's elementwise passes (512 KB: stays in L2)."""
+
+COMPILED_QUERY_WORK = 1_000_000  # M (4N)^2 up to which kernel.small_posterior beats BLAS
 
 PLANAR_MIN_BATCH = 16
 """Batches of at least this many contacts are stored planar (see GPISP._append_block)."""
@@ -285,6 +288,13 @@ class GPISP:
             return block.reshape(*block.shape[:-1], 4, k).swapaxes(-1, -2)
         return block.reshape(*block.shape[:-1], k, 4)
 
+    def _obs_index(self) -> FloatArray:
+        """(N, 4) int64: the position in R's order of each contact's [f, dx, dy, dz]."""
+        if getattr(self, "_obs_cache", (None,))[0] != self._n_points:
+            idx = self._per_point(np.arange(4 * self._n_points)).astype(np.int64)
+            self._obs_cache = (self._n_points, np.ascontiguousarray(idx))
+        return self._obs_cache[1]
+
     def _per_point(self, vec: FloatArray) -> FloatArray:
         """A (4N,) vector in R's observation order as (N, 4) [f, dx, dy, dz] per point."""
         if len(self._runs) == 1 and not self._runs[0][2]:
@@ -468,6 +478,10 @@ class GPISP:
         vgrad = np.zeros((M, 3))
         if N == 0:
             return Query(mean, grad, var, vgrad)
+        if M * 16 * N * N <= COMPILED_QUERY_WORK and with_gradient and kernels.compiled():
+            mean += kernel.small_posterior(x, self._pc[:N], self._coef, self._R[:4 * N, :4 * N],
+                                           self._obs_index(), self._l, self._sp, grad, var, vgrad)
+            return Query(mean, grad, np.clip(var, 0.0, sp2) if clip else var, vgrad)
         chunks = self._chunks(M)
         rows = chunks[0].stop - chunks[0].start
         prows = min(rows, max(16, _PASS_BLOCK_ELEMS // (4 * N)))  # as kernel.row_blocks

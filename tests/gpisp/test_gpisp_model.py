@@ -497,7 +497,8 @@ def test_observation_layouts_give_the_same_posterior(sizes: list[int]) -> None:
     np.testing.assert_allclose(mg.gradient, q.gradient, atol=1e-9 * np.abs(grad).max())
 
 
-def test_query_reuses_its_work_space_and_copies_do_not_share_it() -> None:
+def test_query_reuses_its_work_space_and_copies_do_not_share_it(kernel_path) -> None:
+    kernel_path("numpy")  # the BLAS path's work space (small compiled queries need none)
     rng = np.random.default_rng(26)
     gp, pts, nrm = sphere_gp(rng, 30)
     x = probe_points(rng, 50)
@@ -567,3 +568,30 @@ def test_mean_hessian_matches_central_differences_on_both_paths(hyper: dict, ker
                                        err_msg=name)
     empty = GPISP().query_mean_hessian(x)
     assert np.all(empty.mean == 1.0) and not empty.hessian.any()
+
+
+def test_compiled_small_posterior_equals_numpy_on_mixed_layouts(kernel_path) -> None:
+    """A query of a few points (the planner's variance reads) takes the compiled posterior:
+    it equals the numpy/BLAS path with interleaved and planar runs of contacts alike."""
+    from uagrasp import kernels
+
+    if not kernels.HAVE_NUMBA:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(23)
+    gp = GPISP()
+    for n in (20, 3, 17):  # planar, interleaved, planar runs (PLANAR_MIN_BATCH = 16)
+        pts, nrm = sphere_contacts(rng, n)
+        gp.add(pts, nrm)
+    assert len(gp._runs) == 3 and {r[2] for r in gp._runs} == {True, False}
+    x = np.vstack([probe_points(rng, 12), gp.observations.points[:3] + 1e-4])
+    assert len(x) * 16 * gp.n_contacts ** 2 <= gpisp.model.COMPILED_QUERY_WORK
+    out = {}
+    for path in ("numpy", "compiled"):
+        kernel_path(path)
+        out[path] = gp.query(x, clip_variance=False)
+    for name in ("mean", "gradient", "variance", "variance_gradient"):
+        ref, got = getattr(out["numpy"], name), getattr(out["compiled"], name)
+        # V = sp^2 - |L^-1 k*|^2: rounding is relative to sp^2, not to V (1e-8 near contacts)
+        scale = max(1.0, np.abs(ref).max())
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * scale, err_msg=name)
+    assert out["numpy"].variance.min() < 1e-3  # some points near contacts
