@@ -171,15 +171,16 @@ CASES = [
     Case("surface_potential_palm", SurfacePotential,
          lambda robot, prox: SurfacePotential("palm", target=0.02, points=(HAND.palm_center,)),
          _near_home(2)),
-    # The Hessian of psi comes from central differences of grad psi (step 1e-4 m) in
-    # read_surface; its O(h^2) error shows up here, hence rtol 1e-5.
+    # On a GPISP the Hessian of psi is analytic (query_mean_hessian): default tolerances. The
+    # analytic sphere has none, so read_surface differentiates grad psi centrally (step
+    # 1e-4 m); its O(h^2) error shows up there, hence rtol 1e-5.
     Case("surface_alignment_tips", SurfaceAlignment,
          lambda robot, prox: SurfaceAlignment("align", points=HAND.fingertips),
-         _near_home(3), rtol=1e-5, atol=1e-7),
+         _near_home(3)),
     Case("surface_alignment_palm_pads", SurfaceAlignment,
          lambda robot, prox: SurfaceAlignment("align_palm",
                                               points=(HAND.palm_center, *HAND.proximal_pads)),
-         _near_home(2), rtol=1e-5, atol=1e-7),
+         _near_home(2)),
     Case("surface_alignment_analytic", SurfaceAlignment,
          lambda robot, prox: SurfaceAlignment("align_a", points=HAND.fingertips),
          _near_home(2), surface="analytic", rtol=1e-5, atol=1e-7),
@@ -192,10 +193,10 @@ CASES = [
                                                tangential=False, on_surface=False),
          _near_home(2), surface="analytic"),
     # The default variant: V at the Newton projection onto psi = 0, differentiated through the
-    # projection (with read_surface's central-difference Hessian, hence rtol 1e-5).
+    # projection (the analytic Hessian on a GPISP; the stencil's on the sphere: rtol 1e-5).
     Case("variance_on_surface", FingertipVariance,
          lambda robot, prox: FingertipVariance("var_s", target=1.0, points=HAND.fingertips),
-         _near_home(3), rtol=1e-5, atol=1e-9),
+         _near_home(3), atol=1e-9),
     Case("variance_on_surface_analytic", FingertipVariance,
          lambda robot, prox: FingertipVariance("var_sa", target=1.0, points=HAND.fingertips),
          _near_home(2), surface="analytic", rtol=1e-5, atol=1e-9),
