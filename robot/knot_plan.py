@@ -59,21 +59,7 @@ class _BatchPlan:
                 center[m], bound[m] = T[:3, 3], float(np.linalg.norm(self.half[m]))
             else:
                 center[m], bound[m] = _bounding_sphere(geom, T)
-        self.obb_R = np.zeros((O, 3, 3))
-        self.obb_c = np.zeros((O, 3))
-        self.obb_h = np.zeros((O, 3))
-        for o, wo in enumerate(model.objects):
-            m, T, shape = B + o, wo.pose, wo.shape
-            self.obb_R[o], self.obb_c[o] = T[:3, :3], T[:3, 3]
-            self.obb_h[o] = np.asarray(shape.half_extents, dtype=float)
-            if isinstance(shape, Box):
-                kind[m], box_T[m], self.half[m] = 1, T, np.asarray(shape.size) / 2
-            elif isinstance(shape, Sphere):
-                kind[m], ends[m], self.radius[m] = 0, T[:3, 3], shape.radius
-            elif isinstance(shape, Capsule):
-                axis = T[:3, 2] * shape.length / 2
-                kind[m], self.radius[m] = 0, shape.radius
-                ends[m] = [T[:3, 3] - axis, T[:3, 3] + axis]
+        self._add_objects(model, kind, ends, box_T)
         self.kind = kind
         self._ends, self._box_T = ends, box_T
         self._center, self.bound = center, bound
@@ -112,6 +98,26 @@ class _BatchPlan:
         self._points[:, :3, 0], self._points[:, :3, 1] = ends[:B, 0], ends[:B, 1]
         self._points[:, :3, 2] = center[:B]
         self._compiled: tuple[FloatArray, ...] | None = None
+
+    def _add_objects(self, model: ProximityModel, kind: FloatArray, ends: FloatArray,
+                     box_T: FloatArray) -> None:
+        """The world objects' members B..B+O-1 (kind, shape arrays) and oriented boxes."""
+        B, O = self.n_bodies, len(model.objects)
+        self.obb_R = np.zeros((O, 3, 3))
+        self.obb_c = np.zeros((O, 3))
+        self.obb_h = np.zeros((O, 3))
+        for o, wo in enumerate(model.objects):
+            m, T, shape = B + o, wo.pose, wo.shape
+            self.obb_R[o], self.obb_c[o] = T[:3, :3], T[:3, 3]
+            self.obb_h[o] = np.asarray(shape.half_extents, dtype=float)
+            if isinstance(shape, Box):
+                kind[m], box_T[m], self.half[m] = 1, T, np.asarray(shape.size) / 2
+            elif isinstance(shape, Sphere):
+                kind[m], ends[m], self.radius[m] = 0, T[:3, 3], shape.radius
+            elif isinstance(shape, Capsule):
+                axis = T[:3, 2] * shape.length / 2
+                kind[m], self.radius[m] = 0, shape.radius
+                ends[m] = [T[:3, 3] - axis, T[:3, 3] + axis]
 
     def compiled_arrays(self, model: ProximityModel) -> tuple[FloatArray, ...]:
         """The arguments of robot/_jit.py's ``knot_rows`` after T (and before ``within``),

@@ -31,9 +31,13 @@ def _problem(name: str):
     gp = GPISP()
     gp.add(center + 0.04 * dirs, dirs)
     obstacles = ProximityModel(robot, [default_table()])
-    settings = GraspSettings(n_knots=8, align_knots=4, grasp_knots=3)
+    # Every TV of the grasp problem, the optional grasp height (HeightTarget) included.
+    settings = GraspSettings(n_knots=8, align_knots=4, grasp_knots=3, tips_height_precision=1e2)
     target = [0.01] * len(robot.hand.fingertips)
-    return robot, grasp_problem(robot, gp, obstacles, settings, variance_target=target)
+    problem = grasp_problem(robot, gp, obstacles, settings, variance_target=target,
+                            tips_height=float(center[2]))
+    assert "tips_height" in {t.name for t in problem.terms}
+    return robot, problem
 
 
 @pytest.mark.parametrize("name", ["schunk_sdh", "panda", "panda_allegro"])

@@ -52,6 +52,8 @@ def kernel_path(request):
     previous = kernels.set_kernels(request.param)
     yield request.param
     kernels.set_kernels(previous)
+
+
 TESTS_DIR = Path(__file__).resolve().parents[1]
 REPO_DIR = TESTS_DIR.parent
 
