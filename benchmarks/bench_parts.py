@@ -1,9 +1,10 @@
-"""Per-evaluation parts of the grasp problem's plan, numpy path and compiled path in one run.
+"""Per-evaluation parts of the grasp problem's plan, before and after, in one run.
 
+Three arms: ``base`` (another checkout, e.g. 1ab0c3b before issue 24, with its own venv) and
+this checkout on both kernel paths (``UAGRASP_KERNELS`` = numpy, the reference, and compiled).
 bench_planner's explore grasp problem (T = 20, a GPISP belief of N contacts on an 8 cm
-cylinder, the table and self-collision models) is planned once per path (uagrasp.kernels);
-at its final trajectory every part of one Gauss-Newton iteration is timed on its own, the
-two paths alternating within every repeat:
+cylinder, the table and self-collision models) is planned in each arm; at its final
+trajectory every part of one Gauss-Newton iteration is timed on its own:
 
 - kinematics: ``Kinematics.batch`` of the free knots;
 - distances: ``compute_knots`` of the table and self-collision models at the TVs' activation;
@@ -12,11 +13,14 @@ two paths alternating within every repeat:
 - evaluate: the whole evaluation (kinematics + distances + gp + tvs);
 - assembly: ``qp.assemble``; qp: ``QPSolver.solve`` of that QP.
 
-Also the plans themselves (median ms, iterations, final cost) per path. Medians in microseconds.
+Also the plans themselves (median ms, iterations, final cost). Every arm runs in a fresh
+process of its checkout's interpreter, the arms alternating (the order flips every round), so
+that load from elsewhere on the machine falls on all alike. Medians in microseconds.
 
-    .venv/bin/python benchmarks/bench_parts.py [--contacts 30] [--repeats 30]
+    .venv/bin/python benchmarks/bench_parts.py [--base /tmp/base] [--contacts 30] [--rounds 3]
 
-Writes benchmarks/out/bench_parts.json and prints it.
+Without ``--base`` only the two paths of this checkout. Writes benchmarks/out/bench_parts.json
+and prints it.
 """
 
 from __future__ import annotations
@@ -28,25 +32,16 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
 import json
+import subprocess
 import sys
 import time
 from pathlib import Path
 from statistics import median
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from bench_planner import belief
-
-from uagrasp import kernels
-from uagrasp.experiments.loop import belief_surface_variance
-from uagrasp.robot import ProximityModel, Robot, default_table
-from uagrasp.taskspace import GaussNewton, GraspSettings, QPSolver, assemble, grasp_problem
-from uagrasp.taskspace.surface import read_surface
-from uagrasp.taskspace.tasks import CollisionAvoidance, KnotStates
-
-OUT = Path(__file__).resolve().parent / "out" / "bench_parts.json"
-PATHS = ("numpy", "compiled")
+HERE = Path(__file__).resolve().parent
+OUT = HERE / "out" / "bench_parts.json"
+PARTS = ("kinematics", "distances", "gp", "tvs", "evaluate", "assembly", "qp")
 
 
 def _timed(function, repeats: int) -> float:
@@ -60,7 +55,11 @@ def _timed(function, repeats: int) -> float:
 
 
 def parts(problem, X, repeats: int) -> dict[str, float]:
-    """Microseconds of each part of one iteration at the trajectory X (the selected path)."""
+    """Microseconds of each part of one iteration at the trajectory X (this process's path)."""
+    from uagrasp.taskspace import QPSolver, assemble
+    from uagrasp.taskspace.surface import read_surface
+    from uagrasp.taskspace.tasks import CollisionAvoidance, KnotStates
+
     kin = problem.kinematics
     states = KnotStates.from_batch(kin.batch(X[1:]))
     collisions = [t.tv for t in problem.terms if isinstance(t.tv, CollisionAvoidance)]
@@ -81,55 +80,109 @@ def parts(problem, X, repeats: int) -> dict[str, float]:
     return out
 
 
-def main(argv: list[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--contacts", type=int, default=30)
-    parser.add_argument("--repeats", type=int, default=30, help="calls per part and path")
-    parser.add_argument("--plans", type=int, default=5, help="plans per path")
-    parser.add_argument("--out", type=Path, default=OUT)
-    args = parser.parse_args(argv)
+def worker(contacts: int, repeats: int, plans: int) -> dict[str, Any]:
+    """One arm in this process: warm-up, ``plans`` timed plans, then the parts."""
+    sys.path.insert(0, str(HERE))
+    from bench_planner import belief
+
+    from uagrasp.experiments.loop import belief_surface_variance
+    from uagrasp.robot import ProximityModel, Robot, default_table
+    from uagrasp.taskspace import GaussNewton, GraspSettings, grasp_problem
+
+    try:  # absent before issue 24
+        from uagrasp import kernels
+    except ImportError:
+        kernels = None
     t0 = time.perf_counter()
-    jit_seconds = kernels.warm_up()
+    jit = kernels.warm_up() if kernels is not None else 0.0
     robot = Robot()
-    gp = belief(args.contacts)
+    gp = belief(contacts)
     obstacles = ProximityModel(robot, [default_table()])
     settings = GraspSettings(n_knots=20)
     v_star = max(belief_surface_variance(gp), settings.variance_floor)
     problem = grasp_problem(robot, gp, obstacles, settings, variance_target=[v_star] * 3)
     solver = GaussNewton(backend="proxsuite-sparse")
-    plans: dict[str, list[Any]] = {p: [] for p in PATHS}
-    results = {}
-    for p in PATHS:  # warm-up plans
-        kernels.set_kernels(p)
-        results[p] = solver.solve(problem)
-    for r in range(args.plans):
-        for p in (PATHS if r % 2 == 0 else PATHS[::-1]):
-            kernels.set_kernels(p)
-            t = time.perf_counter()
-            results[p] = solver.solve(problem)
-            plans[p].append(1e3 * (time.perf_counter() - t))
-    X = results["numpy"].trajectory
-    timings: dict[str, list[dict[str, float]]] = {p: [] for p in PATHS}
-    for r in range(3):
-        for p in (PATHS if r % 2 == 0 else PATHS[::-1]):
-            kernels.set_kernels(p)
-            timings[p].append(parts(problem, X, args.repeats))
+    result = solver.solve(problem)  # warm-up
+    times = []
+    for _ in range(plans):
+        t = time.perf_counter()
+        result = solver.solve(problem)
+        times.append(1e3 * (time.perf_counter() - t))
+    out: dict[str, Any] = parts(problem, result.trajectory, repeats)
+    out.update(plan_ms=median(times), iterations=result.n_iterations, cost=result.cost,
+               kernels=kernels.kernels() if kernels is not None else "none",
+               jit_warm_up_s=jit, process_s=time.perf_counter() - t0)
+    return out
+
+
+def run_arm(checkout: Path, path: str | None, args: argparse.Namespace) -> dict[str, Any]:
+    python = checkout / ".venv" / "bin" / "python"
+    if not python.exists():
+        raise SystemExit(f"error: {checkout} has no .venv (run make .venv/.installed-run there)")
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    env.pop("UAGRASP_KERNELS", None)
+    if path is not None:
+        env["UAGRASP_KERNELS"] = path
+    cmd = [str(python), str(Path(__file__).resolve()), "--worker", "--contacts",
+           str(args.contacts), "--repeats", str(args.repeats), "--plans", str(args.plans)]
+    out = subprocess.run(cmd, cwd=checkout, env=env, check=True, capture_output=True,
+                         text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def summarise(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """Medians over rounds per arm, ratios to numpy (and to base), plan agreement."""
+    keys = (*PARTS, "plan_ms")
+    report: dict[str, Any] = {}
+    for arm, rs in runs.items():
+        report[arm] = {k: median(r[k] for r in rs) for k in keys}
+        report[arm].update(iterations=rs[-1]["iterations"], cost=rs[-1]["cost"],
+                           jit_warm_up_s=median(r["jit_warm_up_s"] for r in rs))
+    for ref in ("numpy", "base"):
+        if ref in runs:
+            report[f"compiled_over_{ref}"] = {k: report["compiled"][k] / report[ref][k]
+                                              for k in keys}
+    if "base" in runs:
+        report["numpy_over_base"] = {k: report["numpy"][k] / report["base"][k] for k in keys}
+    c, n = report["compiled"], report["numpy"]
+    report["compiled_vs_numpy_plan"] = {
+        "cost_relative_difference": abs(c["cost"] - n["cost"]) / abs(n["cost"]),
+        "iterations": [c["iterations"], n["iterations"]]}
+    return report
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--base", type=Path, default=None, help="the 'before' checkout")
+    parser.add_argument("--base-rev", default="", help="the base's commit (for the report)")
+    parser.add_argument("--contacts", type=int, default=30)
+    parser.add_argument("--repeats", type=int, default=30, help="calls per part")
+    parser.add_argument("--plans", type=int, default=3, help="timed plans per arm and round")
+    parser.add_argument("--rounds", type=int, default=3, help="fresh processes per arm")
+    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--out", type=Path, default=OUT)
+    args = parser.parse_args(argv)
+    if args.worker:
+        print(json.dumps(worker(args.contacts, args.repeats, args.plans)))
+        return {"worker": True}
+    t0 = time.perf_counter()
+    arms: dict[str, tuple[Path, str | None]] = {"numpy": (HERE.parent, "numpy"),
+                                                "compiled": (HERE.parent, "compiled")}
+    if args.base is not None:
+        arms["base"] = (args.base.resolve(), None)
+    runs: dict[str, list[dict[str, Any]]] = {arm: [] for arm in arms}
+    for r in range(args.rounds):
+        for arm in (list(arms) if r % 2 == 0 else list(arms)[::-1]):
+            runs[arm].append(run_arm(*arms[arm], args))
     report: dict[str, Any] = {"benchmark": "bench_parts", "contacts": args.contacts,
-                              "jit_warm_up_s": jit_seconds, "units": "us per call"}
-    for p in PATHS:
-        report[p] = {k: median(t[k] for t in timings[p]) for k in timings[p][0]}
-        report[p]["plan_ms"] = median(plans[p])
-        report[p]["iterations"] = results[p].n_iterations
-        report[p]["cost"] = results[p].cost
-    report["ratio"] = {k: report["compiled"][k] / report["numpy"][k]
-                       for k in report["numpy"] if k not in ("iterations", "cost")}
-    report["cost_relative_difference"] = abs(results["compiled"].cost - results["numpy"].cost) \
-        / abs(results["numpy"].cost)
-    report["load_average"] = list(os.getloadavg())
-    report["seconds"] = time.perf_counter() - t0
+                              "base": args.base_rev or (str(args.base) if args.base else None),
+                              "units": "us per call (plan_ms: ms per plan)"}
+    report.update(summarise(runs))
+    report.update(load_average=list(os.getloadavg()), seconds=time.perf_counter() - t0,
+                  runs=runs)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")
-    print(json.dumps(report, indent=2))
+    print(json.dumps({k: v for k, v in report.items() if k != "runs"}, indent=2))
     return report
 
 
