@@ -15,7 +15,8 @@ trajectory every part of one Gauss-Newton iteration is timed on its own:
 
 Also the plans themselves (median ms, iterations, final cost). Every arm runs in a fresh
 process of its checkout's interpreter, the arms alternating (the order flips every round), so
-that load from elsewhere on the machine falls on all alike. Medians in microseconds.
+that load from elsewhere on the machine falls on all alike. Medians in microseconds, of wall
+time and (``*_cpu``) of process CPU time.
 
     .venv/bin/python benchmarks/bench_parts.py [--base /tmp/base] [--contacts 30] [--rounds 3]
 
@@ -44,14 +45,20 @@ OUT = HERE / "out" / "bench_parts.json"
 PARTS = ("kinematics", "distances", "gp", "tvs", "evaluate", "assembly", "qp")
 
 
+CPU: dict[str, float] = {}  # the last _timed call's median process CPU time (us)
+
+
 def _timed(function, repeats: int) -> float:
-    """Median microseconds of ``function()`` over ``repeats`` calls."""
-    times = []
+    """Median wall microseconds of ``function()`` over ``repeats`` calls (the median of its
+    process CPU time goes to ``CPU[""]``: less sensitive to other jobs on a shared machine)."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         function()
-        times.append(time.perf_counter() - t0)
-    return 1e6 * median(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    CPU[""] = 1e6 * median(cpu)
+    return 1e6 * median(wall)
 
 
 def parts(problem, X, repeats: int) -> dict[str, float]:
@@ -67,16 +74,22 @@ def parts(problem, X, repeats: int) -> dict[str, float]:
     ev = problem.evaluate(X)
     qp = assemble(problem, ev, 1e-3)
     solver = QPSolver("proxsuite-sparse")
-    out = {
-        "kinematics": _timed(lambda: kin.batch(X[1:]), repeats),
-        "distances": _timed(lambda: [tv.proximity.compute_knots(
-            states, within=float(tv.margins.max())) for tv in collisions], repeats),
-        "gp": _timed(lambda: read_surface(problem.surface, requests), repeats),
-        "evaluate": _timed(lambda: problem.evaluate(X), repeats),
-        "assembly": _timed(lambda: assemble(problem, ev, 1e-3), repeats),
-        "qp": _timed(lambda: solver.solve(qp), repeats),
+    calls = {
+        "kinematics": lambda: kin.batch(X[1:]),
+        "distances": lambda: [tv.proximity.compute_knots(states, within=float(tv.margins.max()))
+                              for tv in collisions],
+        "gp": lambda: read_surface(problem.surface, requests),
+        "evaluate": lambda: problem.evaluate(X),
+        "assembly": lambda: assemble(problem, ev, 1e-3),
+        "qp": lambda: solver.solve(qp),
     }
-    out["tvs"] = out["evaluate"] - out["kinematics"] - out["distances"] - out["gp"]
+    out = {}
+    for name, call in calls.items():
+        out[name] = _timed(call, repeats)
+        out[f"{name}_cpu"] = CPU[""]
+    for suffix in ("", "_cpu"):
+        out[f"tvs{suffix}"] = out[f"evaluate{suffix}"] - sum(
+            out[f"{k}{suffix}"] for k in ("kinematics", "distances", "gp"))
     return out
 
 
@@ -103,13 +116,15 @@ def worker(contacts: int, repeats: int, plans: int) -> dict[str, Any]:
     problem = grasp_problem(robot, gp, obstacles, settings, variance_target=[v_star] * 3)
     solver = GaussNewton(backend="proxsuite-sparse")
     result = solver.solve(problem)  # warm-up
-    times = []
+    times, cpu = [], []
     for _ in range(plans):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         result = solver.solve(problem)
         times.append(1e3 * (time.perf_counter() - t))
+        cpu.append(1e3 * (time.process_time() - c))
     out: dict[str, Any] = parts(problem, result.trajectory, repeats)
-    out.update(plan_ms=median(times), iterations=result.n_iterations, cost=result.cost,
+    out.update(plan_ms=median(times), plan_ms_cpu=median(cpu), iterations=result.n_iterations,
+               cost=result.cost,
                kernels=kernels.kernels() if kernels is not None else "none",
                jit_warm_up_s=jit, process_s=time.perf_counter() - t0)
     return out
@@ -132,7 +147,7 @@ def run_arm(checkout: Path, path: str | None, args: argparse.Namespace) -> dict[
 
 def summarise(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """Medians over rounds per arm, ratios to numpy (and to base), plan agreement."""
-    keys = (*PARTS, "plan_ms")
+    keys = tuple(k + suffix for k in (*PARTS, "plan_ms") for suffix in ("", "_cpu"))
     report: dict[str, Any] = {}
     for arm, rs in runs.items():
         report[arm] = {k: median(r[k] for r in rs) for k in keys}

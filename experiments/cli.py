@@ -458,7 +458,9 @@ def cmd_doctor(args: argparse.Namespace) -> int:
              f"{len(robot.bodies)} collision bodies ({time.perf_counter() - t0:.2f} s)")
     except Exception as exc:
         line(False, "URDF", f"{type(exc).__name__}: {exc}")
-    line(*_kernels_check())
+    from uagrasp import kernels
+
+    line(*kernels.doctor_line())
     chromium = find_chromium()
     line(True if chromium else None, "chromium", chromium or "not found (only needed to open "
          "recordings headless, e.g. the browser tests; set CHROME_PATH)")
@@ -468,21 +470,6 @@ def cmd_doctor(args: argparse.Namespace) -> int:
          f"{' (dirty)' if git['dirty'] else ''}" if git else "installed package (no checkout)")
     print("all required checks passed" if not failures else f"{failures} check(s) failed")
     return 0 if not failures else 1
-
-
-def _kernels_check() -> tuple[bool | None, str, str]:
-    """doctor's line for the compiled kernels: the path, and the seconds their first use
-    takes in this process (compiling them once per machine, then loading numba's cache)."""
-    from uagrasp import kernels
-
-    if not kernels.HAVE_NUMBA:
-        return None, "kernels", "numba not installed: the numpy path (slower plans)"
-    try:
-        seconds = kernels.warm_up()
-    except Exception as exc:
-        return False, "kernels", f"{type(exc).__name__}: {exc} (UAGRASP_KERNELS=numpy avoids them)"
-    return True, "kernels", (f"{kernels.kernels()} (UAGRASP_KERNELS); first use {seconds:.1f} s "
-                             "(compiled once per machine, then loaded from numba's cache)")
 
 
 # --- the parser ---------------------------------------------------------------------------

@@ -85,6 +85,29 @@ def register_warm_up(function: Callable[[], None]) -> Callable[[], None]:
     return function
 
 
+def cache_report() -> dict[str, int]:
+    """What this process's kernels came from so far: ``compiled`` (signatures numba compiled
+    here, cache misses), ``loaded`` (signatures loaded from its on-disk cache) and ``kernels``
+    (dispatchers in the kernel modules that are imported). A process that starts after another
+    has warmed up loads every kernel: ``compiled`` stays 0 (what sweep workers rely on)."""
+    out = {"kernels": 0, "loaded": 0, "compiled": 0}
+    if not HAVE_NUMBA:
+        return out
+    import sys
+
+    from numba.core.registry import CPUDispatcher
+
+    for name in _MODULES:
+        module = sys.modules.get(name)
+        for value in vars(module).values() if module is not None else ():
+            if isinstance(value, CPUDispatcher):
+                stats = value.stats
+                out["kernels"] += 1
+                out["loaded"] += sum(stats.cache_hits.values())
+                out["compiled"] += sum(stats.cache_misses.values())
+    return out
+
+
 def warm_up() -> float:
     """Compile (or load from numba's on-disk cache) every kernel; seconds taken (0 without
     numba). Importing the kernel modules is part of it."""
@@ -98,5 +121,20 @@ def warm_up() -> float:
     return time.perf_counter() - t0
 
 
-__all__ = ["HAVE_NUMBA", "PATHS", "compiled", "jit", "kernels", "register_warm_up",
-           "set_kernels", "warm_up"]
+def doctor_line() -> tuple[bool | None, str, str]:
+    """``uagrasp doctor``'s line: (ok, "kernels", text) with the path, the seconds their first
+    use takes in this process, and whether numba compiled them now or loaded its cache."""
+    if not HAVE_NUMBA:
+        return None, "kernels", "numba not installed: the numpy path (slower plans)"
+    try:
+        seconds = warm_up()
+    except Exception as exc:
+        return False, "kernels", f"{type(exc).__name__}: {exc} (UAGRASP_KERNELS=numpy avoids them)"
+    c = cache_report()
+    how = (f"{c['compiled']} compiled now and cached on disk (later processes load them)"
+           if c["compiled"] else f"{c['loaded']} loaded from numba's on-disk cache")
+    return True, "kernels", f"{kernels()} (UAGRASP_KERNELS); first use {seconds:.1f} s: {how}"
+
+
+__all__ = ["HAVE_NUMBA", "PATHS", "cache_report", "compiled", "doctor_line", "jit", "kernels",
+           "register_warm_up", "set_kernels", "warm_up"]
