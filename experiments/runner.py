@@ -350,10 +350,10 @@ def _run_tasks(store: ExperimentStore, tasks: Sequence[RunTask], digest: str,
         if not tasks:
             result.executor = manifest["executor"] = "none (all runs finished before)"
             return
-        if workers > 1:  # compiled once here, so the workers load numba's cache, not compile
-            from uagrasp import kernels
+        from uagrasp import kernels
 
-            kernels.warm_up()
+        if workers > 1 and kernels.compiled():
+            kernels.warm_up()  # compiled once here: the workers load numba's cache, not compile
         with open_executor(workers, scheduler, len(tasks),
                            running_dir=store.root / ".running") as (executor, info):
             result.executor = manifest["executor"] = info.describe()

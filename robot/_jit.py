@@ -116,7 +116,13 @@ def _box_parameter(x0, D, h):
             brk[2 + i] = 0.0
             brk[5 + i] = 0.0
     meets = max(max(lo[0], lo[1], lo[2]), 0.0) <= min(min(hi[0], hi[1], hi[2]), 1.0)
-    brk.sort()
+    for i in range(1, 8):  # insertion sort (numba's sort compiles in ~0.7 s)
+        v = brk[i]
+        j = i - 1
+        while j >= 0 and brk[j] > v:
+            brk[j + 1] = brk[j]
+            j -= 1
+        brk[j + 1] = v
     G = np.empty(8)
     for k in range(8):
         g = 0.0
@@ -141,7 +147,9 @@ def _box_parameter(x0, D, h):
 def _box_penetration(x0, D, h, n, xs):
     """batched._segment_box_penetration for one segment meeting the box: the depth; the
     normal (box frame) into n and the deepest point into xs."""
-    x1 = x0 + D
+    x1 = np.empty(3)
+    for i in range(3):
+        x1[i] = x0[i] + D[i]
     normD = math.sqrt(D[0] * D[0] + D[1] * D[1] + D[2] * D[2])
     U = np.zeros((6, 3))
     ok = np.ones(6, dtype=np.bool_)
@@ -209,10 +217,11 @@ def _capsule_box(a0, a1, ra, Tb, h, pa, pb, n):
         x0[j] = u
         D[j] = w - u
     t, meets = _box_parameter(x0, D, h)
-    xs = x0 + t * D
+    xs = np.empty(3)
     nl = np.empty(3)
     dist = 0.0
     for i in range(3):
+        xs[i] = x0[i] + t * D[i]
         nl[i] = min(max(xs[i], -h[i]), h[i]) - xs[i]
         dist += nl[i] * nl[i]
     dist = math.sqrt(dist)
@@ -222,8 +231,11 @@ def _capsule_box(a0, a1, ra, Tb, h, pa, pb, n):
     if meets:
         depth = _box_penetration(x0, D, h, nl, xs)
         d = -(depth + ra)
-    la = xs + ra * nl
-    lb = la + d * nl
+    la = np.empty(3)
+    lb = np.empty(3)
+    for i in range(3):
+        la[i] = xs[i] + ra * nl[i]
+        lb[i] = la[i] + d * nl[i]
     for i in range(3):
         pa[i] = Tb[i, 0] * la[0] + Tb[i, 1] * la[1] + Tb[i, 2] * la[2] + Tb[i, 3]
         pb[i] = Tb[i, 0] * lb[0] + Tb[i, 1] * lb[1] + Tb[i, 2] * lb[2] + Tb[i, 3]
