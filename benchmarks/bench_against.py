@@ -56,16 +56,25 @@ print(json.dumps({"plan_ms": 1e3 * seconds, "iterations": res.n_iterations,
 """
 
 
-def plan_in(checkout: Path, contacts: int = 200, kernels: str | None = None
-            ) -> dict[str, Any]:
-    python = checkout / ".venv" / "bin" / "python"
-    if not python.exists():
-        raise SystemExit(f"error: {checkout} has no .venv (run make .venv/.installed-run there)")
+def arm(checkout: Path, kernels: str | None, program: str = "python"
+        ) -> tuple[str, dict[str, str]]:
+    """One arm's program in the checkout's venv and its environment: one BLAS thread, and
+    ``UAGRASP_KERNELS`` = kernels (None: unset, for a base that predates the switch)."""
+    exe = checkout / ".venv" / "bin" / program
+    if not exe.exists():
+        raise SystemExit(f"error: {checkout} has no .venv with {program} "
+                         "(run make .venv/.installed-run there)")
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     env.pop("UAGRASP_KERNELS", None)
     if kernels is not None:
         env["UAGRASP_KERNELS"] = kernels
-    out = subprocess.run([str(python), "-c", SNIPPET, str(contacts)], cwd=checkout, env=env,
+    return str(exe), env
+
+
+def plan_in(checkout: Path, contacts: int = 200, kernels: str | None = None
+            ) -> dict[str, Any]:
+    python, env = arm(checkout, kernels)
+    out = subprocess.run([python, "-c", SNIPPET, str(contacts)], cwd=checkout, env=env,
                          check=True, capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 

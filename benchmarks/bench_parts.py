@@ -131,14 +131,10 @@ def worker(contacts: int, repeats: int, plans: int) -> dict[str, Any]:
 
 
 def run_arm(checkout: Path, path: str | None, args: argparse.Namespace) -> dict[str, Any]:
-    python = checkout / ".venv" / "bin" / "python"
-    if not python.exists():
-        raise SystemExit(f"error: {checkout} has no .venv (run make .venv/.installed-run there)")
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    env.pop("UAGRASP_KERNELS", None)
-    if path is not None:
-        env["UAGRASP_KERNELS"] = path
-    cmd = [str(python), str(Path(__file__).resolve()), "--worker", "--contacts",
+    from bench_against import arm as arm_program
+
+    python, env = arm_program(checkout, path)
+    cmd = [python, str(Path(__file__).resolve()), "--worker", "--contacts",
            str(args.contacts), "--repeats", str(args.repeats), "--plans", str(args.plans)]
     out = subprocess.run(cmd, cwd=checkout, env=env, check=True, capture_output=True,
                          text=True).stdout

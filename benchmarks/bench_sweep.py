@@ -33,20 +33,17 @@ from statistics import mean, stdev
 from typing import Any
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from bench_against import arm as arm_program
+
 OUT = HERE / "out" / "bench_sweep.json"
 
 
 def run_chunk(checkout: Path, kernels: str | None, out: Path, samples: int,
               args: argparse.Namespace) -> float:
     """Seconds of one ``uagrasp experiment`` call that extends ``out`` to ``samples``."""
-    exe = checkout / ".venv" / "bin" / "uagrasp"
-    if not exe.exists():
-        raise SystemExit(f"error: {checkout} has no .venv with uagrasp (make .venv/.installed-run)")
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    env.pop("UAGRASP_KERNELS", None)
-    if kernels is not None:
-        env["UAGRASP_KERNELS"] = kernels
-    cmd = [str(exe), "experiment", "--samples", str(samples), "--seed", str(args.seed),
+    exe, env = arm_program(checkout, kernels, "uagrasp")
+    cmd = [exe, "experiment", "--samples", str(samples), "--seed", str(args.seed),
            "--workers", str(args.workers), "--out", str(out), "--no-report", "--no-progress"]
     t0 = time.perf_counter()
     subprocess.run(cmd, cwd=checkout, env=env, check=True, capture_output=True, text=True)
