@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from uagrasp import kernels
-from uagrasp.types import FloatArray
+from uagrasp.types import FloatArray, IntArray
 
 N_OBS_PER_POINT = 4
 """Scalar observations per contact: the value and the three gradient components."""
@@ -217,7 +217,7 @@ def mean_reads(x: FloatArray, pc: FloatArray, coef: FloatArray, length_scale: fl
             d = dpsi[sl]
             _jit.mean_sums(x[sl], pc, e, coef, length_scale, hessian, d, grad[sl],
                            np.empty((1, 3, 3)) if hess is None else hess[sl])
-        elif hess is not None:
+        elif hess is not None and Y is not None:
             d, grad[sl], hess[sl] = mean_gradient_hessian_from(x[sl], e, coef, Y, length_scale)
         else:
             d, grad[sl] = mean_gradient_from(x[sl], e, coef, length_scale)
@@ -226,7 +226,7 @@ def mean_reads(x: FloatArray, pc: FloatArray, coef: FloatArray, length_scale: fl
 
 
 def small_posterior(x: FloatArray, pc: FloatArray, coef: FloatArray, R: FloatArray,
-                    obs: FloatArray, length_scale: float, signal_std: float, grad: FloatArray,
+                    obs: IntArray, length_scale: float, signal_std: float, grad: FloatArray,
                     var: FloatArray, vgrad: FloatArray) -> FloatArray:
     """The compiled posterior (gpisp/_jit.py's ``posterior``) at a few centred points x
     (M, 3): grad psi, V (unclipped) and grad V into the outputs; returns psi - mu0 (M,). R

@@ -37,7 +37,7 @@ from uagrasp.gpisp.data import (
     _positive,
     tangential,  # noqa: F401 - importable from here, as before
 )
-from uagrasp.types import FloatArray
+from uagrasp.types import FloatArray, IntArray
 
 DEFAULT_LENGTH_SCALE = 0.1
 """Kernel length scale sigma_w in metres (see :class:`GPISP` for why)."""
@@ -288,10 +288,10 @@ class GPISP:
             return block.reshape(*block.shape[:-1], 4, k).swapaxes(-1, -2)
         return block.reshape(*block.shape[:-1], k, 4)
 
-    def _obs_index(self) -> FloatArray:
+    def _obs_index(self) -> IntArray:
         """(N, 4) int64: the position in R's order of each contact's [f, dx, dy, dz]."""
         if getattr(self, "_obs_cache", (None,))[0] != self._n_points:
-            idx = self._per_point(np.arange(4 * self._n_points)).astype(np.int64)
+            idx = self._per_point(np.arange(4 * self._n_points, dtype=float)).astype(np.int64)
             self._obs_cache = (self._n_points, np.ascontiguousarray(idx))
         return self._obs_cache[1]
 
@@ -442,7 +442,9 @@ class GPISP:
     def query_mean_hessian(self, points: FloatArray) -> MeanGradientHessian:
         """psi (M,), grad psi (M, 3) and the analytic Hessian of psi (M, 3, 3), 1/m, at (M, 3)
         points (world frame, metres); kernel.mean_gradient_hessian_from has the formulas."""
-        return MeanGradientHessian(*self._mean_reads(points, hessian=True))
+        mean, grad, hess = self._mean_reads(points, hessian=True)
+        assert hess is not None  # asked for
+        return MeanGradientHessian(mean, grad, hess)
 
     def _mean_reads(self, points: FloatArray, hessian: bool
                     ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
@@ -472,7 +474,7 @@ class GPISP:
         x = self._points(points)
         M, N = x.shape[0], self._n_points
         sp2 = self._sp * self._sp
-        mean = np.full(M, self._mu0)
+        mean: FloatArray = np.full(M, self._mu0, dtype=float)
         grad = np.zeros((M, 3))
         var = np.full(M, sp2)
         vgrad = np.zeros((M, 3))

@@ -28,13 +28,14 @@ corner (exact; the normal is the direction to the edge or corner).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 import pinocchio as pin
 
 from uagrasp.errors import InputError
-from uagrasp.types import FloatArray
+from uagrasp.types import FloatArray, IntArray
 
 _PARALLEL = 1e-12
 """Relative size of 1 - cos^2 of the angle between two segments below which they count as
@@ -403,19 +404,22 @@ class BatchedKinematics:
         basis[pri, 3, :3, 3] = np.einsum("jab,jb->ja", self._M_R[pri], a[pri])
         self._basis = basis.reshape(self.njoints, 4, 16)
 
-    def compiled_arrays(self, frame_joint: FloatArray, frame_placement: FloatArray,
-                        frame_columns: FloatArray) -> tuple[FloatArray, ...]:
+    def compiled_arrays(self, frame_joint: IntArray, frame_placement: FloatArray,
+                        frame_columns: IntArray) -> tuple[npt.NDArray[Any], ...]:
         """The arguments of robot/_jit.py's ``knot_kinematics`` after Q (and before its
-        outputs) for these task frames, contiguous and of its dtypes, built once."""
+        outputs) for these task frames, contiguous and of its dtypes (float64, int64,
+        bool), built once."""
         key = (frame_joint.tobytes(), frame_columns.tobytes())
-        if getattr(self, "_compiled", None) is None or self._compiled[0] != key:
+        cached: tuple[tuple[bytes, bytes], tuple[npt.NDArray[Any], ...]] | None = getattr(
+            self, "_compiled", None)
+        if cached is None or cached[0] != key:
             c, i64 = np.ascontiguousarray, np.int64
-            self._compiled = (key, (
+            cached = self._compiled = (key, (
                 c(self._dof, dtype=i64), c(self._scale), c(self._offset), c(self._basis),
                 c(self._parent, dtype=i64), c(self._revolute), c(self._scaled_axis),
                 c(np.maximum(self._ext, 0), dtype=i64), c(frame_joint, dtype=i64),
                 c(frame_placement, dtype=float), c(frame_columns, dtype=i64)))
-        return self._compiled[1]
+        return cached[1]
 
     def placements(self, Q: FloatArray) -> FloatArray:
         """World poses of every joint (joint 0 = the universe) at K configurations.

@@ -112,8 +112,8 @@ def read_surface(model: SurfaceModel, requests: Sequence[SurfaceRequest | None]
     """
     # A model with an analytic Hessian (GPISP.query_mean_hessian) answers every point in one
     # call when any request asks for it; the others get it by central differences.
-    analytic = hasattr(model, "query_mean_hessian") and any(
-        r is not None and r.hessian for r in requests)
+    read_hessian = getattr(model, "query_mean_hessian", None)  # optional in the protocol
+    analytic = read_hessian is not None and any(r is not None and r.hessian for r in requests)
     cheap: list[FloatArray] = []
     for req in requests:
         if req is None:
@@ -124,8 +124,8 @@ def read_surface(model: SurfaceModel, requests: Sequence[SurfaceRequest | None]
             cheap.append((pts[:, None, :] + _STENCIL[None]).reshape(-1, 3))
     c_hess = None
     if cheap:
-        if analytic:
-            res = model.query_mean_hessian(np.concatenate(cheap))
+        if analytic and read_hessian is not None:
+            res = read_hessian(np.concatenate(cheap))
             c_hess = np.asarray(res.hessian)
         else:
             res = model.query_mean_gradient(np.concatenate(cheap))

@@ -66,10 +66,10 @@ class KnotStates:
         """The sub-batch of the given knot indices (the batch itself when they are all of
         its knots in order: most terms act at every knot, and copying the Jacobians of all
         knots per term was 10 % of an evaluation)."""
-        idx = np.asarray(knots, dtype=int)
+        idx: IntArray = np.asarray(knots, dtype=np.intp)
         if idx.size == len(self.states) and np.array_equal(idx, np.arange(idx.size)):
             return self
-        sel: FloatArray | slice = idx
+        sel: IntArray | slice = idx
         if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
             # Consecutive knots (the ramps over the last knots): views, not copies (the
             # batch's arrays are read-only by convention, as its states' are).

@@ -16,6 +16,7 @@ from uagrasp.gpisp.model import GPISP
 from uagrasp.robot import Kinematics, ProximityModel, default_table
 from uagrasp.robots import load_robot
 from uagrasp.taskspace import GraspSettings, grasp_problem
+from uagrasp.taskspace.tasks import HeightTarget
 
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not installed")
 
@@ -31,12 +32,13 @@ def _problem(name: str):
     gp = GPISP()
     gp.add(center + 0.04 * dirs, dirs)
     obstacles = ProximityModel(robot, [default_table()])
-    # Every TV of the grasp problem, the optional grasp height (HeightTarget) included.
-    settings = GraspSettings(n_knots=8, align_knots=4, grasp_knots=3, tips_height_precision=1e2)
+    settings = GraspSettings(n_knots=8, align_knots=4, grasp_knots=3)
     target = [0.01] * len(robot.hand.fingertips)
-    problem = grasp_problem(robot, gp, obstacles, settings, variance_target=target,
-                            tips_height=float(center[2]))
-    assert "tips_height" in {t.name for t in problem.terms}
+    problem = grasp_problem(robot, gp, obstacles, settings, variance_target=target)
+    # Every TV class the grasp problem does not use by default, on the compiled batch too.
+    knots, ramp = problem.ramp(3)
+    problem.add(HeightTarget("tips_height", target=float(center[2]), precision=1e2,
+                             points=robot.hand.fingertips), knots, ramp)
     return robot, problem
 
 
