@@ -371,6 +371,7 @@ class GPISP:
                     kernel.obs_cov(pc_new, self._pc[q0:q1], self._l, self._sp,
                                    out=a21[:, 4 * q0 : 4 * q1], a_planar=planar, b_planar=pl)
                 t = append_rows(self._R[:n, :n], a21, a22, offset=n, z1=self._z[:n])
+            assert t is not None  # z1 given: the forward-substituted rows
             r2 = r2 - t
         else:
             chol_inv_lower(a22)

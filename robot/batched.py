@@ -28,14 +28,18 @@ corner (exact; the normal is the direction to the edge or corner).
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
 from uagrasp.errors import InputError
-from uagrasp.types import FloatArray, IntArray
+from uagrasp.types import BoolArray, FloatArray, IntArray
+
+if TYPE_CHECKING:  # robot/model.py does not import this module; the type is all we need
+    from uagrasp.robot.model import Robot
 
 _PARALLEL = 1e-12
 """Relative size of 1 - cos^2 of the angle between two segments below which they count as
@@ -70,7 +74,7 @@ def _dot(u: FloatArray, v: FloatArray) -> FloatArray:
     return np.einsum("...i,...i->...", u, v)
 
 
-def _safe_div(num: FloatArray, den: FloatArray, ok: FloatArray) -> FloatArray:
+def _safe_div(num: FloatArray, den: FloatArray, ok: BoolArray) -> FloatArray:
     return np.where(ok, num / np.where(ok, den, 1.0), 0.0)
 
 
@@ -157,7 +161,7 @@ def _radius(r: FloatArray, points: FloatArray) -> FloatArray:
 
 
 def _spheres(ca: FloatArray, ra: FloatArray, cb: FloatArray, rb: FloatArray,
-             fallback) -> Separation:
+             fallback: Callable[[], FloatArray]) -> Separation:
     diff = cb - ca
     dist = np.sqrt(_dot(diff, diff))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -338,7 +342,7 @@ class BatchedKinematics:
         robot: the robot.
     """
 
-    def __init__(self, robot) -> None:
+    def __init__(self, robot: Robot) -> None:
         model = robot.model
         self.robot = robot
         self.njoints = int(model.njoints)

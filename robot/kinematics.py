@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -87,7 +88,8 @@ class Kinematics:
         self.frame_names: tuple[str, ...] = (*robot.task_frames, *extra)
         self._frame_ids = [*robot.task_frame_ids, *(robot.frame_id(f) for f in extra)]
         self._n_ext = int(robot.model.nvExtended)
-        self._batched = None  # robot/batched.py's BatchedKinematics, built at the first states()
+        # robot/batched.py's BatchedKinematics, built at the first states()
+        self._batched: BatchedKinematics | None = None
         # state()'s model: the frame model, or the robot's for a model with mimic joints.
         self._frames = _FrameModel.build(robot, self._frame_ids)
         self.data = (robot.model if self._frames is None else self._frames.model).createData()
@@ -122,6 +124,7 @@ class Kinematics:
         model = fm.model
         # q into the frame model's configuration (the extra joints stay 0); the state gets a copy.
         q_frames = self._q_frames
+        assert q_frames is not None  # built with the frame model
         q_frames[:fm.nq] = q
         # computeJointJacobians returns a fresh copy of data.J (6, width); its column n_ext is
         # the first extra joint's, zero (zero axis): dof_columns' trailing zero column.
@@ -135,7 +138,7 @@ class Kinematics:
                                        poses[:, 3:12].reshape(fm.n_frames, 3, 3), jacobians,
                                        twists[:, :self._n_ext + 1])
 
-    def _per_frame(self, q: FloatArray, data: object) -> KinematicState:
+    def _per_frame(self, q: FloatArray, data: Any) -> KinematicState:
         """``state`` through Pinocchio's per-frame calls on the robot's model (a model with
         mimic joints)."""
         model = self.model
@@ -202,12 +205,13 @@ class Kinematics:
         """``batch`` through robot/_jit.py's knot_kinematics (one compiled pass)."""
         from uagrasp.robot import _jit  # numba's import, only when used
 
-        args = self._batched.compiled_arrays(self._frame_joint, self._frame_placement,
-                                             self._frame_columns)
-        K, nj, F = len(Q), self._batched.njoints, len(self._frame_joint)
+        bk = self._batched
+        assert bk is not None  # built by batch()
+        args = bk.compiled_arrays(self._frame_joint, self._frame_placement, self._frame_columns)
+        K, nj, F = len(Q), bk.njoints, len(self._frame_joint)
         T = np.empty((K, nj, 4, 4))
         H = np.empty((K, F, 4, 4))
-        cols = np.zeros((K, 6, self._batched.n_ext + 1))
+        cols = np.zeros((K, 6, bk.n_ext + 1))
         J = np.empty((K, F, 6, self.robot.nv))
         Q = np.ascontiguousarray(Q)
         _jit.knot_kinematics(Q, *args, T, H, cols, J)
@@ -248,12 +252,12 @@ class KnotBatch:
 
 # [[I, -[p]x], [0, I]] (6 x 6, flattened) as a linear map of [1, p]: rows 0-2 of -[p]x are
 # (0, p_z, -p_y), (-p_z, 0, p_x), (p_y, -p_x, 0).
-_SHIFT = np.zeros((4, 6, 6))
-_SHIFT[0] = np.eye(6)
-_SHIFT[3, 0, 4], _SHIFT[2, 0, 5] = 1.0, -1.0
-_SHIFT[3, 1, 3], _SHIFT[1, 1, 5] = -1.0, 1.0
-_SHIFT[2, 2, 3], _SHIFT[1, 2, 4] = 1.0, -1.0
-_SHIFT = _SHIFT.reshape(4, 36)
+_shift = np.zeros((4, 6, 6))
+_shift[0] = np.eye(6)
+_shift[3, 0, 4], _shift[2, 0, 5] = 1.0, -1.0
+_shift[3, 1, 3], _shift[1, 1, 5] = -1.0, 1.0
+_shift[2, 2, 3], _shift[1, 2, 4] = 1.0, -1.0
+_SHIFT = _shift.reshape(4, 36)
 
 
 class _FrameModel:

@@ -32,7 +32,7 @@ from uagrasp.robot.kinematics import KinematicState
 from uagrasp.robot.knot_plan import _BOX_CAPSULE, _CAPSULES, _BatchPlan
 from uagrasp.robot.model import Robot
 from uagrasp.robot.world import WorldObject
-from uagrasp.types import FloatArray
+from uagrasp.types import BoolArray, FloatArray, IntArray
 
 _GJK_TOLERANCE = 1e-9  # coal GJK/EPA convergence tolerance (relative); see ProximityModel
 
@@ -92,7 +92,7 @@ class KnotProximities:
     body: FloatArray
     other_body: FloatArray
     distance: FloatArray
-    near: FloatArray
+    near: BoolArray
     point_robot: FloatArray
     point_other: FloatArray
     normal: FloatArray
@@ -274,7 +274,7 @@ class ProximityModel:
                 grad = _scatter(grad, near, 0.0)
         return Proximities(self.names, self.body, self.other_body, d, p1, p2, n, grad)
 
-    def _gradient_rows(self, cols: FloatArray, near: FloatArray | None, read: FloatArray,
+    def _gradient_rows(self, cols: FloatArray, near: BoolArray | None, read: FloatArray,
                        p2: FloatArray) -> FloatArray:
         """dd/dq (M, nv) = n^T (J_pb - J_pa) of the M pairs ``near`` (None: all), from their
         rows [1, p_a, n] (M, 7) and witnesses p_b (M, 3), world frame, and the WORLD twists
@@ -299,8 +299,8 @@ class ProximityModel:
         grad[moving] += g[M:]
         return grad
 
-    def _columns_product(self, cols: FloatArray, wrench: FloatArray, body: FloatArray,
-                         flat: FloatArray | None = None) -> FloatArray:
+    def _columns_product(self, cols: FloatArray, wrench: FloatArray, body: IntArray,
+                         flat: IntArray | None = None) -> FloatArray:
         """w_m^T col for each row's wrench w (M, 6) and the twist columns of its body's chain
         (M, nv): every wrench against every column, then each row's own (``flat``: the
         precomputed flat indices, if at hand)."""
@@ -396,8 +396,8 @@ class ProximityModel:
     def _columns64(self) -> FloatArray:
         return np.ascontiguousarray(self.robot.body_columns, dtype=np.int64)
 
-    def _batched_pairs(self, plan: Any, T: FloatArray, points: FloatArray, check: FloatArray,
-                       d: FloatArray) -> list[tuple[FloatArray, FloatArray, batched.Separation]]:
+    def _batched_pairs(self, plan: Any, T: FloatArray, points: FloatArray, check: BoolArray,
+                       d: FloatArray) -> list[tuple[IntArray, IntArray, batched.Separation]]:
         """The capsule-capsule and capsule-box pairs to ``check`` through robot/batched.py:
         their distances are written into ``d``; returns (knots, pairs, separation) per group."""
         ends = box = None
@@ -433,7 +433,7 @@ class ProximityModel:
             found.append((kk, pp, sep))
         return found
 
-    def _gradients(self, plan: Any, T: FloatArray, near: FloatArray, pa: FloatArray,
+    def _gradients(self, plan: Any, T: FloatArray, near: BoolArray, pa: FloatArray,
                    pb: FloatArray, n: FloatArray, twists: FloatArray | None = None
                    ) -> FloatArray:
         """dd/dq (K, P, nv) of the ``near`` pairs, zero rows elsewhere (``twists``: the knots'
@@ -455,7 +455,7 @@ class ProximityModel:
             grad[km, pm] += g[len(kk):]
         return grad
 
-    def _normal_jacobian(self, cols: FloatArray, knot: FloatArray, body: FloatArray,
+    def _normal_jacobian(self, cols: FloatArray, knot: IntArray, body: IntArray,
                          point: FloatArray, normal: FloatArray) -> FloatArray:
         """n^T J_p (M, nv) for M world points p rigidly attached to robot bodies at knots.
 
@@ -476,7 +476,7 @@ class ProximityModel:
             raise InputError("compute_knots: knots holds no configuration (shape (0, nq))")
         return Q
 
-    def _coal_knots(self, Q: FloatArray, check: FloatArray, within: float | None,
+    def _coal_knots(self, Q: FloatArray, check: BoolArray, within: float | None,
                     d: FloatArray, pa: FloatArray, pb: FloatArray, n: FloatArray) -> None:
         """The coal pairs (box-box, hulls, cylinders, meshes) that pass the broad phase, knot
         by knot, written into d, pa, pb, n in place; the same rules as ``_run``/``_collect``."""
@@ -529,12 +529,12 @@ _ONE = np.ones(1)
 
 # The wrench -[n; p x n] whose product with a WORLD twist column is -n^T J_p, as a linear map
 # of the products [1, p]_j n_k (rows 0-2: -n; rows 3-5: -(p x n)_i = -eps_ijk p_j n_k).
-_MINUS_WRENCH = np.zeros((4, 3, 6))
+_wrench_map = np.zeros((4, 3, 6))
 for _i in range(3):
-    _MINUS_WRENCH[0, _i, _i] = -1.0
-    _MINUS_WRENCH[1 + (_i + 1) % 3, (_i + 2) % 3, 3 + _i] = -1.0
-    _MINUS_WRENCH[1 + (_i + 2) % 3, (_i + 1) % 3, 3 + _i] = 1.0
-_MINUS_WRENCH = _MINUS_WRENCH.reshape(12, 6)
+    _wrench_map[0, _i, _i] = -1.0
+    _wrench_map[1 + (_i + 1) % 3, (_i + 2) % 3, 3 + _i] = -1.0
+    _wrench_map[1 + (_i + 2) % 3, (_i + 1) % 3, 3 + _i] = 1.0
+_MINUS_WRENCH = _wrench_map.reshape(12, 6)
 
 
 def _minus_wrench(rows: FloatArray) -> FloatArray:
@@ -544,12 +544,12 @@ def _minus_wrench(rows: FloatArray) -> FloatArray:
     return outer.reshape(len(rows), 12) @ _MINUS_WRENCH
 
 
-def _flat_columns(columns: FloatArray, width: int) -> FloatArray:
+def _flat_columns(columns: IntArray, width: int) -> IntArray:
     """Flat indices (M, nv) into an (M, width) array of row m's columns ``columns[m]``."""
     return (np.arange(len(columns)) * width)[:, None] + columns
 
 
-def _scatter(rows: FloatArray, mask: FloatArray, fill: float = np.nan) -> FloatArray:
+def _scatter(rows: FloatArray, mask: BoolArray, fill: float = np.nan) -> FloatArray:
     """(len(mask), ...) with ``rows`` where mask is True and ``fill`` elsewhere."""
     out = np.full((len(mask), *rows.shape[1:]), fill)
     out[mask] = rows

@@ -10,3 +10,6 @@ FloatArray = npt.NDArray[np.float64]
 
 IntArray = npt.NDArray[np.intp]
 """An integer numpy array of indices (knots, rows, bodies); docstrings state its shape."""
+
+BoolArray = npt.NDArray[np.bool_]
+"""A boolean numpy array: a mask (the pairs near, the rows active); docstrings state its shape."""

@@ -43,9 +43,9 @@ class HessianPattern:
                         index[c0:c0 + m, r0:r0 + m] = vals.T
                     pos += m * m
                 else:
-                    vals = pos + eye
-                    index[r0 + eye, c0 + eye] = vals
-                    index[c0 + eye, r0 + eye] = vals
+                    diagonal = pos + eye
+                    index[r0 + eye, c0 + eye] = diagonal
+                    index[c0 + eye, r0 + eye] = diagonal
                     pos += m
         self.size = pos
         cols, rows = np.nonzero(index.T >= 0)  # column-major: rows ascending in each column

@@ -95,6 +95,7 @@ class CollisionAvoidance(TaskVariable):
         """Distances (K, P) and dd/dq (K, P, nv), the latter only for pairs within ``within``;
         a pair the broad phase puts at least ``within`` away holds a lower bound (>= within)."""
         prox = self.proximity.compute_knots(knots, within=within)  # all knots at once
+        assert prox.gradient is not None  # asked for (the default)
         return prox.distance, prox.gradient
 
     def _rows(self, knots: KnotStates | tuple[KnotStates, ...], within: float
@@ -136,7 +137,7 @@ class CollisionAvoidance(TaskVariable):
         gap, Jk, seg, Js = self._rows(knots, float(self.margins.max(initial=0.0)))
         phi = np.maximum(gap, 0.0)
         Jk = Jk * (gap > 0)[..., None]
-        if seg is None:
+        if seg is None or Js is None:
             return phi, Jk
         K, P, nv = Jk.shape
         J = np.zeros((K, 2 * P, 2, nv))
@@ -151,7 +152,7 @@ class CollisionAvoidance(TaskVariable):
         live = gap > floor
         g = np.where(live, gap, floor)
         Jk = Jk * live[..., None]
-        if seg is None:
+        if seg is None or Js is None:
             return g, Jk
         K, P, nv = Jk.shape
         live_s = seg > floor
