@@ -19,7 +19,7 @@ without copying R; large batches are stored planar (see _append_block).
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -444,8 +444,7 @@ class GPISP:
         """psi (M,), grad psi (M, 3) and the analytic Hessian of psi (M, 3, 3), 1/m, at (M, 3)
         points (world frame, metres); kernel.mean_gradient_hessian_from has the formulas."""
         mean, grad, hess = self._mean_reads(points, hessian=True)
-        assert hess is not None  # asked for
-        return MeanGradientHessian(mean, grad, hess)
+        return MeanGradientHessian(mean, grad, cast(FloatArray, hess))  # asked for: not None
 
     def _mean_reads(self, points: FloatArray, hessian: bool
                     ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
