@@ -458,6 +458,9 @@ def cmd_doctor(args: argparse.Namespace) -> int:
              f"{len(robot.bodies)} collision bodies ({time.perf_counter() - t0:.2f} s)")
     except Exception as exc:
         line(False, "URDF", f"{type(exc).__name__}: {exc}")
+    from uagrasp import kernels
+
+    line(*kernels.doctor_line())
     chromium = find_chromium()
     line(True if chromium else None, "chromium", chromium or "not found (only needed to open "
          "recordings headless, e.g. the browser tests; set CHROME_PATH)")

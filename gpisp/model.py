@@ -19,23 +19,25 @@ without copying R; large batches are stored planar (see _append_block).
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
+from uagrasp import kernels
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
 from uagrasp.gpisp import kernel
 from uagrasp.gpisp._blas import append_rows, append_rows_via_upper, chol_inv_lower, trmm_lower
 from uagrasp.gpisp.data import (
     MeanGradient,
+    MeanGradientHessian,
     Observations,
     Query,
     _noise,
     _positive,
     tangential,  # noqa: F401 - importable from here, as before
 )
-from uagrasp.types import FloatArray
+from uagrasp.types import FloatArray, IntArray
 
 DEFAULT_LENGTH_SCALE = 0.1
 """Kernel length scale sigma_w in metres (see :class:`GPISP` for why)."""
@@ -58,6 +60,8 @@ _QUERY_CHUNK_BYTES = 1 << 25
 
 _PASS_BLOCK_ELEMS = 1 << 16
 """Elements of one row block of the query's elementwise passes (512 KB: stays in L2)."""
+
+COMPILED_QUERY_WORK = 1_000_000  # M (4N)^2 up to which kernel.small_posterior beats BLAS
 
 PLANAR_MIN_BATCH = 16
 """Batches of at least this many contacts are stored planar (see GPISP._append_block)."""
@@ -284,6 +288,13 @@ class GPISP:
             return block.reshape(*block.shape[:-1], 4, k).swapaxes(-1, -2)
         return block.reshape(*block.shape[:-1], k, 4)
 
+    def _obs_index(self) -> IntArray:
+        """(N, 4) int64: the position in R's order of each contact's [f, dx, dy, dz]."""
+        if getattr(self, "_obs_cache", (None,))[0] != self._n_points:
+            idx = self._per_point(np.arange(4 * self._n_points, dtype=float)).astype(np.int64)
+            self._obs_cache = (self._n_points, np.ascontiguousarray(idx))
+        return self._obs_cache[1]
+
     def _per_point(self, vec: FloatArray) -> FloatArray:
         """A (4N,) vector in R's observation order as (N, 4) [f, dx, dy, dz] per point."""
         if len(self._runs) == 1 and not self._runs[0][2]:
@@ -360,6 +371,7 @@ class GPISP:
                     kernel.obs_cov(pc_new, self._pc[q0:q1], self._l, self._sp,
                                    out=a21[:, 4 * q0 : 4 * q1], a_planar=planar, b_planar=pl)
                 t = append_rows(self._R[:n, :n], a21, a22, offset=n, z1=self._z[:n])
+            assert t is not None  # z1 given: the forward-substituted rows
             r2 = r2 - t
         else:
             chol_inv_lower(a22)
@@ -419,42 +431,26 @@ class GPISP:
         out = np.full((nx, ny, nz), self._mu0)
         if N == 0 or out.size == 0:
             return out
-        pc = self._pc[:N]
-        inv2l2 = 0.5 / (self._l * self._l)
-        inv_l2 = 2.0 * inv2l2
         c = [axes[d] - self._origin[d] for d in range(3)]  # centred, like the stored contacts
-        ex, ey, ez = (np.exp(-inv2l2 * (c[d][:, None] - pc[None, :, d]) ** 2) for d in range(3))
-        ex *= self._sp * self._sp
-        coef = self._coef  # columns: b, a_g (3), ...: psi - mu0 = sum_s E_s (b_s + a_g,s . x / l^2)
-        rhs = np.concatenate([ez * coef[:, 0], ez * coef[:, 1], ez * coef[:, 2],
-                              ez * coef[:, 3]], axis=0)  # (4 nz, N)
-        step = max(1, (1 << 22) // max(1, ny * N))  # bound the (slab, ny, N) product
-        for i0 in range(0, nx, step):
-            i1 = min(nx, i0 + step)
-            P = ex[i0:i1, None, :] * ey[None, :, :]  # (slab, ny, N)
-            Q = (P.reshape(-1, N) @ rhs.T).reshape(i1 - i0, ny, 4, nz)
-            res = Q[:, :, 0, :]
-            res += (inv_l2 * c[0][i0:i1])[:, None, None] * Q[:, :, 1, :]
-            res += (inv_l2 * c[1])[None, :, None] * Q[:, :, 2, :]
-            res += (inv_l2 * c[2])[None, None, :] * Q[:, :, 3, :]
-            out[i0:i1] += res
+        out += kernel.mean_grid(c, self._pc[:N], self._coef, self._l, self._sp)
         return out
 
     def query_mean_gradient(self, points: FloatArray) -> MeanGradient:
         """psi (M,) and grad psi (M, 3) at (M, 3) points: one GEMM, no variance (hot path)."""
-        x = self._points(points)
-        M, N = x.shape[0], self._n_points
-        mean = np.full(M, self._mu0)
-        grad = np.zeros((M, 3))
-        if N == 0:
-            return MeanGradient(mean, grad)
-        pc = self._pc[:N]
-        for sl in self._chunks(M):
-            e = kernel.sq_exp(x[sl], pc, self._l, self._sp)
-            dpsi, g = kernel.mean_gradient_from(x[sl], e, self._coef, self._l)
-            mean[sl] += dpsi
-            grad[sl] = g
+        mean, grad, _ = self._mean_reads(points, hessian=False)
         return MeanGradient(mean, grad)
+
+    def query_mean_hessian(self, points: FloatArray) -> MeanGradientHessian:
+        """psi (M,), grad psi (M, 3) and the analytic Hessian of psi (M, 3, 3), 1/m, at (M, 3)
+        points (world frame, metres); kernel.mean_gradient_hessian_from has the formulas."""
+        mean, grad, hess = self._mean_reads(points, hessian=True)
+        return MeanGradientHessian(mean, grad, cast(FloatArray, hess))  # asked for: not None
+
+    def _mean_reads(self, points: FloatArray, hessian: bool
+                    ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+        x = self._points(points)
+        return kernel.mean_reads(x, self._pc[:self._n_points], self._coef, self._l, self._sp,
+                                 self._mu0, hessian, self._chunks(x.shape[0]))
 
     def query(self, points: FloatArray, *, clip_variance: bool = True) -> Query:
         """The full posterior at (M, 3) points in one batched call (world frame, metres).
@@ -478,12 +474,16 @@ class GPISP:
         x = self._points(points)
         M, N = x.shape[0], self._n_points
         sp2 = self._sp * self._sp
-        mean = np.full(M, self._mu0)
+        mean: FloatArray = np.full(M, self._mu0, dtype=float)
         grad = np.zeros((M, 3))
         var = np.full(M, sp2)
         vgrad = np.zeros((M, 3))
         if N == 0:
             return Query(mean, grad, var, vgrad)
+        if M * 16 * N * N <= COMPILED_QUERY_WORK and with_gradient and kernels.compiled():
+            mean += kernel.small_posterior(x, self._pc[:N], self._coef, self._R[:4 * N, :4 * N],
+                                           self._obs_index(), self._l, self._sp, grad, var, vgrad)
+            return Query(mean, grad, np.clip(var, 0.0, sp2) if clip else var, vgrad)
         chunks = self._chunks(M)
         rows = chunks[0].stop - chunks[0].start
         prows = min(rows, max(16, _PASS_BLOCK_ELEMS // (4 * N)))  # as kernel.row_blocks

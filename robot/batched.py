@@ -28,13 +28,18 @@ corner (exact; the normal is the direction to the edge or corner).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 import pinocchio as pin
 
 from uagrasp.errors import InputError
-from uagrasp.types import FloatArray
+from uagrasp.types import BoolArray, FloatArray, IntArray
+
+if TYPE_CHECKING:  # robot/model.py does not import this module; the type is all we need
+    from uagrasp.robot.model import Robot
 
 _PARALLEL = 1e-12
 """Relative size of 1 - cos^2 of the angle between two segments below which they count as
@@ -69,7 +74,7 @@ def _dot(u: FloatArray, v: FloatArray) -> FloatArray:
     return np.einsum("...i,...i->...", u, v)
 
 
-def _safe_div(num: FloatArray, den: FloatArray, ok: FloatArray) -> FloatArray:
+def _safe_div(num: FloatArray, den: FloatArray, ok: BoolArray) -> FloatArray:
     return np.where(ok, num / np.where(ok, den, 1.0), 0.0)
 
 
@@ -156,7 +161,7 @@ def _radius(r: FloatArray, points: FloatArray) -> FloatArray:
 
 
 def _spheres(ca: FloatArray, ra: FloatArray, cb: FloatArray, rb: FloatArray,
-             fallback) -> Separation:
+             fallback: Callable[[], FloatArray]) -> Separation:
     diff = cb - ca
     dist = np.sqrt(_dot(diff, diff))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -337,7 +342,7 @@ class BatchedKinematics:
         robot: the robot.
     """
 
-    def __init__(self, robot) -> None:
+    def __init__(self, robot: Robot) -> None:
         model = robot.model
         self.robot = robot
         self.njoints = int(model.njoints)
@@ -402,6 +407,23 @@ class BatchedKinematics:
         pri[0] = False
         basis[pri, 3, :3, 3] = np.einsum("jab,jb->ja", self._M_R[pri], a[pri])
         self._basis = basis.reshape(self.njoints, 4, 16)
+
+    def compiled_arrays(self, frame_joint: IntArray, frame_placement: FloatArray,
+                        frame_columns: IntArray) -> tuple[npt.NDArray[Any], ...]:
+        """The arguments of robot/_jit.py's ``knot_kinematics`` after Q (and before its
+        outputs) for these task frames, contiguous and of its dtypes (float64, int64,
+        bool), built once."""
+        key = (frame_joint.tobytes(), frame_columns.tobytes())
+        cached: tuple[tuple[bytes, bytes], tuple[npt.NDArray[Any], ...]] | None = getattr(
+            self, "_compiled", None)
+        if cached is None or cached[0] != key:
+            c, i64 = np.ascontiguousarray, np.int64
+            cached = self._compiled = (key, (
+                c(self._dof, dtype=i64), c(self._scale), c(self._offset), c(self._basis),
+                c(self._parent, dtype=i64), c(self._revolute), c(self._scaled_axis),
+                c(np.maximum(self._ext, 0), dtype=i64), c(frame_joint, dtype=i64),
+                c(frame_placement, dtype=float), c(frame_columns, dtype=i64)))
+        return cached[1]
 
     def placements(self, Q: FloatArray) -> FloatArray:
         """World poses of every joint (joint 0 = the universe) at K configurations.

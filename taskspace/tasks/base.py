@@ -66,13 +66,21 @@ class KnotStates:
         """The sub-batch of the given knot indices (the batch itself when they are all of
         its knots in order: most terms act at every knot, and copying the Jacobians of all
         knots per term was 10 % of an evaluation)."""
-        idx = np.asarray(knots, dtype=int)
+        idx: IntArray = np.asarray(knots, dtype=np.intp)
         if idx.size == len(self.states) and np.array_equal(idx, np.arange(idx.size)):
             return self
-        return KnotStates(self.q[idx], self.positions[idx], self.rotations[idx],
-                          self.jacobians[idx], tuple(self.states[i] for i in idx), self.frame_names,
-                          self.robot, None if self.placements is None else self.placements[idx],
-                          None if self.twists is None else self.twists[idx])
+        sel: IntArray | slice = idx
+        if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+            # Consecutive knots (the ramps over the last knots): views, not copies (the
+            # batch's arrays are read-only by convention, as its states' are).
+            sel = slice(int(idx[0]), int(idx[0]) + idx.size)
+            states = self.states[sel]
+        else:
+            states = tuple(self.states[i] for i in idx)
+        return KnotStates(self.q[sel], self.positions[sel], self.rotations[sel],
+                          self.jacobians[sel], states, self.frame_names, self.robot,
+                          None if self.placements is None else self.placements[sel],
+                          None if self.twists is None else self.twists[sel])
 
     def frame(self, names: Sequence[str]) -> list[int]:
         try:
@@ -204,7 +212,7 @@ class TaskVariable(ABC):
         K = phi.shape[0]
         w = np.full(K, self.precision) if scale is None else self.precision * scale
         sw = np.sqrt(w)
-        y = np.broadcast_to(np.asarray(self.target, dtype=float), phi.shape[1:])
+        y = np.asarray(self.target, dtype=float)  # () or (d,): broadcasts against (K, d)
         return sw[:, None] * (phi - y), sw.reshape((K,) + (1,) * (J.ndim - 1)) * J
 
     def __repr__(self) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -74,10 +75,12 @@ class CollisionAvoidance(TaskVariable):
     def order(self) -> int:
         return 1 if self.swept else 0
 
-    @property
+    @functools.cached_property
     def margins(self) -> FloatArray:
-        """m_p per pair (P,), metres."""
-        return np.broadcast_to(np.asarray(self.margin, dtype=float), (self.proximity.size,))
+        """m_p per pair (P,), metres (computed once: the TV is immutable)."""
+        m = np.broadcast_to(np.asarray(self.margin, dtype=float), (self.proximity.size,)).copy()
+        m.flags.writeable = False
+        return m
 
     @property
     def reach(self) -> float:
@@ -92,6 +95,7 @@ class CollisionAvoidance(TaskVariable):
         """Distances (K, P) and dd/dq (K, P, nv), the latter only for pairs within ``within``;
         a pair the broad phase puts at least ``within`` away holds a lower bound (>= within)."""
         prox = self.proximity.compute_knots(knots, within=within)  # all knots at once
+        assert prox.gradient is not None  # asked for (the default)
         return prox.distance, prox.gradient
 
     def _rows(self, knots: KnotStates | tuple[KnotStates, ...], within: float
@@ -133,7 +137,7 @@ class CollisionAvoidance(TaskVariable):
         gap, Jk, seg, Js = self._rows(knots, float(self.margins.max(initial=0.0)))
         phi = np.maximum(gap, 0.0)
         Jk = Jk * (gap > 0)[..., None]
-        if seg is None:
+        if seg is None or Js is None:
             return phi, Jk
         K, P, nv = Jk.shape
         J = np.zeros((K, 2 * P, 2, nv))
@@ -148,7 +152,7 @@ class CollisionAvoidance(TaskVariable):
         live = gap > floor
         g = np.where(live, gap, floor)
         Jk = Jk * live[..., None]
-        if seg is None:
+        if seg is None or Js is None:
             return g, Jk
         K, P, nv = Jk.shape
         live_s = seg > floor

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uagrasp import taskspace
+from uagrasp import kernels, taskspace
 from uagrasp.geometry import tangential
 from uagrasp.robot import HandSpec, ProximityModel
 from uagrasp.robot.kinematics import Kinematics
@@ -43,6 +43,17 @@ from uagrasp.taskspace.tasks import (
 )
 
 HAND = HandSpec()
+
+
+@pytest.fixture(autouse=True, params=["compiled", "numpy"])
+def kernel_path(request):
+    """Every check on both paths of the per-evaluation work (uagrasp.kernels): the compiled
+    kernels and their numpy reference."""
+    previous = kernels.set_kernels(request.param)
+    yield request.param
+    kernels.set_kernels(previous)
+
+
 TESTS_DIR = Path(__file__).resolve().parents[1]
 REPO_DIR = TESTS_DIR.parent
 
@@ -162,15 +173,16 @@ CASES = [
     Case("surface_potential_palm", SurfacePotential,
          lambda robot, prox: SurfacePotential("palm", target=0.02, points=(HAND.palm_center,)),
          _near_home(2)),
-    # The Hessian of psi comes from central differences of grad psi (step 1e-4 m) in
-    # read_surface; its O(h^2) error shows up here, hence rtol 1e-5.
+    # On a GPISP the Hessian of psi is analytic (query_mean_hessian): default tolerances. The
+    # analytic sphere has none, so read_surface differentiates grad psi centrally (step
+    # 1e-4 m); its O(h^2) error shows up there, hence rtol 1e-5.
     Case("surface_alignment_tips", SurfaceAlignment,
          lambda robot, prox: SurfaceAlignment("align", points=HAND.fingertips),
-         _near_home(3), rtol=1e-5, atol=1e-7),
+         _near_home(3)),
     Case("surface_alignment_palm_pads", SurfaceAlignment,
          lambda robot, prox: SurfaceAlignment("align_palm",
                                               points=(HAND.palm_center, *HAND.proximal_pads)),
-         _near_home(2), rtol=1e-5, atol=1e-7),
+         _near_home(2)),
     Case("surface_alignment_analytic", SurfaceAlignment,
          lambda robot, prox: SurfaceAlignment("align_a", points=HAND.fingertips),
          _near_home(2), surface="analytic", rtol=1e-5, atol=1e-7),
@@ -183,10 +195,10 @@ CASES = [
                                                tangential=False, on_surface=False),
          _near_home(2), surface="analytic"),
     # The default variant: V at the Newton projection onto psi = 0, differentiated through the
-    # projection (with read_surface's central-difference Hessian, hence rtol 1e-5).
+    # projection (the analytic Hessian on a GPISP; the stencil's on the sphere: rtol 1e-5).
     Case("variance_on_surface", FingertipVariance,
          lambda robot, prox: FingertipVariance("var_s", target=1.0, points=HAND.fingertips),
-         _near_home(3), rtol=1e-5, atol=1e-9),
+         _near_home(3), atol=1e-9),
     Case("variance_on_surface_analytic", FingertipVariance,
          lambda robot, prox: FingertipVariance("var_sa", target=1.0, points=HAND.fingertips),
          _near_home(2), surface="analytic", rtol=1e-5, atol=1e-9),
@@ -553,3 +565,23 @@ def test_swept_rows_bound_the_distance_along_the_segment(robot):
         assert np.all(d_min[live] >= bound[live] - 1e-9)
         checked += int(live.sum())
     assert checked > 10
+
+
+def test_analytic_belief_hessian_equals_the_stencil_one(robot, kinematics, sphere_gp):
+    """read_surface takes a GPISP's analytic Hessian (query_mean_hessian); a model without it
+    gets central differences of grad psi: both agree to the stencil's truncation error."""
+
+    class StencilOnly:  # the same GP without query_mean_hessian
+        max_variance = sphere_gp.max_variance
+        observations = sphere_gp.observations
+        query = staticmethod(sphere_gp.query)
+        query_mean_gradient = staticmethod(sphere_gp.query_mean_gradient)
+
+    knots = KnotStates.stack([kinematics.state(robot.home)])
+    tv = SurfaceAlignment("align", points=(*HAND.fingertips, HAND.palm_center))
+    analytic = read_surface(sphere_gp, [tv.request(knots)])[0]
+    stencil = read_surface(StencilOnly(), [tv.request(knots)])[0]
+    scale = np.abs(analytic.hessian).max()
+    assert scale > 1.0
+    np.testing.assert_allclose(analytic.hessian, stencil.hessian, rtol=0, atol=1e-5 * scale)
+    np.testing.assert_allclose(analytic.gradient, stencil.gradient, rtol=0, atol=1e-10)
