@@ -21,11 +21,7 @@ MAX_FUNCTION_LINES = 80
 
 # Modules allowed over the limit for now, each with who splits it. An entry whose module is back
 # under the limit fails the test (delete the entry); an entry whose file is gone is unused.
-OVERSIZE = {
-    # Split by concept into the package taskspace/qp/ (assembly, relaxation, solvers) on the
-    # speed branch; the file is gone once that branch merges.
-    "taskspace/qp.py": "split on the speed branch",
-}
+OVERSIZE: dict[str, str] = {}
 # Forbidden imports: (importing subpackage, imported subpackage).
 FORBIDDEN = {("robot", "gpisp"), ("robot", "taskspace"), ("robot", "experiments"),
              ("gpisp", "robot"), ("gpisp", "taskspace"), ("gpisp", "experiments"),
