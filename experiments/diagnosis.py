@@ -18,17 +18,25 @@ DIAGNOSIS_COLUMNS = ("first_touch", "self_stop", "top_contacts", "side_contacts"
                      "bottom_contacts", "v_contact", "d_earlier", "min_height")
 
 
-def diagnosis_rows(path: str | Path, n_knots: int = 20, grasp_knots: int = 5
-                   ) -> list[dict[str, Any]]:
-    """Where and how each controller's grasps touched (docs/paper/diagnosis.md), from
-    results.csv: one row per controller. Shares are of grasps unless said otherwise."""
+def _rows_with(path: str | Path, columns: tuple[str, ...]) -> list[dict[str, str]]:
+    """The rows of results.csv at ``path``; [] when there is no such file or it lacks any of
+    ``columns`` (results of an older version)."""
     if not Path(path).is_file():
         return []
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
-        if not set(DIAGNOSIS_COLUMNS) <= set(reader.fieldnames or []):
+        if not set(columns) <= set(reader.fieldnames or []):
             return []
-        rows = list(reader)
+        return list(reader)
+
+
+def diagnosis_rows(path: str | Path, n_knots: int = 20, grasp_knots: int = 5
+                   ) -> list[dict[str, Any]]:
+    """Where and how each controller's grasps touched (docs/paper/diagnosis.md), from
+    results.csv: one row per controller. Shares are of grasps unless said otherwise."""
+    rows = _rows_with(path, DIAGNOSIS_COLUMNS)
+    if not rows:
+        return []
     import warnings
 
     # A column with no finite value (no contact yet, no first touch) is reported as nan, which
@@ -102,13 +110,7 @@ def coverage_rows(path: str | Path, grasps: tuple[int, ...] = (5, 10, 20)
     value carried forward when it stopped early). [] for results without the columns."""
     from uagrasp.experiments.coverage import FACES
 
-    if not Path(path).is_file():
-        return []
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        if not set(COVERAGE_COLUMNS) <= set(reader.fieldnames or []):
-            return []
-        rows = list(reader)
+    rows = _rows_with(path, COVERAGE_COLUMNS)
     out = []
     for obj in sorted({r["object"] for r in rows}):
         for c in sorted({r["controller"] for r in rows if r["object"] == obj},
