@@ -22,7 +22,8 @@ from uagrasp.kernels import jit, register_warm_up
 _PARALLEL = 1e-12  # robot/batched.py's
 _AXIS = 1e-9  # robot/batched.py's
 
-# Pair kinds (robot/knot_plan.py): 0 capsules, 1 capsule-box, 2 box-capsule, 3 coal.
+# Pair kinds (robot/knot_plan.py): 0 capsules, 1 capsule-box, 2 box-capsule, 3 coal, 4 convex
+# (robot/_gjk.py).
 
 
 @jit
@@ -283,7 +284,7 @@ def knot_rows(T, joint, local, bound, pairs, pair_kind, radius, half, member_end
             lower = _lower_bound(world, a, m, bound, obb_R, obb_c, obb_h)
             d[k, p] = lower
             kind = pair_kind[p]
-            if kind == 3 or not lower < within:
+            if kind >= 3 or not lower < within:
                 continue
             if kind == 0:
                 _ends(world, member_ends, a, B, ea0, ea1)

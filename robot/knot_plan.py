@@ -14,13 +14,14 @@ import numpy as np
 
 from uagrasp.robot import batched
 from uagrasp.robot.world import Box, Capsule, Sphere
-from uagrasp.types import FloatArray
+from uagrasp.types import FloatArray, IntArray
 
 if TYPE_CHECKING:
     from uagrasp.robot.proximity import ProximityModel
 
-# Pair kinds of the batched path (robot/batched.py) and the coal path.
-_CAPSULES, _CAPSULE_BOX, _BOX_CAPSULE, _COAL = 0, 1, 2, 3
+# Pair kinds of the batched path (robot/batched.py), the coal path, and the convex pairs that
+# the compiled path computes by GJK (robot/_gjk.py) and the numpy path through coal.
+_CAPSULES, _CAPSULE_BOX, _BOX_CAPSULE, _COAL, _CONVEX = 0, 1, 2, 3, 4
 
 
 class _BatchPlan:
@@ -71,6 +72,9 @@ class _BatchPlan:
         pair_kind[(ka == 0) & (kb == 0)] = _CAPSULES
         pair_kind[(ka == 0) & (kb == 1)] = _CAPSULE_BOX
         pair_kind[(ka == 1) & (kb == 0)] = _BOX_CAPSULE
+        core = self._cores(model)
+        pair_kind[(pair_kind == _COAL) & (core[pairs[:, 0]] >= 0) & (core[pairs[:, 1]] >= 0)] \
+            = _CONVEX
         pair_kind[mesh] = _COAL
         self.pair_kind = pair_kind
         # Two kernel calls at most: numpy's per-call cost, not the rows, is what they cost.
@@ -78,7 +82,11 @@ class _BatchPlan:
             (_CAPSULES, np.flatnonzero(pair_kind == _CAPSULES)),
             (_CAPSULE_BOX, np.flatnonzero((pair_kind == _CAPSULE_BOX)
                                           | (pair_kind == _BOX_CAPSULE)))) if len(rows)]
-        self.coal = np.flatnonzero(pair_kind == _COAL)
+        # The numpy path's coal pairs; the compiled path's are only the _COAL ones, its convex
+        # pairs go through robot/_gjk.py (coal only where their cores touch).
+        self.coal = np.flatnonzero((pair_kind == _COAL) | (pair_kind == _CONVEX))
+        self.coal_only = np.flatnonzero(pair_kind == _COAL)
+        self.convex = np.flatnonzero(pair_kind == _CONVEX)
         self._pairs = pairs
         # Box members: a robot box body moves with its joint, a box object with joint 0 (its
         # pose is then its world placement).
@@ -98,6 +106,7 @@ class _BatchPlan:
         self._points[:, :3, 0], self._points[:, :3, 1] = ends[:B, 0], ends[:B, 1]
         self._points[:, :3, 2] = center[:B]
         self._compiled: tuple[FloatArray, ...] | None = None
+        self._compiled_convex: tuple[FloatArray, ...] | None = None
 
     def _add_objects(self, model: ProximityModel, kind: FloatArray, ends: FloatArray,
                      box_T: FloatArray) -> None:
@@ -132,6 +141,47 @@ class _BatchPlan:
                 c(self.radius), c(self.half), c(self._ends), c(self._box_T),
                 c(member_joint, dtype=np.int64), c(self.obb_R), c(self.obb_c), c(self.obb_h))
         return self._compiled
+
+    def _cores(self, model: ProximityModel) -> IntArray:
+        """Each member's convex core for robot/_gjk.py (-1: none, e.g. a mesh): a segment
+        (capsule, sphere; ends and radius as the batched kernels have them), a box (its pose
+        and half extents), or a convex hull's vertices (coal ConvexBase, in its own frame, with
+        its placement in the joint frame). Kept as the arrays of ``convex_arrays``."""
+        from uagrasp.robot import _gjk
+
+        B = self.n_bodies
+        M = len(self.radius)
+        core = np.full(M, -1, dtype=np.int64)
+        local = np.tile(np.eye(4), (M, 1, 1))
+        verts: list[FloatArray] = []
+        count = np.zeros(M, dtype=np.int64)
+        for m in range(M):
+            if self.kind[m] == 0:
+                core[m] = _gjk.SEGMENT
+            elif self.kind[m] == 1:
+                core[m], local[m] = _gjk.BOX, self._box_T[m]
+            elif m < B and hasattr(model.robot.bodies[m].geometry, "points"):
+                v = np.asarray(model.robot.bodies[m].geometry.points(), dtype=float)
+                if len(v):
+                    core[m], local[m] = _gjk.HULL, model.robot.bodies[m].placement
+                    verts.append(v)
+                    count[m] = len(v)
+        self._core, self._core_local = core, local
+        self._verts = np.concatenate(verts) if verts else np.zeros((0, 3))
+        self._vstart = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
+        return core
+
+    def convex_arrays(self, model: ProximityModel) -> tuple[FloatArray, ...]:
+        """The arguments of robot/_gjk.py's ``convex_rows`` after T (and before ``within``),
+        contiguous and of the kernel's dtypes, built once."""
+        if self._compiled_convex is None:
+            c = np.ascontiguousarray
+            member_joint = np.concatenate([self.joint, np.zeros(len(self.obb_c), dtype=int)])
+            self._compiled_convex = (
+                c(self.convex, dtype=np.int64), c(model.pairs, dtype=np.int64),
+                c(self._core), c(member_joint, dtype=np.int64), c(self._core_local),
+                c(self._ends), c(self.radius), c(self.half), c(self._verts), c(self._vstart))
+        return self._compiled_convex
 
     def body_points(self, T: FloatArray) -> FloatArray:
         """World points of every robot body (K, B, 3, 3) from the joint placements T

@@ -374,7 +374,16 @@ class ProximityModel:
         T = np.ascontiguousarray(T)
         _jit.knot_rows(T, *plan.compiled_arrays(self), limit, d, pa, pb, n)
         check = np.ones((K, P), dtype=bool) if within is None else d < within
-        self._coal_knots(Q, check, within, d, pa, pb, n)
+        group = plan.coal
+        if len(plan.convex):
+            from uagrasp.robot import _gjk
+
+            # The convex pairs by GJK over all knots; coal's EPA only where cores touch.
+            touch = np.zeros((K, P), dtype=bool)
+            _gjk.convex_rows(T, *plan.convex_arrays(self), limit, d, pa, pb, n, touch)
+            check[:, plan.convex] = touch[:, plan.convex]
+            group = plan.coal_only if not touch.any() else plan.coal
+        self._coal_knots(Q, check, within, d, pa, pb, n, group)
         near = np.ones((K, P), dtype=bool) if within is None else d < within
         grad = None
         if gradients:
@@ -477,10 +486,13 @@ class ProximityModel:
         return Q
 
     def _coal_knots(self, Q: FloatArray, check: BoolArray, within: float | None,
-                    d: FloatArray, pa: FloatArray, pb: FloatArray, n: FloatArray) -> None:
-        """The coal pairs (box-box, hulls, cylinders, meshes) that pass the broad phase, knot
-        by knot, written into d, pa, pb, n in place; the same rules as ``_run``/``_collect``."""
-        group = self._plan.coal if self._plan is not None else np.zeros(0, dtype=int)
+                    d: FloatArray, pa: FloatArray, pb: FloatArray, n: FloatArray,
+                    group: IntArray | None = None) -> None:
+        """The coal pairs (box-box, hulls, cylinders, meshes; default the plan's ``coal``, or
+        ``group``) where ``check`` (K, P) holds, knot by knot, written into d, pa, pb, n in
+        place; the same rules as ``_run``/``_collect``."""
+        if group is None:
+            group = self._plan.coal if self._plan is not None else np.zeros(0, dtype=int)
         if not len(group):
             return
         shadow_of = dict(zip(self._exact.tolist(), self._shadow.tolist()))

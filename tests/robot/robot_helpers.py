@@ -246,3 +246,33 @@ def reference_state(kin: Kinematics, q: np.ndarray) -> KinematicState:
     cols[:, :model.nvExtended] = data.J
     return KinematicState(np.array(q, dtype=float), kin.frame_names, H[:, :3, 3].copy(),
                           H[:, :3, :3].copy(), jacobians, cols)
+
+
+def witnesses_on_surfaces(model: ProximityModel, Q: np.ndarray, prox, rows: np.ndarray) -> None:
+    """The witnesses of the (knot, pair) ``rows`` (K, P) of ``prox`` (KnotProximities at the
+    configurations Q) lie on the surfaces of both members (coal's distance of a point-sized
+    sphere there: 0 to its body, d to the other's), and their gradient rows are
+    n^T (J_pb - J_pa) at them (where two faces are parallel the witnesses are not unique: any
+    valid pair will do)."""
+    import coal
+
+    data = model._model.createData()
+    gdata = pin.GeometryData(model.geometry)
+    dot = coal.Sphere(1e-12)
+    for k, p in zip(*np.nonzero(rows)):
+        pin.forwardKinematics(model._model, data, Q[k])
+        pin.updateGeometryPlacements(model._model, data, model.geometry, gdata)
+        pair = model.geometry.collisionPairs[int(p)]
+        for member, point, want in ((pair.first, prox.point_robot[k, p], 0.0),
+                                    (pair.second, prox.point_robot[k, p], prox.distance[k, p]),
+                                    (pair.second, prox.point_other[k, p], 0.0)):
+            obj = model.geometry.geometryObjects[member]
+            M = gdata.oMg[member]
+            got = coal.distance(dot, coal.Transform3s(np.eye(3), point), obj.geometry,
+                                coal.Transform3s(M.rotation, M.translation),
+                                coal.DistanceRequest(), coal.DistanceResult())
+            assert abs(got - want) < 1e-8, (k, p, obj.name, got, want)
+    plan = model._build_plan()
+    T = plan.kinematics.placements(Q)
+    want = model._gradients(plan, T, rows, prox.point_robot, prox.point_other, prox.normal)
+    np.testing.assert_allclose(prox.gradient[rows], want[rows], rtol=1e-10, atol=1e-10)

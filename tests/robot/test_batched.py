@@ -15,8 +15,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import trimesh
-from robot_helpers import flex_hand
+from robot_helpers import flex_hand, witnesses_on_surfaces
 
+from uagrasp import kernels
 from uagrasp.errors import InputError
 from uagrasp.robot import (
     Box,
@@ -343,14 +344,24 @@ def test_compute_knots_equals_per_knot_compute(name: str, robot: Robot) -> None:
     assert batch.distance.shape == (12, model.size)
     assert batch.gradient.shape == (12, model.size, robot.nv) and batch.near.all()
     assert np.sum(batch.distance < 0) >= 2  # penetrating pairs are among them
+    # Convex pairs (box-box, hulls) go through GJK on the compiled path: where two faces are
+    # parallel their witnesses are not unique, and any valid pair is right.
+    convex = np.zeros(model.size, dtype=bool)
+    convex[model._build_plan().convex] = kernels.compiled()
+    moved = np.zeros(batch.distance.shape, dtype=bool)
     for k, state in enumerate(states):
         ref = model.compute(state)
         np.testing.assert_allclose(batch.distance[k], ref.distance, rtol=0, atol=TOL)
+        same = np.ones(model.size, dtype=bool)
         for field in ("point_robot", "point_other", "normal"):
-            np.testing.assert_allclose(getattr(batch, field)[k], getattr(ref, field), rtol=0,
-                                       atol=1e-9, err_msg=field)
-        np.testing.assert_allclose(batch.gradient[k], ref.gradient, rtol=0, atol=1e-8)
+            same &= np.all(np.abs(getattr(batch, field)[k] - getattr(ref, field)) <= 1e-9, axis=1)
+        assert np.all(same | convex), model.names[int(np.flatnonzero(~(same | convex))[0])]
+        moved[k] = ~same
+        np.testing.assert_allclose(batch.gradient[k][same], ref.gradient[same], rtol=0,
+                                   atol=1e-8)
         assert batch.knot(k).names == ref.names
+    if moved.any():
+        witnesses_on_surfaces(model, np.array([s.q for s in states]), batch, moved)
 
 
 def test_compute_knots_with_within_matches_the_hinge_inputs(robot: Robot, kin: Kinematics,

@@ -13,6 +13,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import trimesh
+from robot_helpers import witnesses_on_surfaces
 
 from uagrasp import kernels
 from uagrasp.robot import (
@@ -32,6 +33,7 @@ from uagrasp.robots import load_robot
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not installed")
 
 RTOL = 1e-10
+GJK_TOLERANCE = 1e-9  # coal's (robot/proximity.py), the reference of the convex pairs
 FIELDS = ("distance", "point_robot", "point_other", "normal", "gradient")
 
 
@@ -51,13 +53,48 @@ def _both(model: ProximityModel, knots, within, path) -> tuple:
     return tuple(out)
 
 
-def _agree(a, b) -> None:
+def _agree(a, b, model: ProximityModel | None = None, within: float | None = None,
+           Q: np.ndarray | None = None) -> None:
+    """b (compiled) agrees with a (numpy). Below ``within`` the distances are exact in both;
+    beyond it each path reports a lower bound >= within (the broad phase's, or for a convex
+    pair GJK's separating plane: at most the reference's). A convex pair (GJK on the compiled
+    path, coal on the numpy path) has no unique witnesses where two faces are parallel: there
+    its witnesses must lie on both surfaces (coal says so), d apart along n."""
     np.testing.assert_array_equal(a.near, b.near)
+    if within is not None:
+        far = ~a.near
+        assert np.all(b.distance[far] >= within) and np.all(a.distance[far] >= within)
+        assert np.all(b.distance[far] <= a.distance[far] + RTOL)
+    free = np.zeros(a.distance.shape, dtype=bool)  # rows whose witnesses are not compared
+    if model is not None:
+        convex = model._build_plan().convex
+        free[:, convex] = True
+    moved = np.zeros(a.distance.shape, dtype=bool)  # rows with other (valid) witnesses
     for field in FIELDS:
         x, y = getattr(a, field), getattr(b, field)
         np.testing.assert_array_equal(np.isnan(x), np.isnan(y), err_msg=field)
         ok = ~np.isnan(x)
-        np.testing.assert_allclose(y[ok], x[ok], rtol=RTOL, atol=RTOL, err_msg=field)
+        if field == "distance" and within is not None:
+            ok &= a.near
+        if field in ("point_robot", "point_other", "normal"):
+            differ = np.zeros(ok.shape, dtype=bool)
+            differ[ok] = ~np.isclose(y[ok], x[ok], rtol=RTOL, atol=RTOL)
+            differ = differ.any(axis=-1) if differ.ndim == 3 else differ
+            assert not np.any(differ & ~free), field
+            if differ.any():
+                witnesses_on_surfaces(model, Q, b, differ)
+            moved |= differ
+        if field in ("point_robot", "point_other", "normal", "gradient"):
+            ok &= ~moved[..., None]
+        # The convex pairs' numbers are coal's to its GJK tolerance (GJK ends at the exact
+        # simplex here); the closed-form pairs' agree to rounding.
+        loose = free[..., None] if ok.ndim == 3 else free
+        np.testing.assert_allclose(y[ok & ~loose], x[ok & ~loose], rtol=RTOL, atol=RTOL,
+                                   err_msg=field)
+        np.testing.assert_allclose(y[ok & loose], x[ok & loose], rtol=0, atol=GJK_TOLERANCE,
+                                   err_msg=f"{field} (convex pairs)")
+    np.testing.assert_allclose(b.point_other, b.point_robot + b.distance[..., None] * b.normal,
+                               rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("name", ["schunk_sdh", "panda", "panda_allegro"])
@@ -82,7 +119,7 @@ def test_compiled_compute_knots_equals_numpy_on_every_preset(name: str, path) ->
         for knots in (Q, batch):  # the planner's knots (placements reused) and plain arrays
             for within in (None, 0.05, 0.3):
                 a, b = _both(model, knots, within, path)
-                _agree(a, b)
+                _agree(a, b, model, within, Q)
                 penetrating += int(np.sum(a.distance < 0))
     assert penetrating > 0
 

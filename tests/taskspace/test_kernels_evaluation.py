@@ -3,7 +3,11 @@
 ``uagrasp.kernels`` selects the path of the per-evaluation work; the numpy code is the oracle.
 On random trajectories near home of every robot preset, with a GPISP belief in front of the
 hand and the table and self-collision models, every cost term's residuals and Jacobians and
-the total cost agree to 1e-10 relative.
+the total cost agree to 1e-10 relative. The rows of convex pairs (box-box, hulls: GJK on the
+compiled path, coal on the numpy path) agree to coal's GJK tolerance, 1e-9 m, in their
+residuals; their Jacobians are not compared here, since where two faces are parallel the
+witnesses, and with them the (sub)gradient, are not unique: tests/robot/test_kernels_proximity.py
+checks those rows' witnesses and gradients.
 """
 
 from __future__ import annotations
@@ -19,6 +23,23 @@ from uagrasp.taskspace import GraspSettings, grasp_problem
 from uagrasp.taskspace.tasks import HeightTarget
 
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba is not installed")
+
+
+GJK_TOLERANCE = 1e-9  # coal's (robot/proximity.py), the numpy path's for the convex pairs
+
+
+def _closed_form_rows(problem, term: str, width: int) -> np.ndarray:
+    """A mask (width,) of the term's rows that are not convex pairs (all, for a term that is
+    not a collision TV)."""
+    tv = next(t.tv for t in problem.terms if t.name == term)
+    mask = np.ones(width, dtype=bool)
+    proximity = getattr(tv, "proximity", None)
+    if proximity is not None:
+        convex = proximity._build_plan().convex
+        mask[convex] = False
+        if width == 2 * proximity.size:  # swept: the segment rows after the knot rows
+            mask[proximity.size + convex] = False
+    return mask
 
 
 def _problem(name: str):
@@ -62,11 +83,16 @@ def test_compiled_evaluation_equals_numpy(name: str) -> None:
             assert set(got.residuals) == set(ref.residuals)
             for term in ref.residuals:
                 scale = max(1.0, float(np.abs(ref.jacobians[term]).max()))
+                exact = _closed_form_rows(problem, term, ref.residuals[term].shape[1])
+                np.testing.assert_allclose(got.residuals[term][:, exact],
+                                           ref.residuals[term][:, exact],
+                                           rtol=1e-10, atol=1e-10 * scale, err_msg=term)
+                np.testing.assert_allclose(got.jacobians[term][:, exact],
+                                           ref.jacobians[term][:, exact],
+                                           rtol=1e-10, atol=1e-10 * scale, err_msg=term)
                 np.testing.assert_allclose(got.residuals[term], ref.residuals[term],
-                                           rtol=1e-10, atol=1e-10 * scale, err_msg=term)
-                np.testing.assert_allclose(got.jacobians[term], ref.jacobians[term],
-                                           rtol=1e-10, atol=1e-10 * scale, err_msg=term)
-            assert got.cost == pytest.approx(ref.cost, rel=1e-10)
+                                           rtol=0, atol=GJK_TOLERANCE * scale, err_msg=term)
+            assert got.cost == pytest.approx(ref.cost, rel=1e-10, abs=1e-8)
             active += sum(int(np.count_nonzero(ref.residuals[t]))
                           for t in ("table", "self_collision"))
         assert active > 0  # the collision rows are not all inactive
