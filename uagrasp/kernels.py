@@ -58,16 +58,13 @@ def compiled() -> bool:
     return _path == "compiled" and HAVE_NUMBA
 
 
-def jit(function: Callable[..., Any] | None = None, *, reassociate: bool = False,
-        inline: bool = False) -> Any:
+def jit(function: Callable[..., Any] | None = None, *, reassociate: bool = False) -> Any:
     """numba.njit(cache=True) where numba is installed; the function itself otherwise (the
     kernels are then never called: ``compiled()`` is False). ``reassociate=True`` lets LLVM
     reorder sums (numba's fastmath flags reassoc, contract, nsz; never the ones that assume
-    finite numbers), so that reductions over contacts vectorise: ~1 ulp per term.
-    ``inline=True``: numba inlines the function into its callers (small helpers called per
-    pair and iteration, whose call and array-view overhead exceeds their arithmetic)."""
+    finite numbers), so that reductions over contacts vectorise: ~1 ulp per term."""
     if function is None:
-        return lambda f: jit(f, reassociate=reassociate, inline=inline)
+        return lambda f: jit(f, reassociate=reassociate)
     if not HAVE_NUMBA:  # pragma: no cover
         return function
     import numba
@@ -75,8 +72,7 @@ def jit(function: Callable[..., Any] | None = None, *, reassociate: bool = False
     # error_model="numpy": a division by zero gives inf / NaN as in numpy (the reference),
     # not Python's ZeroDivisionError.
     fastmath = {"reassoc", "contract", "nsz"} if reassociate else False
-    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=fastmath,
-                      inline="always" if inline else "never")(function)
+    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=fastmath)(function)
 
 
 _WARMERS: list[Callable[[], None]] = []
