@@ -17,6 +17,7 @@ t-k..t; before the start the robot rests at knot 0 (KOMO's prefix). Joints named
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -48,6 +49,14 @@ class Term:
     @property
     def order(self) -> int:
         return self.tv.order
+
+    @functools.cached_property
+    def root_weights(self) -> FloatArray:
+        """sqrt(rho s_k) per knot (K,): the residual's row scale, computed once (the term and
+        its TV are immutable)."""
+        w = np.sqrt(self.tv.precision * self.scale)
+        w.flags.writeable = False
+        return w
 
     def window(self) -> IntArray:
         """Knot indices (K, order + 1) the TV reads at each of its knots; knots before the
@@ -261,9 +270,13 @@ class TrajectoryProblem:
         constraints, violations = {}, {}
         for term, sub, reading in zip(self.terms, subs, readings):
             if term.kind is Kind.COST:
-                r, J = term.tv.residual(sub, reading, term.scale)
+                if type(term.tv).residual is TaskVariable.residual:
+                    r, J = term.tv.residual(sub, reading, term.scale,
+                                            root_weights=term.root_weights)
+                else:  # a TV of the user's with its own residual (and signature)
+                    r, J = term.tv.residual(sub, reading, term.scale)
                 residuals[term.name], jacobians[term.name] = r, J
-                cost_terms[term.name] = float(np.sum(r * r))
+                cost_terms[term.name] = float(np.vdot(r, r))
             else:
                 g, J = term.tv.constraint(sub, reading)
                 constraints[term.name] = (g, J)

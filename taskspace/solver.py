@@ -211,11 +211,13 @@ class _Run:
         if not self.constrained:
             # After a rejection only lambda has changed: the last QP, re-damped.
             last = self._last
-            qp = (redamp(last[1], self.lam - last[2]) if last is not None and last[0] is ev
-                  else assemble(self.problem, ev, self.lam))
+            if last is not None and last[0] is ev:
+                qp = redamp(last[1], self.lam - last[2])
+            else:
+                qp = _finite_qp(self.problem, ev, assemble(self.problem, ev, self.lam))
             self._last = (ev, qp, self.lam)
             return qp, qp
-        qp = assemble(self.problem, ev, self.lam)
+        qp = _finite_qp(self.problem, ev, assemble(self.problem, ev, self.lam))
         box = replace(qp, lb=np.maximum(qp.lb, -self.radius), ub=np.minimum(qp.ub, self.radius))
         return relax(box, 0.8 * self.radius), box
 
@@ -274,7 +276,6 @@ class _Run:
     def _accepted(self, trial: Evaluation, merit: float, decrease: float, predicted: float,
                   step: float) -> PlanStatus | None:
         gn = self.gn
-        _check_finite(self.problem, trial)
         if self.constrained:
             self._resize(decrease / max(predicted, 1e-300), step)
         else:
@@ -324,6 +325,18 @@ def _predicted_decrease(qp: QP, x: FloatArray, mu: float) -> float:
     -2 (g^T x + x^T H x / 2) + mu (violation of the linearised rows at 0 - at x)."""
     model = float(qp.g @ x + 0.5 * x @ (qp.H @ x))
     return -2.0 * model + mu * (linear_violation(qp, np.zeros_like(x)) - linear_violation(qp, x))
+
+
+def _finite_qp(problem: TrajectoryProblem, ev: Evaluation, qp: QP) -> QP:
+    """The QP of an accepted evaluation, checked: a non-finite Jacobian entry reaches g, H or
+    the rows (0 * NaN is NaN), so three reductions over the assembled QP stand for one per
+    term and array; only a non-finite QP pays for ``_check_finite``'s search for the term."""
+    parts = (qp.g, qp.values, qp.A.data, qp.C.data)
+    if np.isfinite(sum(float(np.sum(a)) for a in parts)) \
+            or all(bool(np.all(np.isfinite(a))) for a in parts):  # (or a sum that overflowed)
+        return qp
+    _check_finite(problem, ev)  # names the term and knots
+    raise SolverError("the QP holds non-finite values", status="non-finite")
 
 
 def _check_finite(problem: TrajectoryProblem, ev: Evaluation) -> None:

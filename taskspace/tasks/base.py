@@ -8,6 +8,7 @@ Every method is vectorised over the K knots it acts on.
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -205,15 +206,26 @@ class TaskVariable(ABC):
         return phi - np.broadcast_to(np.asarray(self.target, dtype=float), phi.shape[1:]), J
 
     def residual(self, knots: KnotStates, reading: SurfaceReading | None,
-                 scale: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+                 scale: FloatArray | None = None, *, root_weights: FloatArray | None = None
+                 ) -> tuple[FloatArray, FloatArray]:
         """r = sqrt(rho s_k) (phi - y*) (K, d) and J = dr/dq (K, d, nv), or (K, d, order + 1,
-        nv) for a TV over several knots (``knots`` is then its window); s_k = per-knot scale."""
+        nv) for a TV over several knots (``knots`` is then its window); s_k = per-knot scale.
+        ``root_weights``: sqrt(rho s_k) (K,) when the caller has it (``Term.root_weights``)."""
         phi, J = self.value(knots, reading)
         K = phi.shape[0]
-        w = np.full(K, self.precision) if scale is None else self.precision * scale
-        sw = np.sqrt(w)
-        y = np.asarray(self.target, dtype=float)  # () or (d,): broadcasts against (K, d)
+        if root_weights is not None:
+            sw = root_weights
+        else:
+            sw = np.sqrt(np.full(K, self.precision) if scale is None else self.precision * scale)
+        y = self._target_array  # () or (d,): broadcasts against (K, d)
         return sw[:, None] * (phi - y), sw.reshape((K,) + (1,) * (J.ndim - 1)) * J
+
+    @functools.cached_property
+    def _target_array(self) -> FloatArray:
+        """y* as a float array, () or (d,), made once (the TV is immutable)."""
+        y = np.asarray(self.target, dtype=float)
+        y.flags.writeable = False
+        return y
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(name={self.name!r}, target={self.target}, "

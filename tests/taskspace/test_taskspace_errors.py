@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from uagrasp.errors import ConfigError, InputError, SolverError, UagraspError
-from uagrasp.robot import HandSpec
+from uagrasp.robot import HandSpec, Kinematics
 from uagrasp.taskspace import (
     FingertipVariance,
     GaussNewton,
@@ -234,3 +234,30 @@ def test_gauss_newton_fails_fast_on_non_finite_linearisations(robot, analytic_sp
     with pytest.raises(SolverError, match="tips") as info:
         GaussNewton(unconstrained_first=False, max_iterations=3).solve(prob)
     assert info.value.status == "non-finite" and info.value.details["knots"] == [2, 3]
+
+
+def test_gauss_newton_names_the_term_when_a_nan_appears_after_a_step(robot, analytic_sphere):
+    """The linearisation is finite at the start and NaN once the plan has moved: the QP of the
+    accepted step is checked before it is solved, and the error names the term and knots."""
+    start_tips = Kinematics(robot, HAND.fingertips).state(robot.home).positions
+
+    class NaNAway:
+        max_variance = 1.0
+        observations = None
+
+        def query(self, points):
+            r = analytic_sphere.query(points)
+            moved = np.linalg.norm(points - start_tips[:1], axis=-1).max() > 1e-6 \
+                if points.shape[0] else False
+            if moved:
+                return dataclasses.replace(r, gradient=np.full_like(r.gradient, np.nan))
+            return r
+
+        query_mean_gradient = query
+
+    prob = TrajectoryProblem(robot, robot.home, n_knots=3, surface=NaNAway())
+    prob.add(posture(robot))
+    prob.add(SurfacePotential("tips", precision=1e3, points=HAND.fingertips[:1]), knots=[3])
+    with pytest.raises(SolverError, match="tips") as info:
+        GaussNewton(max_iterations=5).solve(prob)
+    assert info.value.status == "non-finite" and info.value.details["knots"] == [3]
