@@ -19,6 +19,24 @@ _INF = 1e20  # ProxSuite's "no bound" (an inf would reach its preconditioner)
 _QPSOLVERS_ELASTIC = ("piqp", "clarabel", "osqp")  # backends that solve the elastic form themselves
 
 
+_PBSV = scipy.linalg.get_lapack_funcs(("pbsv",), (np.zeros((3, 3)), np.zeros(3)))[0]
+
+
+def _solve_band(ab: FloatArray, b: FloatArray, overwrite_ab: bool = False) -> FloatArray:
+    """x = H^-1 b for H in upper band form ``ab`` (u + 1, n): LAPACK's banded Cholesky
+    (dpbsv), as scipy.linalg.solveh_banded calls it, without that wrapper's checks and
+    conversions (a third of a solve of the grasp QP, repeated in every round of the box's
+    active set). LinAlgError if H is not positive definite."""
+    if ab.shape[0] == 2:  # solveh_banded's tridiagonal branch (LDL^T): the same numbers
+        return scipy.linalg.solveh_banded(ab, b, overwrite_ab=overwrite_ab, check_finite=False)
+    _, x, info = _PBSV(ab, b, lower=0, overwrite_ab=overwrite_ab, overwrite_b=False)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"{info}th leading minor not positive definite")
+    if info < 0:
+        raise ValueError(f"illegal value in argument {-info} of LAPACK's dpbsv")
+    return x
+
+
 def banded_solve(qp: QP) -> FloatArray | None:
     """The unconstrained minimiser by a banded Cholesky of H.
 
@@ -26,7 +44,7 @@ def banded_solve(qp: QP) -> FloatArray | None:
     convex), and no iterative solve is needed. Returns None if H is not positive definite.
     """
     try:
-        return scipy.linalg.solveh_banded(qp.pattern.banded(qp.values), -qp.g, check_finite=False)
+        return _solve_band(qp.pattern.banded(qp.values), -qp.g, overwrite_ab=True)
     except np.linalg.LinAlgError:
         return None
 
@@ -55,9 +73,10 @@ def box_banded_solve(qp: QP, max_rounds: int = 25, unconstrained: FloatArray | N
     scale = max(1.0, float(np.abs(g).max(initial=0.0)))
     tol = 1e-9 * scale
     state = np.zeros(n, dtype=np.int8)  # 0 free, -1 at lb, +1 at ub
+    # Row j's entries H[j, j + k] sit at ab[u - k, j + k]: their flat positions, for every k.
+    shifts = np.arange(1, u + 1)
     try:
-        x = (scipy.linalg.solveh_banded(band, -g, check_finite=False) if unconstrained is None
-             else unconstrained.copy())
+        x = _solve_band(band, -g) if unconstrained is None else unconstrained.copy()
         for rounds in range(1, max_rounds + 1):
             low, high = x < lb, x > ub
             grad = H @ x + g
@@ -75,12 +94,11 @@ def box_banded_solve(qp: QP, max_rounds: int = 25, unconstrained: FloatArray | N
             rhs[fixed] = xa[fixed]
             ab = band.copy()
             ab[:, fixed] = 0.0  # column j: H[i, j], i <= j
-            for k in range(1, u + 1):  # row j: H[j, j + k] at ab[u - k, j + k]
-                cols = fixed + k
-                cols = cols[cols < n]
-                ab[u - k, cols] = 0.0
+            cols = fixed[None, :] + shifts[:, None]  # row j: H[j, j + k] at ab[u - k, j + k]
+            inside = cols < n
+            ab[np.broadcast_to((u - shifts)[:, None], cols.shape)[inside], cols[inside]] = 0.0
             ab[u, fixed] = 1.0
-            x = scipy.linalg.solveh_banded(ab, rhs, check_finite=False)
+            x = _solve_band(ab, rhs, overwrite_ab=True)
             x[fixed] = xa[fixed]
     except np.linalg.LinAlgError:
         return None
