@@ -34,35 +34,52 @@ _FACES = np.array([[0, 1, 2, 3], [0, 2, 3, 1], [0, 3, 1, 2], [1, 3, 2, 0]], dtyp
 
 
 @jit
-def _support(core, F, ends, half, verts, lo, hi, d0, d1, d2, out):
-    """The world point of a member's core farthest along (d0, d1, d2), into out.
+def _support(core, F, ends, half, verts, graph, lo, hi, start, d0, d1, d2, out):
+    """The world point of a member's core farthest along (d0, d1, d2), into out; returns the
+    hull vertex it is (``start`` for other cores).
 
     F (4, 4): the core's world pose (box, hull); ends (2, 3): a segment's world ends; half:
-    a box's half extents; verts[lo:hi]: a hull's vertices in its own frame."""
+    a box's half extents; verts[lo:hi]: a hull's vertices in its own frame, graph their
+    neighbours (vertex v's are graph[graph[v]:graph[v + 1]]): from ``start`` (the vertex of
+    the last call) the search climbs to a neighbour farther along d until none is, which on a
+    convex polytope is the farthest vertex (a few steps where a full scan reads them all).
+    A hull without neighbours (its triangulation failed) is scanned."""
     if core == SEGMENT:
         s0 = ends[0, 0] * d0 + ends[0, 1] * d1 + ends[0, 2] * d2
         s1 = ends[1, 0] * d0 + ends[1, 1] * d1 + ends[1, 2] * d2
         e = 0 if s0 >= s1 else 1
         for i in range(3):
             out[i] = ends[e, i]
-        return
+        return start
     # The direction in the core's frame.
     l0 = F[0, 0] * d0 + F[1, 0] * d1 + F[2, 0] * d2
     l1 = F[0, 1] * d0 + F[1, 1] * d1 + F[2, 1] * d2
     l2 = F[0, 2] * d0 + F[1, 2] * d1 + F[2, 2] * d2
+    best = start
     if core == BOX:
         x0 = half[0] if l0 >= 0.0 else -half[0]
         x1 = half[1] if l1 >= 0.0 else -half[1]
         x2 = half[2] if l2 >= 0.0 else -half[2]
     else:
-        best, top = lo, -np.inf
-        for v in range(lo, hi):
-            s = verts[v, 0] * l0 + verts[v, 1] * l1 + verts[v, 2] * l2
-            if s > top:
-                best, top = v, s
+        top = verts[best, 0] * l0 + verts[best, 1] * l1 + verts[best, 2] * l2
+        if graph[best] == graph[best + 1]:  # no neighbours: every vertex
+            for v in range(lo, hi):
+                sv = verts[v, 0] * l0 + verts[v, 1] * l1 + verts[v, 2] * l2
+                if sv > top:
+                    best, top = v, sv
+        else:
+            climbing = True
+            while climbing:
+                climbing = False
+                for e in range(graph[best], graph[best + 1]):
+                    v = graph[e]
+                    sv = verts[v, 0] * l0 + verts[v, 1] * l1 + verts[v, 2] * l2
+                    if sv > top:
+                        best, top, climbing = v, sv, True
         x0, x1, x2 = verts[best, 0], verts[best, 1], verts[best, 2]
     for i in range(3):
         out[i] = F[i, 0] * x0 + F[i, 1] * x1 + F[i, 2] * x2 + F[i, 3]
+    return best
 
 
 @jit
@@ -175,8 +192,8 @@ def _closest(W, size, lam, face):
 
 
 @jit
-def _gjk(core_a, Fa, ea, ha, core_b, Fb, eb, hb, verts, la, ua, lb, ub, stop, wa, wb, W, A, Bp,
-         work):
+def _gjk(core_a, Fa, ea, ha, core_b, Fb, eb, hb, verts, graph, la, ua, lb, ub, stop, wa, wb, W,
+         A, Bp, work):
     """The distance of two cores and their closest points wa, wb (world): returns (distance,
     True), (-1.0, True) when they touch or overlap, or (a lower bound >= stop, False) as soon
     as a separating plane shows the cores at least ``stop`` apart (the caller needs no more).
@@ -193,10 +210,11 @@ def _gjk(core_a, Fa, ea, ha, core_b, Fb, eb, hb, verts, la, ua, lb, ub, stop, wa
         v0 = 1.0
     size = 0
     vv = np.inf
+    ia, ib = la, lb  # the hulls' climbs start at their first vertex, for every pair afresh
     for _ in range(_ITERATIONS):
         # w = s_B(-v) - s_A(v): the point of B - A farthest along -v.
-        _support(core_a, Fa, ea, ha, verts, la, ua, v0, v1, v2, sa)
-        _support(core_b, Fb, eb, hb, verts, lb, ub, -v0, -v1, -v2, sb)
+        ia = _support(core_a, Fa, ea, ha, verts, graph, la, ua, ia, v0, v1, v2, sa)
+        ib = _support(core_b, Fb, eb, hb, verts, graph, lb, ub, ib, -v0, -v1, -v2, sb)
         w0, w1, w2 = sb[0] - sa[0], sb[1] - sa[1], sb[2] - sa[2]
         vw = v0 * w0 + v1 * w1 + v2 * w2
         if vw > 0.0 and vw * vw >= stop * stop * (v0 * v0 + v1 * v1 + v2 * v2):
@@ -254,7 +272,7 @@ def _place(Tj, core, local, ends, F, e):
 
 
 @jit
-def convex_rows(T, rows, pairs, core, joint, local, ends, radius, half, verts, vstart,
+def convex_rows(T, rows, pairs, core, joint, local, ends, radius, half, verts, vstart, graph,
                 within, d, pa, pb, n, touch):
     """The convex pairs ``rows`` at every knot whose broad-phase bound in d (K, P) is below
     within (inf: all): their distances into d, witnesses and normals into pa, pb, n (K, P, 3)
@@ -266,7 +284,8 @@ def convex_rows(T, rows, pairs, core, joint, local, ends, radius, half, verts, v
     (SEGMENT, BOX, HULL), joint[m] (0 for objects), local[m] (4, 4) the box's or hull's pose in
     its joint frame (the world for objects), ends[m] (2, 3) a segment's ends (likewise),
     radius[m] (added to a segment core; 0 otherwise), half[m] a box's half extents, and a
-    hull's vertices verts[vstart[m]:vstart[m + 1]] in its own frame."""
+    hull's vertices verts[vstart[m]:vstart[m + 1]] in its own frame, graph (``_support``)
+    their neighbours."""
     K = T.shape[0]
     Fa = np.empty((4, 4))
     Fb = np.empty((4, 4))
@@ -287,7 +306,7 @@ def convex_rows(T, rows, pairs, core, joint, local, ends, radius, half, verts, v
             _place(T[k, joint[a]], core[a], local[a], ends[a], Fa, ea)
             _place(T[k, joint[b]], core[b], local[b], ends[b], Fb, eb)
             rab = radius[a] + radius[b]
-            dist, exact = _gjk(core[a], Fa, ea, half[a], core[b], Fb, eb, half[b], verts,
+            dist, exact = _gjk(core[a], Fa, ea, half[a], core[b], Fb, eb, half[b], verts, graph,
                                vstart[a], vstart[a + 1], vstart[b], vstart[b + 1], within + rab,
                                wa, wb, W, A, Bp, work)
             if dist < 0.0:
@@ -303,6 +322,36 @@ def convex_rows(T, rows, pairs, core, joint, local, ends, radius, half, verts, v
                     pb[k, p, i] = wb[i] - radius[b] * u
 
 
+def hull_graph(verts: np.ndarray, triangles: list[np.ndarray] | None = None) -> np.ndarray:
+    """``_support``'s neighbour array for vertices (V, 3) of one or more hulls: graph[v] ..
+    graph[v + 1] index graph's own tail, which lists v's neighbours (the edges of the hulls'
+    triangles; ``triangles`` per hull (F, 3) in verts' numbering, default one hull of all
+    verts by scipy's ConvexHull). A vertex without neighbours is scanned."""
+    V = len(verts)
+    if triangles is None:
+        triangles = [_triangulate(verts)]
+    nbrs: list[set[int]] = [set() for _ in range(V)]
+    for tri in triangles:
+        for a, b, c in np.asarray(tri, dtype=np.int64).reshape(-1, 3).tolist():
+            nbrs[a].update((b, c))
+            nbrs[b].update((a, c))
+            nbrs[c].update((a, b))
+    counts = np.array([len(x) for x in nbrs], dtype=np.int64)
+    head = (V + 1) + np.concatenate([[0], np.cumsum(counts)])
+    tail = [v for x in nbrs for v in sorted(x)]
+    return np.concatenate([head, np.array(tail, dtype=np.int64)]).astype(np.int64)
+
+
+def _triangulate(verts: np.ndarray) -> np.ndarray:
+    """The hull's triangles (F, 3) by scipy's Qhull; none if the points are degenerate."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return np.asarray(ConvexHull(verts).simplices, dtype=np.int64)
+    except (QhullError, ValueError):
+        return np.zeros((0, 3), dtype=np.int64)
+
+
 @register_warm_up
 def _warm_up() -> None:
     """A box against a hull and a segment (a capsule) at one knot."""
@@ -316,8 +365,8 @@ def _warm_up() -> None:
     pa, pb, n = np.full((3, 1, 2, 3), np.nan)
     convex_rows(T, np.array([0, 1], dtype=i64), pairs, np.array([BOX, HULL, SEGMENT], dtype=i64),
                 np.array([1, 0, 0], dtype=i64), local, np.zeros((3, 2, 3)), np.zeros(3),
-                np.full((3, 3), 0.05), verts, np.array([0, 0, 4, 4], dtype=i64), np.inf, d,
-                pa, pb, n, np.zeros((1, 2), dtype=np.bool_))
+                np.full((3, 3), 0.05), verts, np.array([0, 0, 4, 4], dtype=i64),
+                hull_graph(verts), np.inf, d, pa, pb, n, np.zeros((1, 2), dtype=np.bool_))
 
 
-__all__ = ["BOX", "HULL", "SEGMENT", "convex_rows"]
+__all__ = ["BOX", "HULL", "SEGMENT", "convex_rows", "hull_graph"]

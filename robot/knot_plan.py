@@ -154,6 +154,7 @@ class _BatchPlan:
         core = np.full(M, -1, dtype=np.int64)
         local = np.tile(np.eye(4), (M, 1, 1))
         verts: list[FloatArray] = []
+        triangles: list[IntArray] = []
         count = np.zeros(M, dtype=np.int64)
         for m in range(M):
             if self.kind[m] == 0:
@@ -163,12 +164,20 @@ class _BatchPlan:
             elif m < B and hasattr(model.robot.bodies[m].geometry, "points"):
                 v = np.asarray(model.robot.bodies[m].geometry.points(), dtype=float)
                 if len(v):
+                    # The hull's own vertices and triangles (GJK's support climbs along their
+                    # edges); points inside it are never a support. Degenerate: all, scanned.
+                    tri = _gjk._triangulate(v)
+                    if len(tri):
+                        used, tri = np.unique(tri, return_inverse=True)
+                        v, tri = v[used], tri.reshape(-1, 3)
                     core[m], local[m] = _gjk.HULL, model.robot.bodies[m].placement
+                    triangles.append(tri + int(count.sum()))
                     verts.append(v)
                     count[m] = len(v)
         self._core, self._core_local = core, local
         self._verts = np.concatenate(verts) if verts else np.zeros((0, 3))
         self._vstart = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
+        self._graph = _gjk.hull_graph(self._verts, triangles)
         return core
 
     def convex_arrays(self, model: ProximityModel) -> tuple[FloatArray, ...]:
@@ -180,7 +189,8 @@ class _BatchPlan:
             self._compiled_convex = (
                 c(self.convex, dtype=np.int64), c(model.pairs, dtype=np.int64),
                 c(self._core), c(member_joint, dtype=np.int64), c(self._core_local),
-                c(self._ends), c(self.radius), c(self.half), c(self._verts), c(self._vstart))
+                c(self._ends), c(self.radius), c(self.half), c(self._verts), c(self._vstart),
+                c(self._graph))
         return self._compiled_convex
 
     def body_points(self, T: FloatArray) -> FloatArray:

@@ -36,6 +36,10 @@ from uagrasp.robot import (
 from uagrasp.robots import load_robot
 
 TOL = 1e-9  # metres: distances and unique witnesses against coal (GJK/EPA tolerance 1e-9)
+# coal's witnesses also depend on its earlier calls at that level: 150 box-box distances
+# before moved one capsule-box witness of test_capsule_box_matches_coal by 1.2e-9 m (measured;
+# tests/robot/test_kernels_gjk.py runs such calls). Witnesses and normals get this margin.
+WITNESS_TOL = 1e-8
 
 
 def _rotation(rng: np.random.Generator) -> np.ndarray:
@@ -73,7 +77,7 @@ def _compare(sep: batched.Separation, reference: list, witnesses: np.ndarray | N
     np.testing.assert_allclose(sep.distance, d, rtol=0, atol=TOL)
     w = np.ones(len(d), dtype=bool) if witnesses is None else witnesses
     for mine, theirs in ((sep.point_a, pa), (sep.point_b, pb), (sep.normal, n)):
-        np.testing.assert_allclose(mine[w], theirs[w], rtol=0, atol=TOL)
+        np.testing.assert_allclose(mine[w], theirs[w], rtol=0, atol=WITNESS_TOL)
 
 
 # --- kernels against coal ------------------------------------------------------------------

@@ -39,14 +39,17 @@ def _rows(members: list[dict], pairs: list[tuple[int, int]], within: float = np.
     half = np.array([m.get("half", np.zeros(3)) for m in members])
     verts = [m.get("verts", np.zeros((0, 3))) for m in members]
     vstart = np.concatenate([[0], np.cumsum([len(v) for v in verts])]).astype(np.int64)
+    # Each hull's triangles (the support's climb), in the concatenated numbering.
+    triangles = [_gjk._triangulate(v) + vstart[i] for i, v in enumerate(verts) if len(v)]
+    all_verts = np.concatenate(verts) if sum(map(len, verts)) else np.zeros((0, 3))
     P = len(pairs)
     d = np.full((1, P), -np.inf)  # every row's broad-phase bound below within
     pa, pb, n = np.full((3, 1, P, 3), np.nan)
     touch = np.zeros((1, P), dtype=bool)
     _gjk.convex_rows(np.eye(4)[None, None], np.arange(P, dtype=np.int64),
                      np.array(pairs, dtype=np.int64), core, np.zeros(M, dtype=np.int64),
-                     local, ends, radius, half, np.concatenate(verts) if sum(map(len, verts))
-                     else np.zeros((0, 3)), vstart, within, d, pa, pb, n, touch)
+                     local, ends, radius, half, all_verts, vstart,
+                     _gjk.hull_graph(all_verts, triangles), within, d, pa, pb, n, touch)
     return d[0], pa[0], pb[0], n[0], touch[0]
 
 
@@ -87,7 +90,10 @@ def test_a_segment_core_with_a_radius_is_the_closed_form_capsule_box() -> None:
 def _coal_pair(ga, Ma, gb, Mb) -> tuple[float, np.ndarray, np.ndarray]:
     result = coal.DistanceResult()
     request = coal.DistanceRequest()
-    request.gjk_tolerance = 1e-9
+    # ProximityModel's tolerances, both: coal's solver keeps state between calls, and a call
+    # with another EPA tolerance moved a later capsule-box witness (tests/robot/test_batched.py)
+    # by 1e-9 m.
+    request.gjk_tolerance = request.epa_tolerance = 1e-9
     coal.distance(ga, coal.Transform3s(Ma[:3, :3], Ma[:3, 3]), gb,
                   coal.Transform3s(Mb[:3, :3], Mb[:3, 3]), request, result)
     return result.min_distance, np.array(result.getNearestPoint1()), \
