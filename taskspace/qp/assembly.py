@@ -255,21 +255,25 @@ def _add_single_knot_terms(problem: TrajectoryProblem, ev: Evaluation, every: bo
     terms = [t for t in problem.terms if t.kind is Kind.COST and t.order == 0]
     if not terms:
         return
-    dims = [ev.residuals[t.name].shape[1] for t in terms]
+    # Hinged rows (collision pairs beyond their margin) are zero at every knot: dropped per
+    # term before the stack is built (most of a collision term's rows; copying them into the
+    # stack cost more than the product).
+    parts = []
+    for term in terms:
+        J, r = ev.jacobians[term.name], ev.residuals[term.name]
+        live = J.any(axis=(0, 2))
+        if not live.all():
+            J, r = J[:, live], r[:, live]
+        parts.append((term.knots - 1, J, r))
+    dims = [J.shape[1] for _, J, _ in parts]
     T, m = gd.shape
     J_all = np.zeros((T, sum(dims), m))
     r_all = np.zeros((T, sum(dims), 1))
     row = 0
-    for term, d in zip(terms, dims):
-        k = term.knots - 1  # distinct free knots (1..T): plain assignment is exact
-        J = ev.jacobians[term.name]
+    for (k, J, r), d in zip(parts, dims):  # k: distinct free knots (1..T): plain assignment
         J_all[k, row:row + d] = J if every else J[..., problem.free]
-        r_all[k, row:row + d, 0] = ev.residuals[term.name]
+        r_all[k, row:row + d, 0] = r
         row += d
-    # Hinged rows (collision pairs beyond their margin) are zero at every knot: dropped.
-    live = J_all.any(axis=(0, 2))
-    if not live.all():
-        J_all, r_all = J_all[:, live], r_all[:, live]
     JT = np.swapaxes(J_all, 1, 2)
     D += np.matmul(JT, J_all)
     gd += np.matmul(JT, r_all)[..., 0]
