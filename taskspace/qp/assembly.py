@@ -255,25 +255,21 @@ def _add_single_knot_terms(problem: TrajectoryProblem, ev: Evaluation, every: bo
     terms = [t for t in problem.terms if t.kind is Kind.COST and t.order == 0]
     if not terms:
         return
-    # Hinged rows (collision pairs beyond their margin) are zero at every knot: dropped per
-    # term before the stack is built (most of a collision term's rows; copying them into the
-    # stack cost more than the product).
-    parts = []
-    for term in terms:
-        J, r = ev.jacobians[term.name], ev.residuals[term.name]
-        live = J.any(axis=(0, 2))
-        if not live.all():
-            J, r = J[:, live], r[:, live]
-        parts.append((term.knots - 1, J, r))
-    dims = [J.shape[1] for _, J, _ in parts]
+    dims = [ev.residuals[t.name].shape[1] for t in terms]
     T, m = gd.shape
     J_all = np.zeros((T, sum(dims), m))
     r_all = np.zeros((T, sum(dims), 1))
     row = 0
-    for (k, J, r), d in zip(parts, dims):  # k: distinct free knots (1..T): plain assignment
+    for term, d in zip(terms, dims):
+        k = term.knots - 1  # distinct free knots (1..T): plain assignment is exact
+        J = ev.jacobians[term.name]
         J_all[k, row:row + d] = J if every else J[..., problem.free]
-        r_all[k, row:row + d, 0] = r
+        r_all[k, row:row + d, 0] = ev.residuals[term.name]
         row += d
+    # Hinged rows (collision pairs beyond their margin) are zero at every knot: dropped.
+    live = J_all.any(axis=(0, 2))
+    if not live.all():
+        J_all, r_all = J_all[:, live], r_all[:, live]
     JT = np.swapaxes(J_all, 1, 2)
     D += np.matmul(JT, J_all)
     gd += np.matmul(JT, r_all)[..., 0]

@@ -73,8 +73,7 @@ def box_banded_solve(qp: QP, max_rounds: int = 25, unconstrained: FloatArray | N
     scale = max(1.0, float(np.abs(g).max(initial=0.0)))
     tol = 1e-9 * scale
     state = np.zeros(n, dtype=np.int8)  # 0 free, -1 at lb, +1 at ub
-    # Row j's entries H[j, j + k] sit at ab[u - k, j + k]: their flat positions, for every k.
-    shifts = np.arange(1, u + 1)
+    shifts = np.arange(1, u + 1)  # the band offsets k of row j's entries H[j, j + k]
     try:
         x = _solve_band(band, -g) if unconstrained is None else unconstrained.copy()
         for rounds in range(1, max_rounds + 1):
