@@ -13,6 +13,7 @@ from tests.robot.robot_helpers import overlapping_hand_configuration
 from uagrasp.gpisp.model import GPISP
 from uagrasp.robot import (
     HandSpec,
+    Kinematics,
     ProximityModel,
     Sphere,
     World,
@@ -372,3 +373,31 @@ def test_an_unreachable_constant_does_not_stop_the_solver_early(robot, kinematic
     assert relative_only.cost_terms["reach"] > 10 * default.cost_terms["reach"]
     assert default.cost_terms["reach"] < 1e-4  # a 0.3 mm palm error at precision 1e3
     assert default.cost_terms["constant"] == pytest.approx(relative_only.cost_terms["constant"])
+
+
+@dataclass(frozen=True, repr=False)
+class _OwnResidual(FramePosition):
+    """A user TV that overrides residual() with the signature of the base before
+    ``root_weights`` existed: r = 2 sqrt(rho s) (phi - y*), so its rows are told apart."""
+
+    def residual(self, knots, reading, scale=None):
+        r, J = super().residual(knots, reading, scale)
+        return 2.0 * r, 2.0 * J
+
+
+def test_a_tv_with_its_own_residual_is_called_as_before_and_weights_come_once(robot):
+    """evaluate() hands the precomputed sqrt weights only to TVs with the base residual; a TV
+    that overrides residual() gets (knots, reading, scale) and its rows are its own."""
+    target = (0.05, -0.6, 0.8)
+    knots, scale = [2, 3], [0.25, 1.0]
+    rows = {}
+    for cls in (FramePosition, _OwnResidual):
+        p = TrajectoryProblem(robot, robot.home, n_knots=3)
+        p.add(cls("reach", target=target, precision=4.0), knots, scale)
+        rows[cls.__name__] = p.evaluate(p.initial_trajectory()).residuals["reach"]
+        np.testing.assert_allclose(p.terms[0].root_weights, np.sqrt(4.0 * np.array(scale)))
+    np.testing.assert_allclose(rows["_OwnResidual"], 2.0 * rows["FramePosition"], rtol=1e-12)
+    kin = Kinematics(robot, (HAND.palm_center,))
+    phi = kin.state(robot.home).positions[kin.frame_names.index(HAND.palm_center)]
+    want = np.sqrt(4.0 * np.array(scale))[:, None] * (phi - np.array(target))[None, :]
+    np.testing.assert_allclose(rows["FramePosition"], want, rtol=1e-12, atol=1e-15)
