@@ -329,8 +329,9 @@ def _predicted_decrease(qp: QP, x: FloatArray, mu: float) -> float:
 
 def _finite_qp(problem: TrajectoryProblem, ev: Evaluation, qp: QP) -> QP:
     """The QP of an accepted evaluation, checked: a non-finite Jacobian entry reaches g, H or
-    the rows (0 * NaN is NaN), so three reductions over the assembled QP stand for one per
-    term and array; only a non-finite QP pays for ``_check_finite``'s search for the term."""
+    the rows (0 * NaN is NaN), so one sum per array of the assembled QP (g, H's values, the
+    rows') stands for two per term; only a non-finite QP pays for ``_check_finite``'s search
+    for the term."""
     parts = (qp.g, qp.values, qp.A.data, qp.C.data)
     if np.isfinite(sum(float(np.sum(a)) for a in parts)) \
             or all(bool(np.all(np.isfinite(a))) for a in parts):  # (or a sum that overflowed)
