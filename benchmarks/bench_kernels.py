@@ -31,12 +31,11 @@ import json
 import sys
 import time
 from pathlib import Path
-from statistics import median
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_robot import MARGIN, TARGETS, _interleaved_clocks, _plan_setup, ik
+from bench_robot import MARGIN, TARGETS, _interleaved_clocks, ik, interleaved_plan_clocks
 
 from uagrasp import kernels
 from uagrasp.robot import Kinematics, ProximityModel, default_table
@@ -89,25 +88,14 @@ def preset_parts(name: str, repeats: int, calls: int) -> dict:
 
 
 def preset_plans(names: list[str], repeats: int) -> dict:
-    """Compiled-path plan times of every preset in turns; ratios to the Schunk's."""
+    """Compiled-path plan times of every preset in turns; ratios to the first's (the Schunk)."""
     kernels.set_kernels("compiled")
-    setups = {}
-    for name in names:
-        robot = load_robot(name)
-        setups[name] = _plan_setup(robot, ProximityModel(robot, [default_table()]))
-        setups[name][0].solve(setups[name][1])  # warm-up
-    wall: dict[str, list[float]] = {n: [] for n in names}
-    cpu: dict[str, list[float]] = {n: [] for n in names}
-    for _ in range(repeats):
-        for name, (solver, problem) in setups.items():
-            t0, c0 = time.perf_counter(), time.thread_time()
-            solver.solve(problem)
-            wall[name].append(1e3 * (time.perf_counter() - t0))
-            cpu[name].append(1e3 * (time.thread_time() - c0))
+    t = interleaved_plan_clocks(names, repeats)
+    ms = {n: {clock: 1e3 * t[n][clock][0] for clock in ("wall", "cpu")} for n in names}
     ref = names[0]
-    return {n: {"plan_ms": median(wall[n]), "plan_ms_cpu": median(cpu[n]),
-                f"cpu_over_{ref}": median(cpu[n]) / median(cpu[ref]),
-                f"wall_over_{ref}": median(wall[n]) / median(wall[ref])} for n in names}
+    return {n: {"plan_ms": ms[n]["wall"], "plan_ms_cpu": ms[n]["cpu"],
+                f"cpu_over_{ref}": ms[n]["cpu"] / ms[ref]["cpu"],
+                f"wall_over_{ref}": ms[n]["wall"] / ms[ref]["wall"]} for n in names}
 
 
 def main(argv: list[str] | None = None) -> dict:

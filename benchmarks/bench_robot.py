@@ -206,21 +206,21 @@ def _plan_setup(robot, table_model: ProximityModel) -> tuple[GaussNewton, object
     return GaussNewton(backend="proxsuite-sparse"), problem
 
 
-def interleaved_plans(names: list[str], repeats: int) -> dict[str, list[float]]:
-    """Plan seconds of every preset, timed in turns (one plan of each per round), so that the
-    machine's load falls on all alike: the plan-time ratios from one run."""
+def interleaved_plan_clocks(names: list[str], repeats: int) -> dict:
+    """Plan seconds of every preset's explore problem (``_plan_setup``), timed in turns (one
+    plan of each per round, after one warm-up each), so that the machine's load falls on all
+    alike: ``_interleaved_clocks``' {name: {"wall": ..., "cpu": ...}}."""
     setups = {}
     for name in names:
         robot = load_robot(name)
         setups[name] = _plan_setup(robot, ProximityModel(robot, [default_table()]))
-        setups[name][0].solve(setups[name][1])  # warm-up
-    times: dict[str, list[float]] = {n: [] for n in names}
-    for _ in range(repeats):
-        for name, (solver, problem) in setups.items():
-            t0 = time.perf_counter()
-            solver.solve(problem)
-            times[name].append(time.perf_counter() - t0)
-    return times
+    return _interleaved_clocks({n: (lambda s=s: s[0].solve(s[1])) for n, s in setups.items()},
+                               repeats, 1)
+
+
+def interleaved_plans(names: list[str], repeats: int) -> dict[str, list[float]]:
+    """Plan seconds (wall) of every preset, timed in turns: the plan-time ratios from one run."""
+    return {n: t["wall"][1] for n, t in interleaved_plan_clocks(names, repeats).items()}
 
 
 def bench_preset(name: str, args: argparse.Namespace) -> dict:
