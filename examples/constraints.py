@@ -66,7 +66,8 @@ def main(quick: bool = False) -> tuple[Robot, ProximityModel, PlanResult]:
     problem.add(FrameVelocity("smooth", frame="palm_center", precision=10.0))  # order 1
     problem.add(FramePosition("reach", target=GOAL), [n_knots], kind="eq")
     plan = GaussNewton().solve(problem)
-    print(f"{plan.status}, feasible {plan.feasible}, violations {plan.violations}")
+    print(f"{plan.status}, meets its constraints {plan.meets_constraints}, "
+          f"violations {plan.violations}")
     return robot, obstacles, plan
 
 

@@ -27,13 +27,10 @@ from typing import Any
 
 import uagrasp
 from uagrasp.errors import UagraspError
+from uagrasp.experiments.store import MAX_SAMPLES, MAX_SEED
 
 DEFAULT_SAMPLES = 200
 DEFAULT_GRASPS_DEMO = 6
-MAX_SEED = 2**63 - 1
-"""Seeds are non-negative (numpy's SeedSequence refuses negative entropy) 64-bit integers."""
-MAX_SAMPLES = 100_000
-"""Upper bound of --samples (a sweep of 100,000 samples x 2 controllers is months of CPU)."""
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable", "chrome")
 
 

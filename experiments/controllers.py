@@ -1,19 +1,26 @@
-"""Controllers of paper IV-C and the home postures every grasp starts from.
+"""Controllers of paper IV-C: strategies that choose each grasp's plan.
 
-Controllers differ in the variance task variable (paper V-A) and, by default, in the repeat
-bias of IV-C, which the paper gives to "repeating explore cases" (every controller gets it
-after a grasp that stopped at a self-contact, see LoopSettings): "naive" has neither,
-"naive-bias" is naive with exactly explore's bias (the fair baseline), "explore" targets V_max
-at every fingertip (the paper's uncertainty-aware controller), "exploit" targets 0, "mixed"
-lets the thumb explore while fingers 1 and 2 exploit. "oracle" (:class:`Oracle`) reads the
-truth: an upper bound for studies, never a default.
+A controller sees a :class:`GraspContext` (the grasp's index, the belief, the planner, the run's
+random stream and the last grasp's plan) and returns the :class:`~uagrasp.experiments.planner.
+Planned` grasp to play. Planning itself is the :class:`~uagrasp.experiments.planner.Planner`'s;
+a controller decides what to ask of it and which of its plans to take.
 
-Your own controller: a :class:`Controller` (or a subclass overriding ``variance_targets``),
-passed to ``run_episode`` as it is, or registered by name with :func:`register_controller`
-for ``runner.run_sweep`` in the same process (a sweep's tasks carry the controller object to
-their workers, so its class must be importable there: define it in a module, or in a script
-guarded by ``if __name__ == "__main__":``). The command line knows the built-in controllers.
-The loop reads only ``variance_targets``, ``aware`` and ``repeat_bias``::
+The built-in ones differ in the variance task variable (paper V-A) and, by default, in the
+repeat bias of IV-C, which the paper gives to "repeating explore cases" (every controller gets
+it after a grasp that stopped at a self-contact, see LoopSettings): "naive" has neither,
+"naive-bias" is naive with exactly explore's bias (the fair baseline), "explore" targets V* at
+every fingertip (the paper's uncertainty-aware controller), "exploit" targets 0, "mixed" lets the
+thumb explore while fingers 1 and 2 exploit. "oracle" (:class:`Oracle`) reads the truth: an
+upper bound for studies, never a default; it is the one strategy the loop hands the truth to
+(``reads_truth``).
+
+Your own controller: a :class:`Controller` subclass overriding ``variance_targets`` (what the
+variance TV aims at) or ``choose`` (the whole choice, e.g. explore for a few grasps, then
+exploit: ``context.grasp`` is the 1-based index of the grasp being planned), passed to
+``run_episode`` as it is, or registered by name with :func:`register_controller` for
+``runner.run_sweep`` in the same process (a sweep's tasks carry the controller object to their
+workers, so its class must be importable there: define it in a module, or in a script guarded
+by ``if __name__ == "__main__":``). The command line knows the built-in controllers::
 
     @dataclass(frozen=True)
     class ThumbAndIndex(Controller):
@@ -21,17 +28,67 @@ The loop reads only ``variance_targets``, ``aware`` and ``repeat_bias``::
             return [v_star] + [0.0] * (n_fingers - 2) + [v_star]
 
     register_controller(ThumbAndIndex("thumb-index", variance="custom", repeat_bias=True))
+
+Light: importing this module loads no planner (results and reports read the names).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from uagrasp.errors import InputError
-from uagrasp.experiments.settings import Settings
-from uagrasp.robot.model import Robot
+
+if TYPE_CHECKING:
+    from uagrasp.experiments.belief import Belief
+    from uagrasp.experiments.planner import Planned, Planner
+    from uagrasp.experiments.settings import LoopSettings, Settings
+    from uagrasp.experiments.truth import Truth
+    from uagrasp.taskspace.solver import PlanResult
+
+
+@dataclass
+class GraspContext:
+    """What a controller may see when it chooses grasp ``grasp`` (1-based).
+
+    Attributes:
+        grasp: the index of the grasp being planned (1 = the first).
+        belief: the robot's belief (``belief.gp``: the GPISP; never the truth).
+        planner: the planner of this robot and workspace.
+        rng: the run's random stream (the bias draws; paired controllers draw alike).
+        previous: the last grasp's planned trajectory (T + 1, nq), or None.
+        self_stopped: the last grasp's approach stopped at a self-contact only.
+        loop: the loop's settings (warm start, repeat tolerance and bias).
+        truth: only for a controller with ``reads_truth`` (the oracle): the true world's
+            rollout and metrics; None for every other.
+    """
+
+    grasp: int
+    belief: Belief
+    planner: Planner
+    rng: np.random.Generator
+    previous: np.ndarray | None
+    self_stopped: bool
+    loop: LoopSettings
+    truth: Truth | None = None
+
+    @property
+    def initial(self) -> np.ndarray | None:
+        """Where a plan starts its solve: the last plan (loop.warm_start), else None."""
+        return self.previous if self.loop.warm_start else None
+
+    def repeats(self, plan: PlanResult) -> bool:
+        """``plan`` ends within loop.repeat_tolerance (rad) of the last plan."""
+        from uagrasp.experiments.planner import repeats
+
+        return repeats(plan, self.previous, self.loop.repeat_tolerance)
+
+    def biased_start(self, plan: PlanResult) -> np.ndarray:
+        """``plan`` with IV-C's random bias (std loop.repeat_bias, rad) from the run's stream."""
+        return self.planner.biased_start(plan, self.rng, self.loop.repeat_bias)
 
 
 @dataclass(frozen=True)
@@ -50,9 +107,12 @@ class Controller:
     variance: str | None
     repeat_bias: bool
 
+    reads_truth = False
+    """The loop hands the truth (GraspContext.truth) only to a controller that says so."""
+
     @property
     def aware(self) -> bool:
-        """Uncertainty aware: it has the variance TV (and chooses among candidates by V)."""
+        """Uncertainty aware: it has the variance TV."""
         return self.variance is not None
 
     def variance_targets(self, v_star: float, n_fingers: int) -> list[float] | None:
@@ -69,6 +129,23 @@ class Controller:
             return [0.0] * (n_fingers - 1) + [v_star]
         raise InputError(f"controller {self.name!r}: unknown variance kind {self.variance!r}; "
                          f"override Controller.variance_targets for a kind of your own")
+
+    def choose(self, context: GraspContext) -> Planned:
+        """The grasp to play: one plan with this controller's variance targets, planned again
+        from IV-C's biased start when it repeats the last one (this controller's
+        ``repeat_bias``; every controller's after a self-stopped grasp, whose belief is
+        unchanged, so the plan would fail the same way: a recovery, not exploration)."""
+        t0 = time.perf_counter()
+        planner = context.planner
+        v_star = planner.explore_target(context.belief.gp) if self.aware else float("nan")
+        targets = self.variance_targets(v_star, len(planner.robot.hand.fingertips))
+        problem = planner.problem(context.belief.gp, targets)
+        plan = planner.solve(problem, context.initial)
+        biased = False
+        if (self.repeat_bias or context.self_stopped) and context.repeats(plan):
+            plan = planner.solve(problem, context.biased_start(plan))
+            biased = True
+        return planner.finish(plan, v_star, biased, 1, t0)
 
 
 _CONTROLLERS: dict[str, Controller] = {}
@@ -96,25 +173,54 @@ class Oracle(Controller):
 
     At every grasp it plans ``candidates`` plans (the plain plan and biased starts, as
     naive-bias draws them; no variance TV), plays each on the true world without keeping
-    anything, adds each one's contacts to a copy of the belief and keeps the plan whose
-    update gives the lowest eps against the true object. The report places the other
+    anything (its own copy of the run's random stream, a copy of the belief), and keeps the
+    plan whose update gives the lowest eps against the true object. The report places the other
     controllers between naive-bias and it (the share of that gap they close).
     """
 
     candidates: int = 4
+    reads_truth = True
 
+    def choose(self, context: GraspContext) -> Planned:
+        t0 = time.perf_counter()
+        planner, truth = context.planner, context.truth
+        if truth is None:
+            raise InputError(f"controller {self.name!r} reads the truth: it runs only in the "
+                             f"experiment's loop, which has one")
+        targets = self.variance_targets(float("nan"), len(planner.robot.hand.fingertips))
+        problem = planner.problem(context.belief.gp, targets)
+        first = planner.solve(problem, context.initial)
+        # Every biased start is drawn before any rollout: the run's stream then stands where
+        # the chosen plan's play() takes it up (each rollout plays on a copy of it).
+        options = [(first, False)] + [(planner.solve(problem, context.biased_start(first)), True)
+                                      for _ in range(self.candidates - 1)]
+        best: tuple[float, Planned] | None = None
+        for plan, biased in options:
+            planned = planner.finish(plan, float("nan"), biased, len(options))
+            eps = truth.eps_after(planned, context.belief, context.rng)
+            if best is None or eps < best[0]:
+                best = (eps, planned)
+        assert best is not None
+        return replace(best[1], seconds=time.perf_counter() - t0)
+
+
+ORACLE = "oracle"
+"""The name of the registered :class:`Oracle`, the upper bound that reads the truth."""
+
+BASELINES = ("naive", "naive-bias")
+"""The controllers without the variance TV that the aware ones are compared with (naive-bias:
+the fair baseline, naive with explore's random bias from the same draws)."""
 
 for _c in (
     Controller("naive", None, False),
-    # The fair baseline: naive with exactly explore's random bias, from the same draws.
     Controller("naive-bias", None, True),
     Controller("explore", "explore", True),
     Controller("exploit", "exploit", True),
     Controller("mixed", "mixed", True),
-    Oracle("oracle", None, True),
+    Oracle(ORACLE, None, True),
 ):
     register_controller(_c)
-CONTROLLERS = tuple(n for n in _CONTROLLERS if n != "oracle")
+CONTROLLERS = tuple(n for n in _CONTROLLERS if n != ORACLE)
 """The built-in controllers' names but the oracle's, which reads the truth
 (:func:`controller_names` includes it and the registered ones)."""
 
@@ -124,7 +230,7 @@ def controller_names() -> tuple[str, ...]:
     return tuple(_CONTROLLERS)
 
 
-def controller(name: str | Controller, settings: Settings | None = None) -> Controller:
+def controller(name: str | Controller, settings: Settings | Any = None) -> Controller:
     """The named controller (a Controller passes as it is); ``loop.repeat_bias_naive = true``
     makes "naive" take the bias (the older spelling of "naive-bias")."""
     c = name if isinstance(name, Controller) else _CONTROLLERS.get(name)
@@ -135,33 +241,5 @@ def controller(name: str | Controller, settings: Settings | None = None) -> Cont
     return c
 
 
-# Home postures the loop can start every grasp from (loop.home). "urdf": q = 0 of the URDF,
-# the hand level, pointing away from the robot, 7-19 cm above the object tops. "top_down": the
-# hand pointing down above the middle of the object area (palm centre at (0, -0.66, 1.00) m),
-# found by IK; joints 2 and 7 are about 6 % of their range from their limits.
-HOMES = {
-    "urdf": None,
-    "top_down": (-0.086, -1.754, -0.137, -0.777, -1.554, -0.744, 1.760),
-}
-
-
-def home_posture(robot: Robot, name: str) -> np.ndarray:
-    """The configuration (nq,) named by ``loop.home`` for this robot (hand joints at 0).
-
-    The homes are the Schunk's: "urdf" is q = 0 clipped into the limits (``Robot.home``),
-    "top_down" an arm posture found for it. Any other robot (a ``uagrasp.robots`` preset or
-    robot file) has one home, its preset's posture (the Panda's and the Allegro's: the hand
-    pointing down above the table), whatever ``loop.home`` names: the Schunk's joint values
-    mean nothing on another arm."""
-    if name not in HOMES:
-        raise InputError(f"loop.home: unknown home {name!r}; homes: {list(HOMES)}")
-    arm = HOMES[name]
-    if arm is None or getattr(robot, "name", "schunk_sdh") != "schunk_sdh":
-        return robot.home.copy()
-    q = np.zeros(robot.nq)
-    arm_dofs = [k for k in range(robot.nv) if k not in robot.hand_dofs]
-    if len(arm_dofs) != len(arm):
-        raise InputError(f"loop.home: {name!r} is for a 7-joint arm, this robot's arm has "
-                         f"{len(arm_dofs)} joints")
-    q[arm_dofs] = arm
-    return np.clip(q, robot.lower, robot.upper)
+__all__ = ["BASELINES", "CONTROLLERS", "ORACLE", "Controller", "GraspContext", "Oracle",
+           "controller", "controller_names", "register_controller"]

@@ -34,9 +34,9 @@ from uagrasp.experiments.diagnosis import (
     coverage_rows,
     diagnosis_rows,
 )
+from uagrasp.experiments.record import METRIC_LABELS
 from uagrasp.experiments.results import (
     BASELINES,
-    CONTROLLER_ORDER,
     EXTRA_METRICS,
     METRICS,
     PHASES,
@@ -46,7 +46,6 @@ from uagrasp.experiments.results import (
 from uagrasp.experiments.store import ExperimentStore, atomic_write_bytes, atomic_write_text
 from uagrasp.types import FloatArray
 
-METRIC_LABELS = {"eps": "approximation error eps", "omega": "variance on the true surface omega"}
 PANELS = {"eps": ("a", "c"), "omega": ("b", "d")}
 TABLE_GRASPS = (1, 5, 10, 20)
 SIGNIFICANCE = 0.05
@@ -308,7 +307,7 @@ def oracle_gap_rows(res: Results, grasps: tuple[int, ...] = (5, 10, 20)
     """Where each controller lies between naive-bias (0) and the oracle (1): the share of the
     mean-eps gap it closes, (eps_naive-bias - eps_c) / (eps_naive-bias - eps_oracle), at the
     given grasps, on the samples every controller finished. [] without both controllers."""
-    from uagrasp.experiments.results import ORACLE
+    from uagrasp.experiments.controllers import ORACLE
 
     if ORACLE not in res.controllers or "naive-bias" not in res.controllers:
         return []
@@ -533,7 +532,6 @@ _TEST_COLUMNS = ("metric", "grasp", "controller", "baseline", "n_pairs", "mean_d
 
 __all__ = [
     "BASELINES",
-    "CONTROLLER_ORDER",
     "DIAGNOSIS_COLUMNS",
     "EXTRA_METRICS",
     "METRICS",

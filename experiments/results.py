@@ -16,16 +16,16 @@ from pathlib import Path
 import numpy as np
 
 from uagrasp.errors import InputError
+from uagrasp.experiments.controllers import BASELINES, ORACLE, controller_names
+from uagrasp.experiments.record import extra_metrics, figure_metrics, phases
 from uagrasp.types import FloatArray
 
-METRICS = ("eps", "omega")
-# Read when results.csv has them, and tabulated per object beside eps and omega: eps counts a
-# filled cavity as overestimation (and can exceed 1), IoU and Chamfer do not.
-EXTRA_METRICS = ("iou", "chamfer")
-PHASES = ("plan", "play", "close", "update", "metrics")
-CONTROLLER_ORDER = ("naive", "naive-bias", "explore", "exploit", "mixed", "oracle")
-# Controllers without the variance TV: the baselines the aware ones are compared with.
-BASELINES = ("naive", "naive-bias")
+# The Fig. 4 metrics (eps, omega), the others tabulated per object beside them when
+# results.csv has them (eps counts a filled cavity as overestimation and can exceed 1, IoU and
+# Chamfer do not), and the phases of the timings: experiments.record states them.
+METRICS = figure_metrics()
+EXTRA_METRICS = extra_metrics()
+PHASES = phases()
 
 
 # --- data ---------------------------------------------------------------------------------
@@ -71,13 +71,9 @@ class Results:
         return pairs
 
 
-ORACLE = "oracle"
-"""The name of experiments.controllers.Oracle, the upper bound that reads the truth."""
-
-
 def _controller_rank(name: str) -> tuple[int, str]:
-    return (CONTROLLER_ORDER.index(name) if name in CONTROLLER_ORDER else len(CONTROLLER_ORDER),
-            name)
+    order = controller_names()  # the built-in controllers in their order, then registered ones
+    return (order.index(name) if name in order else len(order), name)
 
 
 def load_results(path: str | Path) -> Results:

@@ -46,6 +46,8 @@ from uagrasp.experiments.executors import (
 )
 from uagrasp.experiments.settings import Settings, validate_settings
 from uagrasp.experiments.store import (
+    MAX_SAMPLES,
+    MAX_SEED,
     ExperimentStore,
     RunKey,
     config_digest,
@@ -76,10 +78,6 @@ VERSION_PACKAGES = ("numpy", "scipy", "pin", "coal", "proxsuite", "trimesh", "me
 
 DEFAULT_CONTROLLERS = ("naive", "explore")
 
-MAX_SAMPLES = 100_000
-"""Upper bound of a sweep's samples (100,000 samples x 2 controllers is months of CPU)."""
-MAX_SEED = 2**63 - 1
-"""Seeds are integers in 0..MAX_SEED (numpy's SeedSequence refuses negative entropy)."""
 
 REPEATING_ERRORS = ("InputError", "ConfigError")
 """Errors of a run that a rerun repeats: the same inputs give the same error."""

@@ -30,6 +30,7 @@ Limits, checked before any run (InputError naming the object):
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable, Iterator, MutableMapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,7 @@ import numpy as np
 
 from uagrasp.errors import InputError
 from uagrasp.experiments.settings import SceneSettings
+from uagrasp.robot.workspace import Workspace
 from uagrasp.robot.world import (
     Box,
     Cylinder,
@@ -80,15 +82,43 @@ def _bottle() -> MeshShape:
     return MeshShape(mesh, "bottle")
 
 
-BUILTIN_OBJECTS: dict[str, Shape] = {
-    "small": Cylinder(radius=0.03, height=0.08),
-    "long": Box((0.25, 0.05, 0.06)),
-    "big": Box((0.16, 0.14, 0.12)),
-    "sphere": Sphere(0.045),
-    "lblock": _lblock(),
-    "bottle": _bottle(),
-    "plate": Box((0.18, 0.12, 0.025)),
-}
+class _Builtins(MutableMapping[str, Shape]):
+    """The built-in objects by name, each made at first use (the L-block's mesh union and the
+    bottle's revolve cost time that importing this module should not)."""
+
+    def __init__(self, makers: dict[str, Callable[[], Shape]]):
+        self._makers = dict(makers)
+        self._made: dict[str, Shape] = {}
+
+    def __getitem__(self, name: str) -> Shape:
+        if name not in self._made:
+            self._made[name] = self._makers[name]()
+        return self._made[name]
+
+    def __setitem__(self, name: str, shape: Shape) -> None:
+        self._makers[name] = lambda: shape
+        self._made[name] = shape
+
+    def __delitem__(self, name: str) -> None:
+        del self._makers[name]
+        self._made.pop(name, None)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._makers)
+
+    def __len__(self) -> int:
+        return len(self._makers)
+
+
+BUILTIN_OBJECTS: MutableMapping[str, Shape] = _Builtins({
+    "small": lambda: Cylinder(radius=0.03, height=0.08),
+    "long": lambda: Box((0.25, 0.05, 0.06)),
+    "big": lambda: Box((0.16, 0.14, 0.12)),
+    "sphere": lambda: Sphere(0.045),
+    "lblock": _lblock,
+    "bottle": _bottle,
+    "plate": lambda: Box((0.18, 0.12, 0.025)),
+})
 # The paper's three (V): lengthy, small, big. The rest are ours, to test beyond them.
 PAPER_OBJECTS = ("small", "long", "big")
 
@@ -241,16 +271,22 @@ class Scene:
         sample: the seed index it came from.
         object_name: built-in kind or mesh path.
         true_object: the hidden object (world pose).
-        table: the table.
+        workspace: the table (and obstacles) the robot knows, world frame.
         initial_point, initial_normal: the initial random observation on the true surface (3,).
     """
 
     sample: int
     object_name: str
     true_object: WorldObject
-    table: WorldObject
+    workspace: Workspace
     initial_point: FloatArray
     initial_normal: FloatArray
+
+    @property
+    def table(self) -> WorldObject:
+        """The workspace's table."""
+        assert self.workspace.table is not None  # sample_scene always sets one
+        return self.workspace.table
 
     def metric_box(self, padding: float) -> tuple[FloatArray, FloatArray]:
         """The box (lower (3,), upper (3,)), world frame, metres, in which the belief's
@@ -290,4 +326,4 @@ def sample_scene(settings: SceneSettings, sample: int, seed: int = 0, robot: Any
         p, n = obj.sample_surface(1, rng)
         if n[0, 2] > -0.5 and p[0, 2] > settings.table_top + 0.005:
             break
-    return Scene(sample, name, obj, table, p[0], n[0])
+    return Scene(sample, name, obj, Workspace(table), p[0], n[0])

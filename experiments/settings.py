@@ -16,6 +16,7 @@ from typing import Any
 from uagrasp import config, gpisp
 from uagrasp.config import parse_fields
 from uagrasp.errors import ConfigError
+from uagrasp.robot.world import TABLE_TOP
 from uagrasp.taskspace.grasp import GraspSettings
 
 
@@ -38,7 +39,7 @@ class SceneSettings:
     y_range: tuple[float, float] = (-0.72, -0.60)
     yaw_range: tuple[float, float] = (0.0, 3.141592653589793)
     mesh_scale: float = 1.0
-    table_top: float = 0.69
+    table_top: float = TABLE_TOP
     repair_mesh: bool = False
 
 
@@ -85,9 +86,10 @@ class LoopSettings:
     close_after_contact: beyond the paper, close the fingers after an object contact too (the
     paper closes only when the approach touched nothing), for more contacts per grasp.
     warm_start: start each plan from the previous grasp's trajectory (else from home).
-    home: the configuration every grasp starts from and returns to (experiments.controllers.HOMES):
-    "top_down" (the default: the hand pointing down above the object area) or "urdf" (q = 0
-    of our URDF, the hand level just above the objects). The paper's q_1 = 0 is its own
+    home: the configuration every grasp starts from and returns to, a name of the robot's
+    homes (robot.homes.home_posture): "top_down" (the default: the hand pointing down above
+    the object area) or "urdf" (q = 0 of the URDF: for ours the hand level just above the
+    objects), or one of a robot file's [homes]. The paper's q_1 = 0 is its own
     robot's, whose posture it does not show; with ours the hand came in level and touched the
     top face on the way in (docs/paper/variants.md measures both).
     check_plan: before play(), the robot follows its plan against what it knows of the world,
@@ -217,14 +219,10 @@ def _available_backends() -> list[str]:
     return ["proxsuite", "proxsuite-sparse", *others]
 
 
-def _homes() -> list[str]:
-    from uagrasp.experiments.controllers import HOMES  # it imports these settings: import late
-
-    return list(HOMES)
-
-
-_HOME = Rule("a home posture of experiments.controllers.HOMES", lambda v: v in _homes(),
-             lambda: f"homes: {', '.join(_homes())}")
+# The robot's homes are its preset's (robot.homes.home_names); the robot is loaded, and the
+# name checked against them, before any run (runner.check_objects).
+_HOME = Rule("a home posture's name (the robot's: 'top_down', 'urdf', or its preset's homes)",
+             lambda v: isinstance(v, str) and v.isidentifier())
 _BACKEND = Rule("an installed QP backend", lambda v: v in _available_backends(),
                 lambda: f"available: {', '.join(_available_backends())}")
 _ANY = Rule("any value of its type", lambda v: True)

@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from uagrasp.errors import InputError
+from uagrasp.experiments.record import record_fields, timing_fields
 
 if TYPE_CHECKING:  # settings pull in the planner; reading results does not need them
     from uagrasp.experiments.settings import Settings
@@ -53,17 +54,17 @@ FORMAT = 1
 RUN_FIELDS = ("sample", "object", "controller")
 """The run-level columns of results.csv, before the per-grasp record fields."""
 
-RECORD_FIELDS = (
-    "grasp", "eps", "omega", "iou", "chamfer", "n_contacts", "n_observations", "bodies",
-    "table_hit", "closed", "plan_status", "plan_iterations", "biased",
-    "v_star", "first_touch", "self_stop", "top_contacts", "side_contacts", "bottom_contacts",
-    "v_contact", "d_earlier", "min_height", "candidates", "low_contacts", "far_contacts",
-    "heights", "faces", "coverage",
-)
-"""GraspRecord.row() keys, in the order results.csv writes them (unknown extra keys follow)."""
+RECORD_FIELDS = record_fields()
+"""GraspRecord's results.csv columns, in the order results.csv writes them (unknown extra keys
+follow): experiments.record states them."""
 
-TIMING_FIELDS = ("t_plan", "t_play", "t_close", "t_update", "t_metrics")
+TIMING_FIELDS = timing_fields()
 """Wall-clock fields of a grasp (seconds): in timings.csv and runs/*.timing.json only."""
+
+MAX_SAMPLES = 100_000
+"""Upper bound of a sweep's samples (100,000 samples x 2 controllers is months of CPU)."""
+MAX_SEED = 2**63 - 1
+"""Seeds are integers in 0..MAX_SEED (numpy's SeedSequence refuses negative entropy)."""
 
 
 LOCK_NAME = ".lock"

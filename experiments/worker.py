@@ -89,17 +89,10 @@ def worker_robot(robot: str | None = None) -> Any:
 @functools.lru_cache(maxsize=4)
 def home_robot(robot_name: str | None, home: str) -> Any:
     """The Robot standing at the loop's home posture ``home`` (loop.home), against which scenes
-    are placed: the loop starts every grasp there (experiments.loop.home_posture)."""
-    import numpy as np
+    are placed: the loop starts every grasp there (robot.homes.robot_at_home)."""
+    from uagrasp.robot.homes import robot_at_home
 
-    from uagrasp.experiments.loop import home_posture
-    from uagrasp.robot.model import Robot
-
-    robot = worker_robot(robot_name)
-    q = home_posture(robot, home)
-    if np.array_equal(q, robot.home):
-        return robot
-    return Robot(robot.urdf_path, hand=robot.hand, home=q)
+    return robot_at_home(worker_robot(robot_name), home)
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,6 @@ Deterministic: the same inputs give the same result (MuJoCo is deterministic on 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -44,7 +43,7 @@ import pinocchio as pin
 
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
-from uagrasp.robot.mjcf import RobotMjcf, robot_mjcf, world_body
+from uagrasp.robot.mjcf import robot_mjcf, world_body
 from uagrasp.robot.model import Robot
 from uagrasp.robot.world import WorldObject, default_table
 from uagrasp.types import FloatArray

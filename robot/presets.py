@@ -38,6 +38,7 @@ from uagrasp.robot.model import (
     load_visual,
     nearest_names,
 )
+from uagrasp.robot.world import TABLE_TOP
 
 ERD = "example-robot-data:"
 """Prefix of a URDF inside example-robot-data's ``robots/`` folder."""
@@ -85,7 +86,11 @@ class RobotPreset:
             another hand; remove_links: links whose collision and visual geometry is dropped.
         attach: further URDFs appended (``pin.appendModel``).
         frames: operational frames added (fingertip pads, palm centre) where the URDF has none.
-        home: joint -> position of the home posture q_1 (others: 0 clipped into the limits).
+        home: joint -> position of the default home posture q_1 (others: 0 clipped into the
+            limits), the robot's ``home``; it goes by the name DEFAULT_HOME ("top_down") unless
+            ``homes`` names a posture so.
+        homes: further named home postures (loop.home), name -> (joint -> position); "urdf"
+            (every joint at 0, clipped into the limits) is every robot's.
         task_frames: further model frames task variables may read.
         neighbour_gap, adjacency: self pairs (``Robot._self_pairs``): bodies at most
             ``adjacency`` joints apart and within ``neighbour_gap`` at home are neighbours.
@@ -108,12 +113,13 @@ class RobotPreset:
     attach: tuple[Attachment, ...] = ()
     frames: tuple[FrameSpec, ...] = ()
     home: tuple[tuple[str, float], ...] = ()
+    homes: tuple[tuple[str, tuple[tuple[str, float], ...]], ...] = ()
     task_frames: tuple[str, ...] = ()
     neighbour_gap: float = 5e-3
     adjacency: int = 2
     self_pair_reach: float | None = None
     self_pair_samples: int = 2000
-    table_top: float = 0.69
+    table_top: float = TABLE_TOP
     x_range: tuple[float, float] = (-0.10, 0.10)
     y_range: tuple[float, float] = (-0.72, -0.60)
     source: str = field(default="built-in", compare=False)
@@ -241,16 +247,19 @@ def _composed_models(preset: RobotPreset, path: Path, dirs: list[Path],
     return model, geometry, visual
 
 
-def _home_posture(preset: RobotPreset, model: Any) -> np.ndarray:
-    """The preset's home (nq,): its [home] joints, every other joint at 0 clipped into its
-    limits."""
-    home = np.clip(np.zeros(model.nq), model.lowerPositionLimit, model.upperPositionLimit)
-    for name, value in preset.home:
-        joint = model.joints[_joint(model, name, f"robot {preset.name}: home")]
+def _home_posture(preset: RobotPreset, model: Any,
+                  joints: tuple[tuple[str, float], ...] | None = None,
+                  what: str = "home") -> np.ndarray:
+    """A posture (nq,) of the preset: ``joints`` (default its [home]) at their positions,
+    every other joint at 0, all clipped into the limits."""
+    lower, upper = model.lowerPositionLimit, model.upperPositionLimit
+    home = np.clip(np.zeros(model.nq), lower, upper)
+    for name, value in preset.home if joints is None else joints:
+        joint = model.joints[_joint(model, name, f"robot {preset.name}: {what}")]
         if joint.nq != 1:
-            raise InputError(f"robot {preset.name}: home: joint {name!r} has no coordinate")
+            raise InputError(f"robot {preset.name}: {what}: joint {name!r} has no coordinate")
         home[joint.idx_q] = float(value)
-    return home
+    return np.clip(home, lower, upper)
 
 
 def reachable_self_pairs(robot: Robot, reach: float, samples: int = 2000
@@ -280,7 +289,13 @@ _HALF_PI = math.pi / 2
 
 SCHUNK_SDH = RobotPreset(
     name="schunk_sdh", urdf=BUNDLED + "schunk_sdh.urdf", hand=HandSpec(),
-    description="Schunk PRL 7-DOF arm + Schunk Dexterous Hand (3 fingers), our own URDF")
+    description="Schunk PRL 7-DOF arm + Schunk Dexterous Hand (3 fingers), our own URDF",
+    # "top_down" (loop.home's default): the hand pointing down above the middle of the object
+    # area (palm centre at (0, -0.66, 1.00) m), found by IK; joints 2 and 7 are about 6 % of
+    # their range from their limits. Its default home is the URDF's q = 0: the hand level,
+    # pointing away from the robot, 7-19 cm above the object tops.
+    homes=(("top_down", (("j1", -0.086), ("j2", -1.754), ("j3", -0.137), ("j4", -0.777),
+                         ("j5", -1.554), ("j6", -0.744), ("j7", 1.760))),))
 
 PANDA = RobotPreset(
     name="panda",
@@ -425,6 +440,11 @@ def preset_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> R
                              for k, a in enumerate(data["attach"]))
     if "home" in data:
         kw["home"] = _home(data["home"], source)
+    if "homes" in data:
+        if not isinstance(data["homes"], Mapping):
+            raise InputError(f"{source}: [homes] must be a table of [homes.NAME] tables")
+        kw["homes"] = tuple((str(n), _home(h, f"{source}: homes.{n}"))
+                            for n, h in data["homes"].items())
     if "workspace" in data:
         kw.update(_workspace(data["workspace"], source))
     return RobotPreset(**kw)

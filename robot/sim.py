@@ -20,7 +20,6 @@ import numpy as np
 
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
-from uagrasp.robot.kinematics import Kinematics
 from uagrasp.robot.model import Robot, coal_transform
 from uagrasp.robot.proximity import BROAD_PHASE_MARGIN, Proximities, ProximityModel
 from uagrasp.robot.world import WorldObject, default_table
@@ -150,7 +149,6 @@ class World:
         if not (np.isfinite(contact_tolerance) and 0 < contact_tolerance < 0.05):
             raise InputError(f"contact_tolerance must be in (0, 0.05) m, got {contact_tolerance!r}")
         self.tol = float(contact_tolerance)
-        self.kinematics = Kinematics(robot)
         touchable = ([true_object] if true_object is not None else []) + self.obstacles
         self._touchable = touchable
         moving = [k for k, b in enumerate(robot.bodies) if b.joint_id != 0]

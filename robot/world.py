@@ -428,7 +428,12 @@ class WorldObject:
                 f"at {np.round(self.pose[:3, 3], 4).tolist()})")
 
 
-def default_table(top: float = 0.69, center: tuple[float, float] = (0.0, -0.8),
+TABLE_TOP = 0.69
+"""Height (m, world z) of the lab table's top: the Schunk's URDF places the arm's column beside
+a table whose surface is 0.69 m above the world origin (the floor)."""
+
+
+def default_table(top: float = TABLE_TOP, center: tuple[float, float] = (0.0, -0.8),
                   size: tuple[float, float] = (1.2, 0.7), thickness: float = 0.05) -> WorldObject:
     """The lab's table in front of the arm (negative y): top surface at z = ``top`` metres."""
     box = Box((size[0], size[1], thickness))

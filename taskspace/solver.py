@@ -22,6 +22,9 @@ from uagrasp.taskspace.qp import (
 )
 from uagrasp.types import FloatArray, IntArray
 
+FEASIBILITY_TOL = 1e-6
+"""Total violation (units of the constraint rows) up to which a plan meets its constraints."""
+
 
 class PlanStatus(str, Enum):
     """How a plan ended. A str, so ``status == "converged"`` reads as before."""
@@ -84,9 +87,25 @@ class PlanResult:
     violations: dict[str, float] = field(default_factory=dict)
 
     @property
-    def feasible(self) -> bool:
-        """True when every constraint holds to 1e-6 (of its own units) in total."""
-        return self.violation <= 1e-6
+    def converged(self) -> bool:
+        """The solver's own test passed (a plan that stopped at max_iterations or stalled did
+        not converge, however good it looks)."""
+        return self.status is PlanStatus.CONVERGED
+
+    @property
+    def constrained(self) -> bool:
+        """The problem had constraint rows (terms of kind "eq" or "ineq")."""
+        return bool(self.violations)
+
+    @property
+    def meets_constraints(self) -> bool | None:
+        """Every constraint row holds to FEASIBILITY_TOL (of its own units) in total; None for
+        a problem without constraint rows, of which nothing can be said (its clearances are
+        penalties: whether the plan is safe is a continuous check's question,
+        ``experiments.planner.Planner.check``)."""
+        if not self.constrained:
+            return None
+        return self.violation <= FEASIBILITY_TOL
 
     @property
     def n_iterations(self) -> int:

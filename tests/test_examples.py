@@ -56,7 +56,7 @@ def test_constraints_example_holds_its_constraints() -> None:
 
     example = _load("constraints")
     robot, obstacles, plan = example.main(quick=True)
-    assert plan.status == "converged" and plan.feasible
+    assert plan.converged and plan.meets_constraints is True
     kin = Kinematics(robot)
     for q in plan.trajectory[1:]:
         state = kin.state(q)
@@ -112,4 +112,4 @@ def test_an_example_runs_from_the_command_line(tmp_path: Path) -> None:
     done = subprocess.run([sys.executable, str(EXAMPLES / "constraints.py"), "--quick"],
                           capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    assert "converged, feasible True" in done.stdout
+    assert "converged, meets its constraints True" in done.stdout

@@ -70,11 +70,9 @@ def test_table_support_carries_a_wall_down_to_the_table() -> None:
     wall's foot, 1 cm above the table, with the touch's horizontal normal: just inside the
     wall near the table the belief then reads inside (psi < 0), without it outside. A touch on
     the top face adds none, and neither does a second touch within 2 cm of the first's foot."""
-    from uagrasp.experiments.loop import SUPPORT_FOOT, GraspLoop, controller
+    from uagrasp.experiments.belief import SUPPORT_FOOT, Belief
     from uagrasp.experiments.scenes import sample_scene
-    from uagrasp.robot.presets import load_robot
 
-    robot = load_robot("schunk_sdh")
     plain = load_settings(None, ["scene.objects=['big']"])
     scene = sample_scene(plain.scene, 0)
     table = float(scene.table.bounds()[1, 2])
@@ -85,18 +83,17 @@ def test_table_support_carries_a_wall_down_to_the_table() -> None:
     psi = {}
     for support in (False, True):
         s = replace(plain, belief=replace(plain.belief, table_support=support))
-        run = GraspLoop(s, scene, controller("naive"), 0, robot)
+        run = Belief(s, table, scene.initial_point, scene.initial_normal)
         n0, k0 = len(run.gp.observations.points), len(run.support)
-        run.gp.add(touch, n)
-        run._add_support(touch, n)
+        run.add(touch, n)
         obs = run.gp.observations
         if support:
             assert len(run.support) == k0 + 1 and len(obs.points) == n0 + 2
             np.testing.assert_allclose(run.support[-1], [0.0, -0.6, table + SUPPORT_FOOT])
             np.testing.assert_allclose(np.asarray(obs.normals)[-1], n[0])
             k = len(run.support)
-            run._add_support(touch + [0.005, 0.0, -0.03], n)  # its foot is 5 mm away
-            run._add_support(touch + [0.05, 0.0, 0.0], np.array([[0.0, 0.0, 1.0]]))  # the top
+            run.add(touch + [0.005, 0.0, -0.03], n)  # its foot is 5 mm away
+            run.add(touch + [0.05, 0.0, 0.0], np.array([[0.0, 0.0, 1.0]]))  # the top
             assert len(run.support) == k
         else:
             assert len(obs.points) == n0 + 1 and not run.support

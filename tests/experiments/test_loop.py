@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import uagrasp.experiments.loop as loop_mod
 from uagrasp.experiments.loop import run_episode
+from uagrasp.experiments.planner import Planner
 from uagrasp.experiments.scenes import sample_scene
 from uagrasp.experiments.settings import load_settings
 from uagrasp.robot.model import Robot
@@ -48,13 +48,13 @@ def test_the_naive_controller_gets_the_repeat_bias_only_when_asked(scene, robot)
 @pytest.mark.parametrize("warm", [True, False])
 def test_plans_start_from_the_previous_trajectory_or_from_home(scene, robot, monkeypatch, warm):
     starts = []
-    original = loop_mod._plan
+    original = Planner.solve
 
-    def spy(solver, problem, initial):
+    def spy(self, problem, initial=None):
         starts.append(None if initial is None else np.array(initial))
-        return original(solver, problem, initial)
+        return original(self, problem, initial)
 
-    monkeypatch.setattr(loop_mod, "_plan", spy)
+    monkeypatch.setattr(Planner, "solve", spy)
     ep = _episode(scene, robot, "explore", f"loop.warm_start={str(warm).lower()}")
     # One plan per grasp, plus a replan from a biased start when a plan repeated.
     assert len(starts) == GRASPS + sum(r.biased for r in ep.records)
@@ -88,14 +88,14 @@ def test_a_self_stopped_grasp_gets_the_bias_for_every_controller(scene, robot, m
     crossed = overlapping_hand_configuration(robot, self_model, seed=3, depth=0.01)
     crossing = np.linspace(robot.home, crossed, 21)
     calls = []
-    original = loop_mod._plan
+    original = Planner.solve
 
-    def planner(solver, problem, initial):
-        plan = original(solver, problem, initial)
+    def planner(self, problem, initial=None):
+        plan = original(self, problem, initial)
         calls.append(initial)
         return replace(plan, trajectory=crossing) if len(calls) in (2, 3) else plan
 
-    monkeypatch.setattr(loop_mod, "_plan", planner)
+    monkeypatch.setattr(Planner, "solve", planner)
     # Without the plan check: with it, the crossing plan is cut before the fingers meet
     # (tests/experiments/test_plan_check.py), and no grasp stops at the robot itself.
     ep = run_episode(load_settings(None, ["loop.grasps=4", "loop.check_plan=false"]), scene,

@@ -21,7 +21,7 @@ def loop_and_plan():
     robot = Robot()
     scene = sample_scene(settings.scene, 0, seed=0)
     run = GraspLoop(settings, scene, controller("naive"), 0, robot)
-    return run, run.plan().plan
+    return run, run.plan(1).plan
 
 
 def _crossing(run, plan):
@@ -39,39 +39,46 @@ def _crossing(run, plan):
 def test_a_crossing_plan_is_cut_where_its_dry_run_stopped(loop_and_plan):
     """A plan whose fingers cross stops in its dry run (the robot and the table only); it is
     kept for the warm start but play() follows it only up to its dry run's stop: the real play
-    cannot stop at the robot or the table on that cut, and the grasp goes on to close()."""
+    cannot stop at the robot or the table on that cut, and the grasp goes on to close(). Its
+    status says so: checked, not safe."""
     run, plan = loop_and_plan
+    bodies = {b.name for b in run.robot.bodies}
     bad = _crossing(run, plan)
-    dry = run.known.play(bad.trajectory)
-    assert dry.contacts and all(c.other in run.robot_bodies or c.other == run.scene.table.name
+    dry = run.planner.check(bad.trajectory)
+    assert dry.contacts and all(c.other in bodies or c.other == run.scene.table.name
                                 for c in dry.contacts)
-    kept, code, cut = run._checked(bad)
-    assert code == 2 and kept is bad
-    dry = run.known.play(bad.trajectory)
+    planned = run.planner.finish(bad)
+    assert planned.replanned == 2 and planned.plan is bad and planned.safe is False
+    cut = planned.trajectory
     assert 0 < dry.time < len(bad.trajectory) - 1
     np.testing.assert_allclose(cut[-1], dry.q)
     np.testing.assert_allclose(cut[:-1], bad.trajectory[:int(dry.time) + 1])
-    real = run.world.play(cut)
-    assert not any(c.other in run.robot_bodies or c.other == run.scene.table.name
-                   for c in real.contacts)
+    real = run.rollout.world.play(cut)
+    assert not any(c.other in bodies or c.other == run.scene.table.name for c in real.contacts)
+    # standing still at home passes the check: safe
+    still = replace(plan, trajectory=np.repeat(run.robot.home[None], len(plan.trajectory), 0))
+    assert run.planner.finish(still).safe is True
 
 
 def test_the_dry_run_knows_only_the_robot_and_the_table(loop_and_plan):
     """The known world holds no object: the hidden truth never reaches the planner."""
     run, _ = loop_and_plan
-    assert isinstance(run.known, World) and run.known.true_object is None
-    assert [o.name for o in run.known.obstacles] == [run.scene.table.name]
-    assert run.known.tol == pytest.approx(2.5 * run.world.tol)
+    known = run.planner.known_world
+    assert isinstance(known, World) and known.true_object is None
+    assert [o.name for o in known.obstacles] == [run.scene.table.name]
+    assert known.tol == pytest.approx(2.5 * run.rollout.world.tol)
 
 
 def test_check_plan_off_plays_every_plan_as_planned(loop_and_plan):
-    """With loop.check_plan = false even the crossing plan is played as planned."""
+    """With loop.check_plan = false even the crossing plan is played as planned, and its
+    status does not claim it safe: unchecked (None)."""
     run, plan = loop_and_plan
     off = replace(run.settings, loop=replace(run.settings.loop, check_plan=False))
     run = GraspLoop(off, run.scene, run.ctrl, 0, run.robot)
     bad = _crossing(run, plan)
-    kept, code, cut = run._checked(bad)
-    assert run.known is None and kept is bad and code == 0 and cut is None
+    planned = run.planner.finish(bad)
+    assert planned.plan is bad and planned.replanned == 0 and planned.play_trajectory is None
+    assert planned.safe is None and planned.trajectory is bad.trajectory
 
 
 def test_bad_plan_check_settings_name_the_key():

@@ -133,7 +133,7 @@ def test_sqp_ends_feasible_where_the_penalty_does_not(robot, obstacles):
                             min(obstacles.distances(q).min() for q in X[1:]))
         np.testing.assert_array_equal(X[:, 7:], 0.0)  # the frozen hand never moved
     res, err, clear = out[True]
-    assert res.status is PlanStatus.CONVERGED and res.feasible
+    assert res.status is PlanStatus.CONVERGED and res.meets_constraints
     assert err < 1e-6 and clear > 0.03 - 1e-6
     _, err_p, clear_p = out[False]
     assert err_p > 10 * err or clear_p < 0.03 - 1e-4
@@ -169,7 +169,7 @@ def test_a_solve_cut_short_returns_its_best_feasible_point(robot, obstacles):
     cut = 0
     for n in (1, 2, 3, 5, 8):
         res = GaussNewton(max_iterations=n).solve(prob)
-        assert res.feasible, (n, res.violations)
+        assert res.meets_constraints, (n, res.violations)
         assert min(obstacles.distances(q).min() for q in res.trajectory[1:]) > 0.05 - 1e-6
         cut += res.status is PlanStatus.MAX_ITERATIONS
     assert cut >= 3  # the bound really ended most of these solves

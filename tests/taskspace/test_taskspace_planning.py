@@ -296,7 +296,7 @@ def test_swept_self_constraint_keeps_the_segments_clear(robot):
                                 swept=True, swept_margin=0.002), kind="ineq")
     res = GaussNewton(max_iterations=80).solve(prob)
     X = res.trajectory
-    assert res.feasible, res.violations
+    assert res.meets_constraints, res.violations
     assert min(self_model.distances(q).min() for q in X[1:]) > 0.01 - 1e-6
     along = min(self_model.distances(X[t] + s * (X[t + 1] - X[t])).min()
                 for t in range(prob.T) for s in np.linspace(0, 1, 41))
