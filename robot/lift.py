@@ -43,7 +43,7 @@ import pinocchio as pin
 
 from uagrasp.checks import as_finite_array
 from uagrasp.errors import InputError
-from uagrasp.robot.mjcf import robot_mjcf, world_body
+from uagrasp.robot.mjcf import robot_mjcf, shape_mass_properties, world_body
 from uagrasp.robot.model import Robot
 from uagrasp.robot.world import WorldObject, default_table
 from uagrasp.types import FloatArray
@@ -152,7 +152,8 @@ class LiftResult:
         rotation: the object's rotation in the palm frame, start to end, degrees.
         clearance: the height of the object's lowest point above the table top at the end, m
             (inf without a table).
-        reason: "" if lifted, else why not ("moved in the hand", "still on the table").
+        reason: "" if lifted, else why not: "left on the table" (below min_clearance) or
+            "moved in the hand" (lifted, but displaced or rotated beyond the bounds).
         times: the recording's times (M,), s.
         q: the robot's configurations (M, nq), in the Robot's q order.
         object_pose: the object's world pose (M, 7): position (m), then the quaternion
@@ -198,7 +199,7 @@ def arm_dofs(robot: Robot) -> list[int]:
 
 
 def palm_ik(robot: Robot, q0: object, T_world_palm: object, dofs: list[int] | None = None,
-            iters: int = 200, tol: float = 1e-9) -> tuple[FloatArray, float, float]:
+            iters: int = 200, tol: float = 1e-10) -> tuple[FloatArray, float, float]:
     """A configuration whose palm frame (``HandSpec.palm_center``) is at ``T_world_palm``.
 
     Damped least squares on the frame's 6D error (the log of the pose error, in the palm
@@ -221,7 +222,18 @@ def palm_ik(robot: Robot, q0: object, T_world_palm: object, dofs: list[int] | No
         J = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL)[:, cols]
         # Damping grows with the error: a far target takes bounded steps, a near one Newton's.
         lam = 1e-6 + 1e-3 * float(err @ err)
-        dq = J.T @ np.linalg.solve(J @ J.T + lam * np.eye(6), err)
+        free = np.ones(len(cols), dtype=bool)
+        for _ in range(len(cols)):
+            # A joint at a limit that the step pushes further is held there and the step
+            # solved again without it: clipping it would turn Newton's steps into a crawl.
+            Jf = J[:, free]
+            dq = np.zeros(len(cols))
+            dq[free] = Jf.T @ np.linalg.solve(Jf @ Jf.T + lam * np.eye(6), err)
+            stuck = free & (((q[cols] >= robot.upper[cols]) & (dq > 0))
+                            | ((q[cols] <= robot.lower[cols]) & (dq < 0)))
+            if not stuck.any():
+                break
+            free &= ~stuck
         q[cols] = np.clip(q[cols] + dq, robot.lower[cols], robot.upper[cols])
     pin.framesForwardKinematics(model, data, q)
     err = np.array(pin.log6(data.oMf[fid].actInv(target)).vector)
@@ -289,7 +301,7 @@ class LiftScene:
         self._geom_finger = finger
         self._object_geom = np.array([m.geom_bodyid[g] == m.body("object").id
                                       for g in range(m.ngeom)])
-        self._lowest = np.asarray(true_object.shape.mesh().convex_hull.vertices, dtype=float)
+        self._lowest = shape_mass_properties(true_object.shape)[2]  # hull vertices (n, 3)
         self.build_seconds = time.perf_counter() - t0
 
     def _xml(self) -> str:
@@ -350,24 +362,25 @@ class LiftScene:
             data.qpos[qa] = offset + scaling * data.qpos[qb]
         mujoco.mj_forward(m, data)
         T_palm_object0 = np.linalg.inv(self._palm_pose(data)) @ self._object_pose(data)
-        plan = self._arm_plan(q)
         arm = np.array(arm_dofs(robot), dtype=int)
         data.ctrl[:] = self._squeeze_targets(q)
         dt = s.timestep
         ends = np.cumsum([s.squeeze_time, s.lift_time, s.hold_time])
-        n_steps = round(float(ends[-1]) / dt)
+        n_squeeze, n_steps = round(s.squeeze_time / dt), round(float(ends[-1]) / dt)
+        # The arm's targets at every step of the lift, then its last one for the hold.
+        tau = (np.arange(n_squeeze + 1, n_steps + 1) * dt - s.squeeze_time) / s.lift_time
+        arm_targets = _interpolate(self._arm_plan(q), tau)
         every = max(1, round(s.record_interval / dt))
         times, Q, poses = [0.0], [q.copy()], [self._object_qpos(data)]
         after_squeeze = 0
         for i in range(1, n_steps + 1):
-            t = i * dt
-            if t > s.squeeze_time:
-                data.ctrl[arm] = _interpolate(plan, (t - s.squeeze_time) / s.lift_time)
+            if i > n_squeeze:
+                data.ctrl[arm] = arm_targets[i - n_squeeze - 1]
             mujoco.mj_step(m, data)
-            if i == round(s.squeeze_time / dt):
+            if i == n_squeeze:
                 after_squeeze = self._fingers_touching(data)
             if i % every == 0 or i == n_steps:
-                times.append(t)
+                times.append(i * dt)
                 Q.append(data.qpos[self._qadr].copy())
                 poses.append(self._object_qpos(data))
         T_palm_object = np.linalg.inv(self._palm_pose(data)) @ self._object_pose(data)
@@ -375,9 +388,9 @@ class LiftScene:
         displacement = float(np.linalg.norm(T_palm_object[:3, 3] - T_palm_object0[:3, 3]))
         rotation = float(np.degrees(np.linalg.norm(pin.log3(delta[:3, :3]))))
         clearance = self._clearance(data)
-        reason = ("moved in the hand" if displacement > s.max_displacement
-                  or rotation > s.max_rotation else
-                  "still on the table" if clearance < s.min_clearance else "")
+        reason = ("left on the table" if clearance < s.min_clearance else
+                  "moved in the hand" if displacement > s.max_displacement
+                  or rotation > s.max_rotation else "")
         return LiftResult(
             lifted=not reason, fingers_in_contact=self._fingers_touching(data),
             fingers_after_squeeze=after_squeeze, displacement=displacement, rotation=rotation,
@@ -447,12 +460,13 @@ class LiftScene:
         return lowest - float(self.table.bounds()[1, 2])
 
 
-def _interpolate(plan: FloatArray, tau: float) -> FloatArray:
-    """The arm's target at lift progress tau (0..1, clipped) on a minimum-jerk profile."""
-    tau = min(max(tau, 0.0), 1.0)
+def _interpolate(plan: FloatArray, tau: FloatArray) -> FloatArray:
+    """The arm's targets (len(tau), n_arm) at lift progress tau (0..1, clipped) on a
+    minimum-jerk profile, linear between the plan's waypoints (K, n_arm)."""
+    tau = np.clip(tau, 0.0, 1.0)
     s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2) * (len(plan) - 1)
-    k = min(int(s), len(plan) - 2)
-    return plan[k] + (s - k) * (plan[k + 1] - plan[k])
+    k = np.minimum(s.astype(int), len(plan) - 2)
+    return plan[k] + (s - k)[:, None] * (plan[k + 1] - plan[k])
 
 
 def lift_test(robot: Robot, q: object, true_object: WorldObject,

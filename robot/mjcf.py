@@ -24,6 +24,7 @@ Units: metres, radians, kilograms. Quaternions are MuJoCo's (w, x, y, z).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import threading
@@ -322,19 +323,29 @@ def shape_geoms(shape: Shape, prefix: str, assets: list[str]) -> list[str]:
             out.append(f'<geom name="{prefix}{i}" type="mesh" mesh="{prefix}{i}" {attrs}/>')
         return out
     # A capsule or a shape of the user's: its convex hull (exact for convex shapes).
-    assets.append(f'<mesh name="{prefix}" vertex="{_f(shape.mesh().convex_hull.vertices)}"/>')
+    assets.append(f'<mesh name="{prefix}" vertex="{_f(shape_mass_properties(shape)[2])}"/>')
     return [f'<geom name="{prefix}" type="mesh" mesh="{prefix}" {attrs}/>']
+
+
+@functools.lru_cache(maxsize=64)
+def shape_mass_properties(shape: Shape) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(centre of mass (3,), inertia about it per unit mass (3, 3), m^2; hull vertices (n, 3))
+    of a shape in its own frame, from its closed mesh; cached per shape (primitives compare by
+    value, meshes by identity), since a sphere's mesh alone takes ~20 ms to build."""
+    mesh = shape.mesh()
+    I = np.asarray(mesh.moment_inertia, dtype=float) / float(mesh.mass)
+    hull = np.asarray(mesh.convex_hull.vertices, dtype=float)
+    return np.asarray(mesh.center_mass, dtype=float), I, hull
 
 
 def object_inertial(shape: Shape, density: float) -> str:
     """The object's inertial element: mass = density x the shape's volume (exact for
     primitives), the centre of mass and inertia of its closed mesh at that density."""
-    mesh = shape.mesh()
+    com, I_unit, _ = shape_mass_properties(shape)
     mass = float(density * shape.volume)
-    I = np.asarray(mesh.moment_inertia, dtype=float) * (mass / float(mesh.mass))
+    I = I_unit * mass
     full = (I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])
-    return (f'<inertial pos="{_f(mesh.center_mass)}" mass="{mass!r}" '
-            f'fullinertia="{_f(full)}"/>')
+    return f'<inertial pos="{_f(com)}" mass="{mass!r}" fullinertia="{_f(full)}"/>'
 
 
 def world_body(obj: WorldObject, free: bool, density: float, assets: list[str],
