@@ -4,7 +4,7 @@ URDF -> Pinocchio model + coal capsule bodies (:class:`Robot`), the kinematic st
 configuration (:class:`Kinematics`, :class:`KinematicState`), collision proximities with
 gradients (:class:`ProximityModel`), the world with the hidden true object (:class:`World`,
 shapes in :mod:`robot.world`) and simulated execution (``World.play``, ``World.close``,
-``World.backw``).
+``World.backw``), and the robot's surroundings as it knows them (:class:`Workspace`).
 """
 
 from __future__ import annotations
@@ -14,7 +14,9 @@ from uagrasp.robot.kinematics import Kinematics, KinematicState
 from uagrasp.robot.model import Body, HandSpec, Robot, default_urdf_path
 from uagrasp.robot.proximity import Proximities, ProximityModel
 from uagrasp.robot.sim import Contact, ContactSensor, Motion, World
+from uagrasp.robot.workspace import Workspace
 from uagrasp.robot.world import (
+    TABLE_TOP,
     Box,
     Capsule,
     Cylinder,
@@ -27,6 +29,7 @@ from uagrasp.robot.world import (
 )
 
 __all__ = [
+    "TABLE_TOP",
     "Body",
     "Box",
     "Capsule",
@@ -45,6 +48,7 @@ __all__ = [
     "Sphere",
     "World",
     "WorldObject",
+    "Workspace",
     "check_closed_mesh",
     "default_table",
     "default_urdf_path",

@@ -24,7 +24,7 @@ def preset_of(robot: Robot) -> RobotPreset | None:
     """The preset ``robot`` was built from; a Robot of the bundled URDF built directly
     (``Robot()``) is the schunk_sdh preset's robot (build_robot loads that preset exactly so)."""
     if robot.preset is not None:
-        return robot.preset  # type: ignore[no-any-return]
+        return robot.preset
     if robot.urdf_path.resolve() == default_urdf_path().resolve():
         return SCHUNK_SDH
     return None

@@ -25,6 +25,8 @@ _LAZY = {
     "Robot": "uagrasp.robot",
     "HandSpec": "uagrasp.robot",
     "World": "uagrasp.robot",
+    "Workspace": "uagrasp.robot",
+    "Planner": "uagrasp.experiments.planner",
     "GPISP": "uagrasp.gpisp",
     "TaskVariable": "uagrasp.taskspace",
     "TrajectoryProblem": "uagrasp.taskspace",
@@ -36,9 +38,10 @@ _LAZY = {
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time these load lazily
     from uagrasp.experiments.loop import run_episode
+    from uagrasp.experiments.planner import Planner
     from uagrasp.experiments.settings import Settings
     from uagrasp.gpisp import GPISP
-    from uagrasp.robot import HandSpec, Robot, World
+    from uagrasp.robot import HandSpec, Robot, Workspace, World
     from uagrasp.taskspace import GaussNewton, TaskVariable, TrajectoryProblem, grasp_problem
 
 __all__ = [
@@ -47,6 +50,7 @@ __all__ = [
     "GaussNewton",
     "HandSpec",
     "InputError",
+    "Planner",
     "Robot",
     "Settings",
     "SolverError",
@@ -54,6 +58,7 @@ __all__ = [
     "TrajectoryProblem",
     "UagraspError",
     "World",
+    "Workspace",
     "__version__",
     "grasp_problem",
     "run_episode",
