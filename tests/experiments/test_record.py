@@ -8,6 +8,7 @@ phase time and a plain column) and runs a one-grasp sweep and its report with th
 from __future__ import annotations
 
 import csv
+import importlib
 import os
 import shutil
 import subprocess
@@ -39,7 +40,7 @@ def _package_copy(tmp: Path) -> Path:
         if f.is_file():
             shutil.copy2(f, dest / f.name)
     for sub in ("robot", "gpisp", "taskspace", "experiments", "urdf"):
-        src = Path(getattr(__import__(f"uagrasp.{sub}", fromlist=["_"]), "__file__")).parent
+        src = Path(__import__(f"uagrasp.{sub}", fromlist=["_"]).__file__).parent
         shutil.copytree(src, dest / sub, ignore=shutil.ignore_patterns("__pycache__"))
     return tmp / "pkg"
 
