@@ -328,20 +328,18 @@ class LiftScene:
             '</mujoco>'])
 
     def _actuator(self, k: int) -> str:
-        """A torque-bounded position servo on coordinate k (critically damped with the joint's
-        armature): stiff on the arm; on a finger reaching its bound at the squeeze's travel."""
+        """A torque-bounded position servo on coordinate k, critically damped (MuJoCo's
+        ``dampratio`` 1: the damping from the joint's reflected inertia, armature included):
+        stiff on the arm; on a finger reaching its bound at the squeeze's travel."""
         s, robot = self.settings, self.robot
         hinge = self.parts.hinge[k]
         if k in set(arm_dofs(robot)):
-            kp, bound, armature = s.arm_stiffness, s.arm_torque, ARM_ARMATURE
+            kp, bound = s.arm_stiffness, s.arm_torque
         else:
             bound = s.finger_torque if hinge else s.finger_force
             kp = bound / (s.squeeze_angle if hinge else s.squeeze_slide)
-            armature = FINGER_ARMATURE
-        kv = 2.0 * math.sqrt(kp * armature)
-        return (f'<general name="a{k}" joint="{self.parts.joints[k]}" gainprm="{kp!r}" '
-                f'biastype="affine" biasprm="0 {-kp!r} {-kv!r}" forcelimited="true" '
-                f'forcerange="{-bound!r} {bound!r}"/>')
+        return (f'<position name="a{k}" joint="{self.parts.joints[k]}" kp="{kp!r}" '
+                f'dampratio="1" forcelimited="true" forcerange="{-bound!r} {bound!r}"/>')
 
     # --- running --------------------------------------------------------------------------
     def run(self, q: object) -> LiftResult:

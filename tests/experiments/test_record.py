@@ -40,7 +40,7 @@ def _package_copy(tmp: Path) -> Path:
         if f.is_file():
             shutil.copy2(f, dest / f.name)
     for sub in ("robot", "gpisp", "taskspace", "experiments", "urdf"):
-        src = Path(__import__(f"uagrasp.{sub}", fromlist=["_"]).__file__).parent
+        src = Path(str(importlib.import_module(f"uagrasp.{sub}").__file__)).parent
         shutil.copytree(src, dest / sub, ignore=shutil.ignore_patterns("__pycache__"))
     return tmp / "pkg"
 
