@@ -64,6 +64,8 @@ class GraspContext:
         loop: the loop's settings (warm start, repeat tolerance and bias).
         truth: only for a controller with ``reads_truth`` (the oracle): the true world's
             rollout and metrics; None for every other.
+        lifted: whether the last grasp's lift held (outcome.lift; None: not tested), what a
+            real robot's wrist tells it.
     """
 
     grasp: int
@@ -74,6 +76,7 @@ class GraspContext:
     self_stopped: bool
     loop: LoopSettings
     truth: Truth | None = None
+    lifted: bool | None = None
 
     @property
     def initial(self) -> np.ndarray | None:

@@ -7,13 +7,15 @@
 
 :func:`run_episode` is that loop, one named step a line (:class:`GraspLoop`: ``plan``,
 ``play``, ``close``, ``update``, ``backw``, then ``measure``, the metrics after the grasp, and
-``stop``, the stopping rule). Each concern has its own room; the loop only wires them:
+``stop``, the stopping rule; with outcome.lift, ``test`` after close: does the grasp hold?).
+Each concern has its own room; the loop only wires them:
 
 - planning: :class:`~uagrasp.experiments.planner.Planner` (belief, robot and workspace; never the
   truth), asked by the controller (:mod:`uagrasp.experiments.controllers`, a strategy);
 - acting: :class:`~uagrasp.experiments.rollout.Rollout` (play and close on the true world);
 - the belief: :class:`~uagrasp.experiments.belief.Belief` (the GP and its support);
-- the truth: :class:`~uagrasp.experiments.truth.Truth` (the metrics, the coverage);
+- the truth: :class:`~uagrasp.experiments.truth.Truth` (the metrics, the coverage) and
+  :class:`~uagrasp.experiments.outcome.OutcomeTest` (the lift test and the grasp's quality);
 - the record: :class:`~uagrasp.experiments.record.GraspRecord` (one line a column).
 """
 
@@ -36,6 +38,7 @@ from uagrasp.experiments.controllers import (  # noqa: F401  (re-exported: the l
     controller_names,
     register_controller,
 )
+from uagrasp.experiments.outcome import GraspOutcome, OutcomeTest
 from uagrasp.experiments.planner import (  # noqa: F401  (re-exported)
     Planned,
     Planner,
@@ -68,6 +71,7 @@ class GraspTrace:
     contacts: list[Contact]
     belief_mesh: Any = None
     observations: Observations | None = None
+    outcome: GraspOutcome | None = None  # outcome.lift: the lift test (its recording) and quality
 
 
 @dataclass
@@ -107,8 +111,11 @@ class GraspLoop:
         self.belief = Belief(settings, workspace.table_top, scene.initial_point,
                              scene.initial_normal)
         self.table_top = workspace.table_top
+        self.tester = (OutcomeTest(settings.outcome, self.rollout, scene.true_object)
+                       if settings.outcome.lift else None)
         self.previous: np.ndarray | None = None  # the last grasp's trajectory
         self.self_stopped = False  # the last approach stopped at a self-contact only
+        self.lifted: bool | None = None  # the last grasp's lift held (None: not tested)
         self.omega_hat: list[float] = []
 
     @property
@@ -122,7 +129,7 @@ class GraspLoop:
         truth is handed only to a controller that reads it (the oracle)."""
         context = GraspContext(grasp, self.belief, self.planner, self.rng, self.previous,
                                self.self_stopped, self.settings.loop,
-                               self.truth if self.ctrl.reads_truth else None)
+                               self.truth if self.ctrl.reads_truth else None, self.lifted)
         planned = self.ctrl.choose(context)
         self.previous = planned.plan.trajectory
         return planned
@@ -139,6 +146,17 @@ class GraspLoop:
     def close(self, touched: Touched) -> Touched:
         """Close the fingers from where play() stopped (Rollout.close)."""
         return self.rollout.close(touched, self.rng)
+
+    # --- beyond the paper: does the grasp hold? -----------------------------------------------
+    def test(self, touched: Touched) -> GraspOutcome | None:
+        """outcome.lift: the lift test and the analytic quality of the grasp, on the truth
+        (experiments.outcome); the run's state is unchanged but for ``lifted``, which the next
+        grasp's controller may read (a real robot knows whether its lift held). None when off."""
+        if self.tester is None:
+            return None
+        outcome = self.tester(touched, self.rng)
+        self.lifted = outcome.lifted
+        return outcome
 
     # --- GP = update(contacts) ------------------------------------------------------------
     def update(self, touched: Touched) -> tuple[list[Contact], dict[str, Any], float]:
@@ -211,16 +229,17 @@ def run_episode(settings: Settings, scene: Scene, controller_name: str | Control
         planned = run.plan(g)                      # Q = plan(GP)
         touched = run.play(planned)                # (Q_p, contacts) = play(GP, real)
         touched = run.close(touched)               # if not contacts: (Q_p, contacts) = close()
+        outcome = run.test(touched)                # (beyond the paper: does it hold? lift)
         obs, diag, t_update = run.update(touched)  # GP = update(contacts)
         back = run.backw(touched)                  # backw(Q_p)
         m, t_metrics = run.measure()
         record = _record(g, planned, touched, obs, diag, m, t_update, t_metrics,
-                         scene.table.name)
+                         scene.table.name, outcome)
         episode.records.append(record)
         if keep_traces:
             episode.traces.append(GraspTrace(touched.motion.path, touched.closing, back,
                                              touched.contacts, getattr(m, "mesh", None),
-                                             run.gp.observations))
+                                             run.gp.observations, outcome))
         if on_grasp is not None:
             on_grasp(record)
         if run.stop(m):
@@ -232,7 +251,7 @@ def run_episode(settings: Settings, scene: Scene, controller_name: str | Control
 
 def _record(g: int, planned: Planned, touched: Touched, obs: list[Contact],
             diag: dict[str, Any], m: Any, t_update: float, t_metrics: float,
-            table: str) -> GraspRecord:
+            table: str, outcome: GraspOutcome | None = None) -> GraspRecord:
     """The record of grasp ``g`` (1-based) from its steps' results."""
     plan, motion, contacts = planned.plan, touched.motion, touched.contacts
     return GraspRecord(
@@ -245,7 +264,8 @@ def _record(g: int, planned: Planned, touched: Touched, obs: list[Contact],
         t_update=t_update, t_metrics=t_metrics, v_star=planned.v_star,
         first_touch=float(motion.time) if motion.contacts else float("nan"),
         self_stop=touched.self_stop, candidates=planned.candidates,
-        replanned=planned.replanned, **diag)
+        replanned=planned.replanned, **diag,
+        **(outcome.columns() if outcome is not None else {}))
 
 
 def _diagnose(gp: GPISP, earlier: np.ndarray, obs: list[Contact], table_top: float

@@ -7,7 +7,9 @@ Every field of :class:`GraspRecord` is a column. Its metadata says where it goes
   the report's speed table has a row per phase;
 - ``metric(label)``: a measure of the belief after the grasp, tabulated per object and
   controller in summary.md (``figure=True``: also a panel of Fig. 4 and a paired test);
-- anything else: a results.csv column (diagnosis, outcome), in field order.
+- ``optional()``: a results.csv column that only some runs fill (the grasp's outcome, with
+  outcome.lift): absent from results.csv when no run set it;
+- anything else: a results.csv column (diagnosis), in field order.
 
 So a new column is one line here: ``lifted: int = column(0)``. Light: importing it loads no
 planner (the store and the report read results without one).
@@ -37,6 +39,12 @@ def metric(label: str, figure: bool = False, default: float = float("nan")) -> A
 def column(default: Any) -> Any:
     """A plain results.csv column with its default (what a grasp that did not set it has)."""
     return dataclasses.field(default=default)
+
+
+def optional() -> Any:
+    """A column only some runs have (default None): results.csv holds it only when a run set
+    it, so that a run without it writes the file it always wrote."""
+    return dataclasses.field(default=None, metadata={"optional": True})
 
 
 @dataclass
@@ -85,9 +93,18 @@ class GraspRecord:
     # robot or the table and the plan was played only up to there (1, a constrained repair,
     # was removed with loop.repair_rounds: docs/paper/variants.md).
     replanned: int = column(0)
+    # The grasp's outcome on the truth (outcome.lift; experiments.outcome): the lift test held
+    # it (0/1), its contacts are force closure (0/1), their Ferrari-Canny epsilon, the fingers
+    # touching the object at the end of the hold.
+    lifted: int | None = optional()
+    force_closure: int | None = optional()
+    ferrari_canny: float | None = optional()
+    fingers_in_contact: int | None = optional()
 
     def row(self) -> dict[str, Any]:
-        return dict(self.__dict__)
+        """The record as a results row; the optional columns it did not set are left out."""
+        return {k: v for k, v in self.__dict__.items()
+                if not (v is None and k in OPTIONAL_FIELDS)}
 
 
 def _fields(kind: str | None) -> tuple[dataclasses.Field[Any], ...]:
@@ -125,6 +142,9 @@ def metric_labels() -> dict[str, str]:
     return {f.name: str(f.metadata["label"]) for f in _fields(METRIC)}
 
 
+OPTIONAL_FIELDS = frozenset(f.name for f in dataclasses.fields(GraspRecord)
+                            if f.metadata.get("optional"))
+"""The columns results.csv holds only when some run set them."""
 RECORD_FIELDS = record_fields()
 TIMING_FIELDS = timing_fields()
 PHASES = phases()
@@ -132,6 +152,7 @@ METRICS = figure_metrics()
 EXTRA_METRICS = extra_metrics()
 METRIC_LABELS = metric_labels()
 
-__all__ = ["EXTRA_METRICS", "METRICS", "METRIC_LABELS", "PHASES", "RECORD_FIELDS",
-           "TIMING_FIELDS", "GraspRecord", "column", "extra_metrics", "figure_metrics",
-           "metric", "metric_labels", "phases", "record_fields", "timing", "timing_fields"]
+__all__ = ["EXTRA_METRICS", "METRICS", "METRIC_LABELS", "OPTIONAL_FIELDS", "PHASES",
+           "RECORD_FIELDS", "TIMING_FIELDS", "GraspRecord", "column", "extra_metrics",
+           "figure_metrics", "metric", "metric_labels", "optional", "phases", "record_fields",
+           "timing", "timing_fields"]

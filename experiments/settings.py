@@ -131,6 +131,37 @@ class MetricSettings:
 
 
 @dataclass(frozen=True)
+class OutcomeSettings:
+    """Does the grasp hold? (beyond the paper; experiments.outcome). Off by default: then
+    results and run times are those of the loop without it.
+
+    lift: after every grasp's close(), lift-test it in MuJoCo (robot.lift): the fingers squeeze
+        with bounded torques, the arm lifts the palm ``lift_height`` (m) in ``lift_time`` (s)
+        and holds it ``hold_time`` (s); it holds when the object stays within
+        ``max_displacement`` (m) and ``max_rotation`` (degrees) of its start pose in the palm
+        frame, at least ``min_clearance`` (m) above the table. Also the analytic quality of
+        close()'s contacts on the true surface (robot.quality: force closure and the
+        Ferrari-Canny epsilon with friction cones of ``quality_mu``).
+    friction: MuJoCo's sliding friction coefficient of every geom. density: the object's, kg/m^3
+        (its mass = density x volume). finger_torque (N m) / finger_force (N): the bound of a
+        revolute / prismatic finger joint's squeeze.
+    """
+
+    lift: bool = False
+    friction: float = 1.0
+    density: float = 500.0
+    finger_torque: float = 1.5
+    finger_force: float = 20.0
+    lift_height: float = 0.10
+    lift_time: float = 1.0
+    hold_time: float = 1.0
+    max_displacement: float = 0.02
+    max_rotation: float = 15.0
+    min_clearance: float = 0.01
+    quality_mu: float = 0.5
+
+
+@dataclass(frozen=True)
 class RobotSettings:
     """The robot: a preset name of ``uagrasp.robots`` (schunk_sdh, panda, panda_allegro) or a
     robot TOML file (docs/robots.md)."""
@@ -148,6 +179,7 @@ class Settings:
     loop: LoopSettings = field(default_factory=LoopSettings)
     metrics: MetricSettings = field(default_factory=MetricSettings)
     planner: GraspSettings = field(default_factory=GraspSettings)
+    outcome: OutcomeSettings = field(default_factory=OutcomeSettings)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return {f.name: _plain(dataclasses.asdict(getattr(self, f.name))) for f in fields(self)}
@@ -285,6 +317,18 @@ RULES: dict[str, Rule] = {
     "metrics.resolution": _between(8, MAX_RESOLUTION),
     "metrics.padding": _between(0.0, 1.0),
     "metrics.surface_samples": _between(10, MAX_SURFACE_SAMPLES),
+    "outcome.lift": _ANY,
+    "outcome.friction": _between(0.0, 10.0, lo_open=True),
+    "outcome.density": _between(0.0, 1e5, lo_open=True),
+    "outcome.finger_torque": _between(0.0, 1e3, lo_open=True),
+    "outcome.finger_force": _between(0.0, 1e4, lo_open=True),
+    "outcome.lift_height": _between(0.0, 1.0, lo_open=True),
+    "outcome.lift_time": _between(0.0, 10.0, lo_open=True),
+    "outcome.hold_time": _between(0.0, 10.0),
+    "outcome.max_displacement": _between(0.0, 1.0, lo_open=True),
+    "outcome.max_rotation": _between(0.0, 180.0, lo_open=True),
+    "outcome.min_clearance": _between(0.0, 1.0),
+    "outcome.quality_mu": _between(0.0, 10.0, lo_open=True),
     "planner.n_knots": _between(2, MAX_KNOTS),
     "planner.grasp_knots": _between(1, MAX_KNOTS),
     "planner.align_knots": _between(1, MAX_KNOTS),

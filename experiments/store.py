@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from uagrasp.errors import InputError
-from uagrasp.experiments.record import record_fields, timing_fields
+from uagrasp.experiments.record import OPTIONAL_FIELDS, record_fields, timing_fields
 
 if TYPE_CHECKING:  # settings pull in the planner; reading results does not need them
     from uagrasp.experiments.settings import Settings
@@ -483,11 +483,15 @@ def result_rows(records: Iterable[Mapping[str, Any]]) -> tuple[list[str], list[l
     """Columns and rows of results.csv from run records (one row per grasp)."""
     records = list(records)
     extra: list[str] = []
+    present: set[str] = set()
     for r in records:
         for row in r.get("records", []):
+            present.update(row)
             extra.extend(k for k in row if k not in RECORD_FIELDS and k not in extra
                          and k not in RUN_FIELDS)
-    columns = list(RUN_FIELDS) + list(RECORD_FIELDS) + extra
+    # An optional column (GraspRecord's outcome) only when some run set it.
+    columns = (list(RUN_FIELDS) + [f for f in RECORD_FIELDS
+                                   if f in present or f not in OPTIONAL_FIELDS] + extra)
     rows = []
     for r in records:
         for row in sorted(r.get("records", []), key=lambda x: int(x["grasp"])):

@@ -20,6 +20,7 @@ from experiment_helpers import CONTROLLERS, GRASPS, SAMPLES, measurements, tiny_
 from uagrasp.errors import InputError
 from uagrasp.experiments.runner import run_sweep
 from uagrasp.experiments.settings import load_settings
+from uagrasp.experiments.record import OPTIONAL_FIELDS
 from uagrasp.experiments.store import (
     RECORD_FIELDS,
     ExperimentStore,
@@ -39,7 +40,9 @@ def test_reference_sweep_layout(reference_dir: Path) -> None:
     assert len(rows) == SAMPLES * len(CONTROLLERS) * GRASPS
     header = (reference_dir / "results.csv").read_text().splitlines()[0].split(",")
     assert header[:6] == MAIN_COLUMNS
-    assert set(RECORD_FIELDS) <= set(header)
+    # every column but the outcome's, which a run without outcome.lift does not write
+    assert set(RECORD_FIELDS) - OPTIONAL_FIELDS <= set(header)
+    assert not OPTIONAL_FIELDS & set(header)
     keys = {(r["sample"], r["controller"], r["grasp"]) for r in rows}
     assert keys == {(str(s), c, str(g)) for s in range(SAMPLES) for c in CONTROLLERS
                     for g in range(1, GRASPS + 1)}
