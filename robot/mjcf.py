@@ -198,7 +198,7 @@ def _write_robot(robot: Robot) -> RobotMjcf:
     joint_of_dof = {int(model.joints[j].idx_q): j for j in range(1, model.njoints)
                     if model.joints[j].nq == 1}
 
-    def body(jid: int) -> str:
+    def subtree(jid: int) -> str:
         kind, axis, scaling, offset, k = _joint_motion(robot, jid)
         name = f"rj{jid}"
         cls = "finger" if k in finger_dofs else "arm"
@@ -214,11 +214,11 @@ def _write_robot(robot: Robot) -> RobotMjcf:
             mimics.append((name, driver, offset, scaling))
         inner = "".join([f'<joint name="{name}" type="{kind}" axis="{_f(axis)}" {limit} '
                          f'class="{cls}"/>', _inertial(robot, jid), *geoms[jid],
-                         *(body(c) for c in children[jid])])
+                         *(subtree(c) for c in children[jid])])
         return (f'<body name="rl{jid}" {_pose_attrs(model.jointPlacements[jid].homogeneous)} '
                 f'gravcomp="1">{inner}</body>')
 
-    tree = "".join([*geoms[0], *(body(c) for c in children[0])])
+    tree = "".join([*geoms[0], *(subtree(c) for c in children[0])])
     return RobotMjcf(tree, "".join(assets), "".join(equality), tuple(joints), tuple(hinge),
                      geom_finger, tuple(mimics))
 
@@ -298,7 +298,8 @@ def _write_parts(path: Path, parts: list[FloatArray]) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp.npz")
-        np.savez(tmp, n=len(parts), **{f"part{i}": p for i, p in enumerate(parts)})
+        arrays: dict[str, Any] = {f"part{i}": p for i, p in enumerate(parts)}
+        np.savez(tmp, n=np.array(len(parts)), **arrays)
         os.replace(tmp, path)
     except OSError:
         pass  # a read-only cache costs a recomputation next time, not a failure

@@ -16,8 +16,17 @@ import pytest
 
 from uagrasp.errors import InputError
 from uagrasp.experiments.scenes import BUILTIN_OBJECTS
-from uagrasp.robot import Box, Cylinder, MeshShape, Shape, World, WorldObject, default_table, pose
-from uagrasp.robot import mjcf
+from uagrasp.robot import (
+    Box,
+    Cylinder,
+    MeshShape,
+    Shape,
+    World,
+    WorldObject,
+    default_table,
+    mjcf,
+    pose,
+)
 from uagrasp.robot.lift import (
     LiftResult,
     LiftScene,
@@ -129,7 +138,7 @@ def top_grasp(robot: Robot, obj: WorldObject, q_pre: np.ndarray, tip_height: flo
 def sdh_grasp(robot: Robot, name: str, spread: float, tip_height: float, roll: float,
               offset: tuple[float, float] = (0.0, 0.0)):
     obj = on_table(BUILTIN_OBJECTS[name], SDH_AT)
-    world, q, motion = top_grasp(robot, obj, sdh_preshape(robot, spread), tip_height, roll,
+    _world, q, motion = top_grasp(robot, obj, sdh_preshape(robot, spread), tip_height, roll,
                                  offset)
     return obj, q, motion
 

@@ -4,6 +4,7 @@ no Qhull)."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -86,7 +87,7 @@ def test_well_spread_contacts_on_a_sphere_are_force_closure(directions: np.ndarr
 def test_epsilon_grows_with_mu_and_vanishes_without_friction() -> None:
     p, n = on_sphere(TETRAHEDRON)
     eps = [grasp_quality(p, n, np.zeros(3), R, mu=mu).epsilon for mu in (0.2, 0.4, 0.6, 0.8)]
-    assert all(b > a for a, b in zip(eps, eps[1:])), eps
+    assert all(b > a for a, b in itertools.pairwise(eps)), eps
     # frictionless forces through the centre give no torque at all
     q0 = grasp_quality(p, n, np.zeros(3), R, mu=0.0)
     assert not q0.force_closure and q0.epsilon == 0.0 and q0.wrenches.shape == (4, 6)
