@@ -27,41 +27,12 @@ from typing import Any
 
 import uagrasp
 from uagrasp.errors import UagraspError
+from uagrasp.experiments.cli_args import controller_list, int_at_least, int_in, int_list
 from uagrasp.experiments.store import MAX_SAMPLES, MAX_SEED
 
 DEFAULT_SAMPLES = 200
 DEFAULT_GRASPS_DEMO = 6
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable", "chrome")
-
-
-# --- argument types -----------------------------------------------------------------------
-def _int_at_least(low: int) -> Callable[[str], int]:
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
-        return value
-
-    parse.__name__ = f"integer >= {low}"
-    return parse
-
-
-def _int_in(low: int, high: int) -> Callable[[str], int]:
-    def parse(text: str) -> int:
-        value = _int_at_least(low)(text)
-        if value > high:
-            raise argparse.ArgumentTypeError(f"must be <= {high}, got {value}")
-        return value
-
-    parse.__name__ = f"integer in {low}..{high}"
-    return parse
-
-
-def _controller_list(text: str) -> list[str]:
-    return [c.strip() for c in text.split(",") if c.strip()]
 
 
 # --- settings -----------------------------------------------------------------------------
@@ -79,14 +50,18 @@ def _add_settings_arguments(p: argparse.ArgumentParser, grasps_default: str = "2
     g.add_argument("--object", metavar="KIND|MESH", action="append", default=[], dest="objects",
                    help="a built-in object kind (small, long, big) or a closed mesh file; "
                         "repeatable, samples draw among them (sets scene.objects)")
-    g.add_argument("--grasps", type=_int_at_least(1), default=None,
+    g.add_argument("--grasps", type=int_at_least(1), default=None,
                    help=f"grasps per run (sets loop.grasps, at most 10000; default "
                         f"{grasps_default})")
     g.add_argument("--repair-mesh", action="store_true",
                    help="repair nearly closed mesh files (drop degenerate faces, merge vertices,"
                         " fill small holes) and say what changed (sets scene.repair_mesh)")
-    g.add_argument("--seed", type=_int_in(0, MAX_SEED), default=0,
+    g.add_argument("--seed", type=int_in(0, MAX_SEED), default=0,
                    help=f"experiment seed, an integer in 0..{MAX_SEED} (default 0)")
+    g.add_argument("--lift", action="store_true",
+                   help="lift-test every grasp in MuJoCo and measure its force closure "
+                        "(sets outcome.lift; results.csv gains lifted, force_closure, "
+                        "ferrari_canny, fingers_in_contact)")
     g.add_argument("--robot", metavar="NAME|FILE", default=None,
                    help="robot preset (schunk_sdh, panda, panda_allegro) or a robot TOML file "
                         "(sets robot.preset; its workspace sets the scene's defaults; "
@@ -142,6 +117,8 @@ def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None
         data["scene"] = {"objects": list(args.objects)}
     if getattr(args, "repair_mesh", False):
         data.setdefault("scene", {})["repair_mesh"] = True
+    if getattr(args, "lift", False):
+        data["outcome"] = {"lift": True}
     if data:
         settings = build_settings(data, settings)
     for note in check_objects(settings, placement=True):
@@ -167,7 +144,7 @@ def _recording_hooks(*needs: str) -> Any:
 
 def _add_viewer_arguments(p: argparse.ArgumentParser) -> None:
     """``--viewer [PORT]``: a live meshcat viewer of ``uagrasp run`` on 127.0.0.1."""
-    p.add_argument("--viewer", nargs="?", const=7000, default=None, type=_int_at_least(0),
+    p.add_argument("--viewer", nargs="?", const=7000, default=None, type=int_at_least(0),
                    metavar="PORT", help="show the run in a meshcat viewer at "
                    "http://127.0.0.1:PORT/static/ (default port 7000; 0: any free port)")
 
@@ -220,7 +197,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from uagrasp.experiments.runner import check_controllers, run_sweep
 
     settings = resolve_settings(args)
-    controllers = check_controllers(args.controllers)
+    default = (["naive", "naive-bias", "explore", "exploit"] if args.design == "grasp"
+               else ["naive", "naive-bias", "explore"])
+    controllers = check_controllers(args.controllers or default)
     if args.record:
         _recording_hooks("record_episode")
     out = Path(args.out)
@@ -229,7 +208,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                        seed=args.seed, workers=args.workers, scheduler=args.scheduler,
                        record=args.record, progress=not args.no_progress,
                        command=["uagrasp", *sys.argv[1:]] if args.argv is None else args.argv,
-                       overwrite=args.overwrite)
+                       overwrite=args.overwrite, design=args.design,
+                       explore_grasps=args.explore_grasps or ())
     print(f"{result.total} runs: {result.finished} ran now, {result.skipped} finished before, "
           f"{len(result.failed)} failed ({result.executor}, {result.elapsed:.1f} s)")
     for key, message in result.failed[:10]:
@@ -237,7 +217,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if result.failed:
         print(f"  tracebacks in {out / 'runs'}/*.error.json")
         _print_failure_advice(result)
-    print(f"results: {out / 'results.csv'}")
+    print(f"results: {out / ('grasp_results.csv' if args.design == 'grasp' else 'results.csv')}")
     if not args.no_report:
         report = make_report(out)
         print(f"summary: {report.summary}")
@@ -481,14 +461,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("experiment", help="the paired sweep of the paper's experiment (Fig. 4)",
                        description="N samples x controllers x G grasps, paired: each sample's "
                                    "scene runs every controller. Resumable: rerun to continue.")
-    p.add_argument("--samples", type=_int_in(1, MAX_SAMPLES), default=DEFAULT_SAMPLES,
+    p.add_argument("--samples", type=int_in(1, MAX_SAMPLES), default=DEFAULT_SAMPLES,
                    help=f"scene samples, at most {MAX_SAMPLES} (default {DEFAULT_SAMPLES})")
-    p.add_argument("--controllers", type=_controller_list,
-                   default=["naive", "naive-bias", "explore"],
+    p.add_argument("--controllers", type=controller_list, default=None,
                    help="comma list of controllers (default naive,naive-bias,explore: the paper's "
                         "two and the fair baseline, naive with explore's random bias; also "
-                        "exploit, mixed)")
-    p.add_argument("--workers", type=_int_at_least(0), default=os.cpu_count() or 1,
+                        "exploit, mixed; --design grasp: naive,naive-bias,explore,exploit)")
+    p.add_argument("--design", choices=("loop", "grasp"), default="loop",
+                   help="loop: Algorithm 1's runs (Fig. 4); grasp: the exploit experiment, "
+                        "which grasp holds from the same belief after k explore grasps (Fig. 5)")
+    p.add_argument("--explore-grasps", type=int_list, default=None, metavar="K,K,...",
+                   help="--design grasp: the k at which the belief is frozen (default "
+                        "0,1,2,5,10)")
+    p.add_argument("--workers", type=int_at_least(0), default=os.cpu_count() or 1,
                    help="worker processes (default: cpu count); 0 or 1 runs in this process")
     p.add_argument("--scheduler", metavar="ADDR", default=None,
                    help="run on Dask: 'local' (a local cluster of --workers processes) or "
@@ -509,8 +494,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="one paired sample, a few grasps: figures and recordings")
     p.add_argument("--out", default="demo-output", help="output directory (default demo-output)")
-    p.add_argument("--sample", type=_int_at_least(0), default=0, help="sample index (default 0)")
-    p.add_argument("--controllers", type=_controller_list, default=["naive", "explore"],
+    p.add_argument("--sample", type=int_at_least(0), default=0, help="sample index (default 0)")
+    p.add_argument("--controllers", type=controller_list, default=["naive", "explore"],
                    help="comma list of controllers (default naive,explore)")
     p.add_argument("--no-record", action="store_true",
                    help="no meshcat recordings or Fig. 3 pictures")
@@ -521,7 +506,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="one controller on one sample, printing every grasp")
     p.add_argument("--controller", default="explore", help="controller (default explore)")
-    p.add_argument("--sample", type=_int_at_least(0), default=0, help="sample index (default 0)")
+    p.add_argument("--sample", type=int_at_least(0), default=0, help="sample index (default 0)")
     p.add_argument("--out", default=None, help="write the run record (and recording) here")
     p.add_argument("--record", action="store_true",
                    help="write a meshcat HTML recording to OUT/recordings/ (OUT default "

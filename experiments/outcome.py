@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -48,7 +49,7 @@ class GraspOutcome:
     contacts: tuple[Contact, ...]
     lift: LiftResult
 
-    def columns(self) -> dict[str, int | float]:
+    def columns(self) -> dict[str, Any]:
         """The GraspRecord columns of the outcome (0/1 flags)."""
         return {"lifted": int(self.lifted), "force_closure": int(self.force_closure),
                 "ferrari_canny": float(self.ferrari_canny),

@@ -510,6 +510,11 @@ def make_report(directory: str | Path, rebuild: bool = True) -> Report:
     manifest = store.read_manifest()
     if rebuild and store.runs_dir.is_dir():
         store.write_results(manifest.get("config_digest"))
+    if manifest.get("design") == "grasp":  # the exploit experiment: Fig. 5 and McNemar
+        from uagrasp.experiments.grasp_report import make_grasp_report
+
+        summary, tests, fig = make_grasp_report(directory)
+        return Report(summary, tests, {"fig5": fig})
     if not store.results_path.is_file():
         raise InputError(f"{directory}: no results.csv and no runs/ (not an experiment directory)")
     res = load_results(store.results_path)

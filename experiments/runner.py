@@ -46,6 +46,7 @@ from uagrasp.experiments.executors import (
 )
 from uagrasp.experiments.settings import Settings, validate_settings
 from uagrasp.experiments.store import (
+    GRASP_RESULTS,
     MAX_SAMPLES,
     MAX_SEED,
     ExperimentStore,
@@ -204,7 +205,8 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
               progress: bool = True, command: Sequence[str] | None = None,
               first_sample: int = 0,
               on_episode: Callable[[RunKey, Any], None] | None = None,
-              overwrite: bool = False) -> SweepResult:
+              overwrite: bool = False, design: str = "loop",
+              explore_grasps: Sequence[int] = ()) -> SweepResult:
     """Run (or resume) the paired sweep into ``out`` and rebuild results.csv.
 
     Samples are first_sample .. first_sample + samples - 1; every sample runs every controller.
@@ -212,6 +214,8 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
     controller fails inside its worker and is recorded as an error like any other failure.
     ``on_episode(key, episode)`` sees every finished Episode; it needs in-process execution.
     ``overwrite`` clears what an earlier experiment left in ``out`` (saying what) first.
+    ``design="grasp"``: the exploit experiment (experiments.grasp_design) at ``explore_grasps``
+    (k), comparing ``controllers``; one run per sample, its rows in grasp_results.csv.
 
     While it runs, the sweep holds the lock of ``out`` (store.ExperimentStore.lock); results.csv
     is rewritten as each run finishes, and each grasp is appended to
@@ -238,37 +242,64 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if on_episode is not None and (scheduler or workers > 1):
         raise InputError("on_episode needs in-process execution (workers <= 1, no scheduler)")
+    design_spec = _design(design, controllers, explore_grasps, record)
     store = ExperimentStore(out)
     store.prepare(settings, seed, overwrite=overwrite)
     try:
         return _sweep(store, settings, samples=samples, controllers=controllers, seed=seed,
                       workers=workers, scheduler=scheduler, record=record, progress=progress,
                       command=command, first_sample=first_sample,
-                      on_episode=on_episode)
+                      on_episode=on_episode, design=design_spec)
     finally:
         store.close()
+
+
+def _design(design: str, controllers: Sequence[str], explore_grasps: Sequence[int],
+            record: bool) -> dict[str, Any]:
+    """The sweep's design: {"design", and for the grasp design its k and controllers}."""
+    if design == "loop":
+        return {"design": "loop"}
+    if design != "grasp":
+        raise InputError(f"--design: 'loop' or 'grasp', got {design!r}")
+    from uagrasp.experiments.grasp_design import DEFAULT_EXPLORE_GRASPS, check_explore_grasps
+
+    if record:
+        raise InputError("--record: the grasp design records no runs (its report draws Fig. 5)")
+    return {"design": "grasp", "controllers": list(controllers),
+            "explore_grasps": list(check_explore_grasps(explore_grasps
+                                                        or DEFAULT_EXPLORE_GRASPS))}
 
 
 def _sweep(store: ExperimentStore, settings: Settings, *, samples: int,
            controllers: Sequence[str], seed: int, workers: int, scheduler: str | None,
            record: bool, progress: bool, command: Sequence[str] | None,
-           first_sample: int, on_episode: Callable[[RunKey, Any], None] | None) -> SweepResult:
+           first_sample: int, on_episode: Callable[[RunKey, Any], None] | None,
+           design: dict[str, Any] | None = None) -> SweepResult:
     """The sweep proper, under ``store``'s lock: the runs still to do, then the manifest,
     results.csv and timings written whatever happens (a crash or Ctrl-C included)."""
+    design = design or {"design": "loop"}
     digest = config_digest(settings, seed)
+    grasp = design["design"] == "grasp"
+    if grasp:  # one run per scene, named after the design
+        digest = f"{digest}-k{'.'.join(map(str, design['explore_grasps']))}"
+    names = ("grasp",) if grasp else tuple(controllers)
     keys = [RunKey(s, c) for s in range(int(first_sample), int(first_sample) + int(samples))
-            for c in controllers]
+            for c in names]
     todo = [k for k in keys if not store.is_finished(k, digest)
             or (record and not store.recording_path(k).is_file())]
     remote = bool(scheduler)  # a Dask worker may not see this machine's disk
+    extra = ({"design": "grasp", "explore_grasps": tuple(design["explore_grasps"]),
+              "design_controllers": tuple(controllers)} if grasp else {})
     tasks = [RunTask(k.sample, k.controller, int(seed), settings, digest, record,
-                     None if remote else str(store.grasp_log_path(k)), _known_controller(k))
+                     None if remote or grasp else str(store.grasp_log_path(k)),
+                     None if grasp else _known_controller(k), **extra)
              for k in todo]
     manifest = _start_manifest(store, settings, command=command, seed=seed, samples=samples,
                                first_sample=first_sample, controllers=controllers,
                                digest=digest, record=record,
                                runs={"total": len(keys), "skipped": len(keys) - len(todo),
                                      "to_run": len(todo)})
+    manifest.update(design)
     store.write_manifest(manifest)
 
     result = SweepResult(Path(store.root), len(keys), len(keys) - len(todo), 0)
@@ -289,7 +320,8 @@ def _sweep(store: ExperimentStore, settings: Settings, *, samples: int,
             "runs": {**manifest["runs"], "finished": result.finished,
                      "failed": [k.name for k, _ in result.failed],
                      "records": len(store.run_records())},
-            "measurements_sha256": measurements_digest(store.results_path),
+            "measurements_sha256": measurements_digest(
+                store.root / GRASP_RESULTS if grasp else store.results_path),
         })
         store.write_manifest(manifest)
     return result

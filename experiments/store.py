@@ -71,6 +71,7 @@ LOCK_NAME = ".lock"
 """The directory's lock file (an flock; its content is the holder's pid)."""
 
 EXPERIMENT_ENTRIES = ("config.toml", "manifest.json", "runs", "results.csv", "timings.csv",
+                      "grasp_results.csv", "grasp_tests.csv",
                       "recordings", "figures", "paired_tests.csv", "summary.md")
 """What an experiment writes into its directory: all that --overwrite removes."""
 
@@ -439,9 +440,16 @@ class ExperimentStore:
         return self.write_results_of(records)
 
     def write_results_of(self, records: Iterable[Mapping[str, Any]]) -> Path:
-        """Write results.csv of these run records (in the file's fixed order)."""
+        """Write results.csv of these run records (in the file's fixed order); the runs of
+        the grasp design (their ``rows``) go to grasp_results.csv instead."""
         records = sorted(records, key=lambda r: (int(r["sample"]), str(r["controller"])))
-        return atomic_write_text(self.results_path, results_csv(records))
+        design = [r for r in records if "rows" in r]
+        if design:
+            atomic_write_text(self.root / GRASP_RESULTS, design_csv(design))
+            if len(design) == len(records):
+                return self.root / GRASP_RESULTS
+        return atomic_write_text(self.results_path,
+                                 results_csv([r for r in records if "rows" not in r]))
 
     def read_timing(self, key: RunKey) -> dict[str, Any] | None:
         try:
@@ -501,6 +509,25 @@ def result_rows(records: Iterable[Mapping[str, Any]]) -> tuple[list[str], list[l
     return columns, rows
 
 
+GRASP_RESULTS = "grasp_results.csv"
+"""The grasp design's table (experiments.grasp_design): a row per sample x k x controller."""
+
+
+def design_csv(records: Iterable[Mapping[str, Any]]) -> str:
+    """grasp_results.csv of the grasp design's run records, in (sample, k, controller) order
+    as the runs list them; the columns of the first row, then any others."""
+    rows = [row for r in records for row in r.get("rows", [])]
+    columns: list[str] = []
+    for row in rows:
+        columns.extend(k for k in row if k not in columns)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(columns)
+    for row in rows:
+        writer.writerow([_cell(row.get(c)) for c in columns])
+    return buf.getvalue()
+
+
 def results_csv(records: Iterable[Mapping[str, Any]]) -> str:
     columns, rows = result_rows(records)
     buf = io.StringIO()
@@ -523,7 +550,10 @@ def timings_csv(timings: Iterable[Mapping[str, Any]]) -> str:
 
 
 def measurements_digest(path: str | Path) -> str:
-    """sha256 of results.csv without its timing columns: equal for equal seeds and settings."""
+    """sha256 of results.csv without its timing columns: equal for equal seeds and settings
+    (that of nothing when the file is not there: no run finished)."""
+    if not Path(path).is_file():
+        return hashlib.sha256(b"").hexdigest()
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     if not rows:

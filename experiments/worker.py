@@ -109,6 +109,12 @@ class RunTask:
     # The Controller object, for one registered in the parent (experiments.loop
     # .register_controller) that a fresh worker process would not know; None: by name.
     controller_spec: Any = None
+    # The design (experiments.grasp_design): "loop" runs Algorithm 1 with ``controller``;
+    # "grasp" runs the exploit experiment of one scene at ``explore_grasps`` (k), comparing
+    # ``design_controllers`` (empty: its defaults).
+    design: str = "loop"
+    explore_grasps: tuple[int, ...] = ()
+    design_controllers: tuple[str, ...] = ()
 
     @property
     def key(self) -> RunKey:
@@ -230,6 +236,11 @@ def run_one(task: RunTask, keep_traces: bool = False, on_grasp: Any = None
     Raises what the loop raises."""
     from uagrasp.experiments.loop import run_episode
     from uagrasp.experiments.scenes import sample_scene
+
+    if task.design == "grasp":
+        from uagrasp.experiments.grasp_design import run_design_task
+
+        return run_design_task(task)
 
     started, t0, c0 = _now(), time.perf_counter(), time.process_time()
     robot = worker_robot(task.settings.robot.preset)
