@@ -10,7 +10,9 @@ repeat bias of IV-C, which the paper gives to "repeating explore cases" (every c
 it after a grasp that stopped at a self-contact, see LoopSettings): "naive" has neither,
 "naive-bias" is naive with exactly explore's bias (the fair baseline), "explore" targets V* at
 every fingertip (the paper's uncertainty-aware controller), "exploit" targets 0, "mixed" lets the
-thumb explore while fingers 1 and 2 exploit. "oracle" (:class:`Oracle`) reads the truth: an
+thumb explore while fingers 1 and 2 exploit. Beyond the paper, "explore-exploit" explores five
+grasps, then exploits, and "adaptive" (:class:`Adaptive`) explores until its belief predicts an
+exploit grasp that holds (issue 30). "oracle" (:class:`Oracle`) reads the truth: an
 upper bound for studies, never a default; it is the one strategy the loop hands the truth to
 (``reads_truth``).
 
@@ -65,7 +67,7 @@ class GraspContext:
         truth: only for a controller with ``reads_truth`` (the oracle): the true world's
             rollout and metrics; None for every other.
         lifted: whether the last grasp's lift held (outcome.lift; None: not tested), what a
-            real robot's wrist tells it.
+            real robot's wrist tells it; failures: how many lifts so far did not hold.
     """
 
     grasp: int
@@ -77,6 +79,7 @@ class GraspContext:
     loop: LoopSettings
     truth: Truth | None = None
     lifted: bool | None = None
+    failures: int = 0
 
     @property
     def initial(self) -> np.ndarray | None:
@@ -207,6 +210,51 @@ class Oracle(Controller):
         return replace(best[1], seconds=time.perf_counter() - t0)
 
 
+@dataclass(frozen=True)
+class ExploreThenExploit(Controller):
+    """Explore for the first ``k`` grasps, exploit from grasp k + 1 on (a fixed policy, the
+    adaptive one's baseline)."""
+
+    k: int = 5
+
+    def variance_targets(self, v_star: float, n_fingers: int) -> list[float] | None:
+        raise InputError(f"controller {self.name!r} chooses per grasp: use choose()")
+
+    def choose(self, context: GraspContext) -> Planned:
+        kind = "explore" if context.grasp <= self.k else "exploit"
+        return Controller(self.name, kind, self.repeat_bias).choose(context)
+
+
+@dataclass(frozen=True)
+class Adaptive(Controller):
+    """Explore until the belief says an exploit grasp is likely to hold, then grasp.
+
+    Each grasp it plans the exploit grasp and predicts, on the belief alone
+    (experiments.predict), the contacts its fingertips would make: it plays that grasp when
+    they are force closure on the belief and the belief is sure of them (their mean variance
+    at most ``threshold`` x sigma_p^2); else it plans and plays the explore grasp. After a lift
+    that did not hold (what a real robot's wrist tells it), the failed grasp's contacts are in
+    the belief as any grasp's are, and the rule asks for more certainty: the threshold is
+    multiplied by ``after_failure`` for each failure so far.
+    """
+
+    threshold: float = 0.05
+    after_failure: float = 0.5
+
+    def variance_targets(self, v_star: float, n_fingers: int) -> list[float] | None:
+        raise InputError(f"controller {self.name!r} chooses per grasp: use choose()")
+
+    def choose(self, context: GraspContext) -> Planned:
+        from uagrasp.experiments.predict import predict
+
+        exploit = Controller(self.name, "exploit", self.repeat_bias).choose(context)
+        guess = predict(context.planner, context.belief.gp, exploit)
+        limit = self.threshold * self.after_failure ** context.failures
+        if guess.quality.force_closure and guess.relative_variance <= limit:
+            return exploit
+        return Controller(self.name, "explore", self.repeat_bias).choose(context)
+
+
 ORACLE = "oracle"
 """The name of the registered :class:`Oracle`, the upper bound that reads the truth."""
 
@@ -221,6 +269,9 @@ for _c in (
     Controller("exploit", "exploit", True),
     Controller("mixed", "mixed", True),
     Oracle(ORACLE, None, True),
+    # Beyond the paper (issue 30): explore, then grasp; "adaptive" decides when by itself.
+    ExploreThenExploit("explore-exploit", "explore-exploit", True, k=5),
+    Adaptive("adaptive", "adaptive", True),
 ):
     register_controller(_c)
 CONTROLLERS = tuple(n for n in _CONTROLLERS if n != ORACLE)
@@ -244,5 +295,6 @@ def controller(name: str | Controller, settings: Settings | Any = None) -> Contr
     return c
 
 
-__all__ = ["BASELINES", "CONTROLLERS", "ORACLE", "Controller", "GraspContext", "Oracle",
+__all__ = ["BASELINES", "CONTROLLERS", "ORACLE", "Adaptive", "Controller", "ExploreThenExploit",
+           "GraspContext", "Oracle",
            "controller", "controller_names", "register_controller"]

@@ -116,6 +116,7 @@ class GraspLoop:
         self.previous: np.ndarray | None = None  # the last grasp's trajectory
         self.self_stopped = False  # the last approach stopped at a self-contact only
         self.lifted: bool | None = None  # the last grasp's lift held (None: not tested)
+        self.failures = 0  # lifts that did not hold so far
         self.omega_hat: list[float] = []
 
     @property
@@ -129,7 +130,8 @@ class GraspLoop:
         truth is handed only to a controller that reads it (the oracle)."""
         context = GraspContext(grasp, self.belief, self.planner, self.rng, self.previous,
                                self.self_stopped, self.settings.loop,
-                               self.truth if self.ctrl.reads_truth else None, self.lifted)
+                               self.truth if self.ctrl.reads_truth else None, self.lifted,
+                               self.failures)
         planned = self.ctrl.choose(context)
         self.previous = planned.plan.trajectory
         return planned
@@ -156,6 +158,7 @@ class GraspLoop:
             return None
         outcome = self.tester(touched, self.rng)
         self.lifted = outcome.lifted
+        self.failures += not outcome.lifted
         return outcome
 
     # --- GP = update(contacts) ------------------------------------------------------------
@@ -184,10 +187,13 @@ class GraspLoop:
         """eps, omega, IoU and Chamfer of the belief against the truth, and seconds."""
         return self.truth.measure(self.gp)
 
-    def stop(self, m: Any) -> bool:
+    def stop(self, m: Any, outcome: GraspOutcome | None = None) -> bool:
         """Paper IV-C's stopping criterion (loop.stop_on_flat_variance > 0): omega-hat fell
         by less than that fraction over the last 3 grasps. The robot cannot see the true
-        surface: omega-hat is the variance on its belief's own zero-level surface."""
+        surface: omega-hat is the variance on its belief's own zero-level surface. Beyond the
+        paper, outcome.stop_on_hold ends the run at its first grasp that held."""
+        if self.settings.outcome.stop_on_hold and outcome is not None and outcome.lifted:
+            return True
         fraction = self.settings.loop.stop_on_flat_variance
         if fraction <= 0:
             return False
@@ -242,7 +248,7 @@ def run_episode(settings: Settings, scene: Scene, controller_name: str | Control
                                              run.gp.observations, outcome))
         if on_grasp is not None:
             on_grasp(record)
-        if run.stop(m):
+        if run.stop(m, outcome):
             episode.stopped_early = True
             break
     episode.belief = run.gp

@@ -142,6 +142,8 @@ class OutcomeSettings:
         frame, at least ``min_clearance`` (m) above the table. Also the analytic quality of
         close()'s contacts on the true surface (robot.quality: force closure and the
         Ferrari-Canny epsilon with friction cones of ``quality_mu``).
+    stop_on_hold: end a run at its first grasp that held (the attempts to the first held lift
+        are then its grasps; later grasps are not run).
     friction: MuJoCo's sliding friction coefficient of every geom. density: the object's, kg/m^3
         (its mass = density x volume). finger_torque (N m) / finger_force (N): the bound of a
         revolute / prismatic finger joint's squeeze.
@@ -159,6 +161,7 @@ class OutcomeSettings:
     max_rotation: float = 15.0
     min_clearance: float = 0.01
     quality_mu: float = 0.5
+    stop_on_hold: bool = False
 
 
 @dataclass(frozen=True)
@@ -329,6 +332,7 @@ RULES: dict[str, Rule] = {
     "outcome.max_rotation": _between(0.0, 180.0, lo_open=True),
     "outcome.min_clearance": _between(0.0, 1.0),
     "outcome.quality_mu": _between(0.0, 10.0, lo_open=True),
+    "outcome.stop_on_hold": _ANY,
     "planner.n_knots": _between(2, MAX_KNOTS),
     "planner.grasp_knots": _between(1, MAX_KNOTS),
     "planner.align_knots": _between(1, MAX_KNOTS),
