@@ -37,7 +37,7 @@ Light: importing this module loads no planner (results and reports read the name
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -68,6 +68,8 @@ class GraspContext:
             rollout and metrics; None for every other.
         lifted: whether the last grasp's lift held (outcome.lift; None: not tested), what a
             real robot's wrist tells it; failures: how many lifts so far did not hold.
+        memory: the run's own scratch space for the controller, kept from grasp to grasp (a
+            strategy's state; the loop never reads it).
     """
 
     grasp: int
@@ -80,6 +82,7 @@ class GraspContext:
     truth: Truth | None = None
     lifted: bool | None = None
     failures: int = 0
+    memory: dict[str, Any] = field(default_factory=dict)
 
     @property
     def initial(self) -> np.ndarray | None:
@@ -227,32 +230,40 @@ class ExploreThenExploit(Controller):
 
 @dataclass(frozen=True)
 class Adaptive(Controller):
-    """Explore until the belief says an exploit grasp is likely to hold, then grasp.
+    """Explore until the belief says it knows the object, then grasp.
 
-    Each grasp it plans the exploit grasp and predicts, on the belief alone
-    (experiments.predict), the contacts its fingertips would make: it plays that grasp when
-    they are force closure on the belief and the belief is sure of them (their mean variance
-    at most ``threshold`` x sigma_p^2); else it plans and plays the explore grasp. After a lift
-    that did not hold (what a real robot's wrist tells it), the failed grasp's contacts are in
-    the belief as any grasp's are, and the rule asks for more certainty: the threshold is
-    multiplied by ``after_failure`` for each failure so far.
+    The rule reads the belief alone: omega-hat, the mean variance on the belief's own surface
+    (experiments.planner.belief_surface_mean_variance; the paper's IV-C stopping criterion),
+    after every grasp. While it still falls by at least ``flat`` (a fraction) over the last
+    ``window`` grasps, the belief is still learning: explore. Once it is flat, exploit: the
+    grasp whose fingertips aim where the belief is surest. After a lift that did not hold (what
+    a real robot's wrist tells it), the failed grasp's contacts are in the belief as any grasp's
+    are, and the next grasp explores once before the rule is read again.
+
+    Tried and not kept (docs/grasping/README.md): a threshold on the variance at the exploit
+    plan's predicted contacts (experiments.predict). A belief of one touch is a small blob
+    around it, on which every contact looks sure; and the planned fingertips sit 2 cm outside
+    the surface, where even a belief of 300 exact samples reads 0.4 of the prior variance.
     """
 
-    threshold: float = 0.05
-    after_failure: float = 0.5
+    flat: float = 0.1
+    window: int = 3
 
     def variance_targets(self, v_star: float, n_fingers: int) -> list[float] | None:
         raise InputError(f"controller {self.name!r} chooses per grasp: use choose()")
 
     def choose(self, context: GraspContext) -> Planned:
-        from uagrasp.experiments.predict import predict
+        from uagrasp.experiments.planner import belief_surface_mean_variance
 
-        exploit = Controller(self.name, "exploit", self.repeat_bias).choose(context)
-        guess = predict(context.planner, context.belief.gp, exploit)
-        limit = self.threshold * self.after_failure ** context.failures
-        if guess.quality.force_closure and guess.relative_variance <= limit:
-            return exploit
-        return Controller(self.name, "explore", self.repeat_bias).choose(context)
+        memory = context.memory
+        w = memory.setdefault("omega_hat", [])
+        w.append(belief_surface_mean_variance(context.belief.gp))
+        flat = len(w) > self.window and (w[-self.window - 1] - w[-1]) < self.flat * w[
+            -self.window - 1]
+        failed = context.lifted is False and memory.get("last") == "exploit"
+        kind = "exploit" if flat and not failed else "explore"
+        memory["last"] = kind
+        return Controller(self.name, kind, self.repeat_bias).choose(context)
 
 
 ORACLE = "oracle"

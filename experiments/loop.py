@@ -117,6 +117,7 @@ class GraspLoop:
         self.self_stopped = False  # the last approach stopped at a self-contact only
         self.lifted: bool | None = None  # the last grasp's lift held (None: not tested)
         self.failures = 0  # lifts that did not hold so far
+        self.memory: dict[str, Any] = {}  # the controller's own, kept across grasps
         self.omega_hat: list[float] = []
 
     @property
@@ -131,7 +132,7 @@ class GraspLoop:
         context = GraspContext(grasp, self.belief, self.planner, self.rng, self.previous,
                                self.self_stopped, self.settings.loop,
                                self.truth if self.ctrl.reads_truth else None, self.lifted,
-                               self.failures)
+                               self.failures, self.memory)
         planned = self.ctrl.choose(context)
         self.previous = planned.plan.trajectory
         return planned

@@ -17,9 +17,11 @@ script call it alike; what it is given is all it knows.
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -52,22 +54,40 @@ def belief_surface_peak(gp: GPISP, resolution: int = 20, margin: float = 0.1,
     belief's outward normal not pointing down (n_z > -0.5). (0, None) when the belief has no
     surface; (V max, None) when no point qualifies.
     """
-    pts = np.asarray(gp.observations.points)
-    if not len(pts):
+    surface = _belief_surface(gp, resolution, margin)
+    if surface is None:
         return 0.0, None
-    from uagrasp.gpisp.meshing import zero_level_mesh
-
-    mesh = zero_level_mesh(gp, pts.min(0) - margin, pts.max(0) + margin, resolution)
-    if not len(mesh.vertices):
-        return 0.0, None
-    verts = np.asarray(mesh.vertices)[:: max(1, len(mesh.vertices) // 400)]
-    res = gp.query(verts)
+    verts, res = surface
     var = np.asarray(res.variance)
     g = np.asarray(res.gradient)
     nz = g[:, 2] / np.maximum(np.linalg.norm(g, axis=1), 1e-12)
     ok = (nz > -0.5) & (verts[:, 2] > above)
     point = verts[np.argmax(np.where(ok, var, -np.inf))].copy() if ok.any() else None
     return float(np.max(var)), point
+
+
+def belief_surface_mean_variance(gp: GPISP, resolution: int = 20, margin: float = 0.1
+                                 ) -> float:
+    """The mean V on the belief's own zero-level surface near its contacts (psi^2; the box of
+    :func:`belief_surface_variance`): the paper's omega-hat, what the robot can know of its
+    belief's uncertainty. The prior variance when the belief has no surface there."""
+    surface = _belief_surface(gp, resolution, margin)
+    return gp.max_variance if surface is None else float(np.mean(surface[1].variance))
+
+
+def _belief_surface(gp: GPISP, resolution: int, margin: float) -> tuple[np.ndarray, Any] | None:
+    """(up to ~400 vertices (V, 3) of the belief's zero-level mesh in the contacts' box grown
+    by ``margin`` m, the GP's query there), or None when it has none."""
+    pts = np.asarray(gp.observations.points)
+    if not len(pts):
+        return None
+    from uagrasp.gpisp.meshing import zero_level_mesh
+
+    mesh = zero_level_mesh(gp, pts.min(0) - margin, pts.max(0) + margin, resolution)
+    if not len(mesh.vertices):
+        return None
+    verts = np.asarray(mesh.vertices)[:: max(1, len(mesh.vertices) // 400)]
+    return verts, gp.query(verts)
 
 
 @dataclass(frozen=True)
@@ -146,12 +166,22 @@ class Planner:
                        if solver is None else solver)
         self.check_plans = bool(check)
         self._known: World | None = None
+        self._start: np.ndarray | None = None
         self.arm = [k for k in range(robot.nv) if k not in robot.hand_dofs]
 
     @property
     def start(self) -> np.ndarray:
-        """The start posture of every plan (nq,): the robot's home q_1."""
-        return self.robot.home
+        """The start posture of every plan (nq,): the robot's home q_1, unless :meth:`at`
+        states another."""
+        return self.robot.home if self._start is None else self._start
+
+    def at(self, start: np.ndarray) -> Planner:
+        """This planner (its solver, proximities and known world shared) planning from the
+        posture ``start`` (nq,), rad, inside the joint limits (InputError otherwise)."""
+        other = copy.copy(self)
+        other._start = self.robot.check_q(start, "start")
+        other._known = self.known_world  # built once, shared
+        return other
 
     @property
     def known_world(self) -> World:
@@ -245,5 +275,5 @@ def repeats(plan: PlanResult, previous: np.ndarray | None, tolerance: float) -> 
         np.max(np.abs(plan.trajectory[-1] - previous[-1])) < tolerance)
 
 
-__all__ = ["Planned", "Planner", "belief_surface_peak", "belief_surface_variance", "cut_at",
-           "repeats"]
+__all__ = ["Planned", "Planner", "belief_surface_mean_variance", "belief_surface_peak",
+           "belief_surface_variance", "cut_at", "repeats"]

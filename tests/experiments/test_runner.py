@@ -18,9 +18,9 @@ import pytest
 from experiment_helpers import CONTROLLERS, GRASPS, SAMPLES, measurements, tiny_cli, tiny_settings
 
 from uagrasp.errors import InputError
+from uagrasp.experiments.record import OPTIONAL_FIELDS
 from uagrasp.experiments.runner import run_sweep
 from uagrasp.experiments.settings import load_settings
-from uagrasp.experiments.record import OPTIONAL_FIELDS
 from uagrasp.experiments.store import (
     RECORD_FIELDS,
     ExperimentStore,
