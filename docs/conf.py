@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(Path(__file__).parent / "_ext"))  # plaintext_docstrings
+sys.path.insert(0, str(Path(__file__).parent / "_ext"))  # the extensions of docs/_ext
 
 import uagrasp  # noqa: E402
 
@@ -19,15 +19,21 @@ release = version = uagrasp.__version__
 extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.napoleon",
-    "sphinx.ext.mathjax",
     "sphinx.ext.viewcode",
     "myst_parser",
     "sphinx_gallery.gen_gallery",
     "plaintext_docstrings",
+    "mathml",
+    "summary_titles",
 ]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 root_doc = "index"
 exclude_patterns = ["_build", "Thumbs.db", ".DS_Store"]
+# Prose keeps what was typed: "--quick" stays two hyphens that paste into a shell (smartquotes
+# would make it an en dash), and quotes stay straight.
+smartquotes = False
+# Math: MathML written at build time (docs/_ext/mathml.py): no script, nothing from the network.
+html_math_renderer = "mathml"
 
 # myst: the design notes in docs/*.md are plain Markdown (GitHub's dialect)
 myst_enable_extensions = ["dollarmath", "colon_fence", "deflist"]
@@ -47,6 +53,11 @@ napoleon_attr_annotations = True
 # A short name used by several classes (``seconds``, ``nv``) in a docstring resolves to one of
 # them; Sphinx's warning that it had a choice is the only one silenced.
 suppress_warnings = ["ref.python"]
+# viewcode: the source pages of the modules as documented. Following a re-exported name (loop's
+# Planner, defined in planner) into its defining module linked that module's every name back
+# under the re-exporter's (loop.cut_at, ...: anchors that do not exist), and a namedtuple's
+# fields into pages never written (builtins.html).
+viewcode_follow_imported_members = False
 
 html_theme = "furo"
 html_title = f"uagrasp {release}"

@@ -104,19 +104,37 @@ class LoopSettings:
     a deterministic solver.
     """
 
+    #: Grasps per run (Algorithm 1's iterations), counted from one.
     grasps: int = 20
+    #: The step of play() and close(): contacts are resolved to this distance (m).
     contact_tolerance: float = 1e-3
+    #: Std of the tactile sensor's noise on a contact point (m); 0: exact.
     point_noise_std: float = 0.0
+    #: Std of the noise on a contact normal (dimensionless, added to the unit vector, then
+    #: renormalised); 0: exact.
     normal_noise_std: float = 0.0
+    #: A plan whose final configuration is within this of the previous one (rad, max abs)
+    #: "repeats" and gets the random approach bias (paper IV-C).
     repeat_tolerance: float = 0.05
+    #: Std of the random approach bias of the arm joints (rad).
     repeat_bias: float = 0.15
+    #: true: the naive controller gets the approach bias too (the paper gives it to explore).
     repeat_bias_naive: bool = False
+    #: Stop a run early when omega-hat fell by less than this fraction over the last 3 grasps
+    #: (dimensionless; 0 disables).
     stop_on_flat_variance: float = 0.0
+    #: Close the fingers after an object contact too (beyond the paper).
     close_after_contact: bool = False
+    #: Start each plan from the previous grasp's trajectory (else from home).
     warm_start: bool = True
+    #: Gauss-Newton iterations per plan.
     max_iterations: int = 30
+    #: The QP backend (a qpsolvers name or "proxsuite-sparse", deterministic).
     backend: str = "proxsuite-sparse"
+    #: The posture every grasp starts from and returns to: a name of the robot's homes.
     home: str = "top_down"
+    #: Dry-run each plan against the known world (robot and table) and play it only up to
+    #: where that run stopped.
     check_plan: bool = True
 
 

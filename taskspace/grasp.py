@@ -38,81 +38,93 @@ from uagrasp.taskspace.tasks import (
 
 @dataclass(frozen=True)
 class GraspSettings:
-    """Weights and shapes of the grasp problem. Precisions rho are per unit residual^2.
+    """Weights and shapes of the grasp problem (the ``[planner]`` settings).
 
-    Distances are metres, angles radians; the potential psi ~ signed distance near contacts.
-    Why each default is what it is, with the runs that measured it: docs/paper/variants.md.
-
-    - ``n_knots``: knots after the start; ``grasp_knots``: the last knots the grasp TVs act on
-      (ramped by ``ramp_power``); ``align_knots``: the last knots the palm and finger alignment
-      TVs act on (at most n_knots), longer than the grasp knots so that the hand turns to face
-      the belief before it arrives instead of sweeping in at its home orientation.
-    - ``c_w``, ``arm_metric``, ``hand_metric``: the transition cost c_w dq^T W dq, W diagonal
-      (rad^-2), paper IV-D-2.
-    - ``table_margin`` (m) at ``table_precision``: every body's clearance from the table and
-      obstacles; ``finger_table_relief`` (m, at most table_margin): the finger bodies'
-      clearance is table_margin minus this, the arm's and palm's stays table_margin.
-    - ``self_margin`` (m; 0 disables) at ``self_precision``: the robot's own bodies kept that far
-      apart at the knots (``Robot.self_pairs``), with room for the straight joint-space segments
-      between knots, on which play() stops at a self-contact.
-    - ``limit_margin`` (fraction of each joint's range) at ``limit_precision``: the joint-limit
-      band; ``posture_precision``: a mild pull toward home.
-    - ``belief_margin`` (psi units, ~m) at ``belief_precision``: the palm housing kept out of
-      the belief at every knot; ``finger_belief_margin`` (0 disables): the fingertips and pads
-      kept out of it on the approach, so that the first touch lands at the frontier of the
-      known surface rather than cutting through the known part.
-    - ``reach_precision`` (per m^2): the palm centre weakly toward the contacts' centroid ("move
-      wrist towards the object"), a pull that never vanishes where psi is flat.
-    - ``palm_target`` / ``tips_target`` (psi units, ~m) at ``palm_precision`` /
-      ``tips_precision``: the palm centre's and fingertips' potential targets. 0 puts them on
-      the belief surface (the paper's "fingertips to the surface"); the default 0.02 aims a
-      pre-grasp 2 cm outside it: the belief lies inside the true object (a shrink-wrap of the
-      contacts), so tips aimed at psi = 0 run into the object on the way in, and aimed
-      outside, Algorithm 1's close() finds the object's sides.
-    - ``palm_alignment_precision``, ``tips_alignment_precision``: the palm's inner side and the
-      finger pads facing the belief surface.
-    - ``variance_precision`` is per (V / V* - 1)^2: the variance residual is normalised by the
-      explore target V*, which the loop sets to the largest V on the belief's own surface with
-      the floor ``variance_floor`` (the paper's "V_max"; the prior variance sigma_p^2 cannot be
-      reached near the belief and made the term a constant). ``variance_knots``: the last knots
-      the variance TV acts on (at most n_knots).
-    - ``collision_constraints`` (0 or 1): 1 states the table and self clearances as inequality
-      rows of the QP (d + J dq >= margin for the pairs within ``collision_activation`` m beyond
-      their margin) instead of penalties, and keeps the straight segments between knots clear
-      of self-contact by ``self_swept_margin`` m (CollisionAvoidance(swept=True)); 0, the
-      default, the penalties.
+    Distances are metres, angles radians; the potential psi ~ signed distance (m) near the
+    contacts. A precision rho weighs a squared residual: rho |r|^2 in the cost, so its unit is
+    that of 1 / r^2 (per m^2 for a distance). Why each default is what it is, with the runs that
+    measured it: docs/paper/variants.md.
     """
 
+    #: Knots of the trajectory after the start (the plan's time steps, each a configuration).
     n_knots: int = 20
+    #: The last knots the grasp TVs (palm reach, palm and tip potentials, variance) act on,
+    #: ramped up by ``ramp_power``; 1 .. n_knots.
     grasp_knots: int = 5
+    #: The last knots the palm and finger-pad alignment TVs act on (at most n_knots): longer
+    #: than the grasp knots, so that the hand turns to face the belief before it arrives.
     align_knots: int = 10
+    #: The transition cost's factor c_w in c_w dq^T W dq between consecutive knots (paper
+    #: IV-D-2), dimensionless.
     c_w: float = 1.0
+    #: W's diagonal entry of each arm joint (rad^-2).
     arm_metric: float = 1.0
+    #: W's diagonal entry of each hand joint (rad^-2): the fingers move more cheaply.
     hand_metric: float = 0.2
+    #: Every body's clearance from the table and obstacles (m).
     table_margin: float = 0.03
+    #: How much closer the finger bodies may come to the table (m, at most table_margin): their
+    #: clearance is table_margin minus this; the arm's and palm's stays table_margin.
     finger_table_relief: float = 0.0
+    #: Precision of the table clearance (per m^2).
     table_precision: float = 1e4
+    #: The robot's own bodies (``Robot.self_pairs``) kept this far apart at the knots (m; 0
+    #: disables), with room for the straight joint-space segments between knots.
     self_margin: float = 0.01
+    #: Precision of the self clearance (per m^2).
     self_precision: float = 1e5
+    #: The joint-limit band: this fraction of each joint's range inside either limit.
     limit_margin: float = 0.03
+    #: Precision of the joint-limit band (per rad^2).
     limit_precision: float = 1e3
+    #: A mild pull of every knot toward the home posture (per rad^2).
     posture_precision: float = 1e-2
+    #: The palm housing kept this far outside the belief surface at every knot (psi units, ~m).
     belief_margin: float = 0.04
+    #: Precision of the belief clearances (per psi^2).
     belief_precision: float = 3e3
+    #: The fingertips and pads kept this far outside the belief on the approach (psi units,
+    #: ~m; 0 disables), so that the first touch lands at the frontier of the known surface.
     finger_belief_margin: float = 0.02
+    #: The palm centre weakly toward the contacts' centroid ("move wrist towards the object"),
+    #: a pull that never vanishes where psi is flat (per m^2).
     reach_precision: float = 10.0
+    #: The palm centre's potential target (psi units, ~m): 0.02 aims a pre-grasp 2 cm outside
+    #: the belief surface.
     palm_target: float = 0.02
+    #: Precision of the palm potential target (per psi^2).
     palm_precision: float = 3e2
+    #: The palm's inner side facing the belief surface: per (a . n + 1)^2, a the hand axis and
+    #: n the surface's unit normal (dimensionless).
     palm_alignment_precision: float = 3e1
+    #: The fingertips' potential target (psi units, ~m). 0 puts them on the belief surface (the
+    #: paper's "fingertips to the surface"); 0.02 aims 2 cm outside it: the belief lies inside
+    #: the true object, so tips aimed at psi = 0 run into it on the way in.
     tips_target: float = 0.02
+    #: Precision of the fingertip potential targets (per psi^2).
     tips_precision: float = 1e3
+    #: The finger pads facing the belief surface: per (a . n + 1)^2, a a pad's normal
+    #: (dimensionless).
     tips_alignment_precision: float = 1e1
+    #: Precision of the fingertip variance TV, per (V / V* - 1)^2 (dimensionless): the residual
+    #: is normalised by the explore target V*, the largest V on the belief's own surface.
     variance_precision: float = 3.0
+    #: The floor of V* (the paper's "V_max"; psi^2, ~m^2): the prior variance cannot be
+    #: reached near the belief and made the term a constant.
     variance_floor: float = 0.02
+    #: The last knots the variance TV acts on (at most n_knots).
     variance_knots: int = 5
+    #: The exponent p of the grasp knots' ramp: knot i of the last n weighs (i / n)^p.
     ramp_power: float = 2.0
+    #: 1: the table and self clearances are inequality rows of the QP (d + J dq >= margin),
+    #: and the straight segments between knots are kept clear of self-contact; 0 (the default):
+    #: penalties.
     collision_constraints: int = 0
+    #: With collision_constraints, a pair gets its row when it is within this distance beyond
+    #: its margin (m).
     collision_activation: float = 0.02
+    #: With collision_constraints, the self clearance of the straight segments between knots
+    #: (m; CollisionAvoidance(swept=True)).
     self_swept_margin: float = 0.002
 
     @classmethod

@@ -146,22 +146,49 @@ class GaussNewton:
     converges only when its violation is at most ``feasibility_tol`` as well.
     """
 
+    #: Bound on the Gauss-Newton iterations of one solve (>= 1).
     max_iterations: int = 30
+    #: Converged when an accepted step lowers the cost by less than this fraction of it (and
+    #: by less than ``atol``).
     rtol: float = 1e-3
+    #: Converged only when the accepted step's decrease is below this too (cost units), as
+    #: well as below rtol relative.
     atol: float = 1e-2
+    #: Converged (or, on a rejected step, stalled) when the largest joint step is below this
+    #: (rad).
     step_tol: float = 1e-4
+    #: The initial Levenberg-Marquardt damping lambda of unconstrained problems (added to the
+    #: QP's Hessian diagonal, cost units per rad^2); divided by 3 after an accepted step,
+    #: multiplied by 5 after a rejected one.
     damping: float = 1.0
+    #: lambda's lower bound (cost units per rad^2); the fixed damping of constrained problems.
     damping_min: float = 1e-6
+    #: lambda above this: the solve has stalled (cost units per rad^2).
     damping_max: float = 1e6
+    #: The QP backend of unconstrained QPs (qp.QPSolver): "proxsuite-sparse" (deterministic),
+    #: "proxsuite", or a qpsolvers name.
     backend: str = "proxsuite-sparse"
+    #: The backend of QPs with constraint rows (None: ``backend``).
     constrained_backend: str | None = "piqp"
+    #: The QP solver's absolute tolerance (cost-gradient units).
     eps_abs: float = 1e-7
+    #: Try the banded Cholesky minimiser first and keep it when it satisfies the box and every
+    #: row (exact and much cheaper than an iterative solve).
     unconstrained_first: bool = True
+    #: The l1 merit's initial price mu of a unit of constraint violation (cost units per
+    #: violation unit); it only grows.
     penalty: float = 1e2
+    #: mu grows to this factor times twice the QP's largest multiplier (>= 1).
     penalty_factor: float = 1.5
+    #: mu's upper bound (cost units per violation unit).
     penalty_max: float = 1e8
+    #: A constrained problem converges only when its total violation is at most this (the
+    #: rows' units: m for a clearance).
     feasibility_tol: float = 1e-6
+    #: The initial trust-region radius of constrained problems: the infinity-norm bound of a
+    #: step (rad).
     trust_radius: float = 0.3
+    #: The trust region's upper bound (rad).
     trust_radius_max: float = 2.0
 
     def __post_init__(self) -> None:

@@ -15,9 +15,11 @@ import os
 import re
 import sys
 import zlib
+from html.parser import HTMLParser
 from pathlib import Path
 from types import ModuleType
 from typing import Any
+from urllib.parse import unquote, urlsplit
 
 import pytest
 
@@ -203,3 +205,141 @@ def test_google_sections_are_left_to_napoleon() -> None:
     out = normalise(lines)
     assert out == ["Plan it.", "", "Args:", "    q: start (nv,),", "        radians.",
                    "    T: knots.", "", "Returns:", "    the plan."]
+
+
+# --- the built site's links, scripts, math and titles -----------------------------------------
+SITE = INVENTORY.parent
+
+
+class _Refs(HTMLParser):
+    """The href/src of every tag of a page, the ids it defines, and its title."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.refs: list[tuple[str, str]] = []
+        self.ids: set[str] = set()
+        self.title = ""
+        self._in_title = False
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        for key, value in attrs:
+            if key in ("href", "src") and value:
+                self.refs.append((tag, value))
+            elif key in ("id", "name") and value:
+                self.ids.add(value)
+        # the page's own title, in its head (furo's inline SVG icons have titles too)
+        self._in_title = tag == "title" and not self.title
+
+    def handle_endtag(self, tag: str) -> None:
+        self._in_title = False
+
+    def handle_data(self, data: str) -> None:
+        if self._in_title:
+            self.title += data
+
+
+@pytest.fixture(scope="module")
+def site_pages(inventory: set[str]) -> dict[Path, _Refs]:
+    """Every HTML page of the built site, parsed (skipped when the site is not built)."""
+    pages = {}
+    for page in sorted(SITE.rglob("*.html")):
+        parsed = _Refs()
+        parsed.feed(page.read_text(encoding="utf-8"))
+        pages[page.resolve()] = parsed
+    assert len(pages) > 30
+    return pages
+
+
+def test_every_local_link_of_the_site_resolves(site_pages: dict[Path, _Refs]) -> None:
+    """Each local href/src of every page names a file of the site, and a #fragment of a page
+    names an id on it (the viewcode back-links of re-exported names did not)."""
+    broken = []
+    for page, parsed in site_pages.items():
+        for _, ref in parsed.refs:
+            url = urlsplit(ref)
+            if url.scheme or ref.startswith("//"):
+                continue
+            target = (page.parent / unquote(url.path)).resolve() if url.path else page
+            missing_id = (url.fragment and target in site_pages
+                          and unquote(url.fragment) not in site_pages[target].ids)
+            if not target.exists() or missing_id:
+                broken.append(f"{page.relative_to(SITE.resolve())} -> {ref}")
+    assert not broken, f"{len(broken)} broken links, e.g. {broken[:10]}"
+
+
+def test_the_site_loads_nothing_from_the_network(site_pages: dict[Path, _Refs]) -> None:
+    """No script, stylesheet or picture of any page comes from an http(s) address: the site
+    reads offline, math included."""
+    remote = [f"{page.name}: <{tag}> {ref}" for page, parsed in site_pages.items()
+              for tag, ref in parsed.refs
+              if tag in ("script", "link", "img", "iframe", "source")
+              and (urlsplit(ref).scheme in ("http", "https") or ref.startswith("//"))]
+    assert not remote, remote
+
+
+def test_math_is_rendered_as_mathml() -> None:
+    page = SITE / "gpisp.html"
+    if not page.is_file():
+        pytest.skip("the site is not built (make docs)")
+    text = page.read_text(encoding="utf-8")
+    assert '<math xmlns="http://www.w3.org/1998/Math/MathML" display="block">' in text
+    assert "<msubsup>" in text and "$$" not in text
+
+
+def test_every_page_has_its_own_title(site_pages: dict[Path, _Refs]) -> None:
+    """The sidebar and the search name pages by their titles: no two pages share one (the
+    committed experiment summaries did)."""
+    by_title: dict[str, list[str]] = {}
+    for page, parsed in site_pages.items():
+        rel = page.relative_to(SITE.resolve()).as_posix()
+        if rel.startswith("_modules/") or rel in ("genindex.html", "search.html",
+                                                  "py-modindex.html"):
+            continue
+        by_title.setdefault(parsed.title.strip(), []).append(rel)
+    shared = {t: p for t, p in by_title.items() if len(p) > 1}
+    assert not shared, shared
+    assert any("Experiment summary: paper/best/final-code" in t for t in by_title)
+
+
+def test_the_index_shows_code_and_commands_paste_as_typed(inventory: set[str]) -> None:
+    index = (SITE / "index.html").read_text(encoding="utf-8")
+    assert 'class="highlight-python' in index and "run_episode" in index
+    dashed = [p.name for p in SITE.rglob("*.html") if "\u2013quick" in p.read_text("utf-8")]
+    assert not dashed, f"an en dash where --quick was typed: {dashed}"
+
+
+def test_the_summary_titles_name_their_folder() -> None:
+    from summary_titles import page_title, retitle
+
+    text = "# Uncertainty aware grasping: experiment summary\n\n- Directory: `.`\n"
+    assert retitle("paper/best/final-code/summary", text).splitlines()[0] \
+        == "# Experiment summary: paper/best/final-code"
+    assert retitle("paper/oracle/summary", "# Experiment summary: oracle0\n") \
+        == f"# {page_title('paper/oracle/summary')}\n"
+    assert retitle("paper/shapes/summary", "# Speed runs\n") == "# Speed runs\n"
+    assert retitle("getting-started", text) == text
+
+
+SETTINGS_CLASSES = (("uagrasp.taskspace.grasp", "GraspSettings"),
+                    ("uagrasp.experiments.settings", "LoopSettings"),
+                    ("uagrasp.taskspace.solver", "GaussNewton"))
+
+
+@pytest.mark.parametrize(("module", "name"), SETTINGS_CLASSES)
+def test_every_settings_field_says_what_it_means(module: str, name: str) -> None:
+    """Each field of the settings classes has its own ``#:`` doc (the API reference shows it
+    under the field), and a field measured in a unit names it."""
+    import dataclasses
+
+    from sphinx.pycode import ModuleAnalyzer
+
+    cls = getattr(importlib.import_module(module), name)
+    docs = ModuleAnalyzer.for_module(module).find_attr_docs()
+    fields = [f.name for f in dataclasses.fields(cls)]
+    undocumented = [f for f in fields if not " ".join(docs.get((name, f), [])).strip()]
+    assert not undocumented, f"{name}: no #: doc for {undocumented}"
+    for f in fields:
+        text = " ".join(docs[(name, f)])
+        if f.endswith(("margin", "_std", "tolerance", "radius", "relief")) \
+                and "fraction" not in text:
+            assert re.search(r"\((m|rad|psi units|dimensionless)\b|\bm\)|rad\)", text), (f, text)
