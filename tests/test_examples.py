@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-CHECKED = {"task_variable", "constraints", "controller", "robot_toml", "recording", "dask_sweep"}
+CHECKED = {"task_variable", "constraints", "controller", "robot_toml", "recording", "dask_sweep",
+           "grasp_holds"}
 
 
 def _load(name: str) -> ModuleType:
@@ -76,6 +77,19 @@ def test_controller_example_runs_without_touching_the_loop() -> None:
     assert episode.controller == "fingers" and len(episode.records) == 2
     assert all(np.isfinite(r.v_star) for r in episode.records)  # it set variance targets
     assert "fingers" in controller_names()
+
+
+def test_grasp_holds_example_lift_tests_every_grasp() -> None:
+    """Every grasp's record carries its outcome, and its trace the lift test that gave it: a
+    grasp that held kept the object within the bounds, one that did not, outside them."""
+    episode = _load("grasp_holds").main(quick=True)
+    assert len(episode.records) == 3
+    for r, trace in zip(episode.records, episode.traces):
+        assert r.lifted in (0, 1) and r.force_closure in (0, 1) and r.ferrari_canny >= 0
+        lift = trace.outcome.lift
+        assert bool(r.lifted) == lift.lifted
+        inside = lift.displacement <= 0.02 and lift.rotation <= 15 and lift.clearance >= 0.01
+        assert inside == lift.lifted
 
 
 def test_robot_toml_example_runs_the_robot_of_its_file(tmp_path: Path) -> None:
