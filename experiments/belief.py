@@ -54,6 +54,25 @@ class Belief:
         self.gp.add(self.touches, np.asarray(normal, dtype=float)[None])
         self._add_support(self.touches, np.asarray(normal, dtype=float)[None])
 
+    @classmethod
+    def from_observations(cls, settings: Settings, table_top: float, points: np.ndarray,
+                          normals: np.ndarray, noise: np.ndarray | None = None) -> Belief:
+        """The belief of observed contacts (n, 3) with outward normals (n, 3), world frame,
+        and their support observations; ``noise``: each point's position noise (n,), m (the
+        GP's value noise std; None: belief.value_noise_std)."""
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        normals = np.asarray(normals, dtype=float).reshape(-1, 3)
+        belief = cls(settings, table_top, points[0], normals[0])
+        if noise is not None:  # every observation with its own noise, the first one too
+            belief.gp, belief.support = make_belief(settings), []
+            belief.gp.add(points, normals, value_noise_std=np.asarray(noise, dtype=float))
+            belief._add_support(points, normals)
+        elif len(points) > 1:
+            belief.gp.add(points[1:], normals[1:])
+            belief._add_support(points[1:], normals[1:])
+        belief.touches = points.copy()
+        return belief
+
     def copy(self) -> Belief:
         """An independent copy: adding to it leaves this belief as it is."""
         other = copy.copy(self)

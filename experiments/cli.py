@@ -1,4 +1,4 @@
-"""The ``uagrasp`` command line: experiment, report, demo, run, objects, doctor.
+"""The ``uagrasp`` command line: experiment, report, demo, run, plan, objects, doctor.
 
 Settings come from defaults < ``--profile NAME`` (a bundled profile, experiments/profiles:
 "paper", the default, or "best"; or a TOML file) < ``--config FILE`` (TOML) <
@@ -28,6 +28,7 @@ from typing import Any
 import uagrasp
 from uagrasp.errors import UagraspError
 from uagrasp.experiments.cli_args import controller_list, int_at_least, int_in, int_list
+from uagrasp.experiments.plan_command import add_plan_arguments
 from uagrasp.experiments.store import MAX_SAMPLES, MAX_SEED
 
 DEFAULT_SAMPLES = 200
@@ -97,11 +98,11 @@ def resolve_settings(args: argparse.Namespace, default_grasps: int | None = None
     if getattr(args, "robot", None) is not None:
         from uagrasp.robot.presets import get_preset
 
-        # The robot's workspace (table height, object region) is the scene's default; the
-        # config file and --set still override it.
+        # The robot's workspace (table height, object region) is the scene's default, its
+        # planner settings (RobotPreset.planner) the planner's; --config and --set override.
         preset, _ = get_preset(args.robot)
-        base = build_settings({"robot": {"preset": args.robot}, "scene": preset.scene},
-                              Settings())
+        base = build_settings({"robot": {"preset": args.robot}, "scene": preset.scene,
+                               "planner": dict(preset.planner)}, Settings())
     if getattr(args, "profile", None) is not None:
         from uagrasp.experiments.settings import profile_settings
 
@@ -357,6 +358,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_plan(args: argparse.Namespace) -> int:
+    from uagrasp.experiments.plan_command import run_plan
+
+    return run_plan(args)
+
+
 def cmd_objects(args: argparse.Namespace) -> int:
     from uagrasp.experiments.scenes import BUILTIN_OBJECTS, object_shape
 
@@ -515,6 +522,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_viewer_arguments(p)
     _add_settings_arguments(p)
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("plan", help="a grasp for a real setup from observed contacts: status "
+                       "and a timed trajectory (exit 0 only when safe)")
+    add_plan_arguments(p)
+    p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("objects", help="list the built-in objects; validate mesh files")
     p.add_argument("--object", metavar="KIND|MESH", action="append", default=[], dest="objects",

@@ -99,6 +99,12 @@ class RobotPreset:
             the limits stay (see :func:`reachable_self_pairs`); None keeps every pair.
         table_top, x_range, y_range: the table height and the region of object centres on it
             (world frame) for this robot; ``scene`` settings of an experiment default to them.
+        planner: the grasp problem's settings (``GraspSettings`` field -> value) that make
+            this robot's plans safe, applied under a user's own (a robot file's
+            ``[planner]`` table; ``--robot`` applies them to an experiment's ``[planner]``).
+        acceleration_limit: every joint's acceleration limit (rad/s^2, m/s^2 if prismatic)
+            for the timed trajectory (``robot.timing``; URDFs carry none);
+            acceleration_limits: joint -> limit where a joint differs.
     """
 
     name: str
@@ -122,6 +128,9 @@ class RobotPreset:
     table_top: float = TABLE_TOP
     x_range: tuple[float, float] = (-0.10, 0.10)
     y_range: tuple[float, float] = (-0.72, -0.60)
+    planner: tuple[tuple[str, float], ...] = ()
+    acceleration_limit: float = 1.0
+    acceleration_limits: tuple[tuple[str, float], ...] = ()
     source: str = field(default="built-in", compare=False)
 
     @property
@@ -295,7 +304,10 @@ SCHUNK_SDH = RobotPreset(
     # their range from their limits. Its default home is the URDF's q = 0: the hand level,
     # pointing away from the robot, 7-19 cm above the object tops.
     homes=(("top_down", (("j1", -0.086), ("j2", -1.754), ("j3", -0.137), ("j4", -0.777),
-                         ("j5", -1.554), ("j6", -0.744), ("j7", 1.760))),))
+                         ("j5", -1.554), ("j6", -0.744), ("j7", 1.760))),),
+    # its URDF's velocities are 1 rad/s (arm) and 1.4-1.7 rad/s (hand): 1 rad/s^2 reaches
+    # them in a second. No planner settings: the paper's experiment plans with the defaults.
+    acceleration_limit=1.0)
 
 PANDA = RobotPreset(
     name="panda",
@@ -334,6 +346,13 @@ PANDA = RobotPreset(
           ("panda_finger_joint2", 0.04)),
     neighbour_gap=0.012,
     self_pair_reach=0.05,
+    # With the clearances as penalties a third of its plans failed the continuous check
+    # (docs/robots.md); as constraint rows none did.
+    planner=(("collision_constraints", 1.0),),
+    # Franka's datasheet allows 7.5-20 rad/s^2 on the arm joints: a third of the smallest;
+    # the gripper's fingers (0.2 m/s in the URDF) 1 m/s^2
+    acceleration_limit=2.5,
+    acceleration_limits=(("panda_finger_joint1", 1.0), ("panda_finger_joint2", 1.0)),
 )
 
 PANDA_ALLEGRO = RobotPreset(
@@ -388,6 +407,8 @@ PANDA_ALLEGRO = RobotPreset(
     # palm by design (they turn about axes at the palm's rim): neighbours, not self pairs.
     neighbour_gap=0.02,
     self_pair_reach=0.05,
+    planner=(("collision_constraints", 1.0),),  # as the Panda's (docs/robots.md)
+    acceleration_limit=2.5,  # the Panda's arm; the Allegro's joints alike (7 rad/s in its URDF)
 )
 
 PRESETS: dict[str, RobotPreset] = {p.name: p for p in (SCHUNK_SDH, PANDA, PANDA_ALLEGRO)}
@@ -447,6 +468,9 @@ def preset_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> R
                             for n, h in data["homes"].items())
     if "workspace" in data:
         kw.update(_workspace(data["workspace"], source))
+    for key in ("planner", "acceleration_limits"):  # tables of name = number
+        if key in data:
+            kw[key] = _home(data[key], f"{source}: [{key}]")
     return RobotPreset(**kw)
 
 
@@ -463,7 +487,7 @@ def _plain_keys(data: Mapping[str, Any], source: str) -> dict[str, Any]:
             if isinstance(value, str) or not all(isinstance(v, str) for v in value):
                 raise InputError(f"{source}: {key} must be a list of names, got {value!r}")
             kw[key] = tuple(value)
-    for key in ("neighbour_gap", "self_pair_reach"):
+    for key in ("neighbour_gap", "self_pair_reach", "acceleration_limit"):
         if key in data:
             kw[key] = float(data[key])
     if "self_pair_samples" in data:
@@ -495,12 +519,13 @@ def _attachment(a: Mapping[str, Any], where: str) -> Attachment:
 
 def _home(home: Any, source: str) -> tuple[tuple[str, float], ...]:
     """The [home] table: joint = position (rad or m)."""
+    what = "" if source.endswith("]") else " [home]"
     if not isinstance(home, Mapping):
-        raise InputError(f"{source}: [home] must be a table of joint = position")
+        raise InputError(f"{source}:{what} must be a table of name = number")
     try:
         return tuple((str(k), float(v)) for k, v in home.items())
     except (TypeError, ValueError):
-        raise InputError(f"{source}: [home] values must be numbers, got {dict(home)!r}") from None
+        raise InputError(f"{source}:{what} values must be numbers, got {dict(home)!r}") from None
 
 
 def _workspace(ws: Mapping[str, Any], source: str) -> dict[str, Any]:
