@@ -6,7 +6,9 @@ Settings come from defaults < ``--profile NAME`` (a bundled profile, experiments
 the dedicated flags (``--grasps``, ``--object``). Any project error (uagrasp.errors.UagraspError:
 a bad setting, an unknown object, a malformed mesh, an unwritable or locked directory) prints
 ``error: <message>`` to stderr and exits with status 2, without a traceback, before anything is
-written; argparse's own usage errors exit 2 as well. A sweep with failed runs exits 1; Ctrl-C
+written; argparse's own usage errors exit 2 as well. A sweep with failed runs exits 1, and so
+does a command the machine stopped (uagrasp.errors.ResourceError: a full disk, a lost Dask
+scheduler or one without workers), with one line naming the cause and what was kept; Ctrl-C
 exits 130 with one line saying what was kept (rerun the same command to resume).
 """
 
@@ -26,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import uagrasp
-from uagrasp.errors import UagraspError
+from uagrasp.errors import ResourceError, UagraspError
 from uagrasp.experiments.cli_args import controller_list, int_at_least, int_in, int_list
 from uagrasp.experiments.plan_command import add_plan_arguments
 from uagrasp.experiments.store import MAX_SAMPLES, MAX_SEED
@@ -549,6 +551,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.argv = None if argv is None else ["uagrasp", *argv]
     try:
         return int(args.func(args) or 0)
+    except ResourceError as exc:  # the disk or the executor, not the input: one line, exit 1
+        print(f"error: {exc}; {_kept_message(args)}", file=sys.stderr)
+        return 1
     except UagraspError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -563,16 +568,23 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _interrupted_message(args: argparse.Namespace) -> str:
     """One line: what an interrupted command kept on disk."""
+    if getattr(args, "out_dir", None) is None:
+        return "interrupted: nothing was kept (no --out given)"
+    return f"interrupted: {_kept_message(args)}"
+
+
+def _kept_message(args: argparse.Namespace) -> str:
+    """What a stopped command kept on disk, and how to go on."""
     out = getattr(args, "out_dir", None)
     if out is None:
-        return "interrupted: nothing was kept (no --out given)"
+        return "rerun the same command"
     from uagrasp.experiments.store import ExperimentStore
 
     try:
         kept = ExperimentStore(out).kept_summary()
     except OSError:
         kept = f"what was written in {out}"
-    return f"interrupted: kept {kept}; rerun the same command to resume"
+    return f"kept {kept}; rerun the same command to resume"
 
 
 if __name__ == "__main__":  # pragma: no cover

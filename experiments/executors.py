@@ -5,7 +5,9 @@ worker (:class:`LocalPool`), or a Dask cluster; one code path (:func:`open_execu
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import logging
 import multiprocessing
 import shutil
 import signal
@@ -14,14 +16,22 @@ import tempfile
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import (
+    FIRST_COMPLETED,
+    CancelledError,
+    Executor,
+    Future,
+    ProcessPoolExecutor,
+    as_completed,
+    wait,
+)
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from uagrasp.errors import InputError
+from uagrasp.errors import ExecutorLost, InputError
 from uagrasp.experiments.store import RunKey
 from uagrasp.experiments.worker import (
     RunTask,
@@ -69,6 +79,65 @@ def _dask_client(scheduler: str, workers: int) -> Any:
     except (OSError, TimeoutError) as exc:
         raise InputError(f"--scheduler {scheduler}: cannot connect to the Dask scheduler "
                          f"({exc})") from None
+
+
+WORKER_TIMEOUT = 30.0
+"""Seconds a Dask scheduler may be without workers (at the start of a sweep, or while runs
+wait) before the sweep stops with ExecutorLost naming it."""
+
+POLL = 1.0
+"""Seconds between two looks at a Dask scheduler while no run finishes."""
+
+
+@dataclass
+class DaskPool:
+    """A Dask client and its concurrent.futures executor, with the scheduler's address: what
+    :func:`_completed` needs to tell a lost scheduler from a failing run."""
+
+    client: Any
+    executor: Executor
+    address: str
+
+    def workers(self) -> int:
+        """The scheduler's workers as the client last heard (it asks every few seconds)."""
+        return len(self.client.scheduler_info().get("workers", {}))
+
+    def lost(self) -> bool:
+        """Whether the client's connection to the scheduler is gone."""
+        return str(getattr(self.client, "status", "running")) != "running"
+
+
+def _wait_for_workers(client: Any, address: str, timeout: float) -> None:
+    """Return once the scheduler has a worker; ExecutorLost after ``timeout`` seconds."""
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except (TimeoutError, OSError):
+        raise ExecutorLost(f"the Dask scheduler at {address} has no workers (none joined "
+                           f"within {timeout:g} s): start workers (dask worker {address})",
+                           address) from None
+
+
+@contextmanager
+def _dask_pool(scheduler: str, workers: int) -> Iterator[tuple[DaskPool, ExecutorInfo]]:
+    """A :class:`DaskPool` of ``scheduler`` with a worker; the client closed at the end, its
+    own logging of a lost connection silenced (the sweep says it in one line)."""
+    client = _dask_client(scheduler, workers)
+    address = str(client.scheduler.address)
+    quiet = logging.getLogger("distributed")
+    level = quiet.level
+    quiet.setLevel(logging.CRITICAL + 1)
+    try:
+        _wait_for_workers(client, address, WORKER_TIMEOUT)
+        n = len(client.scheduler_info().get("workers", {})) or max(1, workers)
+        pool = DaskPool(client, client.get_executor(pure=False), address)
+        try:
+            yield pool, ExecutorInfo("dask", n, address)
+        finally:
+            pool.executor.shutdown(wait=False)
+    finally:
+        with contextlib.suppress(Exception):  # a dead scheduler's client cannot close cleanly
+            client.close(timeout=5)
+        quiet.setLevel(level)
 
 
 class WorkerDied(Exception):
@@ -159,27 +228,19 @@ class LocalPool:
 @contextmanager
 def open_executor(workers: int, scheduler: str | None = None, n_tasks: int | None = None,
                   running_dir: str | Path | None = None
-                  ) -> Iterator[tuple[Executor | LocalPool | None, ExecutorInfo]]:
+                  ) -> Iterator[tuple[Executor | LocalPool | DaskPool | None, ExecutorInfo]]:
     """An executor for run_task, or None for in-process execution.
 
     - ``scheduler`` None: ``workers`` <= 1 -> None (in-process); else a :class:`LocalPool`
       (the BLAS variables are set to 1 in this process before spawning), whose workers mark
       their runs in ``running_dir`` (default: a temporary folder).
-    - ``scheduler`` "local" or "tcp://host:port": a Dask client's concurrent.futures executor.
+    - ``scheduler`` ``"local"`` or ``"tcp://host:port"``: a :class:`DaskPool`, once the
+      scheduler has a worker (ExecutorLost naming it after WORKER_TIMEOUT seconds without).
     """
     single_thread_env()  # inherited by pool processes and Dask nannies started from here
     if scheduler:
-        client = _dask_client(scheduler, workers)
-        try:
-            n = len(client.scheduler_info().get("workers", {})) or max(1, workers)
-            info = ExecutorInfo("dask", n, str(client.scheduler.address))
-            executor = client.get_executor(pure=False)
-            try:
-                yield executor, info
-            finally:
-                executor.shutdown(wait=False)
-        finally:
-            client.close()
+        with _dask_pool(scheduler, workers) as (dask_pool, info):
+            yield dask_pool, info
         return
     if workers <= 1:
         yield None, ExecutorInfo("in-process", 1)
@@ -202,7 +263,7 @@ def _executor_error(task: RunTask, exc: BaseException) -> dict[str, Any]:
             "record": error_record(task, exc, traceback.format_exc(), where="executor")}
 
 
-def _completed(executor: Executor | LocalPool | None, tasks: Sequence[RunTask],
+def _completed(executor: Executor | LocalPool | DaskPool | None, tasks: Sequence[RunTask],
                on_episode: Callable[[RunKey, Any], None] | None = None,
                say: Callable[[str], None] | None = None,
                ) -> Iterator[tuple[RunTask, dict[str, Any]]]:
@@ -213,6 +274,9 @@ def _completed(executor: Executor | LocalPool | None, tasks: Sequence[RunTask],
         return
     if isinstance(executor, LocalPool):
         yield from _completed_local(executor, tasks, say or _warn)
+        return
+    if isinstance(executor, DaskPool):
+        yield from _completed_dask(executor, tasks)
         return
     futures: dict[Future, RunTask] = {executor.submit(run_task, t): t for t in tasks}
     try:
@@ -226,6 +290,46 @@ def _completed(executor: Executor | LocalPool | None, tasks: Sequence[RunTask],
     finally:
         for future in futures:
             future.cancel()
+
+
+def _completed_dask(pool: DaskPool, tasks: Sequence[RunTask]
+                    ) -> Iterator[tuple[RunTask, dict[str, Any]]]:
+    """The Dask runs' results as they finish. A run the executor cancelled (the client lost
+    its scheduler) is not the run's failure: ExecutorLost names the scheduler, and the runs
+    not yet finished stay undone for a rerun. So does a scheduler without workers for
+    WORKER_TIMEOUT seconds while runs wait."""
+    futures: dict[Future, RunTask] = {pool.executor.submit(run_task, t): t for t in tasks}
+    pending = set(futures)
+    idle, finished = time.monotonic(), 0
+    try:
+        while pending:
+            done, pending = wait(pending, timeout=POLL, return_when=FIRST_COMPLETED)
+            for future in done:
+                try:
+                    payload = future.result()
+                except CancelledError:
+                    raise _lost(pool, finished) from None
+                except Exception as exc:
+                    payload = _executor_error(futures[future], exc)
+                finished += 1
+                yield futures[future], payload
+            if done or pool.workers():
+                idle = time.monotonic()
+            elif pool.lost():
+                raise _lost(pool, finished)
+            elif time.monotonic() - idle > WORKER_TIMEOUT:
+                raise ExecutorLost(f"the Dask scheduler at {pool.address} has had no workers "
+                                   f"for {WORKER_TIMEOUT:g} s with {len(pending)} runs waiting",
+                                   pool.address)
+    finally:
+        for future in futures:
+            future.cancel()
+
+
+def _lost(pool: DaskPool, finished: int) -> ExecutorLost:
+    return ExecutorLost(f"lost the Dask scheduler at {pool.address} (its connection closed) "
+                        f"after {finished} run{'s' if finished != 1 else ''} of this session; "
+                        f"the runs it had not finished are not recorded as failed", pool.address)
 
 
 def _warn(message: str) -> None:

@@ -21,6 +21,7 @@ scene, initial observation and random streams (paired). Runs are independent tas
 
 from __future__ import annotations
 
+import errno
 import importlib
 import importlib.metadata
 import os
@@ -35,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 import uagrasp
-from uagrasp.errors import InputError
+from uagrasp.errors import DiskFull, ExecutorLost, InputError
 from uagrasp.experiments.executors import (
     ExecutorInfo,
     LocalPool,
@@ -82,6 +83,9 @@ DEFAULT_CONTROLLERS = ("naive", "explore")
 
 REPEATING_ERRORS = ("InputError", "ConfigError")
 """Errors of a run that a rerun repeats: the same inputs give the same error."""
+
+DISK_FULL_ERRNOS = (f"[Errno {errno.ENOSPC}]", f"[Errno {errno.EDQUOT}]")
+"""How a run's OSError message starts when its disk was full (ENOSPC, EDQUOT)."""
 
 
 # --- validation ---------------------------------------------------------------------------
@@ -226,6 +230,10 @@ def run_sweep(settings: Settings, out: str | Path, *, samples: int,
         InputError: samples or seed out of range, no controllers, an unwritable, locked or
             foreign output directory, --record without experiments.recording, or a Dask
             scheduler that cannot be reached; all before anything is written.
+        DiskFull: the disk filled; every run stored before is kept (rerun to resume).
+        ExecutorLost: the Dask scheduler went away, or had no workers for
+            executors.WORKER_TIMEOUT seconds; the runs it had not finished are not recorded
+            as failed (rerun to resume).
         KeyboardInterrupt: after recording what finished (rerun to resume).
     """
     if not 1 <= int(samples) <= MAX_SAMPLES:
@@ -310,21 +318,37 @@ def _sweep(store: ExperimentStore, settings: Settings, *, samples: int,
     except KeyboardInterrupt:
         result.status = "interrupted"
         raise
+    except DiskFull:
+        result.status = "disk full"
+        raise
+    except ExecutorLost:
+        result.status = "executor lost"
+        raise
     finally:
         result.elapsed = time.perf_counter() - t0
         if result.status == "complete" and result.failed:
             result.status = "incomplete"
-        store.write_results(digest)
-        manifest.update({
-            "finished": _now(), "status": result.status, "elapsed": result.elapsed,
-            "runs": {**manifest["runs"], "finished": result.finished,
-                     "failed": [k.name for k, _ in result.failed],
-                     "records": len(store.run_records())},
-            "measurements_sha256": measurements_digest(
-                store.root / GRASP_RESULTS if grasp else store.results_path),
-        })
-        store.write_manifest(manifest)
+        try:
+            _finish(store, manifest, result, digest, grasp)
+        except DiskFull:
+            if result.status != "disk full":
+                raise  # else the first DiskFull says it: the finished runs are all on disk
     return result
+
+
+def _finish(store: ExperimentStore, manifest: dict[str, Any], result: SweepResult, digest: str,
+            grasp: bool) -> None:
+    """results.csv and timings.csv rebuilt from the run records, and the manifest's end."""
+    store.write_results(digest)
+    manifest.update({
+        "finished": _now(), "status": result.status, "elapsed": result.elapsed,
+        "runs": {**manifest["runs"], "finished": result.finished,
+                 "failed": [k.name for k, _ in result.failed],
+                 "records": len(store.run_records())},
+        "measurements_sha256": measurements_digest(
+            store.root / GRASP_RESULTS if grasp else store.results_path),
+    })
+    store.write_manifest(manifest)
 
 
 def _start_manifest(store: ExperimentStore, settings: Settings, *,
@@ -420,6 +444,10 @@ def _store_payload(store: ExperimentStore, task: RunTask, payload: dict[str, Any
         store.write_run(record)  # last: a run counts as finished only with its recording
         result.finished += 1
     else:
+        if record["error"] == "OSError" and record["message"].startswith(DISK_FULL_ERRNOS):
+            # the run could not write its grasps: the disk's failure, not the run's
+            raise DiskFull(f"the disk is full: run {task.key.name} could not write its grasps "
+                           f"({record['message']})", store.runs_dir)
         store.write_error(record)
         result.failed.append((task.key, f"{record['error']}: {record['message']}"))
         if record["error"] in REPEATING_ERRORS:

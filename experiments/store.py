@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
 import fcntl
 import hashlib
 import io
@@ -42,7 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from uagrasp.errors import InputError
+from uagrasp.errors import DiskFull, InputError
 from uagrasp.experiments.record import OPTIONAL_FIELDS, record_fields, timing_fields
 
 if TYPE_CHECKING:  # settings pull in the planner; reading results does not need them
@@ -104,8 +105,18 @@ _FILE_MODE = 0o666 & ~_umask()  # what open() would give; mkstemp's files are 06
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically: readers see the old file or the whole new one."""
+    """Write ``data`` to ``path`` atomically: readers see the old file or the whole new one.
+    DiskFull (naming ``path``; the old file kept, no temporary left) when the disk is full."""
     path = Path(path)
+    try:
+        return _atomic_write(path, data)
+    except OSError as exc:
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+            raise
+        raise DiskFull(f"the disk is full: cannot write {path} ({exc.strerror})", path) from None
+
+
+def _atomic_write(path: Path, data: bytes) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
