@@ -11,6 +11,9 @@
 - :class:`LiveViewer` serves the same scene from a meshcat server bound to 127.0.0.1.
 - :func:`fig3_picture` draws the paper's Fig. 3 (truth grey, belief blue, contacts red after
   selected grasps, side by side) as a PNG with matplotlib's Agg canvas (no browser, no display).
+- :func:`lift_picture` draws a grasp's lift test (outcome.lift) at the end of its hold, the
+  robot holding (or not) the true object, as a PNG the same way (:func:`robot_picture` draws
+  a grasp's contact configuration).
 
 Errors: every writer checks its output path first (:func:`check_output_path`: an
 ``InputError`` naming the path, before any expensive work) and writes atomically (a temporary
@@ -20,9 +23,12 @@ raising, so a broken recording can never cost the run's records (write those fir
 
 Timeline of one grasp (seconds from the start of the recording): ``start`` (home) -> approach
 -> ``touch`` (end of play: the contact configuration, or no contact) -> closing, when the
-fingers closed -> ``sensed`` -> ``update`` (the belief after this grasp's contacts appears and
-stays until the next update) -> return home -> ``end``. A contact appears at the moment it is
-made (play contacts at ``touch``, closing contacts at their closing fraction) and stays.
+fingers closed -> ``sensed`` -> with outcome.lift, the lift test (MuJoCo's states replayed:
+squeeze, lift, hold; the true object moves on its own node, then it and the robot are back
+where they stood; :class:`LiftWindow`) -> ``update`` (the belief after this grasp's contacts
+appears and stays until the next update) -> return home -> ``end``. A contact appears at the
+moment it is made (play contacts at ``touch``, closing contacts at their closing fraction) and
+stays.
 
 The package, one module a job (every public name is importable from here):
 ``timeline`` (keyframes and grasp windows from ``Episode.traces``), ``beliefs`` (the belief's
@@ -56,6 +62,7 @@ from uagrasp.experiments.recording.page import (
 )
 from uagrasp.experiments.recording.scene import (
     CONTACT_RADIUS,
+    LIFT_OBJECT,
     MAX_VISUAL_FACES,
     ROOT,
     draw_episode,
@@ -65,6 +72,7 @@ from uagrasp.experiments.recording.stills import (
     default_picture_grasps,
     fig3_figure,
     fig3_picture,
+    lift_picture,
     robot_picture,
 )
 from uagrasp.experiments.recording.timeline import (
@@ -74,9 +82,13 @@ from uagrasp.experiments.recording.timeline import (
     HOLD_TOUCH,
     HOLD_UPDATE,
     JOINT_STEP,
+    LIFT_REST,
+    LIFT_TIME_SCALE,
     MAX_FRAMES_PER_PHASE,
+    OBJECT_STEP,
     ContactMark,
     GraspWindow,
+    LiftWindow,
     Timeline,
     build_timeline,
 )
@@ -91,14 +103,19 @@ __all__ = [
     "HOLD_TOUCH",
     "HOLD_UPDATE",
     "JOINT_STEP",
+    "LIFT_OBJECT",
+    "LIFT_REST",
+    "LIFT_TIME_SCALE",
     "MAX_BELIEF_FACES",
     "MAX_FRAMES_PER_PHASE",
     "MAX_VISUAL_FACES",
+    "OBJECT_STEP",
     "ROOT",
     "TIMELINE_FORMAT",
     "TIMELINE_ID",
     "ContactMark",
     "GraspWindow",
+    "LiftWindow",
     "LiveViewer",
     "RecordingContents",
     "Timeline",
@@ -111,6 +128,7 @@ __all__ = [
     "draw_scene",
     "fig3_figure",
     "fig3_picture",
+    "lift_picture",
     "read_recording",
     "record_episode",
     "recording_html",

@@ -24,6 +24,7 @@ from uagrasp.errors import InputError
 from uagrasp.experiments.recording.beliefs import MAX_BELIEF_FACES, belief_meshes
 from uagrasp.experiments.recording.output import check_output_path, write_atomically
 from uagrasp.experiments.recording.scene import (
+    LIFT_OBJECT,
     ROOT,
     _belief_owners,
     _grasp_name,
@@ -66,7 +67,7 @@ _OVERLAY = """
     var gs = timeline.grasps, g = null;
     for (var i = 0; i < gs.length; i++) { if (t >= gs[i].start - 1e-6) { g = gs[i]; } }
     if (g === null) { return "before grasp 1"; }
-    var phase = t < g.touch ? "approach" : t < g.sensed ? (g.closed ? "closing" : "contact")
+%(lift)s    var phase = t < g.touch ? "approach" : t < g.sensed ? (g.closed ? "closing" : "contact")
       : t < g.update ? "contact" : t < g.back ? "belief updated" : t < g.end ? "return" : "home";
     return "grasp " + g.grasp + " of " + gs.length + ": " + phase;
   }
@@ -97,6 +98,18 @@ _OVERLAY = """
 """
 
 
+_LIFT_LABEL = """\
+    var L = g.lift;
+    if (L && t >= g.sensed - 1e-6 && t < L.back) {
+      var what = t < L.start ? "closing (for the test)" : t < L.squeeze ? "squeeze"
+        : t < L.lift ? "lift" : t < L.hold ? "hold"
+        : L.held ? "held" : "not held (" + L.reason + ")";
+      return "grasp " + g.grasp + " of " + gs.length + ": lift test, " + what;
+    }
+"""
+"""The overlay's label of a lift phase (only in recordings with lift tests)."""
+
+
 def timeline_manifest(episode: Episode, timeline: Timeline, beliefs: Sequence[trimesh.Trimesh],
                       title: str) -> dict[str, Any]:
     """The JSON manifest embedded in a recording (format ``uagrasp-timeline/1``)."""
@@ -125,6 +138,8 @@ def timeline_manifest(episode: Episode, timeline: Timeline, beliefs: Sequence[tr
             "record": {key: _plain(v) for key, v in record.row().items()
                        if key not in TIMING_FIELDS},
         })
+        if w.lift is not None:  # outcome.lift; without it the manifest is as before
+            grasps[-1]["lift"] = w.lift.to_json(f"/meshcat/{ROOT}/{LIFT_OBJECT}")
     scene = episode.scene
     return {
         "format": TIMELINE_FORMAT, "title": title, "controller": episode.controller,
@@ -149,9 +164,10 @@ def _plain(v: Any) -> Any:
 
 def _finish_html(page: str, manifest: dict[str, Any], title: str) -> str:
     # "</" inside the JSON would end the <script> element early.
+    lifts = any("lift" in g for g in manifest["grasps"])
     data = json.dumps(manifest, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
     block = (f'<script type="application/json" id="{TIMELINE_ID}">{data}</script>\n'
-             + _OVERLAY % {"id": TIMELINE_ID})
+             + _OVERLAY % {"id": TIMELINE_ID, "lift": _LIFT_LABEL if lifts else ""})
     page = page.replace("<title>MeshCat</title>", f"<title>{html_lib.escape(title)}</title>", 1)
     head, sep, tail = page.rpartition("</body>")
     if not sep:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -35,6 +35,9 @@ TABLE_COLOR = 0xD8D8D0
 
 ROOT = "uagrasp"
 """The meshcat path under which a run's scene is drawn (``/meshcat/uagrasp/...``)."""
+LIFT_OBJECT = "lift_object"
+"""The node (under ROOT) of the true object as the lift tests move it (outcome.lift): shown
+during the lift phases only, the resting truth hidden meanwhile."""
 
 
 class _InProcessWindow:
@@ -197,7 +200,8 @@ def draw_episode(vis: Any, episode: Episode, robot: Robot, timeline: Timeline | 
 
     Scene paths (under the visualizer's root, e.g. ``/meshcat``): ``uagrasp/robot/<joint>/
     <body>``, ``uagrasp/truth``, ``uagrasp/table``, ``uagrasp/initial_observation``,
-    ``uagrasp/grasp_NN/belief``, ``uagrasp/grasp_NN/contact_MM``.
+    ``uagrasp/grasp_NN/belief``, ``uagrasp/grasp_NN/contact_MM``, and with lift tests
+    (outcome.lift) ``uagrasp/lift_object``.
     """
     import meshcat.geometry as mg
     import pinocchio as pin
@@ -263,8 +267,37 @@ def draw_episode(vis: Any, episode: Episode, robot: Robot, timeline: Timeline | 
             cnode.set_object(marker, mg.MeshLambertMaterial(color=color))
             cnode.set_transform(_translation(mark.point))
             clip(cnode, _visibility([0.0, mark.time], [False, True], duration))
+    _draw_lifts(root, episode.scene, timeline, clip)
     vis.set_animation(animation, play=True, repetitions=1)
     return timeline
+
+
+def _draw_lifts(root: Any, scene: Any, timeline: Timeline, clip: Callable[..., None]) -> None:
+    """The lift tests (outcome.lift), if any: the true object on its own node (LIFT_OBJECT),
+    in the truth's colours, shown and moved only during each lift (from its ``start`` to its
+    ``reset``), the resting truth hidden meanwhile. Nothing is drawn without lifts."""
+    import meshcat.geometry as mg
+
+    lifts = [w.lift for w in timeline.grasps if w.lift is not None]
+    if not lifts:
+        return
+    duration = timeline.duration
+    node = root[LIFT_OBJECT]
+    node.set_object(_mesh_geometry(scene.true_object.mesh()),
+                    mg.MeshPhongMaterial(color=TRUTH_COLOR, opacity=TRUTH_OPACITY,
+                                         transparent=True, depthWrite=False))
+    node["<object>"].set_property("castShadow", False)
+    node["<object>"].set_property("receiveShadow", False)
+    times = np.concatenate([lift.times for lift in lifts])
+    D = np.concatenate([lift.object for lift in lifts])
+    quat = _quaternions_xyzw(D[:, :3, :3])
+    keep = _thin(times, np.hstack([D[:, :3, 3], quat]))
+    shown = [t for lift in lifts for t in (lift.start, lift.reset)]
+    clip(node, _track("position", "vector3", times[keep], D[keep, :3, 3].tolist()),
+         _track("quaternion", "quaternion", times[keep], quat[keep].tolist()),
+         _visibility([0.0, *shown], [False, *[True, False] * len(lifts)], duration))
+    clip(root["truth"], _visibility([0.0, *shown], [True, *[False, True] * len(lifts)],
+                                    duration))
 
 
 def draw_scene(vis: Any, scene: Any, robot: Robot, q: FloatArray | None = None) -> Any:

@@ -1,5 +1,6 @@
 """Pictures of a run drawn with matplotlib's Agg canvas (no browser, no display): the
-paper's Fig. 3 and a still of the robot at a contact.
+paper's Fig. 3, a still of the robot at a contact and one of a grasp's lift test at the end of
+its hold (outcome.lift).
 """
 
 from __future__ import annotations
@@ -26,10 +27,16 @@ from uagrasp.experiments.recording.scene import (
     _rgb,
     _shape_geometry,
 )
+from uagrasp.types import FloatArray
 
 if TYPE_CHECKING:
     from uagrasp.experiments.loop import Episode
     from uagrasp.robot.model import Robot
+
+LIFT_TABLE_CELLS = 16
+"""The table top of :func:`lift_picture` is drawn in this many squares a side, so that a
+dropped object lying on it is painted over it (mplot3d sorts whole triangles by depth)."""
+
 
 def default_picture_grasps(n: int, panels: int = 4) -> list[int]:
     """Grasp numbers (1-based) of up to ``panels`` evenly spread panels ending at the last."""
@@ -137,11 +144,6 @@ def robot_picture(episode: Episode, robot: Robot, path: str | os.PathLike[str],
     """The robot (its visual meshes, else its collision bodies), the table and the true object
     at the contact configuration of one grasp (1-based; default the last), as a PNG: a still
     of the recording drawn with matplotlib's Agg canvas (no browser)."""
-    import pinocchio as pin
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
     out = check_output_path(path, "picture")
     if not episode.traces:
         raise InputError("episode has no traces to draw: run it with keep_traces=True")
@@ -151,9 +153,67 @@ def robot_picture(episode: Episode, robot: Robot, path: str | os.PathLike[str],
     trace = episode.traces[k]
     moves = [m for m in (trace.closing, trace.approach) if np.size(m)]
     q = np.asarray(moves[0], dtype=float).reshape(-1, robot.nq)[-1] if moves else robot.home
+    truth = episode.scene.true_object.mesh()
+    parts = [*_robot_parts(robot, q), (truth.vertices[truth.faces], _rgb(TRUTH_COLOR))]
+    _write_still(out, parts, episode.scene.table, dpi, title or (
+        f"{getattr(robot, 'name', 'robot')}: grasp {k + 1} of "
+        f"{episode.controller} on {episode.scene.object_name}"))
+    return out
+
+
+def lift_picture(episode: Episode, robot: Robot, path: str | os.PathLike[str],
+                 grasp: int | None = None, *, dpi: int = 110, title: str | None = None) -> Path:
+    """The end of a grasp's lift test (outcome.lift), as a PNG: the robot at its last recorded
+    configuration (``LiftResult.q[-1]``, the end of the hold) and the true object where MuJoCo
+    left it (``LiftResult.object_pose[-1]``, world frame), over the table; drawn as
+    :func:`robot_picture` draws (matplotlib's Agg canvas, no browser).
+
+    Args:
+        grasp: the grasp number (1-based, as in the records); default the first grasp whose
+            lift held, else (none held) the first lift-tested one.
+
+    Raises:
+        InputError: ``path`` cannot be written (before any work), the run has no lift tests
+            (run it with outcome.lift and keep_traces=True), or ``grasp`` is not one of them.
+    """
+    out = check_output_path(path, "picture")
+    tested = [(int(r.grasp), t.outcome) for r, t in zip(episode.records, episode.traces)
+              if t.outcome is not None]
+    if not tested:
+        raise InputError("episode has no lift tests to draw: run it with outcome.lift = true "
+                         "and keep_traces=True")
+    if grasp is None:
+        held = [item for item in tested if item[1].lifted]
+        g, outcome = (held or tested)[0]
+    else:
+        found = [item for item in tested if item[0] == int(grasp)]
+        if not found:
+            raise InputError(f"grasp {grasp}: the lift-tested grasps are "
+                             f"{', '.join(str(item[0]) for item in tested)}")
+        g, outcome = found[0]
+    lift = outcome.lift
+    T = lift.object_transforms()
+    D = T[-1] @ np.linalg.inv(T[0])  # the object's displacement over the test, world frame
+    truth = episode.scene.true_object.mesh()
+    V = np.asarray(truth.vertices, dtype=float) @ D[:3, :3].T + D[:3, 3]
+    q = np.asarray(lift.q, dtype=float).reshape(-1, robot.nq)[-1]
+    parts = [*_robot_parts(robot, q), (V[np.asarray(truth.faces)], _rgb(TRUTH_COLOR))]
+    result = "held" if outcome.lifted else f"not held ({lift.reason})"
+    _write_still(out, parts, episode.scene.table, dpi, title or (
+        f"{getattr(robot, 'name', 'robot')}: grasp {g} of {episode.controller} on "
+        f"{episode.scene.object_name}\nthe lift test at the end of its hold: {result}"),
+        cells=LIFT_TABLE_CELLS)
+    return out
+
+
+def _robot_parts(robot: Robot, q: FloatArray) -> list[tuple[FloatArray, Any]]:
+    """The robot's triangles at q (nq,), world frame, each part as (triangles (n, 3, 3), rgb):
+    its visual meshes if it has them, else its collision bodies."""
+    import pinocchio as pin
+
     data = robot.model.createData()
     pin.forwardKinematics(robot.model, data, q)
-    parts: list[tuple[np.ndarray, Any]] = []
+    parts: list[tuple[FloatArray, Any]] = []
     visual = getattr(robot, "visual", None)
     items = ([(o.parentJoint, o.placement.homogeneous, _shape_geometry(
         o.geometry, (str(o.meshPath), tuple(float(v) for v in o.meshScale))))
@@ -165,19 +225,35 @@ def robot_picture(episode: Episode, robot: Robot, path: str | os.PathLike[str],
         T = data.oMi[int(joint)].homogeneous @ np.asarray(placement, dtype=float)
         V = np.asarray(geometry.vertices, dtype=float) @ T[:3, :3].T + T[:3, 3]
         parts.append((V[np.asarray(geometry.faces, dtype=np.int64)], _rgb(ROBOT_COLOR)))
-    truth = episode.scene.true_object.mesh()
-    parts.append((truth.vertices[truth.faces], _rgb(TRUTH_COLOR)))
+    return parts
+
+
+def _write_still(out: Path, parts: list[tuple[FloatArray, Any]], table: Any, dpi: int,
+                 title: str, cells: int = 1) -> None:
+    """Draw ``parts`` (triangles (n, 3, 3) world frame, m; rgb) with the table top cut to the
+    view (in ``cells`` x ``cells`` squares), shaded from one light, as a PNG written
+    atomically to ``out``."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    parts = list(parts)
     pts = np.concatenate([f.reshape(-1, 3) for f, _ in parts])  # robot and object
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     center, span = 0.5 * (lo + hi), float(np.max(hi - lo))
     # The table top, cut to the view (mplot3d does not clip what lies beyond the axes).
-    tb = episode.scene.table.bounds()
+    tb = table.bounds()
     x0, x1 = max(tb[0, 0], center[0] - span / 2), min(tb[1, 0], center[0] + span / 2)
     y0, y1 = max(tb[0, 1], center[1] - span / 2), min(tb[1, 1], center[1] + span / 2)
     z = tb[1, 2]
     if x0 < x1 and y0 < y1:
-        quad = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]])
-        parts.append((np.array([quad[[0, 1, 2]], quad[[0, 2, 3]]]), (0.85, 0.85, 0.85)))
+        # Cut into cells x cells squares: mplot3d paints whole triangles in the order of their
+        # centres' depth, and one big table triangle would be painted over an object on it.
+        xs, ys = np.linspace(x0, x1, cells + 1), np.linspace(y0, y1, cells + 1)
+        quads = np.array([[[xs[i], ys[j], z], [xs[i + 1], ys[j], z], [xs[i + 1], ys[j + 1], z],
+                           [xs[i], ys[j + 1], z]] for i in range(cells) for j in range(cells)])
+        parts.append((np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]),
+                      (0.85, 0.85, 0.85)))
     fig = Figure(figsize=(5.0, 4.2), dpi=dpi)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1, projection="3d")
@@ -190,17 +266,18 @@ def robot_picture(episode: Episode, robot: Robot, path: str | os.PathLike[str],
         shade = 0.45 + 0.55 * np.abs(n @ light)
         faces.append(tris)
         colors.append(np.clip(np.asarray(rgb)[None] * shade[:, None], 0, 1))
-    ax.add_collection3d(Poly3DCollection(np.concatenate(faces), facecolors=np.concatenate(colors),
-                                         edgecolors="none"))
+    rgb = np.concatenate(colors)
+    # Cells are edged in their own colour, or antialiasing would draw their seams.
+    style: dict[str, Any] = ({"edgecolors": "none"} if cells == 1 else
+                             {"edgecolors": rgb, "linewidths": 0.3})
+    ax.add_collection3d(Poly3DCollection(np.concatenate(faces), facecolors=rgb, **style))
     for a, setter in enumerate((ax.set_xlim, ax.set_ylim, ax.set_zlim)):
         setter(center[a] - span / 2, center[a] + span / 2)
     ax.set_box_aspect((1, 1, 1), zoom=1.25)
     ax.view_init(elev=20, azim=25)
     ax.set_axis_off()
-    ax.set_title(title or f"{getattr(robot, 'name', 'robot')}: grasp {k + 1} of "
-                 f"{episode.controller} on {episode.scene.object_name}", fontsize=10)
-    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.92)
+    ax.set_title(title, fontsize=10)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.92 - 0.04 * title.count("\n"))
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     write_atomically(out, buf.getvalue())
-    return out

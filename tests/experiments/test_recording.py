@@ -567,3 +567,175 @@ def test_another_robot_is_recorded_with_its_own_meshes(name: str, tmp_path: Path
     assert len(page) < 8e6  # decimated meshes: a few MB, not the 10 MB of the Panda's DAEs
     still = recording.robot_picture(episode, robot, tmp_path / "still.png")
     assert still.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# --------------------------------------------------------------------------- the lift test
+@pytest.fixture(scope="module")
+def lift_episode(robot: Robot) -> Episode:
+    """A tiny run with outcome.lift: sample 2's second grasp lifts the small object about
+    10 cm, then drops it during the hold (the loop's hand did not close: the test closed it)."""
+    from experiment_helpers import TINY
+
+    from uagrasp.experiments.settings import load_settings
+
+    settings = load_settings(None, [*TINY, "loop.grasps=2", "outcome.lift=true",
+                                    "scene.objects=['small']"])
+    return run_episode(settings, sample_scene(settings.scene, 2), "explore", 0, robot=robot,
+                       keep_traces=True)
+
+
+@pytest.fixture(scope="module")
+def lift_recorded(lift_episode: Episode, robot: Robot,
+                  tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return record_episode(lift_episode, robot, tmp_path_factory.mktemp("lift") / "lift.html")
+
+
+def _rotation_xyzw(xyzw: np.ndarray) -> np.ndarray:
+    return pin.Quaternion(xyzw[3], *xyzw[:3]).normalized().toRotationMatrix()
+
+
+def test_recording_replays_the_lift(lift_episode: Episode, robot: Robot,
+                                    lift_recorded: Path) -> None:
+    """Each grasp's lift test is in the recording: the object's own node follows MuJoCo's
+    poses (as displacements of the truth's world-frame mesh), the robot its configurations;
+    then both are back where they stood for the update and the way home."""
+    contents = read_recording(lift_recorded)
+    tracks = _tracks(contents)
+    node = f"/meshcat/uagrasp/{recording.LIFT_OBJECT}"
+    assert node in contents.objects()
+    obj, truth = tracks[node], tracks["/meshcat/uagrasp/truth"]
+    data = robot.model.createData()
+    joint = max(b.joint_id for b in robot.bodies)  # a finger joint: moves in every phase
+    jpath = f"/meshcat/uagrasp/robot/{robot.model.names[joint]}"
+    rose = 0.0
+    for g, trace in zip(contents.timeline["grasps"], lift_episode.traces):
+        lift, outcome = g["lift"], trace.outcome
+        assert outcome is not None and lift["path"] == node
+        assert (lift["held"], lift["reason"]) == (outcome.lifted, outcome.lift.reason)
+        assert g["sensed"] <= lift["start"] < lift["squeeze"] < lift["lift"] < lift["hold"] \
+            < lift["reset"] < lift["back"] < g["update"] < g["still"] < g["end"]
+        times = outcome.lift.times
+        T = outcome.lift.object_transforms()
+        D = T @ np.linalg.inv(T[0])
+        assert lift["hold"] - lift["start"] == pytest.approx(
+            recording.LIFT_TIME_SCALE * (times[-1] - times[0]), abs=2e-3)
+        keys = [k for k in obj["position"]["keys"]
+                if lift["start"] - 1e-6 <= k["time"] <= lift["hold"] + 1e-6]
+        assert 5 <= len(keys) <= recording.MAX_FRAMES_PER_PHASE
+        for key in keys:
+            t = key["time"]
+            ts = times[0] + (t - lift["start"]) / recording.LIFT_TIME_SCALE
+            row = int(np.argmin(np.abs(times - ts)))
+            assert abs(times[row] - ts) < 1e-3  # a key is a recorded state of MuJoCo's
+            np.testing.assert_allclose(key["value"], D[row, :3, 3], atol=1e-5)
+            np.testing.assert_allclose(_rotation_xyzw(_value(obj["quaternion"], t)),
+                                       D[row, :3, :3], atol=1e-4)
+            pin.forwardKinematics(robot.model, data, outcome.lift.q[row])
+            np.testing.assert_allclose(_value(tracks[jpath]["position"], t),
+                                       data.oMi[joint].translation, atol=1e-5)
+        # At the end of the hold the object is where MuJoCo left it; the highest key puts
+        # the object's origin at the lift's peak (within the keyframes' spacing).
+        np.testing.assert_allclose(_value(obj["position"], lift["hold"]), D[-1, :3, 3],
+                                   atol=1e-5)
+        p0 = outcome.lift.object_pose[0, :3]
+        heights = [(_rotation_xyzw(_value(obj["quaternion"], k["time"])) @ p0)[2]
+                   + k["value"][2] - p0[2] for k in keys]
+        rise = float(np.max(outcome.lift.object_pose[:, 2]) - p0[2])
+        assert max(heights) == pytest.approx(rise, abs=5e-3)
+        rose = max(rose, rise)
+        # Shown only during the test, the resting truth hidden meanwhile.
+        mid = 0.5 * (lift["start"] + lift["hold"])
+        assert _visible(obj["visible"], mid) and not _visible(truth["visible"], mid)
+        for t in (g["start"], g["sensed"] - 1e-3, lift["reset"], g["still"], g["end"]):
+            assert not _visible(obj["visible"], t) and _visible(truth["visible"], t)
+        # Then the robot is back at the loop's sensed configuration, as before the test.
+        sensed = trace.closing[-1] if len(trace.closing) else trace.approach[-1]
+        pin.forwardKinematics(robot.model, data, sensed)
+        for t in (lift["back"], g["still"]):
+            np.testing.assert_allclose(_value(tracks[jpath]["position"], t),
+                                       data.oMi[joint].translation, atol=1e-5)
+    assert rose > 0.05  # the run's second lift raised the object (then dropped it)
+    assert "lift test, " in lift_recorded.read_text(encoding="utf-8")  # the overlay's label
+
+
+def test_without_lift_tests_the_recording_has_no_lift(lift_episode: Episode,
+                                                      robot: Robot) -> None:
+    """The same run with its outcomes removed is recorded as recordings always were (the
+    module's other tests check that layout): no lift node, no lift in the manifest or the
+    overlay, the truth never animated, the update HOLD_UPDATE after sensing."""
+    bare = dataclasses.replace(lift_episode, traces=[
+        dataclasses.replace(t, outcome=None) for t in lift_episode.traces])
+    page = recording.recording_html(bare, robot)
+    contents = read_recording(page)
+    assert not any(recording.LIFT_OBJECT in p for p in contents.objects())
+    assert "/meshcat/uagrasp/truth" not in _tracks(contents)
+    assert "lift test" not in page
+    for g in contents.timeline["grasps"]:
+        assert "lift" not in g
+        assert g["update"] == recording.timeline._tick(g["sensed"] + recording.HOLD_UPDATE)
+    assert all(w.lift is None for w in build_timeline(bare, robot).grasps)
+
+
+def test_lift_picture_shows_the_object_where_the_test_left_it(lift_episode: Episode,
+                                                              robot: Robot,
+                                                              tmp_path: Path) -> None:
+    def object_pixels(png: Path) -> np.ndarray:
+        from PIL import Image
+
+        a = np.asarray(Image.open(png).convert("RGB")).astype(int)
+        r, g, b = a[..., 0], a[..., 1], a[..., 2]
+        # The object: a darker grey than the table (TRUTH_COLOR shaded, at most 0x8C).
+        return (np.abs(r - g) < 6) & (np.abs(g - b) < 6) & (r > 25) & (r < 150)
+
+    path = recording.lift_picture(lift_episode, robot, tmp_path / "lift.png", grasp=2)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    counts = _colour_counts(path)
+    assert counts["spread"] > 10 and counts["robot"] > 3000, counts
+    dropped = object_pixels(path)
+    assert dropped.sum() > 150
+    # The same test with the object left where it stood: the object is drawn elsewhere.
+    trace = lift_episode.traces[1]
+    assert trace.outcome is not None
+    lift = trace.outcome.lift
+    still = dataclasses.replace(lift, object_pose=np.tile(lift.object_pose[:1],
+                                                          (len(lift.times), 1)))
+    unmoved = dataclasses.replace(lift_episode, traces=[
+        lift_episode.traces[0], dataclasses.replace(
+            trace, outcome=dataclasses.replace(trace.outcome, lift=still))])
+    standing = object_pixels(recording.lift_picture(unmoved, robot, tmp_path / "s.png", 2))
+    assert standing.sum() > 150
+    assert np.sum(dropped & ~standing) > 50
+    # Default: the first grasp that held, else the first tested (here none held: grasp 1).
+    assert not any(t.outcome is not None and t.outcome.lifted for t in lift_episode.traces)
+    first = recording.lift_picture(lift_episode, robot, tmp_path / "first.png")
+    one = recording.lift_picture(lift_episode, robot, tmp_path / "one.png", grasp=1)
+    assert first.read_bytes() == one.read_bytes()
+    with pytest.raises(InputError, match="lift-tested grasps are 1, 2"):
+        recording.lift_picture(lift_episode, robot, tmp_path / "x.png", grasp=5)
+    bare = dataclasses.replace(lift_episode, traces=[
+        dataclasses.replace(t, outcome=None) for t in lift_episode.traces])
+    with pytest.raises(InputError, match="outcome.lift"):
+        recording.lift_picture(bare, robot, tmp_path / "x.png")
+
+
+@pytest.mark.browser
+def test_lift_overlay_names_the_phase_in_a_real_browser(lift_recorded: Path,
+                                                        tmp_path: Path) -> None:
+    browser = _chromium()
+    if browser is None:
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail("CI=true but no chromium found: .ci/run installs Debian's chromium")
+        pytest.skip("no chromium found: install Debian's chromium to run the browser test")
+    lift = read_recording(lift_recorded).timeline["grasps"][1]["lift"]
+    t = 0.5 * (lift["lift"] + lift["hold"])
+    profile = tmp_path / "p"
+    profile.mkdir()
+    run = subprocess.run(
+        [browser, "--headless", "--no-sandbox", "--enable-unsafe-swiftshader", "--disable-gpu",
+         "--no-first-run", "--disable-background-networking", "--disable-component-update",
+         "--disable-sync", f"--user-data-dir={profile}", "--host-resolver-rules=MAP * ~NOTFOUND",
+         "--window-size=640,360", "--virtual-time-budget=6000", "--dump-dom",
+         f"{lift_recorded.as_uri()}#t={t}"],
+        check=False, capture_output=True, timeout=120, env={**os.environ, "HOME": str(profile)})
+    dom = run.stdout.decode(errors="replace")
+    assert "grasp 2 of 2: lift test, hold" in dom, run.stderr.decode(errors="replace")[-2000:]
