@@ -35,6 +35,8 @@ from uagrasp.experiments.store import MAX_SAMPLES, MAX_SEED
 
 DEFAULT_SAMPLES = 200
 DEFAULT_GRASPS_DEMO = 6
+DEMO_SAMPLES = 4
+DEMO_PROFILE = "best"
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable", "chrome")
 
 
@@ -252,42 +254,14 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from uagrasp.experiments.report import make_report
-    from uagrasp.experiments.runner import check_controllers, run_sweep
+    from uagrasp.experiments.demo import run_demo
+    from uagrasp.experiments.runner import check_controllers
 
     settings = resolve_settings(args, default_grasps=DEFAULT_GRASPS_DEMO)
     controllers = check_controllers(args.controllers)
     recording = None if args.no_record else _recording_hooks("record_episode", "fig3_picture")
-    out = Path(args.out)
-    pictures: list[Path] = []
-
-    def picture(key: Any, episode: Any) -> None:
-        if recording is not None:
-            path = out / "figures" / f"fig3_{key.name}.png"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            pictures.append(Path(recording.fig3_picture(episode, path)))
-
-    args.out_dir = out
-    result = run_sweep(settings, out, samples=1, first_sample=args.sample,
-                       controllers=controllers, seed=args.seed, workers=0,
-                       record=recording is not None, progress=not args.no_progress,
-                       command=["uagrasp", *sys.argv[1:]] if args.argv is None else args.argv,
-                       on_episode=picture, overwrite=args.overwrite)
-    report = make_report(out)
-    for key, message in result.failed:
-        print(f"failed {key.name}: {message}")
-    print(f"demo: sample {args.sample}, {settings.loop.grasps} grasps, controllers "
-          f"{', '.join(controllers)} -> {out}")
-    print(f"figure: {out / 'figures' / 'fig4.png'}")
-    for p in pictures:
-        print(f"picture: {p}")
-    if recording is not None:
-        for c in controllers:
-            path = out / "recordings" / f"{args.sample}_{c}.html"
-            if path.is_file():
-                print(f"recording: {path}")
-    print(f"summary: {report.summary}")
-    return 1 if result.failed else 0
+    args.out_dir = Path(args.out)
+    return run_demo(args, settings, controllers, recording)
 
 
 def _grasp_line(r: Any) -> str:
@@ -459,6 +433,29 @@ def cmd_doctor(args: argparse.Namespace) -> int:
 
 
 # --- the parser ---------------------------------------------------------------------------
+def _add_demo_parser(sub: Any) -> None:
+    p = sub.add_parser("demo", help="a few paired samples, naive vs. explore, beside the full "
+                       "run's Fig. 4 (about a minute)",
+                       description="experiments.demo: --samples pairs with the best profile "
+                                   "(unless --profile), 6 grasps each; the first recorded.")
+    p.add_argument("--out", default="demo-output", help="output directory (default demo-output)")
+    p.add_argument("--sample", type=int_at_least(0), default=0,
+                   help="the first sample's index (default 0)")
+    p.add_argument("--samples", type=int_in(1, 100), default=DEMO_SAMPLES,
+                   help=f"paired samples (default {DEMO_SAMPLES}); all but the first run on "
+                        f"--workers processes")
+    p.add_argument("--workers", type=int_at_least(0), default=min(2, os.cpu_count() or 1),
+                   help="worker processes of the samples after the first (default 2)")
+    p.add_argument("--controllers", type=controller_list, default=["naive", "explore"],
+                   help="comma list of controllers (default naive,explore)")
+    p.add_argument("--no-record", action="store_true",
+                   help="no meshcat recordings or Fig. 3 pictures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_overwrite_argument(p)
+    _add_settings_arguments(p, grasps_default=str(DEFAULT_GRASPS_DEMO))
+    p.set_defaults(func=cmd_demo, profile=DEMO_PROFILE)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="uagrasp",
@@ -501,17 +498,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("directory", metavar="DIR", help="an experiment's output directory")
     p.set_defaults(func=cmd_report)
 
-    p = sub.add_parser("demo", help="one paired sample, a few grasps: figures and recordings")
-    p.add_argument("--out", default="demo-output", help="output directory (default demo-output)")
-    p.add_argument("--sample", type=int_at_least(0), default=0, help="sample index (default 0)")
-    p.add_argument("--controllers", type=controller_list, default=["naive", "explore"],
-                   help="comma list of controllers (default naive,explore)")
-    p.add_argument("--no-record", action="store_true",
-                   help="no meshcat recordings or Fig. 3 pictures")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    _add_overwrite_argument(p)
-    _add_settings_arguments(p, grasps_default=str(DEFAULT_GRASPS_DEMO))
-    p.set_defaults(func=cmd_demo)
+    _add_demo_parser(sub)
 
     p = sub.add_parser("run", help="one controller on one sample, printing every grasp")
     p.add_argument("--controller", default="explore", help="controller (default explore)")

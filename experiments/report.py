@@ -448,12 +448,22 @@ def _timing_table(res: Results) -> list[str]:
     return lines + [""]
 
 
+DIRECTORY_LINE = "- Directory: `.` (this summary's folder; the paths below are relative to it)"
+"""summary.md's line naming the experiment's folder: relative, as the summary moves with it."""
+
+
+def summary_title(directory: Path) -> str:
+    """summary.md's first line: the experiment named by its folder (never an absolute path,
+    so that a summary reads the same wherever its folder is moved)."""
+    return f"# Experiment summary: {Path(directory).resolve().name}"
+
+
 def summary_markdown(res: Results, directory: Path, paths: dict[str, list[Path]],
                      errors: Sequence[dict[str, Any]] = (), manifest: dict | None = None) -> str:
     manifest = manifest or {}
     complete = {c: int(np.sum(~np.isnan(res.values["eps"][c][:, 0]))) for c in res.controllers}
-    lines = ["# Uncertainty aware grasping: experiment summary", ""]
-    lines += [f"- Directory: `{directory}`",
+    lines = [summary_title(directory), ""]
+    lines += [DIRECTORY_LINE,
               f"- Samples with results: {len(res.samples)}; runs per controller: "
               + ", ".join(f"{c} {n}" for c, n in complete.items()),
               f"- Grasps per run: {res.n_grasps}; baselines: {', '.join(res.baselines)}; aware: "
@@ -515,14 +525,14 @@ def make_report(directory: str | Path, rebuild: bool = True) -> Report:
     if manifest.get("design") == "grasp":  # the exploit experiment: Fig. 5 and McNemar
         from uagrasp.experiments.grasp_report import make_grasp_report
 
-        summary, tests, fig = make_grasp_report(directory)
-        return Report(summary, tests, {"fig5": fig})
+        g_summary, g_tests, g_fig = make_grasp_report(directory)
+        return Report(g_summary, g_tests, {"fig5": g_fig})
     if not store.results_path.is_file():
         raise InputError(f"{directory}: no results.csv and no runs/ (not an experiment directory)")
     res = load_results(store.results_path)
     errors = store.error_records()
     if not res.samples:
-        text = ("# Uncertainty aware grasping: experiment summary\n\nNo finished runs"
+        text = (f"{summary_title(directory)}\n\nNo finished runs"
                 f" ({len(errors)} failed; see runs/*.error.json).\n")
         return Report(atomic_write_text(directory / "summary.md", text),
                       _write_csv(directory / "paired_tests.csv", [], _TEST_COLUMNS), {})

@@ -343,3 +343,17 @@ def test_every_settings_field_says_what_it_means(module: str, name: str) -> None
         if f.endswith(("margin", "_std", "tolerance", "radius", "relief")) \
                 and "fraction" not in text:
             assert re.search(r"\((m|rad|psi units|dimensionless)\b|\bm\)|rad\)", text), (f, text)
+
+
+def test_no_committed_summary_names_an_absolute_folder() -> None:
+    """A summary names its folder relative to itself (experiments.report.DIRECTORY_LINE);
+    docs/scripts/relative_summaries.py rewrote the committed ones' line without a number."""
+    from uagrasp.experiments.report import DIRECTORY_LINE
+
+    summaries = sorted((ROOT / "docs").rglob("summary.md"))
+    assert len(summaries) >= 14
+    for path in summaries:
+        lines = path.read_text(encoding="utf-8").splitlines()
+        directory = [line for line in lines if line.startswith("- Directory:")]
+        assert directory in ([], [DIRECTORY_LINE]), (path, directory)
+        assert not any("`/work/" in line or "`/tmp/" in line for line in lines[:8]), path

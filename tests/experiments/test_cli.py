@@ -114,7 +114,12 @@ def test_demo_without_recording(tmp_path: Path, capsys: pytest.CaptureFixture[st
         assert (out / "runs" / f"0_{c}.json").is_file()
     assert (out / "figures" / "fig4.png").is_file() and (out / "summary.md").is_file()
     assert not (out / "recordings").exists()
-    assert "demo: sample 0" in capsys.readouterr().out
+    stdout = capsys.readouterr().out
+    assert "demo: samples 0..3 (4 pairs)" in stdout and "profile best" in stdout
+    for c in CONTROLLERS:  # all four pairs: the first in this process, the others on a pool
+        assert all((out / "runs" / f"{s}_{c}.json").is_file() for s in range(4))
+        assert f"  {c:10s} eps " in stdout and "(mean of 4 samples)" in stdout
+    assert (out / "figures" / "demo_and_full_run.png").read_bytes()[:4] == b"\x89PNG"
 
 
 @pytest.mark.skipif(not _has_recording(), reason="experiments.recording has not landed yet")
