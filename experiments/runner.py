@@ -296,8 +296,9 @@ def _sweep(store: ExperimentStore, settings: Settings, *, samples: int,
     todo = [k for k in keys if not store.is_finished(k, digest)
             or (record and not store.recording_path(k).is_file())]
     remote = bool(scheduler)  # a Dask worker may not see this machine's disk
-    extra = ({"design": "grasp", "explore_grasps": tuple(design["explore_grasps"]),
-              "design_controllers": tuple(controllers)} if grasp else {})
+    extra: dict[str, Any] = ({"design": "grasp",
+                              "explore_grasps": tuple(design["explore_grasps"]),
+                              "design_controllers": tuple(controllers)} if grasp else {})
     tasks = [RunTask(k.sample, k.controller, int(seed), settings, digest, record,
                      None if remote or grasp else str(store.grasp_log_path(k)),
                      None if grasp else _known_controller(k), **extra)
