@@ -50,6 +50,6 @@ def main(quick: bool = False) -> Episode:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--quick", action="store_true", help="smaller plans")
     main(quick=parser.parse_args().quick)
