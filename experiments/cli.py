@@ -267,7 +267,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def _grasp_line(r: Any) -> str:
     return (f"{r.grasp:5d} {r.eps:8.4f} {r.omega:9.5f} {r.n_contacts:8d} "
             f"{('closed' if r.closed else 'played'):7s} {r.plan_status:15s} "
-            f"{r.t_plan + r.t_play + r.t_close + r.t_update + r.t_metrics:7.2f}  {r.bodies}")
+            f"{r.t_plan + r.t_play + r.t_close + r.t_update + r.t_metrics:7.2f}  {r.bodies}"
+            + ("" if r.lifted is None else f"  lifted {'yes' if r.lifted else 'no'}"))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -329,6 +330,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             recording.record_episode(episode, robot, path,
                                      title=recording_title(task, scene.object_name))
             print(f"recording: {path}")
+            if any(t.outcome is not None for t in episode.traces):  # --lift: the held object
+                still = recording.lift_picture(episode, robot, path.with_suffix(".lift.png"))
+                print(f"lift picture: {still}")
         store.close()
     _finish_live(args, episode, robot)
     return 0
