@@ -34,6 +34,8 @@ from uagrasp.experiments.plan_command import add_plan_arguments
 from uagrasp.experiments.store import MAX_SAMPLES, MAX_SEED
 
 DEFAULT_SAMPLES = 200
+LOOP_CONTROLLERS = ["naive", "naive-bias", "explore"]
+"""The experiment's controllers by default: the paper's two and the fair baseline."""
 DEFAULT_GRASPS_DEMO = 6
 DEMO_SAMPLES = 4
 DEMO_PROFILE = "best"
@@ -202,9 +204,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from uagrasp.experiments.runner import check_controllers, run_sweep
 
     settings = resolve_settings(args)
-    default = (["naive", "naive-bias", "explore", "exploit"] if args.design == "grasp"
-               else ["naive", "naive-bias", "explore"])
-    controllers = check_controllers(args.controllers or default)
+    given = args.controllers is not LOOP_CONTROLLERS  # argparse keeps the default object
+    default = ["naive", "naive-bias", "explore", "exploit"] if args.design == "grasp" else None
+    controllers = check_controllers(args.controllers if given or default is None else default)
     if args.record:
         _recording_hooks("record_episode")
     out = Path(args.out)
@@ -473,7 +475,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "scene runs every controller. Resumable: rerun to continue.")
     p.add_argument("--samples", type=int_in(1, MAX_SAMPLES), default=DEFAULT_SAMPLES,
                    help=f"scene samples, at most {MAX_SAMPLES} (default {DEFAULT_SAMPLES})")
-    p.add_argument("--controllers", type=controller_list, default=None,
+    p.add_argument("--controllers", type=controller_list, default=LOOP_CONTROLLERS,
                    help="comma list of controllers (default naive,naive-bias,explore: the paper's "
                         "two and the fair baseline, naive with explore's random bias; also "
                         "exploit, mixed; --design grasp: naive,naive-bias,explore,exploit)")
