@@ -346,8 +346,8 @@ PANDA = RobotPreset(
           ("panda_finger_joint2", 0.04)),
     neighbour_gap=0.012,
     self_pair_reach=0.05,
-    # With the clearances as penalties a third of its plans failed the continuous check
-    # (docs/robots.md); as constraint rows none did.
+    # With the clearances as penalties 13 of 20 plans failed the continuous check; as
+    # constraint rows none did (docs/tutorials/on-your-robot.md).
     planner=(("collision_constraints", 1.0),),
     # Franka's datasheet allows 7.5-20 rad/s^2 on the arm joints: a third of the smallest;
     # the gripper's fingers (0.2 m/s in the URDF) 1 m/s^2
@@ -407,7 +407,9 @@ PANDA_ALLEGRO = RobotPreset(
     # palm by design (they turn about axes at the palm's rim): neighbours, not self pairs.
     neighbour_gap=0.02,
     self_pair_reach=0.05,
-    planner=(("collision_constraints", 1.0),),  # as the Panda's (docs/robots.md)
+    # With the default clearances 4 of 10 plans stopped at the table or between fingers, and
+    # the constraint form mostly stood still: wider margins (penalties) kept 10 of 10 safe.
+    planner=(("self_margin", 0.015), ("table_margin", 0.04)),
     acceleration_limit=2.5,  # the Panda's arm; the Allegro's joints alike (7 rad/s in its URDF)
 )
 
