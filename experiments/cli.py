@@ -269,7 +269,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def _grasp_line(r: Any) -> str:
     return (f"{r.grasp:5d} {r.eps:8.4f} {r.omega:9.5f} {r.n_contacts:8d} "
             f"{('closed' if r.closed else 'played'):7s} {r.plan_status:15s} "
-            f"{r.t_plan + r.t_play + r.t_close + r.t_update + r.t_metrics:7.2f}  {r.bodies}"
+            f"{r.t_plan + r.t_play + r.t_close + r.t_update + r.t_metrics + r.t_test:7.2f}  "
+            f"{r.bodies}"
             + ("" if r.lifted is None else f"  lifted {'yes' if r.lifted else 'no'}"))
 
 

@@ -271,8 +271,8 @@ def _record(g: int, planned: Planned, touched: Touched, obs: list[Contact],
         t_update=t_update, t_metrics=t_metrics, v_star=planned.v_star,
         first_touch=float(motion.time) if motion.contacts else float("nan"),
         self_stop=touched.self_stop, candidates=planned.candidates,
-        replanned=planned.replanned, **diag,
-        **(outcome.columns() if outcome is not None else {}))
+        replanned=planned.replanned, t_test=outcome.seconds if outcome is not None else 0.0,
+        **diag, **(outcome.columns() if outcome is not None else {}))
 
 
 def _diagnose(gp: GPISP, earlier: np.ndarray, obs: list[Contact], table_top: float

@@ -16,6 +16,7 @@ closed hand and never changes the run: the belief learns from the loop's own con
 from __future__ import annotations
 
 import copy
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -40,6 +41,7 @@ class GraspOutcome:
         fingers_in_contact: fingers touching the object at the end of the hold (MuJoCo).
         contacts: the object contacts judged (true points and normals).
         lift: the lift test's result with its recording (robot q and object poses over time).
+        seconds: wall time of the whole test (closing a hand left open, quality, lift).
     """
 
     lifted: bool
@@ -48,6 +50,7 @@ class GraspOutcome:
     fingers_in_contact: int
     contacts: tuple[Contact, ...]
     lift: LiftResult
+    seconds: float = 0.0
 
     def columns(self) -> dict[str, Any]:
         """The GraspRecord columns of the outcome (0/1 flags)."""
@@ -91,6 +94,7 @@ class OutcomeTest:
     def __call__(self, touched: Touched, rng: np.random.Generator) -> GraspOutcome:
         """The outcome of the grasp ``touched`` (play() and close() done); ``rng``: the run's
         stream, of which only a copy is used (closing an open hand draws sensor noise)."""
+        t0 = time.perf_counter()
         if not touched.closed:
             touched = copy.copy(touched)
             touched.contacts = list(touched.contacts)
@@ -101,7 +105,8 @@ class OutcomeTest:
         quality = contacts_quality(self.true_object, contacts, mu=self.settings.quality_mu)
         lift = self.scene.run(q)
         return GraspOutcome(bool(lift.lifted), bool(quality.force_closure),
-                            float(quality.epsilon), int(lift.fingers_in_contact), contacts, lift)
+                            float(quality.epsilon), int(lift.fingers_in_contact), contacts, lift,
+                            time.perf_counter() - t0)
 
 
 __all__ = ["GraspOutcome", "OutcomeTest", "lift_settings"]

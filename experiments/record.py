@@ -69,6 +69,7 @@ class GraspRecord:
     t_close: float = timing()
     t_update: float = timing()
     t_metrics: float = timing()
+    t_test: float = timing()  # outcome.lift: the lift test and the quality (0 without)
     # Diagnosis (docs/paper/diagnosis.md): where and how the grasp touched.
     v_star: float = column(float("nan"))  # the explore target V* of this grasp's plan
     first_touch: float = column(float("nan"))  # play()'s stop time in knots (nan: no touch)
