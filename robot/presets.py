@@ -407,9 +407,10 @@ PANDA_ALLEGRO = RobotPreset(
     # palm by design (they turn about axes at the palm's rim): neighbours, not self pairs.
     neighbour_gap=0.02,
     self_pair_reach=0.05,
-    # With the default clearances 4 of 10 plans stopped at the table or between fingers, and
-    # the constraint form mostly stood still: wider margins (penalties) kept 10 of 10 safe.
-    planner=(("self_margin", 0.015), ("table_margin", 0.04)),
+    # With the default clearances 8 of 20 plans stopped at the table or between fingers, and
+    # the constraint form mostly stood still: with wider margins (penalties) 19 of 20 were
+    # safe (docs/tutorials/on-your-robot.md).
+    planner=(("self_margin", 0.02), ("table_margin", 0.05)),
     acceleration_limit=2.5,  # the Panda's arm; the Allegro's joints alike (7 rad/s in its URDF)
 )
 

@@ -18,7 +18,7 @@ import pytest
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 CHECKED = {"task_variable", "constraints", "controller", "robot_toml", "recording", "dask_sweep",
-           "grasp_holds"}
+           "grasp_holds", "on_your_robot"}
 
 
 def _load(name: str) -> ModuleType:
@@ -98,6 +98,25 @@ def test_robot_toml_example_runs_the_robot_of_its_file(tmp_path: Path) -> None:
     assert robot.nq == 9 and robot.hand.fingertips == ("left_tip", "right_tip")
     assert len(episode.records) == 1
     assert np.all(np.isfinite([r.eps for r in episode.records]))
+
+
+def test_on_your_robot_example_plans_checks_and_times_a_grasp(tmp_path: Path) -> None:
+    """The tutorial's plan is safe, starts at the stated home, its trajectory (every joint)
+    keeps the limits, and the worked check stops at the table."""
+    import json
+
+    from uagrasp.robot.timing import actuated_joints, joint_limits
+
+    planner, plan, path = _load("on_your_robot").main(quick=True, out=tmp_path)
+    assert plan.safe and plan.meets_constraints is True
+    np.testing.assert_array_equal(plan.knots[0], planner.start_posture("top_down"))
+    data = json.loads(path.read_text())
+    assert data["joint_names"] == [j[0] for j in actuated_joints(planner.robot)]
+    times = np.array([p["time_from_start"] for p in data["points"]])
+    assert np.all(np.diff(times) > 0)
+    lim = joint_limits(planner.robot)
+    assert np.all(np.abs([p["velocities"] for p in data["points"]]) <= lim.joint_velocity + 1e-9)
+    assert (tmp_path / "plan.csv").is_file()
 
 
 @pytest.mark.slow

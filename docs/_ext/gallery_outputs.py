@@ -18,7 +18,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[2]
 OUTPUT = ROOT / "build" / "gallery-output"
 # The examples that write files take --out; the others print only.
-WRITES_FILES = {"recording", "robot_toml", "dask_sweep"}
+WRITES_FILES = {"recording", "robot_toml", "dask_sweep", "on_your_robot"}
 # A report's single panels repeat its combined Fig. 4: the page shows the combined one.
 PANEL = re.compile(r"fig4[a-d]_")
 

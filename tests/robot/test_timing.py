@@ -5,6 +5,7 @@ JointTrajectory's fields (JSON) and CSV."""
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 from pathlib import Path
 
@@ -62,7 +63,7 @@ def test_the_timing_keeps_the_limits_and_the_plans_path(schunk: Robot) -> None:
     distinct = Q[[0, 1, 3, 4, 5]]
     for sample in q:
         gaps = []
-        for a, b in zip(distinct[:-1], distinct[1:]):
+        for a, b in itertools.pairwise(distinct):
             t = np.clip(np.dot(sample - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
             gaps.append(np.abs(sample - (a + t * (b - a))).max())
         assert min(gaps) < 1e-9
