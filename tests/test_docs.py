@@ -120,6 +120,7 @@ def test_the_main_api_is_in_the_reference(inventory: set[str]) -> None:
 # pictures (docs/gallery/, not in git) are drawn by examples/ at build time.
 PRODUCERS = {
     "docs/*/fig4*.png": "experiments/report.py",  # make_report / `uagrasp report` of a run
+    "docs/grasping/*/figures/fig5.png": "experiments/grasp_report.py",  # a grasp design's
     "docs/paper/diagnosis/*.png": "docs/paper/scripts/diagnosis_pictures.py",
     "docs/robots/still_*.png": "docs/scripts/robot_stills.py",
 }

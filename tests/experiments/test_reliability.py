@@ -414,8 +414,11 @@ def test_same_sweep_twice_gives_the_same_bytes(reference_dir: Path, tmp_path: Pa
         assert (out / name).read_bytes() == (reference_dir / name).read_bytes(), name
     timing = json.loads((out / "runs" / "0_naive.timing.json").read_text())
     assert {"started", "elapsed", "host", "pid"} <= set(timing)
+    from uagrasp.experiments.record import TIMING_FIELDS
+
     assert (out / "timings.csv").read_text().splitlines()[0] == \
-        "sample,controller,grasp,t_plan,t_play,t_close,t_update,t_metrics"
+        "sample,controller,grasp," + ",".join(TIMING_FIELDS)
+    assert TIMING_FIELDS[:5] == ("t_plan", "t_play", "t_close", "t_update", "t_metrics")
 
 
 
