@@ -1,5 +1,5 @@
-"""Does the grasp hold?
-=====================
+"""Lift-testing grasps
+===================
 
 Explore a little, then grasp: every grasp is lift-tested in MuJoCo and its contacts' analytic
 quality measured on the true object (``outcome.lift``, ``uagrasp run --lift``).

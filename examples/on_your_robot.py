@@ -1,5 +1,5 @@
-"""On your robot
-=============
+"""Planning on your robot
+=======================
 
 From touched contacts to a trajectory a controller can take, on a setup of your own.
 
