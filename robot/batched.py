@@ -36,6 +36,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from uagrasp.errors import InputError
+from uagrasp.robot.model import joint_driver
 from uagrasp.types import BoolArray, FloatArray, IntArray
 
 if TYPE_CHECKING:  # robot/model.py does not import this module; the type is all we need
@@ -362,11 +363,9 @@ class BatchedKinematics:
         self.n_ext = int(model.nvExtended)
         for j in range(1, self.njoints):
             joint = model.joints[j]
-            if joint.nq == 1:
-                k, scale, offset = int(joint.idx_q), 1.0, 0.0
-            elif joint.shortname() == "JointModelMimic":
-                mimic = joint.extract()
-                k, scale, offset = int(mimic.idx_v), float(mimic.scaling), float(mimic.offset)
+            driver = joint_driver(model, j)
+            if driver is not None:
+                k, scale, offset = driver
             else:
                 raise InputError(f"{robot.name}: joint {model.names[j]!r} "
                                  f"({joint.shortname()}) is not supported by the batched "

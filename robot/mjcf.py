@@ -38,7 +38,7 @@ import numpy as np
 import pinocchio as pin
 
 from uagrasp.errors import InputError
-from uagrasp.robot.model import Robot
+from uagrasp.robot.model import Robot, joint_driver
 from uagrasp.robot.world import Box, Cylinder, MeshShape, Shape, Sphere, WorldObject
 from uagrasp.types import FloatArray
 
@@ -121,11 +121,9 @@ def _joint_motion(robot: Robot, jid: int) -> tuple[str, FloatArray, float, float
     joints): the joint's own motion is exp(axis * (offset + scaling * q[driver]))."""
     model = robot.model
     joint = model.joints[jid]
-    if joint.nq == 1:
-        k, scaling, offset = int(joint.idx_q), 1.0, 0.0
-    elif joint.shortname() == "JointModelMimic":
-        mimic = joint.extract()
-        k, scaling, offset = int(mimic.idx_v), float(mimic.scaling), float(mimic.offset)
+    driver = joint_driver(model, jid)
+    if driver is not None:
+        k, scaling, offset = driver
     else:
         raise InputError(f"{robot.name}: joint {model.names[jid]!r} ({joint.shortname()}) has "
                          f"no MuJoCo counterpart here (1-DOF joints and mimic joints only)")

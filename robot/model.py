@@ -420,15 +420,11 @@ class Robot:
                           # PX, PY, PZ, PrismaticUnaligned
                           and model.joints[j].shortname().startswith("JointModelP")}
         for jid in range(1, model.njoints):
-            joint = model.joints[jid]
-            if joint.nq == 1:
-                k, scale[jid], shift = int(joint.idx_q), 1.0, 0.0
-            elif joint.shortname() == "JointModelMimic":
-                mimic = joint.extract()
-                k, scale[jid], shift = int(mimic.idx_v), abs(float(mimic.scaling)), abs(
-                    float(mimic.offset))
-            else:
+            driver = joint_driver(model, jid)
+            if driver is None:
                 continue
+            k, scaling, offset = driver
+            scale[jid], shift = abs(scaling), abs(offset)
             dof_of_joint[jid] = k
             if k in prismatic_dofs:
                 slide[jid] = scale[jid] * max(abs(self.lower[k]), abs(self.upper[k])) + shift
@@ -511,6 +507,20 @@ def _body_distance(a: Body, b: Body, data: Any) -> float:
     req, res = coal.DistanceRequest(), coal.DistanceResult()
     return float(coal.distance(a.geometry, coal_transform(ta), b.geometry, coal_transform(tb),
                                req, res))
+
+
+def joint_driver(model: Any, jid: int) -> tuple[int, float, float] | None:
+    """(the coordinate k that moves joint ``jid`` of a Pinocchio model, scaling, offset): the
+    joint's position is offset + scaling * q[k] (rad or m). A 1-DOF joint drives itself
+    (scaling 1, offset 0); a mimic joint (``JointModelMimic``) its driver's coordinate with the
+    URDF's multiplier and offset. None for any other joint (fixed, free, spherical)."""
+    joint = model.joints[jid]
+    if joint.nq == 1:
+        return int(joint.idx_q), 1.0, 0.0
+    if joint.shortname() == "JointModelMimic":
+        mimic = joint.extract()
+        return int(mimic.idx_v), float(mimic.scaling), float(mimic.offset)
+    return None
 
 
 def coal_transform(T: FloatArray) -> Any:
