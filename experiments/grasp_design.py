@@ -88,7 +88,7 @@ def run_design(settings: Settings, scene: Scene, seed: int, robot: Robot,
     rows: list[dict[str, Any]] = []
     for g in range(max(ks) + 1):
         if g in ks:
-            rows += [_row(scene, g, name, *_compare(run, name, compare, rollout, tester))
+            rows += [_row(scene, g, name, *_compare(run, g + 1, name, compare, rollout, tester))
                      for name in controllers]
             rows.append({**truth, "k": g})
         if g < max(ks):  # the run's own grasp g + 1 (Algorithm 1; no lift test)
@@ -97,10 +97,11 @@ def run_design(settings: Settings, scene: Scene, seed: int, robot: Robot,
     return rows
 
 
-def _compare(run: GraspLoop, name: str, settings: Settings, rollout: Rollout,
+def _compare(run: GraspLoop, grasp: int, name: str, settings: Settings, rollout: Rollout,
              tester: OutcomeTest) -> tuple[Any, int]:
-    """One controller's grasp from the run's belief as it stands, played on copies."""
-    ctx = GraspContext(0, run.belief, run.planner, copy.deepcopy(run.rng), run.previous,
+    """One controller's grasp (index ``grasp``) from the run's belief as it stands, played on
+    copies."""
+    ctx = GraspContext(grasp, run.belief, run.planner, copy.deepcopy(run.rng), run.previous,
                        run.self_stopped, settings.loop)
     planned = controller(name, settings).choose(ctx)
     touched = rollout(planned, copy.deepcopy(ctx.rng))
@@ -118,7 +119,7 @@ def _truth_row(settings: Settings, scene: Scene, run: GraspLoop, rollout: Rollou
     belief = Belief(replace(settings, belief=replace(settings.belief, table_support=False)),
                     top, pts[0], nrm[0])
     belief.add(pts[1:], nrm[1:])
-    ctx = GraspContext(0, belief, run.planner, np.random.default_rng(0), None, False,
+    ctx = GraspContext(1, belief, run.planner, np.random.default_rng(0), None, False,
                        settings.loop)
     planned = controller("exploit", settings).choose(ctx)
     touched = rollout(planned, np.random.default_rng(0))
