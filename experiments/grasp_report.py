@@ -162,10 +162,12 @@ def _rate_table(rows: list[dict[str, Any]], key: str, objects: Sequence[str] | N
     return lines + [""]
 
 
-def summary(rows: list[dict[str, Any]], tests: list[dict[str, Any]], fig: str) -> str:
-    """summary.md of the grasp design."""
+def summary(rows: list[dict[str, Any]], tests: list[dict[str, Any]], fig: str,
+            name: str = "") -> str:
+    """summary.md of the grasp design (``name``: the experiment's, its folder's)."""
     objects = sorted({r["object"] for r in rows})
-    lines = ["# Does the grasp hold? The exploit experiment", "",
+    title = "# Does the grasp hold? The exploit experiment" + (f": {name}" if name else "")
+    lines = [title, "",
              f"{len({r['sample'] for r in rows})} scenes; from the belief after k explore grasps "
              "each controller plans one grasp, closed and lift-tested in MuJoCo "
              "(experiments.grasp_design). `truth`: the exploit grasp planned on the true "
@@ -202,7 +204,7 @@ def make_grasp_report(directory: Path) -> tuple[Path, Path, list[Path]]:
     writer.writerows(tests)
     tests_path = atomic_write_text(directory / "grasp_tests.csv", buf.getvalue())
     paths = fig5(rows, directory / "figures" / "fig5")
-    text = summary(rows, tests, "figures/fig5.png")
+    text = summary(rows, tests, "figures/fig5.png", Path(directory).resolve().name)
     return atomic_write_text(directory / "summary.md", text), tests_path, paths
 
 

@@ -13,8 +13,10 @@ import re
 from typing import Any
 
 REPORT_TITLE = re.compile(r"\A# (Uncertainty aware grasping: experiment summary|"
-                          r"Experiment summary)\b[^\n]*")
-"""The first line of a summary written by experiments.report, old and new form."""
+                          r"Experiment summary|Does the grasp hold\? The exploit experiment)"
+                          r"[^\n]*")
+"""The first line of a summary written by experiments.report, old and new form, or by
+experiments.grasp_report (the grasp design)."""
 
 
 def page_title(docname: str) -> str:
