@@ -59,16 +59,6 @@ def sdh() -> Robot:
     return load_robot("schunk_sdh")
 
 
-@pytest.fixture(scope="module")
-def panda() -> Robot:
-    return load_robot("panda")
-
-
-@pytest.fixture(scope="module")
-def allegro() -> Robot:
-    return load_robot("panda_allegro")
-
-
 # --- helpers: a hand-placed grasp -------------------------------------------------------------
 def on_table(shape: Shape, xy: tuple[float, float]) -> WorldObject:
     """The shape resting on the default table with its lowest point, at (x, y)."""

@@ -33,16 +33,6 @@ H = 1e-6
 STABLE_WITNESS_RATE = 20.0  # m/rad, as in test_proximity: beyond it the witness switched feature
 
 
-@pytest.fixture(scope="module")
-def panda() -> Robot:
-    return load_robot("panda")
-
-
-@pytest.fixture(scope="module")
-def allegro() -> Robot:
-    return load_robot("panda_allegro")
-
-
 def test_registry_default_is_the_schunk_unchanged() -> None:
     assert set(PRESETS) >= {"schunk_sdh", "panda", "panda_allegro"}
     schunk, reference = load_robot(), Robot()
