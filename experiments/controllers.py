@@ -11,8 +11,8 @@ it after a grasp that stopped at a self-contact, see LoopSettings): "naive" has 
 "naive-bias" is naive with exactly explore's bias (the fair baseline), "explore" targets V* at
 every fingertip (the paper's uncertainty-aware controller), "exploit" targets 0, "mixed" lets the
 thumb explore while fingers 1 and 2 exploit. Beyond the paper, "explore-exploit" explores five
-grasps, then exploits, and "adaptive" (:class:`Adaptive`) explores until its belief predicts an
-exploit grasp that holds (issue 30). "oracle" (:class:`Oracle`) reads the truth: an
+grasps, then exploits, and "adaptive" (:class:`Adaptive`) explores until its belief stops
+learning, then exploits (issue 30). "oracle" (:class:`Oracle`) reads the truth: an
 upper bound for studies, never a default; it is the one strategy the loop hands the truth to
 (``reads_truth``).
 
@@ -67,7 +67,7 @@ class GraspContext:
         truth: only for a controller with ``reads_truth`` (the oracle): the true world's
             rollout and metrics; None for every other.
         lifted: whether the last grasp's lift held (outcome.lift; None: not tested), what a
-            real robot's wrist tells it; failures: how many lifts so far did not hold.
+            real robot's wrist tells it.
         memory: the run's own scratch space for the controller, kept from grasp to grasp (a
             strategy's state; the loop never reads it).
     """
@@ -81,7 +81,6 @@ class GraspContext:
     loop: LoopSettings
     truth: Truth | None = None
     lifted: bool | None = None
-    failures: int = 0
     memory: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -240,10 +239,9 @@ class Adaptive(Controller):
     a real robot's wrist tells it), the failed grasp's contacts are in the belief as any grasp's
     are, and the next grasp explores once before the rule is read again.
 
-    Tried and not kept (docs/grasping/README.md): a threshold on the variance at the exploit
-    plan's predicted contacts (experiments.predict). A belief of one touch is a small blob
-    around it, on which every contact looks sure; and the planned fingertips sit 2 cm outside
-    the surface, where even a belief of 300 exact samples reads 0.4 of the prior variance.
+    Tried and not kept (git 3064c73; why, measured: docs/grasping/README.md): a threshold on
+    the variance at the exploit plan's contacts predicted on the belief. A belief of one touch
+    is a small blob around it, on which every contact looks sure.
     """
 
     flat: float = 0.1

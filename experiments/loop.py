@@ -116,7 +116,6 @@ class GraspLoop:
         self.previous: np.ndarray | None = None  # the last grasp's trajectory
         self.self_stopped = False  # the last approach stopped at a self-contact only
         self.lifted: bool | None = None  # the last grasp's lift held (None: not tested)
-        self.failures = 0  # lifts that did not hold so far
         self.memory: dict[str, Any] = {}  # the controller's own, kept across grasps
         self.omega_hat: list[float] = []
 
@@ -132,7 +131,7 @@ class GraspLoop:
         context = GraspContext(grasp, self.belief, self.planner, self.rng, self.previous,
                                self.self_stopped, self.settings.loop,
                                self.truth if self.ctrl.reads_truth else None, self.lifted,
-                               self.failures, self.memory)
+                               self.memory)
         planned = self.ctrl.choose(context)
         self.previous = planned.plan.trajectory
         return planned
@@ -159,7 +158,6 @@ class GraspLoop:
             return None
         outcome = self.tester(touched, self.rng)
         self.lifted = outcome.lifted
-        self.failures += not outcome.lifted
         return outcome
 
     # --- GP = update(contacts) ------------------------------------------------------------
@@ -205,8 +203,6 @@ class GraspLoop:
             if len(verts) else self.gp.max_variance)
         w = self.omega_hat
         return len(w) > 3 and (w[-4] - w[-1]) < fraction * max(w[-4], 1e-300)
-
-    variance_flat = stop  # the older name
 
 
 def run_episode(settings: Settings, scene: Scene, controller_name: str | Controller,

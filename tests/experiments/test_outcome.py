@@ -17,11 +17,9 @@ from uagrasp.experiments.grasp_design import DESIGN_COLUMNS, TRUTH, run_design
 from uagrasp.experiments.grasp_report import make_grasp_report, mcnemar, mcnemar_rows, wilson
 from uagrasp.experiments.lift_report import attempts, attempts_rows, paired_attempts
 from uagrasp.experiments.loop import GraspLoop, run_episode
-from uagrasp.experiments.predict import predict
 from uagrasp.experiments.scenes import sample_scene
 from uagrasp.experiments.settings import load_settings
 from uagrasp.experiments.store import GRASP_RESULTS, atomic_write_text
-from uagrasp.gpisp import GPISP
 from uagrasp.robot.homes import robot_at_home
 from uagrasp.robot.presets import load_robot
 
@@ -132,32 +130,6 @@ def test_attempts_to_the_first_held_lift_are_censored(tmp_path: Path) -> None:
     assert tests[0]["against"] == "naive" and tests[0]["mean_diff"] == pytest.approx(-2.5)
 
 
-def test_the_prediction_reads_the_belief(robot) -> None:
-    """On a belief of many exact samples of a cylinder the predicted contacts lie on its
-    surface, with its outward normals, and the variance there is the belief's."""
-    s = load_settings(None, [*TINY, *SMALL])
-    scene = sample_scene(s.scene, 1, robot=robot)
-    run = GraspLoop(s, scene, controller("exploit"), 0, robot)
-    pts, nrm = scene.true_object.sample_surface(300, np.random.default_rng(1))
-    keep = nrm[:, 2] > -0.5
-    dense = GPISP()
-    dense.add(pts[keep], nrm[keep])
-    guess = predict(run.planner, dense, run.planner.plan(dense, [0.0] * 3))
-    lone = predict(run.planner, run.belief.gp, run.planner.plan(run.belief.gp, [0.0] * 3))
-    psi = dense.query(guess.points).mean
-    from uagrasp.robot.kinematics import Kinematics
-
-    state = Kinematics(robot).state(run.planner.plan(dense, [0.0] * 3).plan.trajectory[-1])
-    tips = np.array([state.positions[state.index(f)] for f in robot.hand.fingertips])
-    # projected onto the belief's zero level (Newton steps from the planned fingertips)
-    assert np.all(np.abs(psi) < 0.01) and np.all(np.abs(psi) < np.abs(dense.query(tips).mean))
-    outward = dense.query(guess.points + 0.01 * guess.normals).mean
-    assert np.all(outward > psi)  # the normals point out
-    for g, gp in ((guess, dense), (lone, run.belief.gp)):
-        assert np.all((g.tip_variance >= 0) & (g.tip_variance <= gp.max_variance))
-        assert g.relative_variance == pytest.approx(np.mean(g.tip_variance) / gp.max_variance)
-
-
 def test_adaptive_explores_while_the_belief_learns_and_after_a_failed_lift(robot) -> None:
     """adaptive plans explore's grasp while omega-hat is still falling (here: too few grasps
     to tell), exploit's once it is flat, and explore's again right after a failed exploit."""
@@ -168,7 +140,7 @@ def test_adaptive_explores_while_the_belief_learns_and_after_a_failed_lift(robot
 
     def ctx(memory, lifted=None):
         return GraspContext(1, run.belief, run.planner, np.random.default_rng(0), None, False,
-                            s.loop, None, lifted, 0, memory)
+                            s.loop, None, lifted, memory)
 
     explore = controller("explore").choose(ctx({}))
     exploit = controller("exploit").choose(ctx({}))
