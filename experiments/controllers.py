@@ -109,11 +109,16 @@ class Controller:
             (0 at every fingertip) or "mixed" (thumb explores, fingers 1 and 2 exploit); a
             subclass that overrides :meth:`variance_targets` names its own kind here.
         repeat_bias: takes the random approach bias of IV-C when its plan repeats the last one.
+        select: how it chooses among ``loop.candidate_plans`` plans when that is above 1 (issue
+            31; :meth:`choose_among`): "gain", the highest predicted information gain
+            (experiments.imagine); "random", one of them at random (naive-bias at equal
+            compute); None: one plan, the paper's, whatever loop.candidate_plans.
     """
 
     name: str
     variance: str | None
     repeat_bias: bool
+    select: str | None = None
 
     reads_truth = False
     """The loop hands the truth (GraspContext.truth) only to a controller that says so."""
@@ -143,6 +148,8 @@ class Controller:
         from IV-C's biased start when it repeats the last one (this controller's
         ``repeat_bias``; every controller's after a self-stopped grasp, whose belief is
         unchanged, so the plan would fail the same way: a recovery, not exploration)."""
+        if self.select is not None and context.loop.candidate_plans > 1:
+            return self.choose_among(context)
         t0 = time.perf_counter()
         planner = context.planner
         v_star = planner.explore_target(context.belief.gp) if self.aware else float("nan")
@@ -154,6 +161,92 @@ class Controller:
             plan = planner.solve(problem, context.biased_start(plan))
             biased = True
         return planner.finish(plan, v_star, biased, 1, t0)
+
+    def plan_candidates(self, context: GraspContext) -> tuple[list[Planned], float]:
+        """Issue 31: K = loop.candidate_plans plans with this controller's variance targets,
+        unchecked (``Planned.checked`` False), and a uniform number in [0, 1) for a random
+        choice among them.
+
+        The first is planned from the warm start, the other K - 1 from IV-C's biased starts
+        of it (std loop.candidate_bias) with loop.candidate_iterations Gauss-Newton iterations
+        each (a candidate that loses needs no more); a "gain" controller's biased candidates
+        take the variance kinds of loop.candidate_kinds in turn, if it names any. The first is
+        left out when it repeats the last grasp (the bias's reason). The K - 1 biases, then
+        the uniform number, are drawn from the run's stream by every controller alike: paired
+        controllers (naive-bias, the oracle) see the same starts."""
+        from uagrasp.experiments.planner import Planned
+
+        planner, loop = context.planner, context.loop
+        gp = context.belief.gp
+        v_star = planner.explore_target(gp) if self.aware else float("nan")
+        n_fingers = len(planner.robot.hand.fingertips)
+        problem = planner.problem(gp, self.variance_targets(v_star, n_fingers))
+        first = planner.solve(problem, context.initial)
+        starts = [planner.biased_start(first, context.rng, loop.candidate_bias)
+                  for _ in range(loop.candidate_plans - 1)]
+        u = float(context.rng.random())
+        options = [] if context.repeats(first) else [(first, False, v_star)]
+        kinds = loop.candidate_kinds if self.select == "gain" else ()
+        problems: dict[str, Any] = {}
+        for i, start in enumerate(starts):
+            p, v = problem, v_star
+            if kinds:  # loop.candidate_kinds: other variance targets, from the same start
+                kind = kinds[i % len(kinds)]
+                if kind != "naive" and np.isnan(v_star):
+                    v_star = planner.explore_target(gp)
+                v = v_star if kind != "naive" else float("nan")
+                if kind not in problems:
+                    variance = None if kind == "naive" else kind
+                    problems[kind] = planner.problem(gp, Controller(
+                        self.name, variance, True).variance_targets(v, n_fingers))
+                p = problems[kind]
+            options.append((planner.solve(p, start, loop.candidate_iterations), True, v))
+        return [Planned(p, v, b, len(options), 0.0) for p, b, v in options], u
+
+    def choose_among(self, context: GraspContext) -> Planned:
+        """Issue 31: the :meth:`plan_candidates`, one taken by ``select`` and checked
+        (Planner.finish), as a single plan is.
+
+        "gain" plays each candidate in the belief's imagination
+        (:class:`~uagrasp.experiments.imagine.Imagination`) as planned (the imagined world has
+        the table and the robot's own body, where the continuous check would stop it) and
+        takes the highest predicted information gain (its ``predicted_gain`` column; ties, as
+        when nothing is predicted anywhere: the first); "random" the uniform number's; "truth"
+        (the oracle) the lowest eps after it on the true world, each candidate checked."""
+        t0 = time.perf_counter()
+        planner, loop = context.planner, context.loop
+        options, u = self.plan_candidates(context)
+        columns: dict[str, Any] = {}
+        if self.select == "random":
+            index = min(int(u * len(options)), len(options) - 1)
+        elif self.select == "gain":
+            from uagrasp.experiments.imagine import Imagination
+
+            imagination = Imagination(planner, context.belief.gp, loop.close_after_contact)
+            gains = np.array([imagination.predict(p).gain for p in options])
+            index = int(np.argmax(gains))
+            columns = {"predicted_gain": float(gains[index]),
+                       **self.study(context, options, gains, imagination)}
+        elif self.select == "truth":
+            if context.truth is None:
+                raise InputError(f"controller {self.name!r} reads the truth: it runs only in "
+                                 f"the experiment's loop, which has one")
+            checked = [planner.finish(p.plan, p.v_star, p.biased, p.candidates)
+                       for p in options]
+            eps = [context.truth.eps_after(p, context.belief, context.rng) for p in checked]
+            return replace(checked[int(np.argmin(eps))], seconds=time.perf_counter() - t0)
+        else:
+            raise InputError(f"controller {self.name!r}: unknown select {self.select!r}; "
+                             f"'gain', 'random', 'truth' (reads the truth) or None")
+        chosen = options[index]
+        return replace(planner.finish(chosen.plan, chosen.v_star, chosen.biased,
+                                      chosen.candidates),
+                       columns=columns, seconds=time.perf_counter() - t0)
+
+    def study(self, context: GraspContext, planned: list[Planned], gains: np.ndarray,
+              imagination: Any) -> dict[str, float]:
+        """Columns a study adds to the record of a "gain" choice (:class:`GainStudy`); none."""
+        return {}
 
 
 _CONTROLLERS: dict[str, Controller] = {}
@@ -180,7 +273,8 @@ class Oracle(Controller):
     """An upper bound for studies, never a default: **it reads the truth.**
 
     At every grasp it plans ``candidates`` plans (the plain plan and biased starts, as
-    naive-bias draws them; no variance TV), plays each on the true world without keeping
+    naive-bias draws them; no variance TV; with loop.candidate_plans > 1, the same K candidates as
+    naive-bias's, :meth:`Controller.choose_among`), plays each on the true world without keeping
     anything (its own copy of the run's random stream, a copy of the belief), and keeps the
     plan whose update gives the lowest eps against the true object. The report places the other
     controllers between naive-bias and it (the share of that gap they close).
@@ -190,6 +284,10 @@ class Oracle(Controller):
     reads_truth = True
 
     def choose(self, context: GraspContext) -> Planned:
+        if context.loop.candidate_plans > 1:
+            # The same K candidates as naive-bias's (Controller.choose_among), chosen by the
+            # truth: equal compute.
+            return self.choose_among(context)
         t0 = time.perf_counter()
         planner, truth = context.planner, context.truth
         if truth is None:
@@ -210,6 +308,40 @@ class Oracle(Controller):
                 best = (eps, planned)
         assert best is not None
         return replace(best[1], seconds=time.perf_counter() - t0)
+
+
+@dataclass(frozen=True)
+class GainStudy(Controller):
+    """A study of the predicted information gain, never a default: **it reads the truth.**
+
+    It chooses exactly as the "gain" controller of the same variance targets (explore), so
+    that its runs replay that controller's, and in addition plays every candidate on the true
+    world (on copies of the run's stream and of nothing else) to measure each one's realised
+    gain, the same variance reduction with the contacts the truth gave. Its ``gain_rank``
+    column is the Spearman rank correlation of predicted against realised gain over the
+    grasp's candidates (nan when either is constant), ``realised_gain`` the chosen one's.
+    """
+
+    reads_truth = True
+
+    def study(self, context: GraspContext, planned: list[Planned], gains: np.ndarray,
+              imagination: Any) -> dict[str, float]:
+        import copy
+
+        from scipy.stats import spearmanr
+
+        if context.truth is None:
+            raise InputError(f"controller {self.name!r} reads the truth: it runs only in the "
+                             f"experiment's loop, which has one")
+        realised = []
+        for p in planned:
+            obs = context.truth.rollout(p, copy.deepcopy(context.rng)).observations
+            realised.append(imagination.realised(np.array([c.point for c in obs]).reshape(-1, 3),
+                                                 np.array([c.normal for c in obs]).reshape(-1, 3)))
+        r = np.array(realised)
+        rank = (float(spearmanr(gains, r).statistic)
+                if np.ptp(gains) > 0 and np.ptp(r) > 0 else float("nan"))
+        return {"gain_rank": rank, "realised_gain": float(r[int(np.argmax(gains))])}
 
 
 @dataclass(frozen=True)
@@ -273,17 +405,21 @@ the fair baseline, naive with explore's random bias from the same draws)."""
 
 for _c in (
     Controller("naive", None, False),
-    Controller("naive-bias", None, True),
-    Controller("explore", "explore", True),
+    Controller("naive-bias", None, True, select="random"),
+    Controller("explore", "explore", True, select="gain"),
     Controller("exploit", "exploit", True),
     Controller("mixed", "mixed", True),
-    Oracle(ORACLE, None, True),
+    Oracle(ORACLE, None, True, select="truth"),
     # Beyond the paper (issue 30): explore, then grasp; "adaptive" decides when by itself.
     ExploreThenExploit("explore-exploit", "explore-exploit", True, k=5),
     Adaptive("adaptive", "adaptive", True),
+    # Issue 31: explore's choice by predicted information gain, with its realised gain.
+    GainStudy("explore-study", "explore", True, select="gain"),
 ):
     register_controller(_c)
-CONTROLLERS = tuple(n for n in _CONTROLLERS if n != ORACLE)
+STUDIES = (ORACLE, "explore-study")
+"""The registered controllers that read the truth (studies, never defaults)."""
+CONTROLLERS = tuple(n for n in _CONTROLLERS if n not in STUDIES)
 """The built-in controllers' names but the oracle's, which reads the truth
 (:func:`controller_names` includes it and the registered ones)."""
 
@@ -304,6 +440,6 @@ def controller(name: str | Controller, settings: Settings | Any = None) -> Contr
     return c
 
 
-__all__ = ["BASELINES", "CONTROLLERS", "ORACLE", "Adaptive", "Controller", "ExploreThenExploit",
-           "GraspContext", "Oracle",
+__all__ = ["BASELINES", "CONTROLLERS", "ORACLE", "STUDIES", "Adaptive", "Controller",
+           "ExploreThenExploit", "GainStudy", "GraspContext", "Oracle",
            "controller", "controller_names", "register_controller"]

@@ -268,7 +268,7 @@ def _record(g: int, planned: Planned, touched: Touched, obs: list[Contact],
         first_touch=float(motion.time) if motion.contacts else float("nan"),
         self_stop=touched.self_stop, candidates=planned.candidates,
         replanned=planned.replanned, t_test=outcome.seconds if outcome is not None else 0.0,
-        **diag, **(outcome.columns() if outcome is not None else {}))
+        **diag, **(outcome.columns() if outcome is not None else {}), **planned.columns)
 
 
 def _diagnose(gp: GPISP, earlier: np.ndarray, obs: list[Contact], table_top: float

@@ -18,9 +18,10 @@ script call it alike; what it is given is all it knows.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -106,6 +107,8 @@ class Planned:
         play_trajectory: what play() follows when it is not the plan's own trajectory (the
             plan cut where its check stopped), (M, nq); None: the plan's trajectory.
         checked: the continuous check ran.
+        columns: results.csv's optional columns the controller filled for this grasp (e.g.
+            ``predicted_gain``: the record's optional fields of that name).
     """
 
     plan: PlanResult
@@ -116,6 +119,7 @@ class Planned:
     replanned: int = 0
     play_trajectory: np.ndarray | None = None
     checked: bool = False
+    columns: dict[str, Any] = field(default_factory=dict)
 
     @property
     def trajectory(self) -> np.ndarray:
@@ -204,16 +208,21 @@ class Planner:
         return grasp_problem(self.robot, belief, self.env, self.settings, variance_targets,
                              start=self.start, self_proximity=self.self_model)
 
-    def solve(self, problem: TrajectoryProblem, initial: np.ndarray | None = None
-              ) -> PlanResult:
+    def solve(self, problem: TrajectoryProblem, initial: np.ndarray | None = None,
+              max_iterations: int | None = None) -> PlanResult:
         """Solve; if the QP fails from ``initial`` (a warm start, (T + 1, nq)), solve once
-        more from the start posture. A second failure propagates (SolverError)."""
+        more from the start posture. A second failure propagates (SolverError).
+        ``max_iterations``: this solve's bound (None: the solver's; a candidate that may lose
+        needs fewer)."""
+        solver = self.solver
+        if max_iterations is not None and max_iterations != solver.max_iterations:
+            solver = dataclasses.replace(solver, max_iterations=int(max_iterations))
         try:
-            return self.solver.solve(problem, initial)
+            return solver.solve(problem, initial)
         except SolverError:
             if initial is None:
                 raise
-            return self.solver.solve(problem, None)
+            return solver.solve(problem, None)
 
     def biased_start(self, plan: PlanResult, rng: np.random.Generator, std: float
                      ) -> np.ndarray:

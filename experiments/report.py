@@ -34,6 +34,7 @@ from uagrasp.experiments.diagnosis import (
     coverage_rows,
     diagnosis_rows,
 )
+from uagrasp.experiments.gain_report import gain_md
 from uagrasp.experiments.lift_report import attempts_md
 from uagrasp.experiments.record import METRIC_LABELS
 from uagrasp.experiments.results import (
@@ -494,6 +495,7 @@ def summary_markdown(res: Results, directory: Path, paths: dict[str, list[Path]]
     lines += _diagnosis_md(diagnosis_rows(directory / "results.csv", *_knots(directory)))
     lines += _coverage_md(coverage_rows(directory / "results.csv"))
     lines += attempts_md(directory / "results.csv", manifest.get("grasps"))  # outcome.lift
+    lines += gain_md(directory / "results.csv")  # explore-study: the prediction's ranking
     lines += ["## Timing", ""] + _timing_table(res)
     if manifest.get("elapsed") and manifest.get("runs", {}).get("finished"):
         runs = manifest["runs"]["finished"]

@@ -136,6 +136,17 @@ class LoopSettings:
     #: Dry-run each plan against the known world (robot and table) and play it only up to
     #: where that run stopped.
     check_plan: bool = True
+    #: Plans per grasp of the controllers that choose among candidates (issue 31: explore by
+    #: predicted information gain, naive-bias at random, the oracle by the truth); the first
+    #: from the warm start, the others from IV-C's biased starts. 1: the paper's single plan.
+    candidate_plans: int = 1
+    #: Gauss-Newton iterations of each biased candidate (the first has max_iterations).
+    candidate_iterations: int = 5
+    #: Std of the random bias of the arm joints of the biased candidates (rad; as repeat_bias).
+    candidate_bias: float = 0.15
+    #: The variance kinds of the biased candidates of a controller that chooses by gain, in
+    #: turn ("explore", "exploit", "mixed" or "naive": no variance TV); empty: its own kind.
+    candidate_kinds: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -287,6 +298,10 @@ MAX_GRASPS = 10_000
 """Upper bound of loop.grasps: the paper runs 20; 10,000 grasps are ~10 CPU hours per run."""
 MAX_ITERATIONS = 1_000
 """Upper bound of loop.max_iterations (Gauss-Newton iterations per plan; 30 by default)."""
+CANDIDATE_KINDS = ("explore", "exploit", "mixed", "naive")
+"""The variance kinds loop.candidate_kinds may name ("naive": no variance TV)."""
+MAX_CANDIDATES = 64
+"""Upper bound of loop.candidate_plans (each candidate is a plan and an imagined rollout)."""
 MAX_RESOLUTION = 256
 """Upper bound of metrics.resolution: 256^3 grid cells per metric evaluation (~1 GB)."""
 MAX_SURFACE_SAMPLES = 1_000_000
@@ -331,6 +346,11 @@ RULES: dict[str, Rule] = {
     "loop.stop_on_flat_variance": _between(0.0, 1.0),
     "loop.close_after_contact": _ANY,
     "loop.check_plan": _ANY,
+    "loop.candidate_plans": _between(1, MAX_CANDIDATES),
+    "loop.candidate_iterations": _between(1, MAX_ITERATIONS),
+    "loop.candidate_bias": _between(0.0, 10.0),
+    "loop.candidate_kinds": Rule("a list of 'explore', 'exploit', 'mixed' or 'naive'",
+                                 lambda v: all(k in CANDIDATE_KINDS for k in v)),
     "loop.warm_start": _ANY,
     "loop.max_iterations": _between(1, MAX_ITERATIONS),
     "loop.home": _HOME,
@@ -409,6 +429,8 @@ def validate_settings(settings: Settings) -> Settings:
 
 REMOVED = {
     "loop.candidates": ("choosing among biased plans by their fingertips' variance", 0),
+    "loop.gain_shell": ("the predicted information gain on a shell around the belief's "
+                        "surface", 0.0),
     "loop.explore_reach": ("the aware palm pulled toward the belief's most uncertain point",
                            False),
     "loop.repair_rounds": ("the constrained repair of a plan whose dry run stops", 0),

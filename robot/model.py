@@ -465,6 +465,15 @@ class Robot:
         one step instead of dozens. The gap changes by at most W @ |dq| along a step dq.
         """
         pairs = [(int(a), int(b)) for a, b in pairs]
+        key = (id(self._dof_reach), tuple(pairs))
+        cache: dict[Any, FloatArray] = self.__dict__.setdefault("_pair_reach_cache", {})
+        if key not in cache:  # a World needs its robot's self pairs' (tens of ms to compute)
+            W = self._pair_reach(pairs)
+            W.setflags(write=False)
+            cache[key] = W
+        return cache[key]
+
+    def _pair_reach(self, pairs: list[tuple[int, int]]) -> FloatArray:
         W = np.zeros((len(pairs), self.nv))
         for p, (a, b) in enumerate(pairs):
             chains = [set(self._ancestors(self.bodies[x].joint_id)) for x in (a, b)]
