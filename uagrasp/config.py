@@ -62,16 +62,17 @@ def check_keys(data: Mapping[str, Any], known: Iterable[str], where: str,
         raise error(f"{where}: unknown key(s) {shown}; known keys: {sorted(known)}")
 
 
-def coerce(where: str, default: Any, value: Any) -> Any:
+def coerce(where: str, default: Any, value: Any, allow_empty: bool = False) -> Any:
     """``value`` as the type of ``default``: bool ("true"/"false"/"1"/"0" as text), int
     (exact; no silent truncation of 10.7, no booleans posing as numbers), float (finite),
     a tuple of numbers (as many as the default, no NaN) or of non-empty strings ("[a, b]" as
-    text), else str. ConfigError naming ``where`` otherwise."""
+    text; empty only with ``allow_empty``), else str. ConfigError naming ``where``
+    otherwise."""
     try:
         if isinstance(default, bool):
             return _as_bool(value)
         if isinstance(default, tuple):
-            return _as_tuple(where, default, value)
+            return _as_tuple(where, default, value, allow_empty)
         if isinstance(default, int):
             return _as_int(value)
         if isinstance(default, float):
@@ -90,7 +91,10 @@ def parse_fields(cls: type[T], data: Mapping[str, Any], where: str, base: T | No
     Ranges and cross-key rules are the caller's."""
     check_keys(data, (f.name for f in dataclasses.fields(cls)), where, error, qualify=True)
     base = cls() if base is None else base
-    values = {k: coerce(f"{where}.{k}", getattr(base, k), v) for k, v in data.items()}
+    # A list whose declared default is empty may be set empty again (its "none").
+    empty = {f.name for f in dataclasses.fields(cls) if f.default == ()}
+    values = {k: coerce(f"{where}.{k}", getattr(base, k), v, k in empty)
+              for k, v in data.items()}
     return dataclasses.replace(base, **values)
 
 
@@ -102,7 +106,8 @@ def _as_bool(value: Any) -> bool:
     return bool(value)
 
 
-def _as_tuple(where: str, default: tuple[Any, ...], value: Any) -> tuple[Any, ...]:
+def _as_tuple(where: str, default: tuple[Any, ...], value: Any,
+              allow_empty: bool = False) -> tuple[Any, ...]:
     if isinstance(value, str):
         value = [v.strip() for v in value.strip("[]()").split(",") if v.strip()]
     items = list(value)
@@ -114,7 +119,7 @@ def _as_tuple(where: str, default: tuple[Any, ...], value: Any) -> tuple[Any, ..
             raise ValueError
         return tuple(numbers)
     names = [str(v).strip().strip('"').strip("'") for v in items]
-    if not names:
+    if not names and not allow_empty:
         raise ConfigError(f"{where}: must not be empty")
     return tuple(names)
 

@@ -220,3 +220,17 @@ def test_the_gain_report_averages_the_rank_correlation_per_grasp(tmp_path):
     empty = tmp_path / "none.csv"
     empty.write_text("sample,controller,grasp,eps\n0,naive,1,0.5\n")
     assert gain_rank_rows(empty) == [] and gain_md(empty) == []
+
+
+def test_the_candidate_settings_round_trip_through_config_toml(tmp_path):
+    """A run's config.toml reads back as the settings it was written from: an empty
+    loop.candidate_kinds (its default, "the controller's own kind") too."""
+    from uagrasp.experiments.settings import profile_settings
+
+    for settings in (load_settings(), profile_settings("best"),
+                     load_settings(None, ["loop.candidate_kinds=[]"], profile_settings("best"))):
+        path = tmp_path / "config.toml"
+        path.write_text(settings.to_toml())
+        assert load_settings(path) == settings
+    assert profile_settings("best").loop.candidate_kinds == ("naive",)
+    assert load_settings().loop.candidate_plans == 1  # profile paper: the paper's single plan
