@@ -56,8 +56,9 @@ def gain_rank_rows(path: str | Path) -> list[dict[str, Any]]:
         pred = np.array([_float(r["predicted_gain"]) for r in mine])
         real = np.array([_float(r["realised_gain"]) for r in mine])
         both = np.isfinite(pred) & np.isfinite(real)
-        row["chosen"] = (float(spearmanr(pred[both], real[both]).statistic)
-                         if both.sum() > 2 else float("nan"))
+        defined = (both.sum() > 2 and np.ptp(pred[both]) > 0 and np.ptp(real[both]) > 0)
+        row["chosen"] = (float(spearmanr(pred[both], real[both]).statistic) if defined
+                         else float("nan"))
         out.append(row)
     return out
 
