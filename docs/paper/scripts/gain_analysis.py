@@ -1,0 +1,89 @@
+"""The figures of docs/paper/information-gain.md from the runs' results.csv (issue 31).
+
+    python docs/paper/scripts/gain_analysis.py RUN_DIR [RUN_DIR ...] [--pool]
+
+Per run folder: mean eps at grasps 5, 10 and 20 per controller; explore - naive-bias at grasp
+20 and explore at grasp 10 - naive-bias at grasp 20, paired on the same samples (mean ± 1 s.e.,
+two-sided t-test and Wilcoxon p); per object the mean eps at grasp 20; the share of grasps that
+stopped at the table or at the robot itself. ``--pool`` adds the same paired tests over every
+folder's pairs together (seeds pooled). Only numpy and scipy.
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import ttest_rel, wilcoxon
+
+
+def load(folder: Path) -> dict[str, dict[int, dict[int, dict[str, str]]]]:
+    """{controller: {sample: {grasp: row}}} of folder/results.csv."""
+    out: dict[str, dict[int, dict[int, dict[str, str]]]] = defaultdict(lambda: defaultdict(dict))
+    with open(folder / "results.csv", newline="") as f:
+        for r in csv.DictReader(f):
+            out[r["controller"]][int(r["sample"])][int(r["grasp"])] = r
+    return out
+
+
+def eps(runs: dict[int, dict[int, dict[str, str]]], samples: list[int], g: int) -> np.ndarray:
+    return np.array([float(runs[s][min(g, max(runs[s]))]["eps"]) for s in samples])
+
+
+def paired(a: np.ndarray, b: np.ndarray) -> str:
+    d = a - b
+    t = ttest_rel(a, b).pvalue if np.ptp(d) > 0 else float("nan")
+    w = wilcoxon(a, b).pvalue if np.any(d != 0) else float("nan")
+    return (f"{d.mean():+.3f} ± {d.std(ddof=1) / np.sqrt(len(d)):.3f} (n {len(d)}, t p {t:.2g}, "
+            f"Wilcoxon p {w:.2g})")
+
+
+def report(folder: Path, pool: dict[str, list[np.ndarray]]) -> None:
+    data = load(folder)
+    print(f"## {folder.name}")
+    for c, runs in sorted(data.items()):
+        samples = sorted(runs)
+        grasps = [r for s in samples for r in runs[s].values()]
+        table = np.mean([r["table_hit"] in ("True", "1", "true") for r in grasps])
+        self_stop = np.mean([r["self_stop"] in ("True", "1", "true") for r in grasps])
+        means = " / ".join(f"{eps(runs, samples, g).mean():.3f}" for g in (5, 10, 20))
+        objects: dict[str, list[float]] = defaultdict(list)
+        for s in samples:
+            objects[Path(runs[s][1]["object"]).stem].append(float(runs[s][max(runs[s])]["eps"]))
+        per = ", ".join(f"{k} {np.mean(v):.3f} ({len(v)})" for k, v in sorted(objects.items()))
+        print(f"- {c}: eps @5/10/20 {means}; table stops {100 * table:.1f} %, self stops "
+              f"{100 * self_stop:.1f} %; @20 per object: {per}")
+    if "explore" in data and "naive-bias" in data:
+        samples = sorted(set(data["explore"]) & set(data["naive-bias"]))
+        ex20, ex10 = eps(data["explore"], samples, 20), eps(data["explore"], samples, 10)
+        nb20 = eps(data["naive-bias"], samples, 20)
+        print(f"- explore - naive-bias @20: {paired(ex20, nb20)}")
+        print(f"- explore @10 - naive-bias @20: {paired(ex10, nb20)}")
+        for key, v in (("ex20", ex20), ("ex10", ex10), ("nb20", nb20)):
+            pool[key].append(v)
+        objects = {s: Path(data["explore"][s][1]["object"]).stem for s in samples}
+        for obj in sorted(set(objects.values())):
+            mine = [i for i, s in enumerate(samples) if objects[s] == obj]
+            if len(mine) > 2:
+                print(f"  - {obj}: explore - naive-bias @20 {paired(ex20[mine], nb20[mine])}")
+    print()
+
+
+def main(argv: list[str]) -> None:
+    pool: dict[str, list[np.ndarray]] = defaultdict(list)
+    folders = [Path(a) for a in argv if not a.startswith("--")]
+    for folder in folders:
+        report(folder, pool)
+    if "--pool" in argv and pool["ex20"]:
+        ex20, ex10, nb20 = (np.concatenate(pool[k]) for k in ("ex20", "ex10", "nb20"))
+        print("## pooled")
+        print(f"- explore - naive-bias @20: {paired(ex20, nb20)}")
+        print(f"- explore @10 - naive-bias @20: {paired(ex10, nb20)}")
+        print(f"- explore @20 {ex20.mean():.3f}, naive-bias @20 {nb20.mean():.3f}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
