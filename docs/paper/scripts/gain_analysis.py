@@ -5,7 +5,7 @@
 Per run folder: mean eps at grasps 5, 10 and 20 per controller; explore - naive-bias at grasp
 20 and explore at grasp 10 - naive-bias at grasp 20, paired on the same samples (mean ± 1 s.e.,
 two-sided t-test and Wilcoxon p); per object the mean eps at grasp 20; the share of grasps that
-stopped at the table or at the robot itself. ``--pool`` adds the same paired tests over every
+stopped at the table without touching the object, or at the robot itself. ``--pool`` adds the same paired tests over every
 folder's pairs together (seeds pooled). Only numpy and scipy.
 """
 
@@ -47,7 +47,10 @@ def report(folder: Path, pool: dict[str, list[np.ndarray]]) -> None:
     for c, runs in sorted(data.items()):
         samples = sorted(runs)
         grasps = [r for s in samples for r in runs[s].values()]
-        table = np.mean([r["table_hit"] in ("True", "1", "true") for r in grasps])
+        # A table stop: the grasp touched the table and nothing of the object (as
+        # experiments.diagnosis counts it).
+        table = np.mean([r["table_hit"] in ("True", "1", "true") and r["n_observations"] == "0"
+                         for r in grasps])
         self_stop = np.mean([r["self_stop"] in ("True", "1", "true") for r in grasps])
         means = " / ".join(f"{eps(runs, samples, g).mean():.3f}" for g in (5, 10, 20))
         objects: dict[str, list[float]] = defaultdict(list)
