@@ -4,9 +4,10 @@
 
 Per run folder: mean eps at grasps 5, 10 and 20 per controller; explore - naive-bias at grasp
 20 and explore at grasp 10 - naive-bias at grasp 20, paired on the same samples (mean ± 1 s.e.,
-two-sided t-test and Wilcoxon p); per object the mean eps at grasp 20; the share of grasps that
-stopped at the table without touching the object, or at the robot itself. ``--pool`` adds the same paired tests over every
-folder's pairs together (seeds pooled). Only numpy and scipy.
+two-sided t-test and Wilcoxon p); per object the mean eps at grasp 20; the share of grasps
+that stopped at the table without touching the object, or at the robot itself; with an oracle,
+the share of the naive-bias -> oracle gap each controller closes. ``--pool`` adds the same
+paired tests over every folder's pairs together (seeds pooled). Only numpy and scipy.
 """
 
 from __future__ import annotations
@@ -72,7 +73,29 @@ def report(folder: Path, pool: dict[str, list[np.ndarray]]) -> None:
             mine = [i for i, s in enumerate(samples) if objects[s] == obj]
             if len(mine) > 2:
                 print(f"  - {obj}: explore - naive-bias @20 {paired(ex20[mine], nb20[mine])}")
+    if "oracle" in data and "naive-bias" in data:
+        oracle_gap(data)
     print()
+
+
+def oracle_gap(data: dict[str, dict[int, dict[int, dict[str, str]]]]) -> None:
+    """The share of the naive-bias -> oracle gap each controller closes at grasps 5, 10, 20,
+    on the samples every controller finished, with a bootstrap 95 % interval (2000 resamples
+    of the samples, seed 0)."""
+    samples = sorted(set.intersection(*(set(r) for r in data.values())))
+    rng = np.random.default_rng(0)
+    boot = rng.integers(0, len(samples), (2000, len(samples)))
+    for c in sorted(data):
+        cells = []
+        for g in (5, 10, 20):
+            e = {k: eps(data[k], samples, g) for k in (c, "naive-bias", "oracle")}
+            gap = e["naive-bias"] - e["oracle"]
+            share = float(np.mean(e["naive-bias"] - e[c]) / np.mean(gap))
+            b = np.mean((e["naive-bias"] - e[c])[boot], 1) / np.mean(gap[boot], 1)
+            lo, hi = np.percentile(b, [2.5, 97.5])
+            cells.append(f"@{g} eps {e[c].mean():.3f}, {100 * share:.0f} % [{100 * lo:.0f}, "
+                         f"{100 * hi:.0f}]")
+        print(f"- gap closed, {c} (n {len(samples)}): " + "; ".join(cells))
 
 
 def main(argv: list[str]) -> None:
