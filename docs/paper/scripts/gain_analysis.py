@@ -30,16 +30,17 @@ def load(folder: Path) -> dict[str, dict[int, dict[int, dict[str, str]]]]:
     return out
 
 
-def eps(runs: dict[int, dict[int, dict[str, str]]], samples: list[int], g: int) -> np.ndarray:
-    return np.array([float(runs[s][min(g, max(runs[s]))]["eps"]) for s in samples])
+def eps(runs: dict[int, dict[int, dict[str, str]]], samples: list[int], g: int,
+        metric: str = "eps") -> np.ndarray:
+    return np.array([float(runs[s][min(g, max(runs[s]))][metric]) for s in samples])
 
 
 def paired(a: np.ndarray, b: np.ndarray) -> str:
     d = a - b
     t = ttest_rel(a, b).pvalue if np.ptp(d) > 0 else float("nan")
     w = wilcoxon(a, b).pvalue if np.any(d != 0) else float("nan")
-    return (f"{d.mean():+.3f} ± {d.std(ddof=1) / np.sqrt(len(d)):.3f} (n {len(d)}, t p {t:.2g}, "
-            f"Wilcoxon p {w:.2g})")
+    return (f"{d.mean():+.4g} ± {d.std(ddof=1) / np.sqrt(len(d)):.2g} (n {len(d)}, "
+            f"t p {t:.2g}, Wilcoxon p {w:.2g})")
 
 
 def report(folder: Path, pool: dict[str, list[np.ndarray]]) -> None:
@@ -66,6 +67,11 @@ def report(folder: Path, pool: dict[str, list[np.ndarray]]) -> None:
         nb20 = eps(data["naive-bias"], samples, 20)
         print(f"- explore - naive-bias @20: {paired(ex20, nb20)}")
         print(f"- explore @10 - naive-bias @20: {paired(ex10, nb20)}")
+        om_ex = eps(data["explore"], samples, 20, "omega")
+        om_nb = eps(data["naive-bias"], samples, 20, "omega")
+        print(f"- omega, explore - naive-bias @20: {paired(om_ex, om_nb)}")
+        pool["om_ex"].append(om_ex)
+        pool["om_nb"].append(om_nb)
         for key, v in (("ex20", ex20), ("ex10", ex10), ("nb20", nb20)):
             pool[key].append(v)
         objects = {s: Path(data["explore"][s][1]["object"]).stem for s in samples}
@@ -109,6 +115,8 @@ def main(argv: list[str]) -> None:
         print(f"- explore - naive-bias @20: {paired(ex20, nb20)}")
         print(f"- explore @10 - naive-bias @20: {paired(ex10, nb20)}")
         print(f"- explore @20 {ex20.mean():.3f}, naive-bias @20 {nb20.mean():.3f}")
+        om_ex, om_nb = np.concatenate(pool["om_ex"]), np.concatenate(pool["om_nb"])
+        print(f"- omega, explore - naive-bias @20: {paired(om_ex, om_nb)}")
 
 
 if __name__ == "__main__":
