@@ -13,8 +13,14 @@ every fingertip (the paper's uncertainty-aware controller), "exploit" targets 0,
 thumb explore while fingers 1 and 2 exploit. Beyond the paper, "explore-exploit" explores five
 grasps, then exploits, and "adaptive" (:class:`Adaptive`) explores until its belief stops
 learning, then exploits (issue 30). "oracle" (:class:`Oracle`) reads the truth: an
-upper bound for studies, never a default; it is the one strategy the loop hands the truth to
-(``reads_truth``).
+upper bound for studies, never a default; the loop hands the truth only to a strategy that
+says ``reads_truth`` (the oracle, and the study "explore-study", :class:`GainStudy`).
+
+With loop.candidate_plans = K > 1 (issue 31; profile best), a controller with a ``select``
+plans K candidates (:meth:`Controller.plan_candidates`) and takes one
+(:meth:`Controller.choose_among`): explore the highest information gain predicted in its
+imagination (:mod:`uagrasp.experiments.imagine`), naive-bias one at random, the oracle the
+lowest true eps among naive-bias's K.
 
 Your own controller: a :class:`Controller` subclass overriding ``variance_targets`` (what the
 variance TV aims at) or ``choose`` (the whole choice, e.g. explore for a few grasps, then

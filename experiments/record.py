@@ -101,8 +101,8 @@ class GraspRecord:
     force_closure: int | None = optional()
     ferrari_canny: float | None = optional()
     fingers_in_contact: int | None = optional()
-    # Issue 31 (loop.candidates > 1; experiments.imagine): the chosen candidate's predicted
-    # information gain (the mean reduction of V on the belief's surface, psi^2); a study's
+    # Issue 31 (loop.candidate_plans > 1; experiments.imagine): the chosen candidate's
+    # predicted information gain (the share of V on the belief's surface it removes); a study's
     # (explore-study, reads the truth) rank correlation of predicted against realised gain over
     # the grasp's candidates, and the chosen one's realised gain.
     predicted_gain: float | None = optional()
