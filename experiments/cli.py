@@ -479,7 +479,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controllers", type=controller_list, default=LOOP_CONTROLLERS,
                    help="comma list of controllers (default naive,naive-bias,explore: the paper's "
                         "two and the fair baseline, naive with explore's random bias; also "
-                        "exploit, mixed; --design grasp: naive,naive-bias,explore,exploit)")
+                        "exploit, mixed, explore-exploit, adaptive, and the studies that read "
+                        "the truth, oracle and explore-study; --design grasp: "
+                        "naive,naive-bias,explore,exploit)")
     p.add_argument("--design", choices=("loop", "grasp"), default="loop",
                    help="loop: Algorithm 1's runs (Fig. 4); grasp: the exploit experiment, "
                         "which grasp holds from the same belief after k explore grasps (Fig. 5)")
