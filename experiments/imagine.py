@@ -120,14 +120,16 @@ class Imagination:
         from uagrasp.gpisp.meshing import zero_level_mesh
 
         self.gp = gp
-        touches = np.asarray(gp.observations.points)
+        self.world = None
+        self.at = np.zeros((0, 3))
+        self.before = np.zeros(0)
+        touches = np.asarray(gp.observations.points).reshape(-1, 3)
+        if not len(touches):
+            return  # a belief of nothing has no surface
         table = planner.workspace.table_top + TABLE_CLEARANCE
         lower = touches.min(0) - margin
         upper = touches.max(0) + margin
         lower[2] = max(lower[2], table)
-        self.world = None
-        self.at = np.zeros((0, 3))
-        self.before = np.zeros(0)
         if upper[2] <= lower[2] + 1e-3:
             return
         mesh = zero_level_mesh(gp, lower, upper, resolution)

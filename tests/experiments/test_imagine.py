@@ -117,6 +117,8 @@ def test_nothing_to_imagine_predicts_no_gain(robot):
     assert imagined.world is None
     plan = run.planner.plan(run.belief.gp, None)
     assert imagined.predict(plan).gain == 0.0
+    empty = Imagination(run.planner, GPISP())  # a belief of nothing
+    assert empty.world is None and empty.predict(plan).gain == 0.0
 
 
 def test_naive_bias_and_the_oracle_choose_among_the_same_candidates(robot):
