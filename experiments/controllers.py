@@ -326,6 +326,9 @@ class GainStudy(Controller):
     gain, the same variance reduction with the contacts the truth gave. Its ``gain_rank``
     column is the Spearman rank correlation of predicted against realised gain over the
     grasp's candidates (nan when either is constant), ``realised_gain`` the chosen one's.
+    Candidates are played as planned on both sides, imagined and true (the chosen one is then
+    checked, and cut where the check stops, before the loop plays it), so that the two gains
+    compare like with like.
     """
 
     reads_truth = True

@@ -38,7 +38,7 @@ from uagrasp.types import FloatArray
 
 IMAGINED_RESOLUTION = 16
 """Grid nodes per axis of the imagined surface's mesh (about 2 cm cells on a 0.35 m box;
-24 ranked the candidates of the grasp measured alike, at 10-15 % more time a rollout)."""
+24 ranked the candidates of the grasp measured alike, at 5-13 % more time a rollout)."""
 IMAGINED_MARGIN = 0.1
 """Metres the imagined box extends beyond the robot's touches (one length scale)."""
 TABLE_CLEARANCE = 2e-3

@@ -465,9 +465,11 @@ class Robot:
         one step instead of dozens. The gap changes by at most W @ |dq| along a step dq.
         """
         pairs = [(int(a), int(b)) for a, b in pairs]
-        key = (id(self._dof_reach), tuple(pairs))
+        key = tuple(pairs)
+        # Every World needs its robot's self pairs' (half of building one); the kinematics of a
+        # robot never change, so the table is computed once (read-only, shared).
         cache: dict[Any, FloatArray] = self.__dict__.setdefault("_pair_reach_cache", {})
-        if key not in cache:  # a World needs its robot's self pairs' (tens of ms to compute)
+        if key not in cache:
             W = self._pair_reach(pairs)
             W.setflags(write=False)
             cache[key] = W
