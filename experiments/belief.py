@@ -81,15 +81,24 @@ class Belief:
         other.touches = self.touches.copy()
         return other
 
-    def add(self, points: np.ndarray, normals: np.ndarray) -> None:
+    def add(self, points: np.ndarray, normals: np.ndarray,
+            value_noise_std: np.ndarray | None = None,
+            gradient_noise_std: np.ndarray | None = None) -> None:
         """Add touches (n, 3) with their outward normals (n, 3) as surface observations, and
-        their support observations."""
+        their support observations; the noise stds (n,) each, None: the GP's defaults."""
         points = np.asarray(points, dtype=float).reshape(-1, 3)
         normals = np.asarray(normals, dtype=float).reshape(-1, 3)
         if len(points):
-            self.gp.add(points, normals)
+            self.gp.add(points, normals, value_noise_std, gradient_noise_std)
             self._add_support(points, normals)
         self.touches = np.vstack([self.touches, points])
+
+    def add_free(self, points: np.ndarray, values: np.ndarray, noise_std: float) -> None:
+        """Add free space seen outside: f = values (m,) at points (m, 3), value-only
+        (sensing.unsensed "free"); they are not touches."""
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        if len(points):
+            self.gp.add_values(points, values, noise_std)
 
     def _add_support(self, touches: np.ndarray, normals: np.ndarray) -> None:
         """belief.table_support: below each touch on a wall (outward normal |n_z| <= 0.7)

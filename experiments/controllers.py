@@ -76,6 +76,8 @@ class GraspContext:
             real robot's wrist tells it.
         memory: the run's own scratch space for the controller, kept from grasp to grasp (a
             strategy's state; the loop never reads it).
+        sensing: where the robot senses (experiments.sensing.Sensing; None: every body), what
+            its imagination predicts with.
     """
 
     grasp: int
@@ -88,6 +90,7 @@ class GraspContext:
     truth: Truth | None = None
     lifted: bool | None = None
     memory: dict[str, Any] = field(default_factory=dict)
+    sensing: Any = None
 
     @property
     def initial(self) -> np.ndarray | None:
@@ -228,7 +231,8 @@ class Controller:
         elif self.select == "gain":
             from uagrasp.experiments.imagine import Imagination
 
-            imagination = Imagination(planner, context.belief.gp, loop.close_after_contact)
+            imagination = Imagination(planner, context.belief.gp, loop.close_after_contact,
+                                      sensing=context.sensing)
             gains = np.array([imagination.predict(p).gain for p in options])
             index = int(np.argmax(gains))
             columns = {"predicted_gain": float(gains[index]),
@@ -344,9 +348,8 @@ class GainStudy(Controller):
                              f"experiment's loop, which has one")
         realised = []
         for p in planned:
-            obs = context.truth.rollout(p, copy.deepcopy(context.rng)).observations
-            realised.append(imagination.realised(np.array([c.point for c in obs]).reshape(-1, 3),
-                                                 np.array([c.normal for c in obs]).reshape(-1, 3)))
+            rng = copy.deepcopy(context.rng)
+            realised.append(imagination.realised(context.truth.rollout(p, rng), rng))
         r = np.array(realised)
         rank = (float(spearmanr(gains, r).statistic)
                 if np.ptp(gains) > 0 and np.ptp(r) > 0 else float("nan"))

@@ -30,7 +30,8 @@ import trimesh
 
 from uagrasp.errors import InputError
 from uagrasp.experiments.planner import Planned, Planner
-from uagrasp.experiments.rollout import Rollout
+from uagrasp.experiments.rollout import Rollout, Touched
+from uagrasp.experiments.sensing import Observed, Sensing
 from uagrasp.gpisp import GPISP
 from uagrasp.robot.sim import ContactSensor
 from uagrasp.robot.world import MeshShape, WorldObject
@@ -49,18 +50,25 @@ GAIN_POINTS = 400
 
 
 def variance_reduction(gp: GPISP, points: FloatArray, normals: FloatArray,
-                       at: FloatArray, before: FloatArray | None = None) -> float:
+                       at: FloatArray, before: FloatArray | None = None,
+                       seen: Observed | None = None) -> float:
     """The share of the posterior variance V at ``at`` (M, 3) that contacts at ``points``
     (k, 3), world frame, with outward normals ``normals`` (k, 3) would remove, were they added
     to ``gp`` (on a copy: ``gp`` is unchanged): sum(V before - V after) / sum(V before), in
-    [0, 1]. ``before``: V at ``at`` now (M,), if known. 0 for no contacts or no points."""
+    [0, 1]. ``before``: V at ``at`` now (M,), if known. ``seen``: instead of the points, a
+    grasp's observations under a sensing model (their noise, the free space). 0 for no
+    observations or no points."""
     points = np.asarray(points, dtype=float).reshape(-1, 3)
-    if not len(points) or not len(at):
+    empty = not len(points) if seen is None else not (len(seen.points) or len(seen.free_points))
+    if empty or not len(at):
         return 0.0
     if before is None:
         before = gp.query_variance(at)
     after = gp.copy()
-    after.add(points, normals)
+    if seen is None:
+        after.add(points, normals)
+    else:
+        seen.add_to(after)
     total = float(np.sum(before))
     return float(np.sum(before - after.query_variance(at)) / total) if total > 0 else 0.0
 
@@ -116,14 +124,16 @@ class Imagination:
     """
 
     def __init__(self, planner: Planner, gp: GPISP, close_after_contact: bool = False,
-                 resolution: int = IMAGINED_RESOLUTION, margin: float = IMAGINED_MARGIN):
+                 resolution: int = IMAGINED_RESOLUTION, margin: float = IMAGINED_MARGIN,
+                 sensing: Sensing | None = None):
         from uagrasp.gpisp.meshing import zero_level_mesh
 
         self.gp = gp
+        self.sensing = sensing if sensing is not None and not sensing.everywhere else None
         self.world = None
         self.at = np.zeros((0, 3))
         self.before = np.zeros(0)
-        touches = np.asarray(gp.observations.points).reshape(-1, 3)
+        touches = np.asarray(gp.observations.surface_points).reshape(-1, 3)
         if not len(touches):
             return  # a belief of nothing has no surface
         table = planner.workspace.table_top + TABLE_CLEARANCE
@@ -155,15 +165,27 @@ class Imagination:
         if self.world is None:
             return Prediction(np.zeros((0, 3)), np.zeros((0, 3)), 0.0)
         touched = self.rollout(planned, self._rng)
+        if self.sensing is not None:  # what the sensors would read of the predicted contacts
+            seen = self.sensing.observe(touched, self.gp, None)
+            return Prediction(seen.points, seen.normals, variance_reduction(
+                self.gp, seen.points, seen.normals, self.at, self.before, seen))
         obs = touched.observations
         points = np.array([c.point for c in obs]).reshape(-1, 3)
         normals = np.array([c.normal for c in obs]).reshape(-1, 3)
         return Prediction(points, normals,
                           variance_reduction(self.gp, points, normals, self.at, self.before))
 
-    def realised(self, points: FloatArray, normals: FloatArray) -> float:
-        """The same measure for contacts that happened (k, 3): the realised gain."""
-        return variance_reduction(self.gp, points, normals, self.at, self.before)
+    def realised(self, touched: Touched, rng: np.random.Generator | None = None) -> float:
+        """The same measure for contacts that happened (``touched`` on the true world, read
+        by the sensing model with the sensors' noise from ``rng``): the realised gain."""
+        if self.sensing is not None:
+            seen = self.sensing.observe(touched, self.gp, rng)
+            return variance_reduction(self.gp, seen.points, seen.normals, self.at, self.before,
+                                      seen)
+        obs = touched.observations
+        return variance_reduction(self.gp, np.array([c.point for c in obs]).reshape(-1, 3),
+                                  np.array([c.normal for c in obs]).reshape(-1, 3), self.at,
+                                  self.before)
 
 
 def _unit_normals(gp: GPISP, points: FloatArray) -> FloatArray:

@@ -48,6 +48,7 @@ from uagrasp.experiments.planner import (  # noqa: F401  (re-exported)
 from uagrasp.experiments.record import GraspRecord
 from uagrasp.experiments.rollout import Rollout, Touched
 from uagrasp.experiments.scenes import Scene
+from uagrasp.experiments.sensing import Observed, Sensing
 from uagrasp.experiments.settings import Settings
 from uagrasp.experiments.truth import Truth
 from uagrasp.gpisp import GPISP, Observations
@@ -107,7 +108,8 @@ class GraspLoop:
         sensor = ContactSensor(loop.point_noise_std, loop.normal_noise_std)
         self.rollout = Rollout(workspace.world(robot, scene.true_object), sensor,
                                loop.close_after_contact)
-        self.truth = Truth(settings, scene, robot, seed, self.rollout)
+        self.sensing = Sensing(settings, robot)  # where the robot senses (issue 33)
+        self.truth = Truth(settings, scene, robot, seed, self.rollout, self.sensing)
         self.belief = Belief(settings, workspace.table_top, scene.initial_point,
                              scene.initial_normal)
         self.table_top = workspace.table_top
@@ -131,7 +133,7 @@ class GraspLoop:
         context = GraspContext(grasp, self.belief, self.planner, self.rng, self.previous,
                                self.self_stopped, self.settings.loop,
                                self.truth if self.ctrl.reads_truth else None, self.lifted,
-                               self.memory)
+                               self.memory, self.sensing)
         planned = self.ctrl.choose(context)
         self.previous = planned.plan.trajectory
         return planned
@@ -161,20 +163,22 @@ class GraspLoop:
         return outcome
 
     # --- GP = update(contacts) ------------------------------------------------------------
-    def update(self, touched: Touched) -> tuple[list[Contact], dict[str, Any], float]:
-        """Add each object contact to the belief as a surface point and normal.
+    def update(self, touched: Touched) -> tuple[Observed, dict[str, Any], float]:
+        """Add what the grasp's object contacts teach (experiments.sensing: under "body" each
+        is a surface point and normal, the paper's update) to the belief.
 
         Returns (the observations added, the diagnosis read before adding them (see
         :func:`_diagnose`) with the coverage after, seconds)."""
-        obs = touched.observations
-        diag = _diagnose(self.gp, self.belief.touches, obs, self.table_top)
         t0 = time.perf_counter()
-        pts = np.array([c.point for c in obs]).reshape(-1, 3)
-        nrm = np.array([c.normal for c in obs]).reshape(-1, 3)
-        self.belief.add(pts, nrm)
-        t_update = time.perf_counter() - t0
-        diag.update(self.truth.probe.record(pts, nrm, self.belief.touches))
-        return obs, diag, t_update
+        seen = self.sensing.observe(touched, self.gp, self.rng)
+        t_observe = time.perf_counter() - t0
+        diag = _diagnose(self.gp, self.belief.touches, seen, self.table_top)
+        t0 = time.perf_counter()
+        self.belief.add(seen.points, seen.normals, seen.value_noise_std, seen.gradient_noise_std)
+        self.belief.add_free(seen.free_points, seen.free_values, seen.free_noise_std)
+        t_update = t_observe + time.perf_counter() - t0
+        diag.update(self.truth.probe.record(seen.points, seen.normals, self.belief.touches))
+        return seen, diag, t_update
 
     # --- backw(Q_p) -----------------------------------------------------------------------
     def backw(self, touched: Touched) -> np.ndarray:
@@ -233,11 +237,11 @@ def run_episode(settings: Settings, scene: Scene, controller_name: str | Control
         touched = run.play(planned)                # (Q_p, contacts) = play(GP, real)
         touched = run.close(touched)               # if not contacts: (Q_p, contacts) = close()
         outcome = run.test(touched)                # (beyond the paper: does it hold? lift)
-        obs, diag, t_update = run.update(touched)  # GP = update(contacts)
-        back = run.backw(touched)                  # backw(Q_p)
+        seen, diag, t_update = run.update(touched)  # GP = update(contacts)
+        back = run.backw(touched)                   # backw(Q_p)
         m, t_metrics = run.measure()
-        record = _record(g, planned, touched, obs, diag, m, t_update, t_metrics,
-                         scene.table.name, outcome)
+        record = _record(g, planned, touched, seen, diag, m, t_update, t_metrics,
+                         scene.table.name, run.sensing.columns(seen), outcome)
         episode.records.append(record)
         if keep_traces:
             episode.traces.append(GraspTrace(touched.motion.path, touched.closing, back,
@@ -252,15 +256,16 @@ def run_episode(settings: Settings, scene: Scene, controller_name: str | Control
     return episode
 
 
-def _record(g: int, planned: Planned, touched: Touched, obs: list[Contact],
+def _record(g: int, planned: Planned, touched: Touched, seen: Observed,
             diag: dict[str, Any], m: Any, t_update: float, t_metrics: float,
-            table: str, outcome: GraspOutcome | None = None) -> GraspRecord:
+            table: str, sensing: dict[str, Any], outcome: GraspOutcome | None = None
+            ) -> GraspRecord:
     """The record of grasp ``g`` (1-based) from its steps' results."""
     plan, motion, contacts = planned.plan, touched.motion, touched.contacts
     return GraspRecord(
         grasp=g, eps=float(m.approximation_error), omega=float(m.surface_variance),
         iou=float(m.iou), chamfer=float(m.chamfer), n_contacts=len(contacts),
-        n_observations=len(obs), bodies=";".join(sorted({c.body for c in contacts})),
+        n_observations=len(seen.points), bodies=";".join(sorted({c.body for c in contacts})),
         table_hit=any(c.other == table for c in contacts), closed=touched.closed,
         plan_status=plan.status, plan_iterations=plan.n_iterations, biased=planned.biased,
         t_plan=planned.seconds, t_play=touched.t_play, t_close=touched.t_close,
@@ -268,17 +273,18 @@ def _record(g: int, planned: Planned, touched: Touched, obs: list[Contact],
         first_touch=float(motion.time) if motion.contacts else float("nan"),
         self_stop=touched.self_stop, candidates=planned.candidates,
         replanned=planned.replanned, t_test=outcome.seconds if outcome is not None else 0.0,
-        **diag, **(outcome.columns() if outcome is not None else {}), **planned.columns)
+        **diag, **(outcome.columns() if outcome is not None else {}), **planned.columns,
+        **sensing)
 
 
-def _diagnose(gp: GPISP, earlier: np.ndarray, obs: list[Contact], table_top: float
+def _diagnose(gp: GPISP, earlier: np.ndarray, seen: Observed, table_top: float
               ) -> dict[str, Any]:
-    """Where the new observations landed, read before they update the belief (``earlier``:
-    the robot's touches so far, (N, 3))."""
-    if not obs:
+    """Where the new surface observations landed, read before they update the belief
+    (``earlier``: the robot's touches so far, (N, 3))."""
+    if not len(seen.points):
         return {}
-    pts = np.array([c.point for c in obs])
-    nz = np.array([c.normal[2] for c in obs])
+    pts = seen.points
+    nz = seen.normals[:, 2]
     d = np.linalg.norm(pts[:, None] - earlier[None], axis=-1).min() if len(earlier) else np.nan
     return {"top_contacts": int(np.sum(nz > 0.7)), "side_contacts": int(np.sum(np.abs(nz) <= 0.7)),
             "bottom_contacts": int(np.sum(nz < -0.7)),

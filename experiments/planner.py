@@ -79,7 +79,7 @@ def belief_surface_mean_variance(gp: GPISP, resolution: int = 20, margin: float 
 def _belief_surface(gp: GPISP, resolution: int, margin: float) -> tuple[np.ndarray, Any] | None:
     """(up to ~400 vertices (V, 3) of the belief's zero-level mesh in the contacts' box grown
     by ``margin`` m, the GP's query there), or None when it has none."""
-    pts = np.asarray(gp.observations.points)
+    pts = np.asarray(gp.observations.surface_points)
     if not len(pts):
         return None
     from uagrasp.gpisp.meshing import zero_level_mesh

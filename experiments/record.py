@@ -108,6 +108,16 @@ class GraspRecord:
     predicted_gain: float | None = optional()
     gain_rank: float | None = optional()
     realised_gain: float | None = optional()
+    # Issue 33 (sensing.model; experiments.sensing): the object contacts a sensor read (every
+    # one under "body"; under "pads" those on a pad's patch) and those only felt as a force;
+    # without "body": the pads that read them (";"-joined, one name per contact), the unsensed
+    # contacts localised from the wrist's wrench (sensing.unsensed "wrench") and the swept
+    # free-space points observed outside ("free").
+    sensed_contacts: int = column(0)
+    unsensed_contacts: int = column(0)
+    pads_touched: str | None = optional()
+    localised_contacts: int | None = optional()
+    free_points: int | None = optional()
 
     def row(self) -> dict[str, Any]:
         """The record as a results row; the optional columns it did not set are left out."""

@@ -194,6 +194,43 @@ class OutcomeSettings:
 
 
 @dataclass(frozen=True)
+class SensingSettings:
+    """Where the robot senses a contact (issue 33; robot.tactile, experiments.sensing).
+
+    model: ["body"] (the paper's assumption: every robot body reads its contacts exactly),
+        ["pads"] (the hand's tactile pads only, ``HandSpec.pads``) or a list of links that
+        read over their whole surface. A contact no sensor read still stops the motion.
+    unsensed: what such a contact teaches: "stop" (nothing), "wrench" (the wrist
+        force/torque sensor's localisation on the touching link, added with its own noise),
+        "free" (the free space the fingers swept before the stop, observed outside) or
+        "wrench+free".
+    taxel_pitch (m), pad_angle (degrees: the largest angle between the object's normal and
+    the pad's at which it reads), pad_point_noise_std (m), pad_normal_noise_std: the pads'
+    reading. wrench_force (N), wrench_force_noise_std (N), wrench_torque_noise_std (N m): the
+    simulated wrench; wrench_value_noise_std (psi ~ m) and wrench_gradient_noise_std: its
+    observation's noise in the GP. free_spacing (m): the swept points' spacing along the
+    path; free_value_noise_std: their observation's noise; free_per_grasp: at most so many a
+    grasp, where the belief contradicts them most.
+    """
+
+    model: tuple[str, ...] = ("body",)
+    unsensed: str = "stop"
+    taxel_pitch: float = 0.0034
+    pad_angle: float = 60.0
+    pad_point_noise_std: float = 5e-4
+    pad_normal_noise_std: float = 0.02
+    wrench_force: float = 5.0
+    wrench_force_noise_std: float = 0.1
+    wrench_torque_noise_std: float = 0.005
+    wrench_value_noise_std: float = 0.02
+    wrench_gradient_noise_std: float = 3.0
+    free_spacing: float = 0.02
+    free_margin: float = 0.05
+    free_value_noise_std: float = 0.01
+    free_per_grasp: int = 8
+
+
+@dataclass(frozen=True)
 class RobotSettings:
     """The robot: a preset name of ``uagrasp.robots`` (schunk_sdh, panda, panda_allegro) or a
     robot TOML file (docs/robots.md)."""
@@ -212,6 +249,7 @@ class Settings:
     metrics: MetricSettings = field(default_factory=MetricSettings)
     planner: GraspSettings = field(default_factory=GraspSettings)
     outcome: OutcomeSettings = field(default_factory=OutcomeSettings)
+    sensing: SensingSettings = field(default_factory=SensingSettings)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return {f.name: _plain(dataclasses.asdict(getattr(self, f.name))) for f in fields(self)}
@@ -306,6 +344,8 @@ MAX_RESOLUTION = 256
 """Upper bound of metrics.resolution: 256^3 grid cells per metric evaluation (~1 GB)."""
 MAX_SURFACE_SAMPLES = 1_000_000
 """Upper bound of metrics.surface_samples."""
+UNSENSED_USES = ("stop", "wrench", "free", "wrench+free")
+"""What sensing.unsensed may name: the uses of a contact no sensor read."""
 MAX_KNOTS = 200
 """Upper bound of planner.n_knots and the other knot counts (20 by default)."""
 
@@ -371,6 +411,23 @@ RULES: dict[str, Rule] = {
     "outcome.min_clearance": _between(0.0, 1.0),
     "outcome.quality_mu": _between(0.0, 10.0, lo_open=True),
     "outcome.stop_on_hold": _ANY,
+    "sensing.model": Rule("['body'], ['pads'] or a list of the robot's links",
+                          lambda v: len(v) > 0 and (len(v) == 1 or not set(v) & {"body", "pads"})),
+    "sensing.unsensed": Rule("'stop', 'wrench', 'free' or 'wrench+free'",
+                             lambda v: v in UNSENSED_USES),
+    "sensing.taxel_pitch": _between(0.0, 0.05, lo_open=True),
+    "sensing.pad_angle": _between(0.0, 90.0, lo_open=True),
+    "sensing.pad_point_noise_std": _STD,
+    "sensing.pad_normal_noise_std": _STD,
+    "sensing.wrench_force": _between(0.0, 1e3, lo_open=True),
+    "sensing.wrench_force_noise_std": _between(0.0, 1e3),
+    "sensing.wrench_torque_noise_std": _between(0.0, 1e2),
+    "sensing.wrench_value_noise_std": _GP_STD,
+    "sensing.wrench_gradient_noise_std": _GP_STD,
+    "sensing.free_spacing": _between(0.001, 1.0),
+    "sensing.free_margin": _between(0.0, 10.0),
+    "sensing.free_value_noise_std": _GP_STD,
+    "sensing.free_per_grasp": _between(0, 1000),
     "planner.n_knots": _between(2, MAX_KNOTS),
     "planner.grasp_knots": _between(1, MAX_KNOTS),
     "planner.align_knots": _between(1, MAX_KNOTS),

@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from uagrasp.experiments.planner import Planned
     from uagrasp.experiments.rollout import Rollout
     from uagrasp.experiments.scenes import Scene
+    from uagrasp.experiments.sensing import Sensing
     from uagrasp.experiments.settings import Settings
 
 ORACLE_SURFACE_SAMPLES = 16
@@ -38,11 +39,14 @@ class Truth:
         robot: the robot (its base, from which the coverage's near and far faces are seen).
         seed: the experiment seed (the metrics' surface samples come from (seed, sample)).
         rollout: play() and close() on the true world (the oracle's candidates).
+        sensing: what the belief learns from contacts (experiments.sensing); None: every
+            object contact, as under "body".
     """
 
     def __init__(self, settings: Settings, scene: Scene, robot: Robot, seed: int,
-                 rollout: Rollout):
+                 rollout: Rollout, sensing: Sensing | None = None):
         self.rollout = rollout
+        self.sensing = sensing
         self.mesh = scene.true_object.mesh()
         self.lower, self.upper = scene.metric_box(settings.metrics.padding)
         self.spacing = float(np.max(self.upper - self.lower)) / settings.metrics.resolution
@@ -70,11 +74,22 @@ class Truth:
     def eps_after(self, planned: Planned, belief: Belief, rng: np.random.Generator) -> float:
         """eps of ``belief`` after ``planned`` were played and closed on the true world and its
         contacts added, on copies: the belief and ``rng`` are unchanged."""
-        touched = self.rollout(planned, copy.deepcopy(rng))
-        obs = touched.observations
-        if obs:
+        rng = copy.deepcopy(rng)
+        touched = self.rollout(planned, rng)
+        if self.sensing is None:
+            obs = touched.observations
+            points = np.array([c.point for c in obs]).reshape(-1, 3)
+            normals = np.array([c.normal for c in obs]).reshape(-1, 3)
+            noise, free = (None, None), (np.zeros((0, 3)), np.zeros(0), 0.0)
+        else:
+            seen = self.sensing.observe(touched, belief.gp, rng)
+            points, normals = seen.points, seen.normals
+            noise = (seen.value_noise_std, seen.gradient_noise_std)
+            free = (seen.free_points, seen.free_values, seen.free_noise_std)
+        if len(points) or len(free[0]):
             belief = belief.copy()
-            belief.add(np.array([c.point for c in obs]), np.array([c.normal for c in obs]))
+            belief.add(points, normals, *noise)
+            belief.add_free(*free)
         return float(self.metrics(belief.gp, ORACLE_SURFACE_SAMPLES).approximation_error)
 
 

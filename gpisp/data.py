@@ -58,12 +58,50 @@ class Observations:
         normals: (N, 3) outward unit normals (normalised on input).
         value_noise_std: (N,) noise std of each value observation (as given, before the floor).
         gradient_noise_std: (N,) noise std of each gradient component (as given).
+        values: (N,) the observed f (0 at a contact; > 0 at a free-space point, psi units).
+
+    A value-only observation (:meth:`GPISP.add_values`) has a zero normal: its gradient
+    observation is uninformative (see ``VALUE_ONLY_GRADIENT_NOISE_REL``).
     """
 
     points: FloatArray
     normals: FloatArray
     value_noise_std: FloatArray
     gradient_noise_std: FloatArray
+    values: FloatArray
+
+    @property
+    def surface(self) -> np.ndarray:
+        """(N,) bool: the contacts (a point on the surface with its normal), not the
+        value-only observations."""
+        return np.asarray(np.any(self.normals != 0.0, axis=1))
+
+    @property
+    def surface_points(self) -> FloatArray:
+        """The contacts' points (n, 3): what bounds the belief (the touches' box)."""
+        return self.points[self.surface]
+
+
+def check_contacts(points: Any, normals: Any, value_noise_std: Any, gradient_noise_std: Any,
+                   ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """GPISP.add's inputs checked: points (k, 3), unit normals (k, 3), the noise stds (k,)
+    each (None: not allowed here; the model resolves its defaults first). InputError naming
+    the input otherwise (non-finite values, shapes, zero normals, negative noise)."""
+    pts = as_finite_array(points, "points", (None, 3))
+    nrm = as_finite_array(normals, "normals", (None, 3))
+    k = pts.shape[0]
+    if nrm.shape[0] != k:
+        raise InputError(f"normals: expected {k} rows to match points, got {nrm.shape[0]}")
+    norms = np.linalg.norm(nrm, axis=1)
+    bad = np.flatnonzero(norms < 1e-12)
+    if bad.size:
+        raise InputError(
+            f"normals: {bad.size} zero-length normal(s) (rows {bad[:5].tolist()}) cannot be "
+            "normalised"
+        )
+    vn = np.broadcast_to(_noise(value_noise_std, "value_noise_std", k), (k,)).astype(np.float64)
+    gn = np.broadcast_to(_noise(gradient_noise_std, "gradient_noise_std", k), (k,))
+    return pts, nrm / norms[:, None], vn, gn.astype(np.float64)
 
 
 def tangential(v: FloatArray, n: FloatArray, min_norm: float = 1e-12) -> FloatArray:

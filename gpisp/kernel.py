@@ -359,3 +359,18 @@ def contract_dk_moments(
     Tg = np.empty((3, M, CONTRACTION_COLUMNS))
     contraction_moments(P, Y, T0, Tg)
     return contract_dk_from_moments(x, T0, Tg, length_scale)
+
+
+def fill_query_coefficients(S: FloatArray, pc: FloatArray, l: float, sp: float) -> None:
+    """The query GEMM's coefficients of k contacts pc (k, 3) (centred) into S (5, k, 4), so
+    that [x, 1, -|x|^2 / 2l^2] @ S gives, per observation, the log-kernel argument (value
+    observations: x.xs / l^2 - |xs|^2 / 2l^2 - |x|^2 / 2l^2 + log sp^2) or (x_j - xs_j) / l^2
+    (gradient observation j) (x, xs centred)."""
+    inv_l2 = 1.0 / (l * l)
+    S[...] = 0.0
+    S[:3, :, 0] = pc.T * inv_l2
+    S[3, :, 0] = -0.5 * inv_l2 * np.einsum("ij,ij->i", pc, pc) + 2.0 * np.log(sp)
+    S[4, :, 0] = 1.0
+    for j in range(3):
+        S[j, :, 1 + j] = inv_l2
+        S[3, :, 1 + j] = -inv_l2 * pc[:, j]

@@ -165,7 +165,7 @@ def default_box(gp: GPISP, truth: trimesh.Trimesh,
     margin = gp.length_scale if margin is None else float(margin)
     lo, hi = np.array(truth.bounds[0], float), np.array(truth.bounds[1], float)
     if gp.n_contacts:
-        pts = gp.observations.points
+        pts = gp.observations.surface_points
         lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
     return lo - margin, hi + margin
 

@@ -3,17 +3,16 @@
 f ~ GP(mu0, k) over R^3 (world frame, metres) with constant prior mean mu0 (default 1: "outside /
 unknown") and the squared-exponential kernel k(a, b) = sp^2 exp(-|a - b|^2 / (2 l^2)). A contact
 at x_s with outward unit normal n_s is one value observation f(x_s) = 0 plus one gradient
-observation grad f(x_s) = n_s, each with its own Gaussian noise: G = K + Sigma_n.
-
-The posterior mean psi is the potential the planner reads (psi < 0 inside the belief, psi = 0 on
-its surface, psi > 0 outside); V is the posterior variance (paper eq. 1) and grad V its analytic
-gradient (eq. 2 without the Jacobian of the forward kinematics).
+observation grad f(x_s) = n_s, each with its own Gaussian noise: G = K + Sigma_n (a free-space
+point, :meth:`GPISP.add_values`, observes a value f(x) = v alone). psi, the posterior mean, is
+the potential the planner reads (< 0 inside the belief, 0 on its surface); V is the posterior
+variance (eq. 1) and grad V its analytic gradient (eq. 2 without the kinematics' Jacobian).
 
 Numerics (docs/gpisp.md): cond(G) is 1e9..1e11 and V near contacts ~1e-8..1e-6, so no explicit
 G^-1 is formed. R = L^-1 (L the Cholesky factor of G) is kept: as accurate as triangular solves,
-it makes every query two triangular matrix products (trmm), twice as fast here. R fills the
-leading block of a geometrically growing Fortran buffer, so adding contacts appends rows
-without copying R; large batches are stored planar (see _append_block).
+it makes every query two triangular matrix products (trmm), twice as fast here. R fills a
+geometrically growing Fortran buffer: adds append rows without copying R; large batches are
+stored planar (see _append_block).
 """
 
 from __future__ import annotations
@@ -35,6 +34,7 @@ from uagrasp.gpisp.data import (
     Query,
     _noise,
     _positive,
+    check_contacts,
     tangential,  # noqa: F401 - importable from here, as before
 )
 from uagrasp.types import FloatArray, IntArray
@@ -55,13 +55,14 @@ NOISE_FLOOR_REL = 1e-5
 sp / l for gradient components), so that duplicate contacts given with zero noise keep G
 positive definite (min eigenvalue >= (1e-5)^2 of the prior variance)."""
 
-_QUERY_CHUNK_BYTES = 1 << 25
-"""Upper bound on the (M, 4N) work matrix of one query chunk (32 MB)."""
-
-_PASS_BLOCK_ELEMS = 1 << 16
-"""Elements of one row block of the query's elementwise passes (512 KB: stays in L2)."""
+_QUERY_CHUNK_BYTES = 1 << 25  # upper bound on one query chunk's (M, 4N) work matrix (32 MB)
+_PASS_BLOCK_ELEMS = 1 << 16  # elements of a row block of the query's passes (512 KB: in L2)
 
 COMPILED_QUERY_WORK = 1_000_000  # M (4N)^2 up to which kernel.small_posterior beats BLAS
+
+VALUE_ONLY_GRADIENT_NOISE_REL = 1e3
+"""A value-only observation's gradient noise std, in prior gradient stds (sp / l): its
+gradient observation then carries (1e-3)^2 of a prior gradient's information."""
 
 PLANAR_MIN_BATCH = 16
 """Batches of at least this many contacts are stored planar (see GPISP._append_block)."""
@@ -113,13 +114,14 @@ class GPISP:
         self._nrm = np.empty((0, 3))
         self._vn = np.empty(0)
         self._gn = np.empty(0)
+        self._val = np.empty(0)  # the observed f: 0 at a contact (add_values: any)
         # Observation space: R = L^-1 (lower, column-major), z = R (y - m), alpha = G^-1 (y - m)
         self._R = np.zeros((0, 0), order="F")
         self._z = np.empty(0)
         self._alpha = np.empty(0)
         self._coef = np.empty((0, 16))  # kernel.mean_gradient_coefficients of alpha
-        # Observation order: runs [p0, p1, planar] of consecutive contacts. A run's observations
-        # start at 4 p0; interleaved (4 (p - p0) + c) or planar (c (p1 - p0) + p - p0).
+        # Runs [p0, p1, planar] of consecutive contacts, from 4 p0 in R's observation order:
+        # interleaved (4 (p - p0) + c) or planar (c (p1 - p0) + p - p0).
         self._runs: list[list[Any]] = []
         # Query GEMM coefficients, one column per observation (in R's order): see _fill_query_coef.
         self._S = np.zeros((5, 0))
@@ -159,7 +161,7 @@ class GPISP:
 
     @property
     def n_contacts(self) -> int:
-        """Number N of contacts (points with normals) conditioned on."""
+        """Number N of observed points conditioned on (contacts and value-only ones)."""
         return self._n_points
 
     def __len__(self) -> int:
@@ -169,16 +171,13 @@ class GPISP:
     def observations(self) -> Observations:
         """Copies of the contacts held (points, normals, per-observation noise)."""
         n = self._n_points
-        return Observations(
-            self._pts[:n].copy(), self._nrm[:n].copy(), self._vn[:n].copy(), self._gn[:n].copy()
-        )
+        return Observations(self._pts[:n].copy(), self._nrm[:n].copy(), self._vn[:n].copy(),
+                            self._gn[:n].copy(), self._val[:n].copy())
 
     def __repr__(self) -> str:
-        return (
-            f"GPISP(length_scale={self._l!r}, signal_std={self._sp!r}, prior_mean={self._mu0!r}, "
-            f"value_noise_std={self._vnoise_default!r}, "
-            f"gradient_noise_std={self._gnoise_default!r}; {self._n_points} contacts)"
-        )
+        return (f"GPISP(length_scale={self._l!r}, signal_std={self._sp!r}, prior_mean="
+                f"{self._mu0!r}, value_noise_std={self._vnoise_default!r}, gradient_noise_std="
+                f"{self._gnoise_default!r}; {self._n_points} contacts)")
 
     # ------------------------------------------------------------------ conditioning
     def add(
@@ -204,23 +203,44 @@ class GPISP:
             InputError: bad shapes, non-finite values, zero normals, negative noise.
             SolverError: the factorisation failed (should not happen thanks to the noise floor).
         """
-        pts = as_finite_array(points, "points", (None, 3))
-        nrm = as_finite_array(normals, "normals", (None, 3))
-        k = pts.shape[0]
-        if nrm.shape[0] != k:
-            raise InputError(f"normals: expected {k} rows to match points, got {nrm.shape[0]}")
-        norms = np.linalg.norm(nrm, axis=1)
-        bad = np.flatnonzero(norms < 1e-12)
-        if bad.size:
-            raise InputError(
-                f"normals: {bad.size} zero-length normal(s) (rows {bad[:5].tolist()}) cannot be "
-                "normalised"
-            )
-        nrm = nrm / norms[:, None]
         vn = self._vnoise_default if value_noise_std is None else value_noise_std
         gn = self._gnoise_default if gradient_noise_std is None else gradient_noise_std
+        pts, nrm, vn, gn = check_contacts(points, normals, vn, gn)
+        self._add_rows(pts, nrm, vn, gn, np.zeros(len(pts)))
+
+    def extend(self, obs: Observations) -> None:
+        """Add held observations (``GPISP.observations``, or rows of it) as they were, in
+        their order: contacts and value-only rows (gpisp.storage.load, recordings)."""
+        surface = np.asarray(obs.surface)[:, None]
+        pts, nrm, vn, gn = check_contacts(obs.points, np.where(surface, obs.normals, 1.0),
+                                          obs.value_noise_std, obs.gradient_noise_std)
+        self._add_rows(pts, np.where(surface, nrm, 0.0), vn, gn,
+                       as_finite_array(obs.values, "values", (len(pts),)))
+
+    def add_values(self, points: FloatArray, values: float | FloatArray,
+                   value_noise_std: float | FloatArray | None = None) -> None:
+        """Condition on value-only observations f(p) = v (scalar or (k,), psi units ~ m) at
+        (k, 3) points (world frame, m), e.g. swept free space seen outside (v > 0);
+        value_noise_std: None (the default), a scalar or (k,). InputError for bad input.
+
+        Each is stored as a contact with an uninformative gradient observation, grad f = 0
+        with noise VALUE_ONLY_GRADIENT_NOISE_REL prior gradient stds (1e-6 of its information):
+        value-only to that precision (tests/gpisp/test_gpisp_values.py), same queries."""
+        pts = as_finite_array(points, "points", (None, 3))
+        k = pts.shape[0]
+        vals = as_finite_array(values, "values")
+        if vals.shape not in ((), (k,)):
+            raise InputError(f"values: expected a scalar or shape ({k},), got {vals.shape}")
+        vals = np.broadcast_to(vals, (k,))
+        vn = self._vnoise_default if value_noise_std is None else value_noise_std
         vn = np.broadcast_to(_noise(vn, "value_noise_std", k), (k,)).astype(np.float64)
-        gn = np.broadcast_to(_noise(gn, "gradient_noise_std", k), (k,)).astype(np.float64)
+        gn = np.full(k, VALUE_ONLY_GRADIENT_NOISE_REL * self._sp / self._l)
+        self._add_rows(pts, np.zeros((k, 3)), vn, gn, np.asarray(vals, dtype=np.float64))
+
+    def _add_rows(self, pts: FloatArray, nrm: FloatArray, vn: FloatArray, gn: FloatArray,
+                  vals: FloatArray) -> None:
+        """Append k checked observations: points, unit (or zero) normals, noise stds, values."""
+        k = pts.shape[0]
         if k == 0:
             return
         if self._n_points == 0:
@@ -234,6 +254,7 @@ class GPISP:
         self._nrm[n0 : n0 + k] = nrm
         self._vn[n0 : n0 + k] = vn
         self._gn[n0 : n0 + k] = gn
+        self._val[n0 : n0 + k] = vals
         self._grow_obs(4 * (n0 + k))
         self._append_block(n0, n0 + k)
         N = self._n_points
@@ -242,11 +263,6 @@ class GPISP:
         )
         self._Y = kernel.contraction_coefficients(self._pc[:N])
 
-    def reserve(self, n_contacts: int) -> None:
-        """Preallocate storage for ``n_contacts`` contacts in total (optional; adds grow it)."""
-        self._grow_points(int(n_contacts))
-        self._grow_obs(4 * int(n_contacts))
-
     def _grow_points(self, needed: int) -> None:
         cap = self._pts.shape[0]
         if needed <= cap:
@@ -254,7 +270,7 @@ class GPISP:
         new = max(needed, int(1.5 * cap), 16)
         n = self._n_points
         for name, shape in (("_pts", (new, 3)), ("_pc", (new, 3)), ("_nrm", (new, 3)),
-                            ("_vn", (new,)), ("_gn", (new,))):
+                            ("_vn", (new,)), ("_gn", (new,)), ("_val", (new,))):
             old = getattr(self, name)
             arr = np.empty(shape)
             arr[:n] = old[:n]
@@ -305,20 +321,9 @@ class GPISP:
         return out
 
     def _fill_query_coef(self, p0: int, p1: int, planar: bool) -> None:
-        """Columns of S for the observations of points p0..p1, so that one GEMM
-        [x, 1, -|x|^2 / 2l^2] @ S gives, per observation, the log-kernel argument
-        (value observations: x.xs / l^2 - |xs|^2 / 2l^2 - |x|^2 / 2l^2 + log sp^2) or
-        (x_j - xs_j) / l^2 (gradient observation j), all in R's order (x, xs centred)."""
-        inv_l2 = 1.0 / (self._l * self._l)
-        pc = self._pc[p0:p1]
-        S = self._run_views(self._S, p0, p1, planar)  # (5, k, 4)
-        S[...] = 0.0
-        S[:3, :, 0] = pc.T * inv_l2
-        S[3, :, 0] = -0.5 * inv_l2 * np.einsum("ij,ij->i", pc, pc) + 2.0 * np.log(self._sp)
-        S[4, :, 0] = 1.0
-        for j in range(3):
-            S[j, :, 1 + j] = inv_l2
-            S[3, :, 1 + j] = -inv_l2 * pc[:, j]
+        """S's columns for the observations of points p0..p1 (kernel.fill_query_coefficients)."""
+        kernel.fill_query_coefficients(self._run_views(self._S, p0, p1, planar), self._pc[p0:p1],
+                                       self._l, self._sp)
 
     def _append_block(self, p0: int, p1: int) -> None:
         """Extend R = L^-1, z and alpha by the observations of points p0..p1 (p0 = current N).
@@ -344,8 +349,8 @@ class GPISP:
         noise = np.empty((k, 4))
         noise[:, 0] = np.maximum(self._vn[p0:p1] ** 2, floor_v)
         noise[:, 1:] = np.maximum(self._gn[p0:p1] ** 2, floor_g)[:, None]
-        resid = np.empty((k, 4))  # y - m: value 0 - mu0, gradient n - 0
-        resid[:, 0] = -self._mu0
+        resid = np.empty((k, 4))  # y - m: value v - mu0 (v = 0 at a contact), gradient n - 0
+        resid[:, 0] = self._val[p0:p1] - self._mu0
         resid[:, 1:] = self._nrm[p0:p1]
         if planar:
             noise, resid = noise.T, resid.T
@@ -514,15 +519,12 @@ class GPISP:
                      var: FloatArray, vgrad: FloatArray) -> None:
         """The posterior at the m points x (m, 3) (centred) into the given (m, ...) outputs.
 
-        K (m, 4N) is work space (C order, so K.T is the column-major (4N, m) block trmm
-        wants), E (m, N) too; planes (4, rows, N) too (rows: one pass block), or None for
-        the variance alone. Passes, all in R's
-        observation order: one GEMM [x, 1, -|x|^2/2l^2] @ S gives the log-kernel argument of
-        every value observation and (x_j - xs_j) / l^2 of every gradient one; exp of the first,
-        times E for the others, is k*. E (m, N) serves psi and grad psi (one more GEMM);
-        V = sp^2 - |L^-1 k*|^2; grad V contracts G^-1 k* weighted by E through small GEMMs
-        (kernel.contract_dk_moments).
-        """
+        K (m, 4N) is work space (C order: K.T is the column-major (4N, m) block trmm wants),
+        E (m, N) and planes (4, rows, N) too (rows: a pass block; None: V only). In R's order,
+        one GEMM [x, 1, -|x|^2/2l^2] @ S gives the log-kernel argument of every value
+        observation and (x_j - xs_j) / l^2 of every gradient one; exp of the first, times E
+        for the others, is k*. E serves psi and grad psi (one more GEMM); V = sp^2 -
+        |L^-1 k*|^2; grad V contracts G^-1 k* weighted by E (kernel.contract_dk_moments)."""
         m, N = x.shape[0], self._n_points
         n = 4 * N
         inv2l2 = 0.5 / (self._l * self._l)
@@ -577,8 +579,8 @@ class GPISP:
         """An independent deep copy (same capacity, so adds on the copy do not re-allocate)."""
         new = GPISP.__new__(GPISP)
         new.__dict__.update(self.__dict__)
-        for name in ("_origin", "_pts", "_pc", "_nrm", "_vn", "_gn", "_z", "_alpha", "_coef",
-                     "_S", "_Y"):
+        for name in ("_origin", "_pts", "_pc", "_nrm", "_vn", "_gn", "_val", "_z", "_alpha",
+                     "_coef", "_S", "_Y"):
             setattr(new, name, getattr(self, name).copy())
         new._runs = [list(run) for run in self._runs]
         new._scratch = []

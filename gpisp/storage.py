@@ -30,6 +30,7 @@ def save(gp: GPISP, path: str | os.PathLike[str]) -> None:
             normals=obs.normals,
             value_noise_std=obs.value_noise_std,
             gradient_noise_std=obs.gradient_noise_std,
+            values=obs.values,
         )
 
 
@@ -61,7 +62,11 @@ def load(path: str | os.PathLike[str], cls: type[GPISP] | None = None) -> GPISP:
     if hyper.shape != (5,):
         raise InputError(f"{os.fspath(path)}: malformed hyperparameters {hyper.shape}")
     gp = cls(*[float(h) for h in hyper])
+    # "values" came with the value-only observations: a file without it holds contacts only.
+    values = arrays.get("values", np.zeros(arrays["points"].shape[:1]))
     if arrays["points"].shape[0]:
-        gp.add(arrays["points"], arrays["normals"], arrays["value_noise_std"],
-               arrays["gradient_noise_std"])
+        from uagrasp.gpisp.data import Observations
+
+        gp.extend(Observations(arrays["points"], arrays["normals"], arrays["value_noise_std"],
+                               arrays["gradient_noise_std"], values))
     return gp

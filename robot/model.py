@@ -39,6 +39,14 @@ SDH_BELIEF_POINTS: tuple[tuple[tuple[float, float, float], float], ...] = (
 frame; the palm housing spans z = 0 .. 0.074 with a ~0.06 m half width), margins ~ the
 housing's radius."""
 
+SDH_PADS: tuple[tuple[str, float, float], ...] = (
+    ("f1_tip", 0.022, 0.010), ("f2_tip", 0.022, 0.010), ("thumb_tip", 0.022, 0.010),
+    ("f1_proximal_pad", 0.024, 0.010), ("f2_proximal_pad", 0.024, 0.010),
+    ("thumb_proximal_pad", 0.024, 0.010))
+"""The SDH-2's six tactile pads (Weiss DSA 9205 matrices of 3.4 mm taxels, 6 x 13 on a distal
+and 6 x 14 on a proximal phalanx: about 20 x 44 and 20 x 48 mm) on the phalanges' inner
+faces: (pad frame, half extent along its x = the phalanx, along its y), metres."""
+
 
 @dataclass(frozen=True)
 class HandSpec:
@@ -60,6 +68,10 @@ class HandSpec:
         close_targets: per finger, the joint positions (rad or m) ``close`` drives the finger
             joints toward; None: their upper limits (positive flexion closes a finger). A
             gripper whose fingers close toward their lower limit names those here.
+        pads: the tactile pads (sensing.model "pads"; robot.tactile), each (frame, half
+            extent along its x, along its y): a rectangular patch centred at a frame of a
+            link, the frame's z the pad's normal (out of the pad), metres.
+            None: a 2 x 2 cm pad at every fingertip and proximal pad frame.
     """
 
     fingertips: tuple[str, ...] = ("f1_tip", "f2_tip", "thumb_tip")
@@ -74,6 +86,7 @@ class HandSpec:
     knuckle_joints: tuple[str, ...] = ("sdh_f1_knuckle",)
     belief_points: tuple[tuple[tuple[float, float, float], float], ...] = SDH_BELIEF_POINTS
     close_targets: tuple[tuple[float, ...], ...] | None = None
+    pads: tuple[tuple[str, float, float], ...] | None = SDH_PADS
 
     def __post_init__(self) -> None:
         pts = tuple((tuple(float(v) for v in p), float(m)) for p, m in self.belief_points)
@@ -89,12 +102,32 @@ class HandSpec:
                                  f"joint {[list(f) for f in self.finger_joints]}, got "
                                  f"{[list(f) for f in targets]}")
             object.__setattr__(self, "close_targets", targets)
+        if self.pads is not None:
+            try:
+                pads = tuple((str(f), float(a), float(b)) for f, a, b in self.pads)
+            except (TypeError, ValueError):
+                raise InputError(f"hand config: pads must be [frame, half length, half width] "
+                                 f"triples (metres), got {self.pads!r}") from None
+            if any(not (np.isfinite(a) and np.isfinite(b) and a > 0 and b > 0)
+                   for _, a, b in pads):
+                raise InputError(f"hand config: a pad's half extents must be finite and > 0 "
+                                 f"(metres), got {[list(p) for p in pads]}")
+            object.__setattr__(self, "pads", pads)
+
+    @property
+    def pad_patches(self) -> tuple[tuple[str, float, float], ...]:
+        """The pads, (frame, half length, half width) each (``pads``, or its default)."""
+        if self.pads is not None:
+            return self.pads
+        return tuple((f, 0.01, 0.01) for f in (*self.fingertips, *self.proximal_pads))
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> HandSpec:
         """Build from a config mapping (e.g. a TOML table); unknown keys raise InputError."""
         check_keys(data, cls.__dataclass_fields__, "hand config", InputError)
-        kwargs: dict[str, Any] = {}
+        # A hand of other frames without its own pads: a default pad at each contact frame.
+        kwargs: dict[str, Any] = ({"pads": None} if "pads" not in data and
+                                  ("fingertips" in data or "proximal_pads" in data) else {})
         for key, value in data.items():
             if key == "finger_joints":
                 what = "a list of joint-name lists (one per finger)"
@@ -103,6 +136,8 @@ class HandSpec:
                 kwargs[key] = tuple(_names(finger, key, what) for finger in value)
             elif key in ("fingertips", "proximal_pads", "knuckle_joints"):
                 kwargs[key] = _names(value, key, "a list of names")
+            elif key == "pads":
+                kwargs[key] = value
             elif key in ("belief_points", "close_targets"):
                 try:
                     kwargs[key] = (tuple((tuple(p), float(m)) for p, m in value)

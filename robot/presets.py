@@ -326,6 +326,8 @@ PANDA = RobotPreset(
         finger_joints=(("panda_finger_joint1",), ("panda_finger_joint2",)),
         knuckle_joints=(),
         close_targets=((0.0,), (0.0,)),  # a finger closes toward 0 (its lower limit)
+        # the finger pads: each finger's inner face, 18 mm wide, 4 cm of it along the finger
+        pads=(("left_pad", 0.009, 0.02), ("right_pad", 0.009, 0.02)),
         # the hand housing (~0.2 x 0.06 x 0.066 m) and the flange behind it, panda_hand frame
         belief_points=(((0.0, 0.0, -0.06), 0.05), ((0.0, 0.0, 0.02), 0.05),
                        ((0.0, 0.06, 0.03), 0.035), ((0.0, -0.06, 0.03), 0.035))),
@@ -379,6 +381,9 @@ PANDA_ALLEGRO = RobotPreset(
         # fingers curl to 1.2 rad per joint (their upper limits, ~1.6, curl a finger into
         # the palm); the thumb's last two joints likewise
         close_targets=((1.2, 1.2, 1.2), (1.2, 1.2, 1.2), (1.2, 1.2, 1.2), (1.2, 1.2)),
+        # tactile fingertips: the 12 mm tip spheres' flexion side
+        pads=(("index_tip", 0.012, 0.012), ("middle_tip", 0.012, 0.012),
+              ("ring_tip", 0.012, 0.012), ("thumb_tip", 0.012, 0.012)),
         # the palm box (0.041 x 0.113 x 0.095, centre (-0.009, 0, -0.048)) and the flange
         belief_points=(((-0.009, 0.0, -0.03), 0.06), ((-0.009, 0.0, -0.075), 0.06),
                        ((-0.009, 0.0, -0.15), 0.05))),

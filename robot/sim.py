@@ -66,6 +66,7 @@ class Contact:
             k+1); in "close", the closing fraction in [0, 1].
         distance: the gap at detection (<= contact tolerance), m.
         observation: True when it is a contact with the true object (the belief learns from it).
+        configuration: the robot's configuration (nq,) at detection (where its pads were).
     """
 
     point: FloatArray
@@ -78,6 +79,7 @@ class Contact:
     time: float
     distance: float
     observation: bool
+    configuration: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -391,7 +393,7 @@ class World:
             else:
                 p, n = true_p.copy(), true_n.copy()
             out.append(Contact(p, n, true_p, true_n, body_name, other_name, phase, float(time),
-                               float(prox.distance[k]), is_obj))
+                               float(prox.distance[k]), is_obj, q.copy()))
         return tuple(out)
 
     def __repr__(self) -> str:

@@ -181,7 +181,8 @@ def grasp_problem(robot: Robot, belief: SurfaceModel, obstacles: ProximityModel,
     knots, ramp = prob.ramp(s.grasp_knots, s.ramp_power)
     _belief_collision_terms(prob, s, [k for k in range(1, s.n_knots + 1) if k not in knots])
     if reach_target is None and belief.observations is not None:
-        pts = np.asarray(belief.observations.points)
+        obs = belief.observations  # a GPISP's: its contacts, not its free-space values
+        pts = np.asarray(getattr(obs, "surface_points", obs.points))
         reach_target = pts.mean(axis=0) if len(pts) else None
     _grasp_terms(prob, s, knots, ramp, reach_target)
     if variance_target is not None:

@@ -48,15 +48,20 @@ def _per_grasp_beliefs(episode: Episode) -> Iterator[GPISP]:
     for trace, record in zip(episode.traces, episode.records):
         obs = _trace_observations(trace, record, start)
         if start == 0:  # the initial observation came first, on its own
-            gp.add(obs.points[:1], obs.normals[:1], obs.value_noise_std[:1],
-                   obs.gradient_noise_std[:1])
+            gp.extend(_rows(obs, slice(0, 1)))
             start = 1
-        sl = slice(start, len(obs.points))
         if len(obs.points) > start:
-            gp.add(obs.points[sl], obs.normals[sl], obs.value_noise_std[sl],
-                   obs.gradient_noise_std[sl])
+            gp.extend(_rows(obs, slice(start, len(obs.points))))
         start = len(obs.points)
         yield gp
+
+
+def _rows(obs: Any, rows: slice) -> Any:
+    """The observations ``obs`` (gpisp.Observations) at ``rows``."""
+    from uagrasp.gpisp import Observations
+
+    return Observations(obs.points[rows], obs.normals[rows], obs.value_noise_std[rows],
+                        obs.gradient_noise_std[rows], obs.values[rows])
 
 
 def _trace_observations(trace: Any, record: Any, before: int) -> Any:
