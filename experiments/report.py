@@ -45,6 +45,7 @@ from uagrasp.experiments.results import (
     Results,
     load_results,
 )
+from uagrasp.experiments.sensing_report import sensing_md
 from uagrasp.experiments.store import ExperimentStore, atomic_write_bytes, atomic_write_text
 from uagrasp.types import FloatArray
 
@@ -496,6 +497,7 @@ def summary_markdown(res: Results, directory: Path, paths: dict[str, list[Path]]
     lines += _coverage_md(coverage_rows(directory / "results.csv"))
     lines += attempts_md(directory / "results.csv", manifest.get("grasps"))  # outcome.lift
     lines += gain_md(directory / "results.csv")  # explore-study: the prediction's ranking
+    lines += sensing_md(directory / "results.csv")  # sensing.model: where the pads touched
     lines += ["## Timing", ""] + _timing_table(res)
     if manifest.get("elapsed") and manifest.get("runs", {}).get("finished"):
         runs = manifest["runs"]["finished"]

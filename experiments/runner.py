@@ -118,8 +118,11 @@ def check_objects(settings: Settings, placement: bool = False) -> list[str]:
         shape = object_shape(spec, settings.scene.mesh_scale, settings.scene.repair_mesh)
         notes += getattr(shape, "notes", [])
     if placement:
-        check_placement(settings.scene, home_robot(settings.robot.preset, settings.loop.home),
-                        clearance=settings.loop.contact_tolerance)
+        robot = home_robot(settings.robot.preset, settings.loop.home)
+        check_placement(settings.scene, robot, clearance=settings.loop.contact_tolerance)
+        from uagrasp.robot.tactile import Skin
+
+        Skin(robot, settings.sensing.model)  # sensing.model's links, or the robot's pads
     return notes
 
 

@@ -81,8 +81,9 @@ class Sensing:
         s = settings.sensing
         self.settings = s
         self.robot = robot
-        self.skin = Skin(robot, s.model, PadModel(s.taxel_pitch, s.pad_angle,
-                                                  s.pad_point_noise_std, s.pad_normal_noise_std))
+        self.skin = Skin(robot, s.model, PadModel(
+            s.taxel_pitch, s.pad_angle, point_noise_std=s.pad_point_noise_std,
+            normal_noise_std=s.pad_normal_noise_std))
         self.wrench = (WrenchModel(s.wrench_force, s.wrench_force_noise_std,
                                    s.wrench_torque_noise_std)
                        if "wrench" in s.unsensed else None)
@@ -99,11 +100,15 @@ class Sensing:
         space, read against ``gp``: the belief before this grasp). ``rng``: the sensors'
         noise (None: exact readings, as in the imagination)."""
         contacts = touched.observations
-        if self.everywhere:
-            return Observed(np.array([c.point for c in contacts]).reshape(-1, 3),
-                            np.array([c.normal for c in contacts]).reshape(-1, 3),
-                            sensed=len(contacts), sensors=[c.body for c in contacts])
         s = self.settings
+        if self.everywhere:  # the paper's update: every object contact, as read
+            out = Observed(np.array([c.point for c in contacts]).reshape(-1, 3),
+                           np.array([c.normal for c in contacts]).reshape(-1, 3),
+                           sensed=len(contacts), sensors=[c.body for c in contacts],
+                           free_noise_std=s.free_value_noise_std)
+            if self.free:
+                out.free_points, out.free_values = self._free_space(touched, gp)
+            return out
         pts, nrm, vn, gn, sensors, unsensed = [], [], [], [], [], []
         for c in contacts:
             reading = self.skin.read(c, rng)
@@ -116,8 +121,9 @@ class Sensing:
         vn += [gp.value_noise_std] * len(pts)
         gn += [gp.gradient_noise_std] * len(pts)
         localised = 0
-        for c in unsensed if self.wrench is not None else ():
-            found = localise(self.robot, c, self.wrench, rng)
+        for c in unsensed:
+            found = (None if self.wrench is None
+                     else localise(self.robot, c, self.wrench, rng))
             if found is not None:
                 pts.append(found[0])
                 nrm.append(found[1])
@@ -158,7 +164,7 @@ class Sensing:
                                   "unsensed_contacts": observed.unsensed}
         if not self.everywhere:
             out["pads_touched"] = ";".join(sorted(observed.sensors))
-        if self.wrench is not None:
+        if self.wrench is not None and not self.everywhere:
             out["localised_contacts"] = observed.localised
         if self.free:
             out["free_points"] = len(observed.free_points)

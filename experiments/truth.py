@@ -80,7 +80,8 @@ class Truth:
             obs = touched.observations
             points = np.array([c.point for c in obs]).reshape(-1, 3)
             normals = np.array([c.normal for c in obs]).reshape(-1, 3)
-            noise, free = (None, None), (np.zeros((0, 3)), np.zeros(0), 0.0)
+            noise: tuple[Any, Any] = (None, None)
+            free: tuple[Any, Any, float] = (np.zeros((0, 3)), np.zeros(0), 0.0)
         else:
             seen = self.sensing.observe(touched, belief.gp, rng)
             points, normals = seen.points, seen.normals

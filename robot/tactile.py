@@ -20,6 +20,7 @@ true point and normal, from which the simulated sensors make their readings.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -51,11 +52,14 @@ class Pad:
 class PadModel:
     """A pad's reading: taxel ``pitch`` (m; the point is quantised to the taxel centre in the
     pad's plane), the largest angle between the object's normal and the pad's (degrees) at
-    which the pad reads, and Gaussian noise on the point (m) and the normal (added to the unit
-    vector, then renormalised)."""
+    which the pad reads, its ``depth``: how far (m) off the pad's plane a point on it may lie
+    (the phalanx's curvature), and Gaussian noise on the point (m) and the normal (added to
+    the unit vector, then renormalised). The taxel grid has an edge at the pad frame's origin;
+    an outer taxel's centre beyond the patch is clipped into it."""
 
     pitch: float = 0.0034
     max_angle: float = 60.0
+    depth: float = 0.01
     point_noise_std: float = 5e-4
     normal_noise_std: float = 0.02
 
@@ -126,11 +130,11 @@ class Skin:
         body = self.robot.bodies[self.robot.body_index(contact.body)]
         if self.everywhere or body.link in self.links:
             return Reading(contact.point, contact.normal, body.link)
-        if contact.configuration is None:
-            raise InputError(f"contact of {contact.body!r}: no configuration to place the pads")
         pads = [p for p in self.pads if p.joint_id == body.joint_id]
         if not pads:
             return None
+        if contact.configuration is None:
+            raise InputError(f"contact of {contact.body!r}: no configuration to place the pads")
         pin.framesForwardKinematics(self.robot.model, self._data, contact.configuration)
         m = self.pad_model
         cos_max = np.cos(np.radians(m.max_angle))
@@ -139,7 +143,7 @@ class Skin:
             R, t = np.asarray(frame.rotation), np.asarray(frame.translation)
             u = R.T @ (contact.true_point - t)
             face = -R[:, 2]  # the object's outward normal at a pad contact points into it
-            if (abs(u[0]) > pad.half[0] or abs(u[1]) > pad.half[1]
+            if (abs(u[0]) > pad.half[0] or abs(u[1]) > pad.half[1] or abs(u[2]) > m.depth
                     or float(contact.true_normal @ face) < cos_max):
                 continue
             # the taxel's centre: quantised in the pad's plane, clipped into the patch
@@ -169,20 +173,26 @@ class WrenchModel:
 def localise(robot: Robot, contact: Contact, model: WrenchModel,
              rng: np.random.Generator | None) -> tuple[FloatArray, FloatArray] | None:
     """An unsensed contact located from the wrist's wrench: (point, outward normal), world,
-    or None when the noisy line of action misses the link.
+    or None when the wrist cannot feel it (a body the wrist does not carry: the arm before
+    it) or the noisy line of action enters none of the hand's bodies.
 
     The force on the robot is ``model.force`` along the object's outward normal (a
     frictionless contact), the torque its moment about the wrist frame's origin, each with the
     sensor's noise. The line of action, w + f x tau / |f|^2 + s f, is followed along f (from
-    the object into the robot) to where it enters the touching body's known geometry
-    (sphere tracing on coal's distance): the point. The normal is the measured force's
-    direction. Assumes the stop's contacts are felt one at a time (the wrench's change at
-    each)."""
+    the object into the robot) to where it enters the touching body's known geometry (sphere
+    tracing on coal's distance): the point. The body is taken as known (the finger that
+    stopped, its joints' torques tell): on one line the wrench cannot tell a finger beyond the
+    object from the palm before it. The normal is the measured force's direction. Assumes the
+    stop's contacts are felt one at a time (the wrench's change at each)."""
     if contact.configuration is None:
         raise InputError(f"contact of {contact.body!r}: no configuration to localise it at")
+    wrist_id = robot.frame_id(robot.hand.wrist)
+    wrist_joint = int(robot.model.frames[wrist_id].parentJoint)
+    if wrist_joint not in robot._ancestors(robot.bodies[robot.body_index(contact.body)].joint_id):
+        return None  # the arm before the wrist: its sensor cannot feel that force
     data = robot.model.createData()
     pin.framesForwardKinematics(robot.model, data, contact.configuration)
-    w = np.asarray(data.oMf[robot.frame_id(robot.hand.wrist)].translation)
+    w = np.asarray(data.oMf[wrist_id].translation)
     f = model.force * contact.true_normal
     tau = np.cross(contact.true_point - w, f)
     if rng is not None:
@@ -240,7 +250,7 @@ def swept_points(robot: Robot, path: FloatArray, spacing: float
     centres, depths = zip(*(_centre(b) for b in bodies))
     data = robot.model.createData()
     configs = [path[0]]
-    for a, b in zip(path[:-1], path[1:]):
+    for a, b in itertools.pairwise(path):
         n = int(np.ceil(float(np.max(robot.motion_bound(b - a), initial=0.0)) / spacing))
         configs += [a + (b - a) * (i / n) for i in range(1, n + 1)]
     out = []

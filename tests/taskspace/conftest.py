@@ -89,6 +89,26 @@ def sphere_gp() -> GPISP:
 
 
 @pytest.fixture(scope="session")
+def sensed_gp() -> GPISP:
+    """The sphere's GPISP with every observation type of issue 33 (experiments.sensing): 8
+    pad contacts, 3 wrench-localised contacts with their larger noise, and 6 value-only
+    free-space observations between the sphere and the hand (f = 0.02..0.07)."""
+    rng = np.random.default_rng(11)
+    toward_hand = np.array([0.0, 1.0, 0.0])
+    dirs = toward_hand + 0.6 * rng.normal(size=(11, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    gp = GPISP()
+    gp.add(SPHERE_CENTER + SPHERE_RADIUS * dirs[:8], dirs[:8])
+    gp.add(SPHERE_CENTER + (SPHERE_RADIUS + 0.003) * dirs[8:], dirs[8:] + 0.05,
+           value_noise_std=0.02, gradient_noise_std=3.0)
+    free = toward_hand + 0.5 * rng.normal(size=(6, 3))
+    free /= np.linalg.norm(free, axis=1, keepdims=True)
+    depth = np.linspace(0.02, 0.07, 6)
+    gp.add_values(SPHERE_CENTER + (SPHERE_RADIUS + depth)[:, None] * free, depth, 0.01)
+    return gp
+
+
+@pytest.fixture(scope="session")
 def analytic_sphere() -> AnalyticSphere:
     return AnalyticSphere(SPHERE_CENTER, SPHERE_RADIUS)
 

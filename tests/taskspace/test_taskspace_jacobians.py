@@ -205,10 +205,18 @@ CASES = [
 ]
 
 
+# Issue 33: every case on a GPISP again, on one that holds every observation type the sensing
+# models add (pad contacts, wrench-localised contacts with their own noise, value-only free
+# space): the TVs read the same psi, V and their derivatives, whatever observed them.
+SENSED_CASES = [replace(c, id=f"{c.id}_sensed", surface="gp-sensed")
+                for c in CASES if c.surface == "gp"]
+
+
 def _surface(kind, request):
     if kind is None:
         return None
-    return request.getfixturevalue("sphere_gp" if kind == "gp" else "analytic_sphere")
+    return request.getfixturevalue({"gp": "sphere_gp", "gp-sensed": "sensed_gp"}.get(
+        kind, "analytic_sphere"))
 
 
 def _switch_gap(tv, kinematics, q, surface) -> np.ndarray:
@@ -227,7 +235,7 @@ def _switch_gap(tv, kinematics, q, surface) -> np.ndarray:
     return np.full(tv.dim(len(q)), np.inf)
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+@pytest.mark.parametrize("case", CASES + SENSED_CASES, ids=[c.id for c in CASES + SENSED_CASES])
 def test_jacobian_matches_finite_differences(case, request, robot, kinematics, table_proximity, fd):
     tv = case.make(robot, table_proximity)
     assert isinstance(tv, case.cls) and tv.exact_jacobian
