@@ -47,9 +47,10 @@ def _add_settings_arguments(p: argparse.ArgumentParser, grasps_default: str = "2
     g = p.add_argument_group("settings")
     g.add_argument("--profile", metavar="NAME|FILE", default=None,
                    help="a bundled profile: 'paper' (the default: faithful wherever the paper "
-                        "is explicit) or 'best' (what measurably beats it, "
-                        "docs/paper/variants.md), or a TOML file; --config and --set apply "
-                        "on top")
+                        "is explicit), 'best' (what measurably beats it, "
+                        "docs/paper/variants.md) or 'pads' (best, sensing with the tactile "
+                        "pads only: docs/paper/sensing.md), or a TOML file; --config and --set "
+                        "apply on top")
     g.add_argument("--config", metavar="FILE", help="TOML settings file (see config.toml of a "
                    "finished experiment for every key)")
     g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",

@@ -155,3 +155,11 @@ def _noise(value: Any, name: str, count: int | None = None) -> float | FloatArra
     if np.any(arr < 0.0):
         raise InputError(f"{name}: a noise std must be >= 0, got min {float(arr.min())!r}")
     return arr
+
+
+def check_values(values: Any, count: int) -> FloatArray:
+    """Observed values: finite, a scalar or (count,); returned as (count,) float64."""
+    vals = as_finite_array(values, "values")
+    if vals.shape not in ((), (count,)):
+        raise InputError(f"values: expected a scalar or shape ({count},), got {vals.shape}")
+    return np.broadcast_to(vals, (count,)).astype(np.float64)

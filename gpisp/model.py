@@ -35,6 +35,7 @@ from uagrasp.gpisp.data import (
     _noise,
     _positive,
     check_contacts,
+    check_values,
     tangential,  # noqa: F401 - importable from here, as before
 )
 from uagrasp.types import FloatArray, IntArray
@@ -228,14 +229,11 @@ class GPISP:
         value-only to that precision (tests/gpisp/test_gpisp_values.py), same queries."""
         pts = as_finite_array(points, "points", (None, 3))
         k = pts.shape[0]
-        vals = as_finite_array(values, "values")
-        if vals.shape not in ((), (k,)):
-            raise InputError(f"values: expected a scalar or shape ({k},), got {vals.shape}")
-        vals = np.broadcast_to(vals, (k,))
+        vals = check_values(values, k)
         vn = self._vnoise_default if value_noise_std is None else value_noise_std
         vn = np.broadcast_to(_noise(vn, "value_noise_std", k), (k,)).astype(np.float64)
         gn = np.full(k, VALUE_ONLY_GRADIENT_NOISE_REL * self._sp / self._l)
-        self._add_rows(pts, np.zeros((k, 3)), vn, gn, np.asarray(vals, dtype=np.float64))
+        self._add_rows(pts, np.zeros((k, 3)), vn, gn, vals)
 
     def _add_rows(self, pts: FloatArray, nrm: FloatArray, vn: FloatArray, gn: FloatArray,
                   vals: FloatArray) -> None:

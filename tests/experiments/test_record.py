@@ -57,9 +57,12 @@ def test_the_columns_are_the_record_fields() -> None:
                                             if k not in TIMING_FIELDS}]}])
     assert columns[3:] == [f for f in RECORD_FIELDS if f not in record.OPTIONAL_FIELDS]
     # the grasp's outcome is a column only when a run set it (outcome.lift), and so are the
-    # predicted information gain and its study's columns (loop.candidate_plans > 1)
+    # predicted information gain and its study's columns (loop.candidate_plans > 1), and the
+    # pads' columns (sensing.model other than body); the sensed counts are in every run
     assert {"lifted", "force_closure", "ferrari_canny", "fingers_in_contact", "predicted_gain",
-            "gain_rank", "realised_gain"} == set(record.OPTIONAL_FIELDS)
+            "gain_rank", "realised_gain", "pads_touched", "localised_contacts",
+            "free_points"} == set(record.OPTIONAL_FIELDS)
+    assert {"sensed_contacts", "unsensed_contacts"} <= set(RECORD_FIELDS)
     columns, _ = result_rows([{"sample": 0, "object": "small", "controller": "naive",
                                   "records": [{"grasp": 1, "lifted": 1, "force_closure": 0}]}])
     assert "lifted" in columns and "force_closure" in columns and "ferrari_canny" not in columns
