@@ -209,8 +209,9 @@ class SensingSettings:
     reading. wrench_force (N), wrench_force_noise_std (N), wrench_torque_noise_std (N m): the
     simulated wrench; wrench_value_noise_std (psi ~ m) and wrench_gradient_noise_std: its
     observation's noise in the GP. free_spacing (m): the swept points' spacing along the
-    path; free_value_noise_std: their observation's noise; free_per_grasp: at most so many a
-    grasp, where the belief contradicts them most.
+    path; free_margin (m): they are observed where psi is below their depth plus this;
+    free_value_noise_std: their observation's noise; free_per_grasp: at most so many a
+    grasp, where the belief contradicts them most (experiments.sensing).
     """
 
     model: tuple[str, ...] = ("body",)

@@ -66,20 +66,27 @@ def _rows(obs: Any, rows: slice) -> Any:
 
 def _trace_observations(trace: Any, record: Any, before: int) -> Any:
     """The observations a trace kept, checked: they extend the ``before`` of the grasp
-    before by this grasp's object contacts, as many as its record counts."""
+    before, first by this grasp's surface observations, as many as its record counts (then
+    any support and free-space ones); where every object contact was read as it was
+    (sensing.model "body"), those are the contacts' points, in order."""
     g = int(record.grasp)
     obs = getattr(trace, "observations", None)
     if obs is None:
         raise InputError(f"episode trace of grasp {g}: no belief observations kept (run the "
                          f"episode with keep_traces=True)")
-    n = int(record.n_observations)
-    new = obs.points[max(before, 1):]
-    sensed = np.array([c.point for c in trace.contacts if c.observation]).reshape(-1, 3)
-    if len(obs.points) != max(before, 1) + n or len(sensed) != n \
-            or not np.allclose(sensed, new, atol=1e-9):
+    n, first = int(record.n_observations), max(before, 1)
+    new = obs.points[first:first + n]
+    contacts = np.array([c.point for c in trace.contacts if c.observation]).reshape(-1, 3)
+    read = int(getattr(record, "sensed_contacts", len(contacts)))
+    unread = int(getattr(record, "unsensed_contacts", 0))
+    localised = int(getattr(record, "localised_contacts", None) or 0)
+    counted = read + unread == len(contacts) and n == read + localised
+    if len(obs.points) < first + n or not np.all(obs.surface[first:first + n]) or not counted \
+            or (getattr(record, "pads_touched", None) is None  # "body": the contacts as read
+                and not np.allclose(contacts, new, atol=1e-9)):
         raise InputError(f"episode trace of grasp {g}: its {len(obs.points)} belief "
                          f"observations are not the earlier {before} plus the grasp's {n} "
-                         f"object contacts in order")
+                         f"surface observations in order")
     return obs
 
 

@@ -471,3 +471,32 @@ def test_free_space_under_body_adds_values_and_replays_the_contacts(robot: Robot
     assert seen.value_noise_std is None and len(seen.free_points) <= s.sensing.free_per_grasp
     assert set(run.sensing.columns(seen)) == {"sensed_contacts", "unsensed_contacts",
                                               "free_points"}
+
+
+@pytest.mark.parametrize("model, unsensed", [(("body",), "stop"), (("pads",), "wrench"),
+                                             (("pads",), "wrench+free")])
+def test_recordings_rebuild_the_belief_of_every_sensing_model(robot: Robot, model: tuple,
+                                                              unsensed: str) -> None:
+    """The recordings' belief, rebuilt from the traces' observations (support feet of
+    profile best's table support, localised and free-space rows among them), ends at the
+    run's final belief; a record that miscounts its contacts is refused."""
+    import dataclasses
+
+    from uagrasp.errors import InputError
+    from uagrasp.experiments.recording.beliefs import belief_meshes
+
+    ep = episode(robot, 1, model, unsensed)
+    rebuilt = list(_beliefs(ep))[-1]
+    x = ep.belief.observations.points
+    np.testing.assert_allclose(rebuilt.query_mean(x), ep.belief.query_mean(x), atol=1e-9)
+    assert len(belief_meshes(ep, resolution=12, max_faces=None)) == len(ep.traces)
+    bad = dataclasses.replace(ep, records=[
+        dataclasses.replace(r, sensed_contacts=r.sensed_contacts + 1) for r in ep.records])
+    with pytest.raises(InputError, match="surface observations"):
+        belief_meshes(bad, resolution=12, max_faces=None)
+
+
+def _beliefs(ep: Episode) -> Any:
+    from uagrasp.experiments.recording import beliefs
+
+    return beliefs._per_grasp_beliefs(ep)
