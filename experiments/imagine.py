@@ -129,7 +129,9 @@ class Imagination:
         from uagrasp.gpisp.meshing import zero_level_mesh
 
         self.gp = gp
-        self.sensing = sensing if sensing is not None and not sensing.everywhere else None
+        # "body" without the swept free space predicts as before issue 33: every contact
+        self.sensing = (sensing if sensing is not None and (not sensing.everywhere or sensing.free)
+                        else None)
         self.world = None
         self.at = np.zeros((0, 3))
         self.before = np.zeros(0)

@@ -107,6 +107,33 @@ def test_a_belief_that_knows_the_object_imagines_the_true_contacts(robot):
     np.testing.assert_allclose(np.linalg.norm(predicted.normals, axis=1), 1.0, atol=1e-9)
 
 
+@pytest.mark.parametrize("model", ["pads", "[sdh_thumb_distal_link]"])
+def test_the_imagination_predicts_what_the_sensors_would_read(robot, model):
+    """Issue 33: under a sensing model other than "body", with "stop", the prediction holds
+    only the imagined contacts a sensor would read (exactly, with no noise drawn; a pad's at
+    its taxel's centre, so its gain need not be below every contact's)."""
+    from uagrasp.experiments.sensing import Sensing
+
+    run = _loop(robot, ["loop.close_after_contact=true", f"sensing.model={model}"])
+    obj = run.scene.true_object
+    points, normals = obj.sample_surface(300, np.random.default_rng(0))
+    keep = points[:, 2] > run.planner.workspace.table_top + 0.005
+    belief = run.belief.copy()
+    belief.add(points[keep][::3], normals[keep][::3])
+    plan = run.planner.plan(belief.gp, [0.0] * 3)
+    body = Imagination(run.planner, belief.gp, True, resolution=32)
+    pads = Imagination(run.planner, belief.gp, True, resolution=32, sensing=run.sensing)
+    every, read = body.predict(plan), pads.predict(plan)
+    touched = pads.rollout(plan, np.random.default_rng(0))
+    skin = Sensing(run.settings, run.planner.robot).skin
+    expected = [r for r in (skin.read(c, None) for c in touched.observations) if r is not None]
+    assert len(read.points) == len(expected) <= len(every.points)
+    if model != "pads":  # the thumb's last phalanx alone: the other fingers' contacts unread
+        assert 0 < len(read.points) < len(every.points)
+    np.testing.assert_allclose(read.points, np.array([r.point for r in expected]).reshape(-1, 3))
+    assert 0.0 <= read.gain <= 1.0 and 0.0 <= every.gain <= 1.0
+
+
 def test_nothing_to_imagine_predicts_no_gain(robot):
     """A belief whose zero level lies under the table has no surface to imagine there."""
     run = _loop(robot, TINY)
