@@ -206,7 +206,8 @@ class SensingSettings:
         "wrench+free".
     taxel_pitch (m), pad_angle (degrees: the largest angle between the object's normal and
     the pad's at which it reads), pad_point_noise_std (m), pad_normal_noise_std: the pads'
-    reading (in place of loop.point_noise_std / normal_noise_std, the body's and links'). wrench_force (N), wrench_force_noise_std (N), wrench_torque_noise_std (N m): the
+    reading (in place of loop.point_noise_std / normal_noise_std, the body's and links').
+    wrench_force (N), wrench_force_noise_std (N), wrench_torque_noise_std (N m): the
     simulated wrench; wrench_value_noise_std (psi ~ m) and wrench_gradient_noise_std: its
     observation's noise in the GP. free_spacing (m): the swept points' spacing along the
     path; free_margin (m): they are observed where psi is below their depth plus this;
