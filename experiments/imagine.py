@@ -166,9 +166,18 @@ class Imagination:
         """``planned`` played and closed in the imagined world: its contacts and their gain."""
         if self.world is None:
             return Prediction(np.zeros((0, 3)), np.zeros((0, 3)), 0.0)
-        touched = self.rollout(planned, self._rng)
-        if self.sensing is not None:  # what the sensors would read of the predicted contacts
-            seen = self.sensing.observe(touched, self.gp, None)
+        return self._gain(self.rollout(planned, self._rng), None)
+
+    def realised(self, touched: Touched, rng: np.random.Generator | None = None) -> float:
+        """The same measure for contacts that happened (``touched`` on the true world, read
+        by the sensing model with the sensors' noise from ``rng``): the realised gain."""
+        return self._gain(touched, rng).gain
+
+    def _gain(self, touched: Touched, rng: np.random.Generator | None) -> Prediction:
+        """What ``touched``'s contacts teach and its gain: every object contact, or what the
+        sensing model reads of them (noise from ``rng``; None: exact)."""
+        if self.sensing is not None:
+            seen = self.sensing.observe(touched, self.gp, rng)
             return Prediction(seen.points, seen.normals, variance_reduction(
                 self.gp, seen.points, seen.normals, self.at, self.before, seen))
         obs = touched.observations
@@ -176,18 +185,6 @@ class Imagination:
         normals = np.array([c.normal for c in obs]).reshape(-1, 3)
         return Prediction(points, normals,
                           variance_reduction(self.gp, points, normals, self.at, self.before))
-
-    def realised(self, touched: Touched, rng: np.random.Generator | None = None) -> float:
-        """The same measure for contacts that happened (``touched`` on the true world, read
-        by the sensing model with the sensors' noise from ``rng``): the realised gain."""
-        if self.sensing is not None:
-            seen = self.sensing.observe(touched, self.gp, rng)
-            return variance_reduction(self.gp, seen.points, seen.normals, self.at, self.before,
-                                      seen)
-        obs = touched.observations
-        return variance_reduction(self.gp, np.array([c.point for c in obs]).reshape(-1, 3),
-                                  np.array([c.normal for c in obs]).reshape(-1, 3), self.at,
-                                  self.before)
 
 
 def _unit_normals(gp: GPISP, points: FloatArray) -> FloatArray:
